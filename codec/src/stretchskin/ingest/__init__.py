@@ -1,0 +1,207 @@
+"""Ingest: read particle frames from files into a :class:`Source` (issue 3, step 1).
+
+Takes a path (an ``.npz``, a Sibernetic output folder, an OBJ/PLY sequence as a folder or a
+glob) or in-memory arrays; gives a :class:`Source`: faces, vertex and frame counts, frame
+times, metadata for the archive, and frames read in chunks (:meth:`Source.chunks`), so that
+memory does not grow with the length of the input.
+
+Validation (every failure is an :class:`~stretchskin.errors.InputError` naming the file and,
+where it applies, the frame): frames with differing vertex counts, NaN or infinite
+coordinates, faces out of range, fewer than 2 frames. Frame values are checked as they are
+read, so a bad frame late in a long file is reported when the encoder reaches it.
+"""
+from __future__ import annotations
+
+import glob as _glob
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Iterator
+
+import numpy as np
+
+from ..errors import InputError
+
+MIN_FRAMES = 2
+
+
+@dataclass(frozen=True)
+class Source:
+    """Frames of one input, read on demand.
+
+    Attributes
+    ----------
+    name : str
+        The file (or ``"<array>"``) named in error messages.
+    faces : int32 [M, 3]
+        Triangles, 0-based, validated against ``vertex_count``.
+    vertex_count, frame_count : int
+    times : float64 [F] or None
+        Frame times in seconds, strictly increasing, when the input has them.
+    metadata : dict
+        Archive metadata the input provides ("unit", "unit_m", "dt", "gravity", "up", ...).
+    source_ids : int [N] or None
+        Index of each vertex in the producer's own numbering (Sibernetic particle indices).
+    """
+
+    name: str
+    faces: np.ndarray
+    vertex_count: int
+    frame_count: int
+    reader: Callable[[int, int], np.ndarray] = field(repr=False)
+    times: np.ndarray | None = None
+    metadata: dict = field(default_factory=dict)
+    source_ids: np.ndarray | None = None
+    iterator: Callable[[int, int, int], Iterator[tuple[int, np.ndarray]]] | None = field(default=None, repr=False)
+
+    def frames(self, start: int = 0, stop: int | None = None) -> np.ndarray:
+        """Frames ``start:stop`` as float32 [n, N, 3], validated."""
+        stop = self.frame_count if stop is None else min(stop, self.frame_count)
+        if not 0 <= start < stop:
+            raise InputError(f"{self.name}: frame range {start}:{stop} is empty or outside 0:{self.frame_count}")
+        block = np.asarray(self.reader(start, stop))
+        return check_frames(block, self.name, start, self.vertex_count)
+
+    def frame(self, i: int) -> np.ndarray:
+        return self.frames(i, i + 1)[0]
+
+    def chunks(self, size: int = 64, start: int = 0, stop: int | None = None) -> Iterator[tuple[int, np.ndarray]]:
+        """Yield ``(first_frame, float32 [n, N, 3])`` chunks of at most ``size`` frames, in order."""
+        stop = self.frame_count if stop is None else min(stop, self.frame_count)
+        size = max(1, int(size))
+        if self.iterator is not None:
+            for s, block in self.iterator(start, stop, size):
+                yield s, check_frames(np.asarray(block), self.name, s, self.vertex_count)
+            return
+        for s in range(start, stop, size):
+            yield s, self.frames(s, min(s + size, stop))
+
+    def sample(self, count: int) -> tuple[np.ndarray, np.ndarray]:
+        """``count`` frames spread evenly over the input (always including the first and last):
+        returns (frame indices, float32 [count, N, 3])."""
+        count = max(1, min(int(count), self.frame_count))
+        idx = np.unique(np.round(np.linspace(0, self.frame_count - 1, count)).astype(np.int64))
+        if len(idx) == self.frame_count:
+            return idx, self.frames(0, self.frame_count)
+        out = np.empty((len(idx), self.vertex_count, 3), np.float32)
+        want = {int(f): k for k, f in enumerate(idx)}
+        if self.iterator is not None:            # sequential readers: one pass
+            for s, block in self.chunks(64):
+                for f in range(s, s + len(block)):
+                    if f in want:
+                        out[want[f]] = block[f - s]
+        else:
+            for k, f in enumerate(idx):
+                out[k] = self.frame(int(f))
+        return idx, out
+
+
+def check_faces(faces, vertex_count: int, name: str) -> np.ndarray:
+    """Validate faces [M, 3] against ``vertex_count``; return them as int32."""
+    f = np.asarray(faces)
+    if f.ndim != 2 or f.shape[1] != 3 or len(f) == 0:
+        raise InputError(f"{name}: expected faces as a non-empty integer array [M, 3], found shape {list(f.shape)}")
+    if f.dtype.kind not in "iu":
+        if f.dtype.kind == "f" and np.all(np.isfinite(f)) and np.all(f == np.round(f)):
+            f = f.astype(np.int64)
+        else:
+            raise InputError(f"{name}: expected integer face indices, found dtype {f.dtype}")
+    bad = (f < 0).any(1) | (f >= vertex_count).any(1)
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise InputError(f"{name}: face {i} is {f[i].tolist()}: expected indices in [0, {vertex_count}) "
+                         f"({int(bad.sum())} faces out of range)")
+    return np.ascontiguousarray(f, dtype=np.int32)
+
+
+def check_frames(block: np.ndarray, name: str, first: int, vertex_count: int) -> np.ndarray:
+    """Validate a chunk of frames [n, N, 3] (finite, right vertex count); return float32."""
+    if block.ndim != 3 or block.shape[2] != 3:
+        raise InputError(f"{name}: expected frames of shape [n, {vertex_count}, 3] from frame {first}, "
+                         f"found {list(block.shape)}")
+    if block.shape[1] != vertex_count:
+        raise InputError(f"{name}: frame {first} has {block.shape[1]} vertices; expected {vertex_count} "
+                         "(the vertex count of frame 0)", frame=first)
+    block = np.asarray(block, dtype=np.float32)
+    finite = np.isfinite(block).all(axis=(1, 2))
+    if not finite.all():
+        k = int(np.argmin(finite))
+        v = int(np.argmax(~np.isfinite(block[k]).all(1)))
+        raise InputError(f"{name}: frame {first + k}, vertex {v} is {block[k, v].tolist()}: "
+                         "expected finite coordinates", frame=first + k)
+    return block
+
+
+def check_times(times, frame_count: int, name: str) -> np.ndarray | None:
+    if times is None:
+        return None
+    t = np.asarray(times, dtype=np.float64).reshape(-1)
+    if len(t) != frame_count:
+        raise InputError(f"{name}: expected {frame_count} frame times, found {len(t)}")
+    if not np.isfinite(t).all():
+        raise InputError(f"{name}: frame time {int(np.argmin(np.isfinite(t)))} is not finite")
+    d = np.diff(t)
+    if np.any(d <= 0):
+        f = int(np.argmax(d <= 0)) + 1
+        raise InputError(f"{name}: frame {f} has time {t[f]} after {t[f - 1]}: expected strictly increasing times",
+                         frame=f)
+    return t
+
+
+def check_frame_count(frame_count: int, name: str) -> None:
+    if frame_count < MIN_FRAMES:
+        raise InputError(f"{name}: expected at least {MIN_FRAMES} frames, found {frame_count}")
+
+
+def from_arrays(positions, faces, *, times=None, metadata=None, source_ids=None, name: str = "<array>") -> Source:
+    """A :class:`Source` over in-memory (or memory-mapped) positions [F, N, 3] and faces [M, 3]."""
+    pos = np.asarray(positions)
+    if pos.ndim != 3 or pos.shape[2] != 3:
+        raise InputError(f"{name}: expected positions of shape [F, N, 3], found {list(pos.shape)}")
+    if pos.dtype.kind not in "fiu":
+        raise InputError(f"{name}: expected numeric positions, found dtype {pos.dtype}")
+    frame_count, n = int(pos.shape[0]), int(pos.shape[1])
+    check_frame_count(frame_count, name)
+    if n < 1:
+        raise InputError(f"{name}: expected at least 1 vertex per frame, found 0")
+    f = check_faces(faces, n, name)
+    t = check_times(times, frame_count, name)
+    ids = None if source_ids is None else np.asarray(source_ids).reshape(-1)
+    if ids is not None and len(ids) != n:
+        raise InputError(f"{name}: expected {n} source ids, found {len(ids)}")
+    return Source(name=name, faces=f, vertex_count=n, frame_count=frame_count,
+                  reader=lambda a, b: pos[a:b], times=t, metadata=dict(metadata or {}), source_ids=ids)
+
+
+def open_input(path, **options) -> Source:
+    """Open ``path`` as a :class:`Source`, choosing the reader from what it is.
+
+    * ``*.npz``: :func:`stretchskin.ingest.npz.open_npz`;
+    * a folder holding ``position_buffer.txt`` (or that file itself): Sibernetic output,
+      :func:`stretchskin.ingest.sibernetic.open_sibernetic`;
+    * a folder of ``*.obj``/``*.ply`` files, or a glob pattern: :func:`stretchskin.ingest.meshseq.open_meshseq`.
+    """
+    p = Path(os.fspath(path))
+    text = str(p)
+    if any(c in text for c in "*?[") and not p.exists():
+        from .meshseq import open_meshseq
+        return open_meshseq(text, **options)
+    if not p.exists():
+        raise InputError(f"{text}: no such file or folder")
+    if p.is_dir():
+        if (p / "position_buffer.txt").exists():
+            from .sibernetic import open_sibernetic
+            return open_sibernetic(p, **options)
+        from .meshseq import open_meshseq
+        return open_meshseq(p, **options)
+    if p.name == "position_buffer.txt":
+        from .sibernetic import open_sibernetic
+        return open_sibernetic(p.parent, **options)
+    if p.suffix.lower() == ".npz":
+        from .npz import open_npz
+        return open_npz(p, **options)
+    raise InputError(f"{text}: unknown input kind; expected an .npz file, a Sibernetic output folder "
+                     "(with position_buffer.txt) or a folder/glob of .obj/.ply frames")
+
+
+__all__ = ["Source", "open_input", "from_arrays", "check_faces", "check_frames", "check_times"]

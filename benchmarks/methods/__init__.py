@@ -1,0 +1,64 @@
+"""The methods under test, one module each, and the sweeps that make each one a curve.
+
+:func:`sweep` gives, for one dataset, the list of :class:`~benchmarks.methods.base.Method`
+instances to run (``quick=True``: a few settings each, for CI). Tolerances of the error-bounded
+methods are fractions of the first frame's bounding-box diagonal, so every dataset gets the
+same relative sweep.
+"""
+from __future__ import annotations
+
+from stretchskin.metrics import bbox_diagonal
+
+from .base import Encoded, Method, MethodUnavailable
+from .draco_frames import DracoFrames
+from .fpzip_f32 import Fpzip
+from .pca import PCA
+from .quant_delta import QuantDeltaZstd
+from .raw import RawFloat32
+from .stretchskin_codec import StretchSkin
+from .sz3 import SZ3
+from .zfp import Zfp
+from .zstd_f32 import ZstdFloat32
+
+REL_TOLERANCES = (1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 1e-5)
+QUICK_REL_TOLERANCES = (1e-3, 1e-4)
+
+# stretchskin: (stretch, refine_weights) curves x bone counts x quantization settings
+SS_CURVES = (("none", False), ("physical", False), ("fitted", False), ("none", True),
+             ("physical", True), ("fitted", True))
+SS_BONES = (10, 20, 30)
+SS_QERR = (1e-3, 1e-4)
+QUICK_SS = (("none", False, 30, 1e-3), ("physical", False, 30, 1e-3), ("fitted", False, 30, 1e-3),
+            ("fitted", True, 30, 1e-3))
+
+
+def _rel(x: float) -> str:
+    return f"{x:g}*diag"
+
+
+def sweep(positions, faces, quick: bool = False, only=None) -> list[Method]:
+    """The runs for one dataset. ``only``: names or curves to keep (``None``: all)."""
+    diag = bbox_diagonal(positions[0])
+    frames = positions.shape[0]
+    tols = QUICK_REL_TOLERANCES if quick else REL_TOLERANCES
+    runs: list[Method] = [RawFloat32(), ZstdFloat32(3), ZstdFloat32(19), Fpzip()]
+    runs += [SZ3(diag * r, label=_rel(r)) for r in tols]
+    runs += [Zfp(diag * r, label=_rel(r)) for r in tols]
+    runs += [QuantDeltaZstd(b) for b in ((12, 16) if quick else (10, 12, 14, 16))]
+    runs += [DracoFrames(b, "perm") for b in ((11, 14) if quick else (8, 10, 12, 14, 16))]
+    runs += [DracoFrames(b, "preserve") for b in ((14,) if quick else (10, 14))]
+    ks = (2, 8) if quick else (1, 2, 4, 8, 16, 32, 64)
+    runs += [PCA(k) for k in sorted({min(k, frames) for k in ks})]
+    if quick:
+        runs += [StretchSkin(s, 30, r, q, label=_rel(q)) for s, r, _b, q in QUICK_SS]
+    else:
+        runs += [StretchSkin(s, b, r, q, label=_rel(q))
+                 for s, r in SS_CURVES for b in SS_BONES for q in SS_QERR]
+    if only:
+        keep = set(only)
+        runs = [m for m in runs if m.name in keep or m.curve in keep]
+    return runs
+
+
+__all__ = ["Method", "Encoded", "MethodUnavailable", "sweep", "RawFloat32", "ZstdFloat32", "Fpzip",
+           "SZ3", "Zfp", "QuantDeltaZstd", "DracoFrames", "PCA", "StretchSkin"]

@@ -1,0 +1,69 @@
+"""The method interface: ``encode(positions, faces) -> Encoded`` and ``decode(bytes) -> frames``.
+
+Every method stores what it needs to decode the positions without the original in hand
+(frame and vertex counts included), so ``len(Encoded.data)`` is the all-inclusive size. The
+faces are known to the decoder of every baseline (they are fixed and not part of the positions
+stream) except where the method stores them itself (Draco per frame, stretchskin's archive).
+"""
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..measures import Check
+
+_HEADER = struct.Struct("<4sII")   # tag, frame_count, vertex_count
+
+
+@dataclass(frozen=True)
+class Encoded:
+    data: bytes
+    check: Check
+    info: dict = field(default_factory=dict)   # method-specific facts for the record (e.g. k)
+
+
+class Method:
+    """One method at one setting. Subclasses set ``name`` and implement the two calls."""
+
+    name = "method"
+    lossless = False
+
+    def __init__(self, **params):
+        self.params = params
+
+    @property
+    def curve(self) -> str:
+        """The curve this run belongs to: plots draw one curve per value."""
+        return self.name
+
+    @property
+    def setting(self) -> str:
+        return ",".join(f"{k}={v}" for k, v in self.params.items()) or "-"
+
+    def encode(self, positions: np.ndarray, faces: np.ndarray) -> Encoded:  # pragma: no cover
+        raise NotImplementedError
+
+    def decode(self, data: bytes) -> np.ndarray:  # pragma: no cover
+        raise NotImplementedError
+
+    def __repr__(self) -> str:
+        return f"{self.name}({self.setting})"
+
+
+class MethodUnavailable(RuntimeError):
+    """The library a method needs is not installed; the runner skips it and says so."""
+
+
+def pack_header(tag: bytes, shape) -> bytes:
+    return _HEADER.pack(tag, int(shape[0]), int(shape[1]))
+
+
+def unpack_header(tag: bytes, data: bytes) -> tuple[int, int, memoryview]:
+    if len(data) < _HEADER.size:
+        raise ValueError(f"stream of {len(data)} bytes is shorter than its {_HEADER.size}-byte header")
+    got, frames, vertices = _HEADER.unpack_from(data)
+    if got != tag:
+        raise ValueError(f"stream tag {got!r}, expected {tag!r}")
+    return frames, vertices, memoryview(data)[_HEADER.size:]

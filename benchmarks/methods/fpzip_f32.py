@@ -1,0 +1,31 @@
+"""fpzip (Lindstrom & Isenburg 2006) at full precision: lossless float32 predictive coding."""
+from __future__ import annotations
+
+import numpy as np
+
+from ..measures import Check
+from .base import Encoded, Method, MethodUnavailable
+
+
+def _fpzip():
+    try:
+        import fpzip
+    except ImportError as exc:  # pragma: no cover - depends on the environment
+        raise MethodUnavailable("fpzip is not installed (pip install 'stretchskin[bench]')") from exc
+    return fpzip
+
+
+class Fpzip(Method):
+    name = "fpzip"
+    lossless = True
+
+    def encode(self, positions, faces):
+        # fpzip stores the array shape in its own header
+        data = _fpzip().compress(np.ascontiguousarray(positions, np.float32), precision=0, order="C")
+        return Encoded(bytes(data), Check("exact"))
+
+    def decode(self, data):
+        out = _fpzip().decompress(data, order="C")
+        if out.ndim == 4 and out.shape[0] == 1:
+            out = out[0]
+        return np.ascontiguousarray(out, dtype=np.float32)

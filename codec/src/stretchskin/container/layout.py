@@ -1,0 +1,79 @@
+"""Container layout: the single source of the format's constants (spec sections 2, 3, 12).
+
+Everything that names a byte of the format (signature, version, chunk types, field sizes,
+limits) is defined here and nowhere else.
+"""
+from __future__ import annotations
+
+import struct
+import zlib
+from dataclasses import dataclass
+
+SIGNATURE = b"\x89SSK\r\n\x1a\n"
+VERSION_MAJOR = 1
+VERSION_MINOR = 0
+HEADER = struct.Struct("<BBH")                 # Version_Major, Version_Minor, Flags
+HEADER_SIZE = len(SIGNATURE) + HEADER.size     # 12
+
+CHUNK_HEAD = struct.Struct("<4sI")            # Chunk_Type, Length
+CHUNK_CRC = struct.Struct("<I")
+CHUNK_OVERHEAD = CHUNK_HEAD.size + CHUNK_CRC.size
+
+META = b"META"
+BIND = b"BIND"
+BONE = b"BONE"
+SKIN = b"SKIN"
+STRM = b"STRM"
+FBLK = b"FBLK"
+SEND = b"SEND"
+#: Critical chunks in the order they must appear (FBLK repeats Block_Count times).
+CRITICAL_ORDER = (META, BIND, BONE, SKIN, STRM, FBLK, SEND)
+
+BONE_RECORD = struct.Struct("<i3f4f")          # Parent, Pivot, Orientation
+LOOSE_RECORD = struct.Struct("<I3f")           # Index, X, Y, Z
+SKIN_HEAD = struct.Struct("<BBBB")             # Influences, Index_Size, Weight_Size, Reserved
+STRM_HEAD = struct.Struct("<IIB3sddd")         # Frame_Count, Block_Count, Scale_Mode, Reserved, steps
+STRM_ENTRY = struct.Struct("<QII")             # Block_Offset, First_Frame, Block_Frames
+FBLK_HEAD = struct.Struct("<IIBB")             # First_Frame, Block_Frames, Predictor, Plane_Count
+
+SCALE_NONE = 0
+SCALE_AXIS = 1
+PREDICTORS = (0, 1, 2)
+PLANE_WIDTHS = (0, 1, 2, 4)
+QMAX = 1 << 28                                 # |q| bound of every quantized value (spec 9)
+MAX_INFLUENCES = 8
+WEIGHT_MAX = {1: 255, 2: 65535}
+
+
+def is_critical(chunk_type: bytes) -> bool:
+    """Bit 5 of the first type byte is 0 (an upper-case letter): spec section 3."""
+    return not (chunk_type[0] & 0x20)
+
+
+def crc32(chunk_type: bytes, payload) -> int:
+    """CRC-32 of Chunk_Type followed by Payload (spec section 3)."""
+    return zlib.crc32(payload, zlib.crc32(chunk_type)) & 0xFFFFFFFF
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Hard limits of spec section 12; a caller may lower any of them (never raise them)."""
+
+    max_chunk_length: int = 1 << 30
+    max_vertices: int = 1 << 24
+    max_faces: int = 1 << 25
+    max_bones: int = 4096
+    max_frames: int = 1 << 28
+    max_block_frames: int = 65536
+    max_decompressed: int = 1 << 30
+    max_depth: int = 32
+
+    def __post_init__(self):
+        hard = Limits.__dataclass_fields__
+        for name, f in hard.items():
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < 0 or value > f.default:
+                raise ValueError(f"Limits.{name} must be an int in [0, {f.default}], got {value!r}")
+
+
+HARD_LIMITS = Limits()

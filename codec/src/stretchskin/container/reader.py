@@ -1,0 +1,174 @@
+"""Bounds-checked chunk reader (spec sections 2 and 3).
+
+Takes bytes, a path or a seekable binary file; scans the signature, header and every chunk
+header without reading block payloads, so opening an archive touches only the chunks before
+the first FBLK plus 8 bytes per block. Every length is checked against the bytes left and the
+limits before anything is allocated.
+"""
+from __future__ import annotations
+
+import io
+import os
+from dataclasses import dataclass
+
+from . import layout
+from ..errors import (ChecksumError, ChunkOrderError, CorruptError, LimitError, NotAnArchiveError,
+                      ReservedValueError, TruncatedError, UnknownCriticalChunkError,
+                      UnsupportedVersionError)
+
+
+@dataclass(frozen=True)
+class ChunkRef:
+    """Where one chunk lies in the file."""
+
+    type: bytes
+    offset: int          # file offset of Chunk_Type
+    length: int          # payload length
+
+    @property
+    def payload_offset(self) -> int:
+        return self.offset + layout.CHUNK_HEAD.size
+
+    @property
+    def end(self) -> int:
+        return self.offset + layout.CHUNK_OVERHEAD + self.length
+
+    @property
+    def name(self) -> str:
+        return self.type.decode("ascii")
+
+
+class Source:
+    """Random access to the archive's bytes, counting what it reads (issue: bytes touched)."""
+
+    def __init__(self, source):
+        self._owned = None
+        if isinstance(source, (bytes, bytearray, memoryview)):
+            self._buf = memoryview(source).cast("B")
+            self._file = None
+            self.size = len(self._buf)
+        else:
+            if isinstance(source, (str, os.PathLike)):
+                self._file = self._owned = open(source, "rb")
+            elif hasattr(source, "read") and hasattr(source, "seek"):
+                self._file = source
+            else:
+                raise TypeError(f"expected bytes, a path or a seekable binary file, got {type(source).__name__}")
+            self._buf = None
+            self._file.seek(0, io.SEEK_END)
+            self.size = self._file.tell()
+        self.bytes_read = 0
+
+    def read(self, offset: int, length: int) -> memoryview:
+        """Exactly ``length`` bytes at ``offset``; the caller has checked they exist."""
+        assert 0 <= offset and offset + length <= self.size
+        self.bytes_read += length
+        if self._buf is not None:
+            return self._buf[offset:offset + length]
+        self._file.seek(offset)
+        data = self._file.read(length)
+        if len(data) != length:     # the file shrank under us
+            raise TruncatedError(f"expected {length} bytes, the file gave {len(data)}", offset=offset)
+        return memoryview(data)
+
+    def close(self):
+        if self._owned is not None:
+            self._owned.close()
+            self._owned = None
+
+
+def read_header(src: Source) -> tuple[int, int]:
+    """Check signature and header; return (major, minor). Spec section 2."""
+    n = min(src.size, len(layout.SIGNATURE))
+    head = bytes(src.read(0, n))
+    if head != layout.SIGNATURE[:n]:
+        raise NotAnArchiveError(f"expected the signature {layout.SIGNATURE!r}, found {head!r}", offset=0)
+    if src.size < layout.HEADER_SIZE:
+        raise TruncatedError(f"expected a {layout.HEADER_SIZE}-byte signature and header, the input has {src.size} bytes",
+                             offset=src.size)
+    major, minor, flags = layout.HEADER.unpack(src.read(8, layout.HEADER.size))
+    if major != layout.VERSION_MAJOR:
+        raise UnsupportedVersionError(f"expected format version {layout.VERSION_MAJOR}.x, found {major}.{minor}", offset=8)
+    if flags != 0:
+        raise ReservedValueError(f"expected Flags = 0, found 0x{flags:04x}", offset=10)
+    return major, minor
+
+
+def read_chunk_head(src: Source, offset: int, limits: layout.Limits) -> ChunkRef:
+    """Steps 1-4 of spec section 3 'Reading a chunk'."""
+    left = src.size - offset
+    if left < layout.CHUNK_HEAD.size:
+        raise TruncatedError(f"expected a chunk header of 8 bytes, {left} bytes left (the archive ends before SEND)",
+                             offset=offset)
+    ctype, length = layout.CHUNK_HEAD.unpack(src.read(offset, layout.CHUNK_HEAD.size))
+    if not all(65 <= c <= 90 or 97 <= c <= 122 for c in ctype):
+        raise CorruptError(f"expected a chunk type of four ASCII letters, found {ctype!r}", offset=offset)
+    if length > limits.max_chunk_length:
+        raise LimitError(f"chunk {ctype.decode()} declares {length} payload bytes, the limit is {limits.max_chunk_length}",
+                         offset=offset + 4)
+    if length + layout.CHUNK_CRC.size > left - layout.CHUNK_HEAD.size:
+        raise TruncatedError(f"chunk {ctype.decode()} declares {length} payload bytes + 4 CRC bytes, "
+                             f"{left - layout.CHUNK_HEAD.size} bytes left", offset=offset + 4)
+    return ChunkRef(ctype, offset, length)
+
+
+def read_payload(src: Source, ref: ChunkRef) -> memoryview:
+    """The payload of ``ref`` after checking its CRC (step 5)."""
+    payload = src.read(ref.payload_offset, ref.length)
+    (stored,) = layout.CHUNK_CRC.unpack(src.read(ref.payload_offset + ref.length, 4))
+    actual = layout.crc32(ref.type, payload)
+    if stored != actual:
+        raise ChecksumError(f"chunk {ref.name}: CRC-32 stored 0x{stored:08x}, computed 0x{actual:08x}",
+                            offset=ref.payload_offset + ref.length)
+    return payload
+
+
+@dataclass
+class ChunkTable:
+    """All chunks of a file, in file order, with the critical ones picked out."""
+
+    chunks: list
+    critical: dict       # type -> ChunkRef (for types other than FBLK)
+    blocks: list         # FBLK ChunkRefs in file order
+    minor: int
+
+
+def scan(src: Source, limits: layout.Limits, *, on_ancillary=None) -> ChunkTable:
+    """Read the header and every chunk header; check order (step 6). Payloads are not read,
+    except ancillary ones when ``on_ancillary`` is given (it receives ref and payload)."""
+    _, minor = read_header(src)
+    offset = layout.HEADER_SIZE
+    chunks, critical, blocks = [], {}, []
+    position = 0                                   # index into CRITICAL_ORDER of the next expected
+    order = layout.CRITICAL_ORDER
+    while True:
+        ref = read_chunk_head(src, offset, limits)
+        chunks.append(ref)
+        if layout.is_critical(ref.type):
+            if ref.type not in order:
+                raise UnknownCriticalChunkError(f"critical chunk {ref.name} is not defined by format 1.{minor}",
+                                                offset=ref.offset)
+            expected = order[position]
+            if ref.type == layout.FBLK and expected == layout.FBLK:
+                blocks.append(ref)
+            elif ref.type == layout.SEND and expected == layout.FBLK and blocks:
+                critical[ref.type] = ref
+            elif ref.type == expected and ref.type != layout.FBLK:
+                critical[ref.type] = ref
+                position += 1
+            else:
+                what = "at least one FBLK" if expected == layout.FBLK else expected.decode()
+                raise ChunkOrderError(f"expected chunk {what}, found {ref.name}", offset=ref.offset)
+        else:
+            if not chunks[:-1]:
+                raise ChunkOrderError(f"expected chunk META first, found ancillary {ref.name}", offset=ref.offset)
+            if on_ancillary is not None:
+                on_ancillary(ref, read_payload(src, ref))
+        offset = ref.end
+        if ref.type == layout.SEND:
+            if ref.length != 0:
+                raise CorruptError(f"chunk SEND must be empty, it declares {ref.length} bytes", offset=ref.offset + 4)
+            if offset != src.size:
+                raise CorruptError(f"expected the end of the file after SEND, found {src.size - offset} more bytes",
+                                   offset=offset)
+            return ChunkTable(chunks, critical, blocks, minor)

@@ -1,0 +1,233 @@
+"""Opening an archive: the reference decoder's public object (spec sections 2-10).
+
+``open_archive`` scans the chunk table, decodes everything before the first block and checks
+it; frame blocks are read, CRC-checked and decoded only when a frame in them is asked for.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..container import layout
+from ..container.reader import ChunkTable, Source, read_payload, scan
+from ..errors import CorruptError
+from ..geometry import quat_to_matrix
+from ..model import Motion, Rig
+from .bindpose import decode_bind_pose
+from .bones import parse_bones
+from .meta import frame_times, parse_meta
+from .motion import affine, reconstruct
+from .skin import parse_skin
+from .skinning import Skinner
+from .stream import parse_block, parse_strm
+
+
+@dataclass(frozen=True)
+class SectionSizes:
+    """Bytes per section, chunk overhead included."""
+
+    header: int
+    meta: int
+    bind: int
+    bones: int
+    skin: int
+    stream_index: int
+    blocks: int
+    other: int
+    total: int
+
+
+class Archive:
+    """A decoded stretchskin archive. Use :func:`stretchskin.open`.
+
+    Attributes: ``rig`` (:class:`Rig`), ``metadata`` (dict), ``frame_count``, ``times``,
+    ``version`` ((major, minor)), ``chunks`` (chunk table), ``bytes_read`` (so far).
+    """
+
+    def __init__(self, src: Source, limits: layout.Limits, verify: bool):
+        self._src = src
+        self.limits = limits
+        table: ChunkTable = scan(src, limits)
+        self.version = (layout.VERSION_MAJOR, table.minor)
+        self.chunks = table.chunks
+        self._table = table
+        c = table.critical
+
+        def payload(t):
+            return read_payload(src, c[t])
+
+        self.metadata = parse_meta(payload(layout.META), c[layout.META].payload_offset, limits)
+        n, m = self.metadata["vertex_count"], self.metadata["face_count"]
+        b, f = self.metadata["bone_count"], self.metadata["frame_count"]
+        bp = decode_bind_pose(payload(layout.BIND), c[layout.BIND].payload_offset, n, m)
+        parents, pivots, ori = parse_bones(payload(layout.BONE), c[layout.BONE].payload_offset, b)
+        idx, wq, wmax = parse_skin(payload(layout.SKIN), c[layout.SKIN].payload_offset, n, b, bp.storage_order, limits)
+        self.header = parse_strm(payload(layout.STRM), c[layout.STRM].payload_offset, f, limits)
+        blocks = table.blocks
+        if len(blocks) != self.header.block_count:
+            raise CorruptError(f"STRM lists {self.header.block_count} blocks, the file has {len(blocks)} FBLK chunks",
+                               offset=c[layout.STRM].payload_offset + 4)
+        for i, ref in enumerate(blocks):
+            if ref.offset != self.header.block_offsets[i]:
+                raise CorruptError(f"STRM: Block_Offset of block {i} is {self.header.block_offsets[i]}, "
+                                   f"the FBLK chunk is at {ref.offset}", offset=c[layout.STRM].payload_offset + 36 + 16 * i)
+        self.bind_pose = bp
+        self.quantized_weights = wq
+        self.weight_max = wmax
+        self.rig = Rig(vertices=bp.vertices, faces=bp.faces, parents=parents, pivots=pivots, orientations=ori,
+                       weight_indices=idx, weight_values=wq.astype(np.float64) / wmax)
+        self._pivots = pivots
+        self._orient = quat_to_matrix(ori)
+        self._skinner = Skinner(bp.vertices, idx, wq.astype(np.float64) / wmax, b)
+        self.frame_count = f
+        self.times = frame_times(self.metadata)
+        self._cache = (None, None)
+        if verify:
+            for i in range(self.header.block_count):
+                self._block_ints(i)
+
+    # -- blocks ---------------------------------------------------------------------------
+    def _block_ints(self, i: int) -> np.ndarray:
+        ref = self._table.blocks[i]
+        return parse_block(read_payload(self._src, ref), ref.payload_offset, self.header, i,
+                           self.rig.bone_count, self.limits)
+
+    def _block_motion(self, i: int):
+        if self._cache[0] == i:
+            return self._cache[1]
+        q = self._block_ints(i)
+        h = self.header
+        g, t, s, a = reconstruct(q, self.rig.parents, self._pivots, self._orient, h.rotation_step,
+                                 h.translation_step, h.scale_step, h.scale_mode == layout.SCALE_AXIS)
+        result = (g, t, s, a)
+        self._cache = (i, result)
+        return result
+
+    def _range(self, start, stop):
+        if stop is None:
+            stop = self.frame_count
+        if not (isinstance(start, (int, np.integer)) and isinstance(stop, (int, np.integer))):
+            raise TypeError("frame indices must be integers")
+        if not 0 <= start <= stop <= self.frame_count:
+            raise IndexError(f"frame range {start}:{stop} is outside 0:{self.frame_count}")
+        return int(start), int(stop)
+
+    def _blocks_in(self, start, stop):
+        h = self.header
+        if start == stop:
+            return
+        for i in range(h.block_of(start), h.block_of(stop - 1) + 1):
+            b0 = int(h.first_frames[i])
+            lo, hi = max(start, b0), min(stop, b0 + int(h.block_frames[i]))
+            yield i, lo - b0, hi - b0, lo
+
+    # -- public ---------------------------------------------------------------------------
+    def motion(self, start: int = 0, stop: int | None = None) -> Motion:
+        """Decoded (dequantized) bone transforms of frames ``start:stop``."""
+        start, stop = self._range(start, stop)
+        parts = [[], [], []]
+        for i, lo, hi, _ in self._blocks_in(start, stop):
+            g, t, s, _ = self._block_motion(i)
+            parts[0].append(g[lo:hi])
+            parts[1].append(t[lo:hi])
+            parts[2].append(None if s is None else s[lo:hi])
+        b = self.rig.bone_count
+        cat = (lambda xs, w: np.concatenate(xs) if xs else np.zeros((0, b, w)))
+        has_s = self.header.scale_mode == layout.SCALE_AXIS
+        if start == stop:
+            raise IndexError("an empty frame range has no motion")
+        return Motion(cat(parts[0], 4), cat(parts[1], 3), cat(parts[2], 3) if has_s else None,
+                      self.times[start:stop])
+
+    def bone_matrices(self, start: int = 0, stop: int | None = None) -> np.ndarray:
+        """Affine bone matrices float64 [n, B, 3, 4] (``v' = sum_k w_k M_j [v; 1]``)."""
+        start, stop = self._range(start, stop)
+        out = []
+        for i, lo, hi, _ in self._blocks_in(start, stop):
+            g, t, s, a = self._block_motion(i)
+            out.append(affine(a[lo:hi], t[lo:hi], self._pivots))
+        return np.concatenate(out) if out else np.zeros((0, self.rig.bone_count, 3, 4))
+
+    def frames(self, start: int = 0, stop: int | None = None) -> np.ndarray:
+        """Decoded vertex positions, float32 [stop - start, N, 3], in the input's vertex order."""
+        start, stop = self._range(start, stop)
+        out = np.empty((stop - start, self.rig.vertex_count, 3), dtype=np.float32)
+        for i, lo, hi, at in self._blocks_in(start, stop):
+            g, t, s, a = self._block_motion(i)
+            out[at - start:at - start + hi - lo] = self._skinner.positions(affine(a[lo:hi], t[lo:hi], self._pivots))
+        return out
+
+    def frame(self, i: int) -> np.ndarray:
+        """Decoded vertex positions of frame ``i``, float32 [N, 3]."""
+        if not isinstance(i, (int, np.integer)):
+            raise TypeError("frame index must be an integer")
+        if i < 0:
+            i += self.frame_count
+        return self.frames(i, i + 1)[0]
+
+    def iter_blocks(self):
+        """Yield (first_frame, positions [n, N, 3]) block by block."""
+        for i in range(self.header.block_count):
+            first = int(self.header.first_frames[i])
+            yield first, self.frames(first, first + int(self.header.block_frames[i]))
+
+    @property
+    def bytes_read(self) -> int:
+        return self._src.bytes_read
+
+    @property
+    def file_size(self) -> int:
+        return self._src.size
+
+    def section_sizes(self) -> SectionSizes:
+        size = {t: 0 for t in (layout.META, layout.BIND, layout.BONE, layout.SKIN, layout.STRM, layout.FBLK)}
+        other = 0
+        for ref in self.chunks:
+            n = layout.CHUNK_OVERHEAD + ref.length
+            if ref.type in size:
+                size[ref.type] += n
+            else:
+                other += n
+        return SectionSizes(layout.HEADER_SIZE, size[layout.META], size[layout.BIND], size[layout.BONE],
+                            size[layout.SKIN], size[layout.STRM], size[layout.FBLK], other, self._src.size)
+
+    def close(self):
+        self._src.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def __len__(self):
+        return self.frame_count
+
+    def __repr__(self):
+        return (f"<stretchskin.Archive {self.frame_count} frames, {self.rig.vertex_count} vertices, "
+                f"{self.rig.bone_count} bones, {self._src.size} bytes>")
+
+
+def open_archive(source, *, limits: layout.Limits | None = None, verify: bool = False) -> Archive:
+    """Open an archive from bytes, a path or a seekable binary file.
+
+    Parameters
+    ----------
+    source : bytes, str, os.PathLike or binary file
+    limits : Limits, optional
+        Lower limits than the format's hard ones (spec section 12).
+    verify : bool
+        Also read and check every frame block now (otherwise blocks are checked when used).
+
+    Raises
+    ------
+    StretchSkinError
+        A subclass with the stable code of spec section 13.
+    """
+    src = Source(source)
+    try:
+        return Archive(src, limits or layout.HARD_LIMITS, verify)
+    except BaseException:
+        src.close()
+        raise

@@ -1,0 +1,176 @@
+"""Per-frame bone transforms: weighted Kabsch/Procrustes, vectorised over frames and bones
+(issue 3, step 4; spec section 7 defines what the numbers mean).
+
+Takes the rest vertices [N, 3], frames [F, N, 3], skinning weights (a sparse or dense [N, B]
+matrix), the bones' rest pivots [B, 3] and orientations [B, 4]; gives a :class:`BoneFit`:
+per frame and bone the rotation (quaternion w, x, y, z, twist included), the world position of
+the pivot, and optionally scale factors along the bone's rest axes.
+
+For bone ``j`` and frame ``f`` the fit minimises ``sum_i w_ij |R S (v_i - c_j) - (x_fi - d_fj)|^2``
+where ``c_j``, ``d_fj`` are the weighted centroids at rest and in the frame, ``S = O diag(s) O^T``.
+Everything reduces to 3x3 moments per (frame, bone), computed with one sparse product per chunk:
+
+* ``scale_mode="none"``: ``s = 1`` (rigid skinning);
+* ``scale_mode="given"``: ``s`` is supplied (the physical model) and only ``R`` is fitted;
+* ``scale_mode="fitted"``: ``R`` and ``s`` alternate: ``s_k = (O^T H R O)_kk / (O^T C O)_kk``
+  (least squares along each rest axis), then Kabsch again with the scaled rest points.
+
+The pivot's world position is ``t = R S (p - c) + d``. :func:`refit_translations` then solves,
+with the rotations and scales fixed, the linear least-squares problem of the *blended* skin for
+all translations at once (one B x B system shared by every frame).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import sparse
+
+from ..geometry import matrix_to_quat, quat_to_matrix
+
+SCALE_LIMITS = (0.5, 2.0)
+
+
+@dataclass(frozen=True)
+class BoneFit:
+    """Transforms of frames ``[first, first + F)``: rotations [F, B, 4], translations [F, B, 3]
+    (world position of each pivot), scales [F, B, 3] or None; ``matrices`` [F, B, 3, 3] = R S."""
+    rotations: np.ndarray
+    translations: np.ndarray
+    scales: np.ndarray | None
+    linear: np.ndarray
+
+
+def as_sparse(weights, bone_count: int | None = None) -> sparse.csr_matrix:
+    """Weights as a csr [N, B]: accepts a dense array, a scipy sparse matrix, or (indices, values)."""
+    if isinstance(weights, tuple):
+        idx, val = (np.asarray(a) for a in weights)
+        n, k = idx.shape
+        b = int(bone_count if bone_count is not None else idx.max() + 1)
+        return sparse.csr_matrix((val.reshape(-1), (np.repeat(np.arange(n), k), idx.reshape(-1))), shape=(n, b))
+    if sparse.issparse(weights):
+        return sparse.csr_matrix(weights, dtype=np.float64)
+    return sparse.csr_matrix(np.asarray(weights, dtype=np.float64))
+
+
+def kabsch(h: np.ndarray) -> np.ndarray:
+    """Rotations [..., 3, 3] maximising ``tr(R^T ...)``: for ``H = sum a b^T`` gives ``R`` with
+    ``R a ~ b`` (proper rotations, det +1)."""
+    u, _, vt = np.linalg.svd(h)
+    v = np.swapaxes(vt, -1, -2)
+    ut = np.swapaxes(u, -1, -2)
+    d = np.sign(np.linalg.det(v @ ut))
+    d = np.where(d == 0, 1.0, d)
+    v = v.copy()
+    v[..., :, 2] *= d[..., None]
+    return v @ ut
+
+
+@dataclass(frozen=True)
+class RestMoments:
+    """What the fit needs from the rest pose, computed once: weight sums [B], weighted rest
+    centroids [B, 3] and covariances [B, 3, 3], the centring offset, and W^T as csr [B, N]."""
+    wsum: np.ndarray
+    centroid: np.ndarray
+    cov: np.ndarray
+    origin: np.ndarray
+    wt: sparse.csr_matrix
+    rest: np.ndarray
+
+
+def rest_moments(rest, weights) -> RestMoments:
+    v = np.asarray(rest, dtype=np.float64)
+    w = as_sparse(weights)
+    origin = v.mean(0)
+    vc = v - origin
+    wt = w.T.tocsr()
+    wsum = np.asarray(wt.sum(1)).reshape(-1)
+    safe = np.where(wsum > 1e-12, wsum, 1.0)
+    centroid = (wt @ vc) / safe[:, None]
+    second = (wt @ (vc[:, :, None] * vc[:, None, :]).reshape(len(v), 9)).reshape(-1, 3, 3) / safe[:, None, None]
+    cov = second - centroid[:, :, None] * centroid[:, None, :]
+    return RestMoments(wsum, centroid + origin, cov * wsum[:, None, None], origin, wt, v)
+
+
+def frame_moments(m: RestMoments, frames) -> tuple[np.ndarray, np.ndarray]:
+    """Weighted frame centroids d [F, B, 3] and cross moments H0 [F, B, 3, 3] = sum w (v-c)(x-d)^T."""
+    x = np.asarray(frames, dtype=np.float64)
+    f, n, _ = x.shape
+    shift = x.mean(1)                                   # per-frame centring (precision)
+    xc = (x - shift[:, None, :]).transpose(1, 0, 2)     # N, F, 3
+    vc = m.rest - m.origin
+    safe = np.where(m.wsum > 1e-12, m.wsum, 1.0)
+    sx = (m.wt @ xc.reshape(n, f * 3)).reshape(-1, f, 3)                      # B, F, 3
+    d = sx / safe[:, None, None]
+    svx = (m.wt @ (vc[:, None, :, None] * xc[:, :, None, :]).reshape(n, f * 9)).reshape(-1, f, 3, 3)
+    c = m.centroid - m.origin                                                  # B, 3
+    h0 = svx - m.wsum[:, None, None, None] * c[:, None, :, None] * d[:, :, None, :]
+    d = d.transpose(1, 0, 2) + shift[:, None, :]
+    return d, h0.transpose(1, 0, 2, 3)
+
+
+def fit_transforms(m: RestMoments, frames, pivots, orientations, *, scale_mode: str = "none",
+                   scales=None, iterations: int = 3) -> BoneFit:
+    """Fit every bone in every frame of ``frames`` (see the module docstring)."""
+    d, h0 = frame_moments(m, frames)
+    fcount, b = d.shape[:2]
+    o = quat_to_matrix(np.asarray(orientations, dtype=np.float64))            # B, 3, 3
+    empty = m.wsum <= 1e-12
+    if scale_mode == "none":
+        s = None
+        r = kabsch(h0)
+    elif scale_mode == "given":
+        s = np.asarray(scales, dtype=np.float64)
+        smat = np.einsum("bij,fbj,bkj->fbik", o, s, o)
+        r = kabsch(smat @ h0)
+    elif scale_mode == "fitted":
+        s = np.ones((fcount, b, 3))
+        r = kabsch(h0)
+        denom = np.einsum("bji,bjk,bki->bi", o, m.cov, o)                      # diag(O^T C O)
+        denom = np.where(denom > 1e-12, denom, 1.0)
+        for _ in range(max(1, iterations)):
+            num = np.einsum("bji,fbjk,fbkl,bli->fbi", o, h0, r, o)              # diag(O^T H0 R O)
+            s = np.clip(num / denom[None], *SCALE_LIMITS)
+            s = np.where((np.einsum("bji,bjk,bki->bi", o, m.cov, o) > 1e-9)[None], s, 1.0)
+            smat = np.einsum("bij,fbj,bkj->fbik", o, s, o)
+            r = kabsch(smat @ h0)
+    else:
+        raise ValueError(f"scale_mode: expected none, given or fitted, got {scale_mode!r}")
+    if empty.any():
+        r[:, empty] = np.eye(3)
+    a = r if s is None else r @ np.einsum("bij,fbj,bkj->fbik", o, s, o)
+    p = np.asarray(pivots, dtype=np.float64)
+    t = np.einsum("fbij,bj->fbi", a, p - m.centroid) + d
+    return BoneFit(matrix_to_quat(r), t, s, a)
+
+
+def skin(rest, weights, linear, translations, pivots) -> np.ndarray:
+    """Linear blend skinning of ``rest`` with affine parts ``linear`` [F, B, 3, 3] and pivot
+    positions ``translations`` [F, B, 3]: ``v' = sum_j w_ij (A_j (v - p_j) + t_j)``; float64 [F, N, 3]."""
+    v = np.asarray(rest, dtype=np.float64)
+    w = as_sparse(weights).tocoo()
+    p = np.asarray(pivots, dtype=np.float64)
+    a = np.asarray(linear, dtype=np.float64)
+    b = np.asarray(translations, dtype=np.float64) - np.einsum("fbij,bj->fbi", a, p)   # F, B, 3
+    rows, cols, vals = w.row, w.col, w.data
+    gather = sparse.csr_matrix((vals, (rows, np.arange(len(rows)))), shape=(w.shape[0], len(rows)))
+    out = np.empty((a.shape[0], len(v), 3))
+    vr = v[rows]
+    for f in range(a.shape[0]):       # per frame; vectorised over all (vertex, influence) pairs
+        out[f] = gather @ (np.einsum("kij,kj->ki", a[f, cols], vr) + b[f, cols])
+    return out
+
+
+def refit_translations(m: RestMoments, frames, weights, linear, pivots, *, ridge: float = 1e-6) -> np.ndarray:
+    """Least-squares pivot positions [F, B, 3] of the blended skin for fixed ``linear`` [F, B, 3, 3]."""
+    x = np.asarray(frames, dtype=np.float64)
+    w = as_sparse(weights)
+    p = np.asarray(pivots, dtype=np.float64)
+    base = skin(m.rest, w, linear, np.einsum("fbij,bj->fbi", linear, p), p)   # sum_j w A_j v (b = 0)
+    wtw = (w.T @ w).toarray()
+    wtw += ridge * np.trace(wtw) / len(wtw) * np.eye(len(wtw))
+    resid = (x - base).transpose(1, 0, 2).reshape(len(m.rest), -1)                # N, F*3
+    rhs = (w.T @ resid).reshape(w.shape[1], len(x), 3).transpose(1, 0, 2)       # F, B, 3
+    b = np.linalg.solve(wtw, rhs.transpose(1, 0, 2).reshape(len(wtw), -1))     # B, F*3
+    b = b.reshape(len(wtw), len(x), 3).transpose(1, 0, 2)
+    return b + np.einsum("fbij,bj->fbi", linear, p)

@@ -1,0 +1,132 @@
+"""Read an ``.npz`` sequence: ``positions`` float [F, N, 3] and ``faces`` int [M, 3].
+
+Optional members, used when present: ``times`` or ``time_s`` [F] (seconds), ``dt``,
+``particle_ids`` or ``source_ids`` [N], ``simulation_scale_m`` or ``unit_m`` (metres per
+scene unit), ``gravity`` [3], ``up`` [3].
+
+``positions`` is never loaded whole: a stored (uncompressed) member is memory-mapped; a
+deflated one is read frame range by frame range from the zip stream.
+"""
+from __future__ import annotations
+
+import os
+import struct
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from . import Source, check_faces, check_frame_count, check_times
+
+
+class NpyMember:
+    """One ``.npy`` member of a zip, read along its first axis without loading it whole."""
+
+    def __init__(self, path: Path, member: str):
+        self.path, self.member = path, member
+        with zipfile.ZipFile(path) as z:
+            info = z.getinfo(member)
+            with z.open(info) as fh:
+                version = np.lib.format.read_magic(fh)
+                if version == (1, 0):
+                    shape, fortran, dtype = np.lib.format.read_array_header_1_0(fh)
+                else:
+                    shape, fortran, dtype = np.lib.format.read_array_header_2_0(fh)
+                self.header_size = fh.tell()
+            self.stored = info.compress_type == zipfile.ZIP_STORED
+            self.data_offset = None
+            if self.stored:
+                with open(path, "rb") as raw:
+                    raw.seek(info.header_offset)
+                    local = raw.read(30)
+                    name_len, extra_len = struct.unpack("<HH", local[26:30])
+                    self.data_offset = info.header_offset + 30 + name_len + extra_len + self.header_size
+        if fortran:
+            raise InputError(f"{path}: member {member} is stored in Fortran order; expected C order")
+        if dtype.hasobject:
+            raise InputError(f"{path}: member {member} holds Python objects; expected numbers")
+        self.shape, self.dtype = tuple(shape), np.dtype(dtype)
+        self.row_bytes = int(np.prod(self.shape[1:], dtype=np.int64)) * self.dtype.itemsize
+        self._map = None
+
+    def read(self, start: int, stop: int) -> np.ndarray:
+        if self.stored:
+            if self._map is None:
+                self._map = np.memmap(self.path, dtype=self.dtype, mode="r", offset=self.data_offset,
+                                      shape=self.shape)
+            return np.array(self._map[start:stop])
+        with zipfile.ZipFile(self.path) as z, z.open(self.member) as fh:
+            fh.seek(self.header_size + start * self.row_bytes)
+            data = fh.read((stop - start) * self.row_bytes)
+        if len(data) != (stop - start) * self.row_bytes:
+            raise InputError(f"{self.path}: member {self.member} ends before frame {stop - 1}", frame=stop - 1)
+        return np.frombuffer(data, dtype=self.dtype).reshape((stop - start,) + self.shape[1:])
+
+    def iterate(self, start: int, stop: int, size: int):
+        """Sequential chunks (one pass over a deflated stream)."""
+        if self.stored:
+            for s in range(start, stop, size):
+                yield s, self.read(s, min(s + size, stop))
+            return
+        with zipfile.ZipFile(self.path) as z, z.open(self.member) as fh:
+            fh.seek(self.header_size + start * self.row_bytes)
+            for s in range(start, stop, size):
+                e = min(s + size, stop)
+                data = fh.read((e - s) * self.row_bytes)
+                if len(data) != (e - s) * self.row_bytes:
+                    raise InputError(f"{self.path}: member {self.member} ends before frame {e - 1}", frame=e - 1)
+                yield s, np.frombuffer(data, dtype=self.dtype).reshape((e - s,) + self.shape[1:])
+
+
+def _small(z: np.lib.npyio.NpzFile, *names):
+    for n in names:
+        if n in z.files:
+            return z[n]
+    return None
+
+
+def open_npz(path, **_options) -> Source:
+    """Open an ``.npz`` sequence as a :class:`~stretchskin.ingest.Source`."""
+    path = Path(os.fspath(path))
+    name = str(path)
+    try:
+        z = np.load(path, allow_pickle=False)
+    except (OSError, ValueError, zipfile.BadZipFile) as exc:
+        raise InputError(f"{name}: cannot read as .npz: {exc}") from None
+    with z:
+        for key in ("positions", "faces"):
+            if key not in z.files:
+                raise InputError(f"{name}: expected a member '{key}', found {sorted(z.files)}")
+        faces = z["faces"]
+        times = _small(z, "times", "time_s")
+        ids = _small(z, "source_ids", "particle_ids")
+        meta = {}
+        dt = _small(z, "dt")
+        if dt is not None and np.ndim(dt) == 0:
+            meta["simulation_dt"] = float(dt)     # the solver's step, not the frame interval
+        unit_m = _small(z, "unit_m", "simulation_scale_m")
+        if unit_m is not None and np.ndim(unit_m) == 0:
+            meta["unit_m"] = float(unit_m)
+        for key in ("gravity", "up"):
+            v = _small(z, key)
+            if v is not None and np.shape(v) == (3,):
+                meta[key] = [float(x) for x in v]
+    try:
+        member = NpyMember(path, "positions.npy")
+    except (KeyError, ValueError) as exc:
+        raise InputError(f"{name}: cannot read member positions: {exc}") from None
+    if len(member.shape) != 3 or member.shape[2] != 3:
+        raise InputError(f"{name}: expected positions of shape [F, N, 3], found {list(member.shape)}")
+    if member.dtype.kind not in "fiu":
+        raise InputError(f"{name}: expected numeric positions, found dtype {member.dtype}")
+    frame_count, n = member.shape[:2]
+    check_frame_count(frame_count, name)
+    faces = check_faces(faces, n, name)
+    times = check_times(times, frame_count, name)
+    if ids is not None:
+        ids = np.asarray(ids).reshape(-1)
+        if len(ids) != n:
+            raise InputError(f"{name}: expected {n} particle ids, found {len(ids)}")
+    return Source(name=name, faces=faces, vertex_count=int(n), frame_count=int(frame_count),
+                  reader=member.read, iterator=member.iterate, times=times, metadata=meta, source_ids=ids)
