@@ -71,11 +71,16 @@ class StretchSkin(Method):
         if refine_weights:
             params["refine"] = 1
         if max_error_rel is not None:
-            params["qerr"] = label if label is not None else f"{max_error_rel:g}"
+            params["q"] = label if label is not None else f"{max_error_rel:g}"
         super().__init__(**params)
         self.options = dict(stretch=stretch, bones=bones, refine_weights=refine_weights, **options)
         if max_error_rel is not None:
             self.options["max_error_rel"] = max_error_rel
+
+    @property
+    def setting(self) -> str:
+        """Bones and quantization; the stretch model and refinement name the curve."""
+        return ",".join(f"{k}={v}" for k, v in self.params.items() if k not in ("stretch", "refine"))
 
     @property
     def curve(self) -> str:

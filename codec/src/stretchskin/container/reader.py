@@ -131,19 +131,22 @@ class ChunkTable:
     critical: dict       # type -> ChunkRef (for types other than FBLK)
     blocks: list         # FBLK ChunkRefs in file order
     minor: int
+    payloads: dict       # type -> CRC-checked payload, for the critical chunks other than FBLK
 
 
 def scan(src: Source, limits: layout.Limits, *, on_ancillary=None) -> ChunkTable:
-    """Read the header and every chunk header; check order (step 6). Payloads are not read,
-    except ancillary ones when ``on_ancillary`` is given (it receives ref and payload)."""
+    """Steps 1-6 of spec section 3 for every chunk, in file order. The CRC of every chunk but
+    FBLK is checked here (FBLK payloads are read only when their block is decoded); ancillary
+    payloads are passed to ``on_ancillary(ref, payload)`` when it is given."""
     _, minor = read_header(src)
     offset = layout.HEADER_SIZE
-    chunks, critical, blocks = [], {}, []
+    chunks, critical, blocks, payloads = [], {}, [], {}
     position = 0                                   # index into CRITICAL_ORDER of the next expected
     order = layout.CRITICAL_ORDER
     while True:
         ref = read_chunk_head(src, offset, limits)
         chunks.append(ref)
+        payload = None if ref.type == layout.FBLK else read_payload(src, ref)
         if layout.is_critical(ref.type):
             if ref.type not in order:
                 raise UnknownCriticalChunkError(f"critical chunk {ref.name} is not defined by format 1.{minor}",
@@ -155,6 +158,7 @@ def scan(src: Source, limits: layout.Limits, *, on_ancillary=None) -> ChunkTable
                 critical[ref.type] = ref
             elif ref.type == expected and ref.type != layout.FBLK:
                 critical[ref.type] = ref
+                payloads[ref.type] = payload
                 position += 1
             else:
                 what = "at least one FBLK" if expected == layout.FBLK else expected.decode()
@@ -163,7 +167,7 @@ def scan(src: Source, limits: layout.Limits, *, on_ancillary=None) -> ChunkTable
             if not chunks[:-1]:
                 raise ChunkOrderError(f"expected chunk META first, found ancillary {ref.name}", offset=ref.offset)
             if on_ancillary is not None:
-                on_ancillary(ref, read_payload(src, ref))
+                on_ancillary(ref, payload)
         offset = ref.end
         if ref.type == layout.SEND:
             if ref.length != 0:
@@ -171,4 +175,4 @@ def scan(src: Source, limits: layout.Limits, *, on_ancillary=None) -> ChunkTable
             if offset != src.size:
                 raise CorruptError(f"expected the end of the file after SEND, found {src.size - offset} more bytes",
                                    offset=offset)
-            return ChunkTable(chunks, critical, blocks, minor)
+            return ChunkTable(chunks, critical, blocks, minor, payloads)

@@ -55,7 +55,7 @@ class Archive:
         c = table.critical
 
         def payload(t):
-            return read_payload(src, c[t])
+            return table.payloads[t]
 
         self.metadata = parse_meta(payload(layout.META), c[layout.META].payload_offset, limits)
         n, m = self.metadata["vertex_count"], self.metadata["face_count"]

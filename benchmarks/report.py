@@ -1,0 +1,328 @@
+"""Everything the benchmark writes, drawn from the records alone.
+
+* :func:`format_line` / :func:`header_line` - one fixed-width line per run;
+* :func:`environment` - the environment record (git commit, library versions, CPU) that opens
+  every JSON Lines file; :class:`JsonlWriter` appends records as runs finish;
+* :func:`read_jsonl` - records back from a file;
+* :func:`plot` - rate-distortion PNGs (error vs bits per frame per vertex, log axes, one curve
+  per method), one file per dataset;
+* :func:`pareto`, :func:`markdown` - the Pareto front of every dataset and the "who is ahead at
+  which error" table, as Markdown.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import platform
+import subprocess
+import sys
+import time
+from importlib import metadata
+from pathlib import Path
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+LIBRARIES = ("stretchskin", "numpy", "scipy", "zstandard", "DracoPy", "fpzip", "zfpy", "pysz",
+             "msgpack", "trimesh", "matplotlib", "tqdm")
+
+# --- the fixed-width line ---------------------------------------------------------------------
+
+_COLS = [("dataset", 18, "s"), ("method", 22, "s"), ("setting", 32, "s"), ("bytes", 10, "d"),
+         ("ratio", 8, ".2f"), ("bpfv", 8, ".3f"), ("rmse/diag", 9, ".2e"), ("max/diag", 9, ".2e"),
+         ("KG", 8, ".3g"), ("STED", 9, ".2e"), ("enc s", 7, ".2f"), ("dec fps", 9, ".0f")]
+
+
+def header_line() -> str:
+    return " ".join(f"{name:>{w}}" if fmt != "s" else f"{name:<{w}}" for name, w, fmt in _COLS)
+
+
+def _cut(text: str, width: int) -> str:
+    return text if len(text) <= width else text[:width - 1] + "~"
+
+
+def format_line(rec: dict) -> str:
+    head = [_cut(rec["dataset"], 18), _cut(rec["curve"], 22), _cut(rec["setting"], 32)]
+    out = " ".join(f"{v:<{w}}" for v, (_, w, _) in zip(head, _COLS))
+    if rec.get("status") != "ok":
+        return f"{out} {rec.get('status', '?').upper()}: {rec.get('error', '')}"
+    vals = [rec["bytes"], rec["ratio"], rec["bpfv"], rec["rmse_rel"], rec["max_rel"], rec["kg"],
+            rec["sted"], rec["encode_s"], rec["decode_fps"]]
+    return out + " " + " ".join(f"{v:>{w}{fmt}}" for v, (_, w, fmt) in zip(vals, _COLS[3:]))
+
+
+# --- environment and JSON Lines ---------------------------------------------------------------
+
+def _git(*args) -> str:
+    try:
+        return subprocess.run(["git", *args], cwd=REPO_ROOT, capture_output=True, text=True,
+                              timeout=10, check=True).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return ""
+
+
+def _cpu() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def environment(argv=None, quick: bool = False) -> dict:
+    versions = {}
+    for lib in LIBRARIES:
+        try:
+            versions[lib] = metadata.version(lib)
+        except metadata.PackageNotFoundError:
+            versions[lib] = None
+    return {"type": "env", "time_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            "git_commit": _git("rev-parse", "HEAD") or None,
+            "git_dirty": bool(_git("status", "--porcelain")),
+            "python": sys.version.split()[0], "platform": platform.platform(), "cpu": _cpu(),
+            "cpu_count": os.cpu_count(), "libraries": versions, "argv": list(argv or sys.argv),
+            "quick": quick}
+
+
+def _clean(value):
+    """JSON cannot hold inf/NaN: write them as strings so the file stays standard JSON."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    if isinstance(value, dict):
+        return {k: _clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_clean(v) for v in value]
+    if hasattr(value, "item"):          # numpy scalars
+        return _clean(value.item())
+    return value
+
+
+class JsonlWriter:
+    """Append records to ``path`` as they come, flushed, so a cut-short run keeps its results."""
+
+    def __init__(self, path: Path, env: dict):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._fh = open(self.path, "w", encoding="utf-8")
+        self.write(env)
+
+    def write(self, rec: dict) -> None:
+        self._fh.write(json.dumps(_clean(rec), sort_keys=True) + "\n")
+        self._fh.flush()
+
+    def close(self) -> None:
+        self._fh.close()
+
+
+def read_jsonl(path) -> tuple[list[dict], list[dict]]:
+    """(environment records, run records) of a JSON Lines file."""
+    envs, runs = [], []
+    with open(path, encoding="utf-8") as fh:
+        for n, line in enumerate(fh, 1):
+            if not line.strip():
+                continue
+            try:
+                rec = json.loads(line)
+            except json.JSONDecodeError as exc:
+                raise ValueError(f"{path}:{n}: not JSON ({exc})") from None
+            (envs if rec.get("type") == "env" else runs).append(rec)
+    return envs, runs
+
+
+# --- Pareto fronts and tables -------------------------------------------------------------------
+
+ERRORS = {"rmse_rel": "RMSE / bbox diagonal", "max_rel": "max error / bbox diagonal",
+          "kg": "KG error (%)", "sted": "STED"}
+
+
+def ok_runs(runs, dataset=None):
+    return [r for r in runs if r.get("status") == "ok" and (dataset is None or r["dataset"] == dataset)]
+
+
+def pareto(runs, error: str = "rmse_rel") -> list[dict]:
+    """Runs no other run beats on both bits per frame per vertex and ``error``, by bpfv."""
+    pts = sorted(runs, key=lambda r: (r["bpfv"], r[error]))
+    front, best = [], float("inf")
+    for r in pts:
+        if r[error] < best:
+            front.append(r)
+            best = r[error]
+    return front
+
+
+def datasets_of(runs) -> list[str]:
+    seen = []
+    for r in runs:
+        if r["dataset"] not in seen:
+            seen.append(r["dataset"])
+    return seen
+
+
+def _fmt(v, spec):
+    return format(v, spec) if isinstance(v, (int, float)) else str(v)
+
+
+def pareto_table(runs, dataset: str, error: str = "rmse_rel") -> str:
+    rows = ["| method | setting | bytes | ratio | bpfv | RMSE/diag | max/diag | KG | STED | enc s | dec fps |",
+            "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for r in pareto(ok_runs(runs, dataset), error):
+        rows.append(f"| {r['curve']} | {r['setting']} | {r['bytes']} | {r['ratio']:.1f} | {r['bpfv']:.3f} | "
+                    f"{r['rmse_rel']:.2e} | {r['max_rel']:.2e} | {r['kg']:.3g} | {r['sted']:.2e} | "
+                    f"{r['encode_s']:.2f} | {_fmt(r['decode_fps'], '.0f')} |")
+    return "\n".join(rows)
+
+
+LEVELS = (3e-2, 1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 0.0)
+
+
+def leader_table(runs, dataset: str, error: str = "rmse_rel", levels=LEVELS) -> str:
+    """For each error level: the smallest stream of any method, and of stretchskin, at or below it."""
+    rs = ok_runs(runs, dataset)
+    rows = [f"| {ERRORS[error]} at most | best method (bpfv) | best other than stretchskin (bpfv) | "
+            "best stretchskin (bpfv) | stretchskin ahead? |", "|---:|---|---|---|---|"]
+
+    def best(pred):
+        cand = [r for r in rs if pred(r)]
+        return min(cand, key=lambda r: r["bpfv"]) if cand else None
+
+    for lev in levels:
+        fits = (lambda r, lev=lev: r[error] <= lev)
+        b = best(fits)
+        o = best(lambda r: fits(r) and r["method"] != "stretchskin")
+        s = best(lambda r: fits(r) and r["method"] == "stretchskin")
+        cell = (lambda r: f"{r['curve']} {r['setting']} ({r['bpfv']:.3g})" if r else "none")
+        ahead = "n/a" if s is None else ("yes" if o is None or s["bpfv"] < o["bpfv"] else
+                                        f"no ({s['bpfv'] / o['bpfv']:.1f}x the bits)")
+        rows.append(f"| {lev:g} | {cell(b)} | {cell(o)} | {cell(s)} | {ahead} |")
+    return "\n".join(rows)
+
+
+def failures_table(runs) -> str:
+    bad = [r for r in runs if r.get("status") != "ok"]
+    if not bad:
+        return "Every run decoded and passed its round-trip check."
+    rows = ["| dataset | method | setting | status | reason |", "|---|---|---|---|---|"]
+    for r in bad:
+        rows.append(f"| {r['dataset']} | {r['curve']} | {r['setting']} | {r['status']} | "
+                    f"{str(r.get('error', '')).splitlines()[0][:160]} |")
+    return "\n".join(rows)
+
+
+def markdown(runs, envs=(), plots: dict | None = None) -> str:
+    out = ["# stretchskin rate-distortion results", ""]
+    if envs:
+        e = envs[-1]
+        libs = ", ".join(f"{k} {v}" for k, v in e.get("libraries", {}).items() if v)
+        out += [f"Run {e.get('time_utc')} on {e.get('cpu')} ({e.get('cpu_count')} CPUs), commit "
+                f"`{(e.get('git_commit') or '?')[:12]}`{' (+ uncommitted changes)' if e.get('git_dirty') else ''}"
+                f"{', quick mode' if e.get('quick') else ''}; {libs}.", ""]
+    for ds in datasets_of(runs):
+        rs = ok_runs(runs, ds)
+        if not rs:
+            continue
+        r0 = rs[0]
+        out += [f"## {ds}", "", f"{r0['frames']} frames x {r0['vertices']} vertices, {r0['faces']} triangles; "
+                f"raw float32 {r0['raw_bytes']} bytes; bbox diagonal {r0['diag']:.4g}.", ""]
+        if plots and ds in plots:
+            out += [f"![rate-distortion, {ds}]({plots[ds]})", ""]
+        out += ["Pareto front (bits per frame per vertex vs RMSE / bbox diagonal):", "",
+                pareto_table(runs, ds), "", "Smallest stream at each error level:", "",
+                leader_table(runs, ds), ""]
+    out += ["## Runs that did not complete", "", failures_table(runs), ""]
+    return "\n".join(out)
+
+
+# --- plots ------------------------------------------------------------------------------------
+
+def _style(curve: str, index: int):
+    import matplotlib.pyplot as plt
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    if curve.startswith("stretchskin"):
+        return {"color": ["#d62728", "#ff7f0e", "#8c564b", "#e377c2", "#bcbd22", "#17becf"][index % 6],
+                "marker": "o", "linewidth": 2.2, "markersize": 5}
+    return {"color": colors[index % len(colors)], "marker": "s^vD<>ph*"[index % 9], "linewidth": 1.2,
+            "markersize": 4, "alpha": 0.85}
+
+
+def plot(runs, out_dir, errors=("rmse_rel", "max_rel", "kg", "sted")) -> dict:
+    """One PNG per dataset (a panel per error measure); gives {dataset: file name}."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    files = {}
+    for ds in datasets_of(runs):
+        rs = ok_runs(runs, ds)
+        if not rs:
+            continue
+        curves = []
+        for r in rs:
+            if r["curve"] not in curves:
+                curves.append(r["curve"])
+        lossy = [c for c in curves if not all(r["lossless"] for r in rs if r["curve"] == c)]
+        other = [c for c in curves if c not in lossy]
+        ss_index = {c: i for i, c in enumerate(c for c in lossy if c.startswith("stretchskin"))}
+        base_index = {c: i for i, c in enumerate(c for c in lossy if not c.startswith("stretchskin"))}
+        fig, axes = plt.subplots(2, 2, figsize=(13, 10))
+        for ax, err in zip(axes.flat, errors):
+            for c in lossy:
+                pts = [r for r in rs if r["curve"] == c and r[err] > 0]
+                if not pts:
+                    continue
+                st = _style(c, ss_index[c] if c in ss_index else base_index[c])
+                front = pareto(pts, err)
+                ax.plot([r["bpfv"] for r in front], [r[err] for r in front], label=c, **st)
+                rest = [r for r in pts if r not in front]
+                if rest:
+                    ax.scatter([r["bpfv"] for r in rest], [r[err] for r in rest], s=12, color=st["color"],
+                               alpha=0.45, marker=st["marker"])
+            for i, c in enumerate(other):
+                b = min(r["bpfv"] for r in rs if r["curve"] == c)
+                ax.axvline(b, linestyle=":", color="0.4" if i % 2 else "0.6", linewidth=1)
+                ax.annotate(f"{c} (lossless)", (b, 0.02), xycoords=("data", "axes fraction"), rotation=90,
+                            fontsize=7, color="0.3", ha="right", va="bottom")
+            ax.set_xscale("log")
+            ax.set_yscale("log")
+            ax.set_xlabel("bits per frame per vertex (all-inclusive)")
+            ax.set_ylabel(ERRORS[err])
+            ax.grid(True, which="both", alpha=0.25)
+        axes.flat[0].legend(fontsize=7, loc="best", ncol=2)
+        r0 = rs[0]
+        fig.suptitle(f"{ds}: {r0['frames']} frames x {r0['vertices']} vertices "
+                     "(lines: each method's Pareto front; dots: its other settings)")
+        fig.tight_layout()
+        name = f"rd-{ds}.png"
+        fig.savefig(out_dir / name, dpi=80)
+        plt.close(fig)
+        files[ds] = name
+    return files
+
+
+def write_reports(jsonl: Path, out_dir: Path, readme: Path | None = None) -> dict:
+    """Plots + ``summary.md`` in ``out_dir`` from ``jsonl`` alone; optionally into ``readme``."""
+    envs, runs = read_jsonl(jsonl)
+    files = plot(runs, out_dir)
+    text = markdown(runs, envs, files)
+    (Path(out_dir) / "summary.md").write_text(text, encoding="utf-8")
+    if readme is not None:
+        update_readme(Path(readme), text, Path(out_dir))
+    return files
+
+
+BEGIN, END = "<!-- results:begin (generated by `stretchskin bench`; edits here are overwritten) -->", \
+    "<!-- results:end -->"
+
+
+def update_readme(readme: Path, summary: str, out_dir: Path) -> None:
+    """Replace the text between the result markers of ``readme`` with ``summary``."""
+    rel = os.path.relpath(out_dir, readme.parent)
+    body = summary.replace("](rd-", f"]({rel}/rd-").split("\n", 2)[2]   # drop the title line
+    text = readme.read_text(encoding="utf-8")
+    if BEGIN not in text or END not in text:
+        raise ValueError(f"{readme}: no result markers ({BEGIN} ... {END})")
+    head, rest = text.split(BEGIN, 1)
+    _, tail = rest.split(END, 1)
+    readme.write_text(head + BEGIN + "\n" + body.strip() + "\n" + END + tail, encoding="utf-8")

@@ -1,0 +1,215 @@
+"""The benchmark's measures against hand-computed cases, its round-trip check, and a smoke run.
+
+Imports ``benchmarks`` from the repository root (it is not part of the installed codec).
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from benchmarks import measures, report, runner  # noqa: E402
+from benchmarks.datasets import Dataset  # noqa: E402
+from benchmarks.measures import Check, RoundTripError, check_round_trip  # noqa: E402
+from benchmarks.methods import (PCA, SZ3, DracoFrames, Fpzip, QuantDeltaZstd, RawFloat32,  # noqa: E402
+                                ZstdFloat32, Zfp)
+
+SIBERNETIC = ROOT.parent / "shared" / "data" / "sibernetic" / "worm-alone-halfres.npz"
+
+# a unit right-angled tetrahedron's four triangles
+TET_V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], dtype=np.float64)
+TET_F = np.array([[0, 1, 2], [0, 1, 3], [0, 2, 3], [1, 2, 3]], dtype=np.int32)
+
+
+def _frames(*frames):
+    return np.stack([np.asarray(f, dtype=np.float32) for f in frames])
+
+
+# --- RMSE, max, KG ------------------------------------------------------------------------------
+
+def test_rmse_max_kg_of_a_known_offset():
+    a = _frames(TET_V, TET_V + [0, 0, 2])           # 2 frames, 4 vertices
+    off = np.array([3.0, 4.0, 0.0], dtype=np.float32)  # |offset| = 5
+    b = a + off
+    assert measures.rmse(a, b) == pytest.approx(5.0)
+    assert measures.max_error(a, b) == pytest.approx(5.0)
+    # KG = 100 * ||A - B||_F / ||A - per-frame centroid||_F; the centred tetrahedron has
+    # sum of squared distances to its centroid (0.25, 0.25, 0.25): 3 * (4 * 0.25^2 ... ) = 3 * 0.75
+    centred_sq_per_frame = 3 * (0.75 ** 2 + 3 * 0.25 ** 2)   # per axis: one 0.75 and three -0.25
+    expected_kg = 100 * math.sqrt(8 * 25.0) / math.sqrt(2 * centred_sq_per_frame)
+    assert measures.kg_error(a, b) == pytest.approx(expected_kg)
+
+
+def test_max_error_is_the_largest_single_vertex():
+    a = _frames(TET_V, TET_V)
+    b = a.copy()
+    b[1, 2] += [0, 0, 0.5]
+    assert measures.max_error(a, b) == pytest.approx(0.5)
+    assert measures.rmse(a, b) == pytest.approx(math.sqrt(0.25 / 8))
+
+
+def test_rate_measures():
+    r = measures.rate_measures(1500, frames=10, vertices=100)
+    assert r["raw_bytes"] == 12000
+    assert r["ratio"] == pytest.approx(8.0)
+    assert r["bpfv"] == pytest.approx(12.0)   # 1500 * 8 bits / 1000 vertex-frames
+
+
+def test_largest_distance_and_diagonal():
+    assert measures.largest_distance(TET_V) == pytest.approx(math.sqrt(2))
+    assert measures.bbox_diagonal(TET_V) == pytest.approx(math.sqrt(3))
+
+
+# --- STED -----------------------------------------------------------------------------------------
+
+def test_sted_of_a_uniform_scaling_is_zero():
+    a = _frames(TET_V, TET_V, TET_V)               # a static mesh
+    b = a * 1.7                                    # every edge x1.7, no speed anywhere
+    s = measures.sted(a, b, TET_F)
+    assert s["sted_s"] == pytest.approx(0.0, abs=1e-12)
+    assert s["sted_t"] == pytest.approx(0.0, abs=1e-12)
+    assert s["sted"] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_sted_spatial_of_one_lengthened_edge():
+    # equilateral triangle of side 1; the distorted one has the edge (0, 1) 10% longer, the others kept
+    h = math.sqrt(3) / 2
+    a = _frames([[0, 0, 0], [1, 0, 0], [0.5, h, 0]])
+    c = math.sqrt(1 - 0.55 ** 2)
+    b = _frames([[0, 0, 0], [1.1, 0, 0], [0.55, c, 0]])
+    faces = np.array([[0, 1, 2]])
+    # vertices 0 and 1 see relative differences {0.1, 0} with equal weights: std 0.05;
+    # vertex 2 sees {0, 0}: std 0. Mean over the 3 vertices and 1 frame: 0.1 / 3.
+    assert measures.sted_spatial(a, b, faces) == pytest.approx(0.1 / 3, rel=1e-5)
+
+
+def test_sted_temporal_by_hand():
+    # one vertex (a degenerate "mesh"), positions along x in units of L = 1 (second point fixes L)
+    dt = measures.STED_FRAME_DISTANCE
+    xs = np.array([0.0, 0.001, 0.002, 0.003])            # original: constant speed 0.001 per frame
+    ys = np.array([0.0, 0.001, 0.003, 0.003])            # distorted: steps 0.001, 0.002, 0
+    a = np.zeros((4, 1, 3)); a[:, 0, 0] = xs
+    b = np.zeros((4, 1, 3)); b[:, 0, 0] = ys
+    t = math.sqrt(dt ** 2 + 0.001 ** 2)                  # every original temporal edge
+    td = np.array([0.0, math.sqrt(dt ** 2 + 0.002 ** 2) / t - 1, dt / t - 1])
+    # window of 5 centred on each of the 3 temporal edges covers all 3; equal weights
+    expected = float(np.std(td))
+    got = measures.sted_temporal(a, b, scale=1.0)
+    assert got == pytest.approx(expected, rel=1e-9)
+    combined = measures.sted(a, b, np.zeros((0, 3), np.int32), scale=1.0)
+    assert combined["sted"] == pytest.approx(measures.STED_TEMPORAL_WEIGHT * expected, rel=1e-9)
+
+
+def test_sted_grows_with_noise():
+    rng = np.random.default_rng(1)
+    a = _frames(TET_V, TET_V + 0.1, TET_V + 0.2)
+    small = measures.sted(a, a + rng.normal(0, 1e-3, a.shape), TET_F)["sted"]
+    large = measures.sted(a, a + rng.normal(0, 1e-2, a.shape), TET_F)["sted"]
+    assert 0 < small < large
+
+
+# --- the round-trip check -----------------------------------------------------------------------
+
+def test_check_exact_catches_one_flipped_bit():
+    a = _frames(TET_V, TET_V)
+    b = a.copy()
+    check_round_trip(a, b, Check("exact"))
+    b.view(np.uint32)[1, 3, 2] ^= 1                      # one ulp
+    with pytest.raises(RoundTripError, match="frame 1, vertex 3"):
+        check_round_trip(a, b, Check("exact"))
+
+
+def test_check_bound_and_digest_and_shape():
+    a = _frames(TET_V, TET_V)
+    with pytest.raises(RoundTripError, match="exceeds"):
+        check_round_trip(a, a + np.float32(0.02), Check("max_abs", 0.01))
+    check_round_trip(a, a + np.float32(0.005), Check("max_abs", 0.01))
+    with pytest.raises(RoundTripError, match="reconstruction"):
+        check_round_trip(a, a + np.float32(1e-6), Check("digest", expected=measures.digest(a)))
+    with pytest.raises(RoundTripError, match="shape"):
+        check_round_trip(a, a[:1], Check("exact"))
+    with pytest.raises(RoundTripError, match="not finite"):
+        bad = a.copy(); bad[0, 0, 0] = np.nan
+        check_round_trip(a, bad, Check("max_abs", 1.0))
+    with pytest.raises(RoundTripError, match="independent"):
+        check_round_trip(a, a + np.float32(0.1), Check("reference", reference=a.astype(np.float64),
+                                                       frame_tolerance=np.array([1e-3, 1e-3])))
+
+
+def _small_slice(frames=6):
+    if not SIBERNETIC.is_file():
+        pytest.skip(f"shared data not found: {SIBERNETIC}")
+    with np.load(SIBERNETIC) as z:
+        return Dataset("worm-slice", np.ascontiguousarray(z["positions"][:frames]), z["faces"], str(SIBERNETIC))
+
+
+def _methods():
+    out = [RawFloat32(), ZstdFloat32(3), QuantDeltaZstd(12), DracoFrames(12, "perm"), DracoFrames(10, "preserve"),
+           PCA(2)]
+    for cls, mod in ((Fpzip, "fpzip"), (SZ3, "pysz"), (Zfp, "zfpy")):
+        try:
+            __import__(mod)
+        except ImportError:
+            continue
+        out.append(cls() if cls is Fpzip else cls(0.05))
+    return out
+
+
+@pytest.mark.parametrize("method", _methods(), ids=repr)
+def test_every_method_round_trips_and_a_corrupted_decode_is_caught(method, monkeypatch):
+    ds = _small_slice()
+    rec = runner.run_one(runner.DatasetContext(ds), method)
+    assert rec["status"] == "ok", rec.get("error")
+    assert rec["bytes"] > 0 and rec["rmse"] >= 0
+    if method.lossless:
+        assert rec["rmse"] == 0.0
+    real_decode = method.decode
+
+    def corrupted(data):
+        out = real_decode(data).copy()
+        out[len(out) // 2, 7, 1] += np.float32(0.25 * ds.positions.std())
+        return out
+
+    monkeypatch.setattr(method, "decode", corrupted)
+    with pytest.raises(RoundTripError):
+        runner.run_one(runner.DatasetContext(ds), method)
+    rec = runner.run_one(runner.DatasetContext(ds), method, keep_going=True)
+    assert rec["status"] == "failed" and rec["error"].startswith("round trip")
+
+
+def test_corrupted_bytes_fail_cleanly_or_are_caught():
+    ds = _small_slice()
+    for method in (ZstdFloat32(3), QuantDeltaZstd(12), PCA(2)):
+        enc = method.encode(ds.positions, ds.faces)
+        data = bytearray(enc.data)
+        data[len(data) // 2] ^= 0xFF
+        with pytest.raises(Exception):  # a decode error or a round-trip error, never silence
+            check_round_trip(ds.positions, method.decode(bytes(data)), enc.check)
+
+
+def test_smoke_runner_and_report(tmp_path):
+    ds = _small_slice(5)
+    pairs = [(ds, m) for m in (RawFloat32(), ZstdFloat32(3), QuantDeltaZstd(12), QuantDeltaZstd(16), PCA(1), PCA(3))]
+    path = tmp_path / "results.jsonl"
+    writer = report.JsonlWriter(path, report.environment(["test"]))
+    lines = []
+    recs = runner.run(pairs, lambda r: (writer.write(r), lines.append(report.format_line(r))), progress=False)
+    writer.close()
+    assert [r["status"] for r in recs] == ["ok"] * 6
+    assert all(len(line.split()) >= 12 for line in lines)
+    envs, runs = report.read_jsonl(path)
+    assert envs[0]["libraries"]["numpy"] and len(runs) == 6
+    json.dumps(runs)  # standard JSON throughout
+    front = report.pareto(runs)
+    assert front[0]["bpfv"] == min(r["bpfv"] for r in runs)
+    files = report.write_reports(path, tmp_path)
+    assert (tmp_path / files["worm-slice"]).stat().st_size > 1000
+    summary = (tmp_path / "summary.md").read_text()
+    assert "| method | setting |" in summary and "worm-slice" in summary

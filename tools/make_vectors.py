@@ -1,0 +1,387 @@
+"""Write the conformance vectors in tests/vectors/ (the only program that does).
+
+    python tools/make_vectors.py --update     # (re)write every vector, expected output and manifest
+    python tools/make_vectors.py --check      # exit 1 if what it would write differs from the files
+
+Valid vectors come with NAME.expected.f32: the reference decoder's float64 positions, rounded to
+float32, of the frames listed in the manifest's `frames` column, concatenated (raw little-endian,
+frame-major, [frames, N, 3]). Invalid vectors are valid files with exactly one fault each.
+Every vector's sha256 is in the manifest. Reads ../shared/data for the real rigs.
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import struct
+import sys
+from pathlib import Path
+
+import msgpack
+import numpy as np
+import zstandard
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tools"))
+
+from openworm_rig import load_motion, load_rig  # noqa: E402
+
+import stretchskin  # noqa: E402
+from stretchskin import Motion, Rig  # noqa: E402
+from stretchskin.container import layout  # noqa: E402
+from stretchskin.container.writer import chunk, encode_archive  # noqa: E402
+from stretchskin.decode.skinning import positions_exact  # noqa: E402
+from stretchskin.geometry import rotvec_to_quat  # noqa: E402
+
+VECTORS = ROOT / "tests" / "vectors"
+SHARED = ROOT.parent / "shared" / "data"
+CODES = {cls.name: cls.code for cls in stretchskin.errors.ALL_ERRORS}
+
+
+# --------------------------------------------------------------------------------------------
+# valid vectors
+
+
+def minimal() -> bytes:
+    rig = Rig(vertices=[[0, 0, 0], [1, 0, 0], [0, 2, 0]], faces=[[0, 1, 2]], parents=[-1],
+              pivots=[[0.25, 0.5, 0]], orientations=[[1, 0, 0, 0]],
+              weight_indices=[[0], [0], [0]], weight_values=[[1.0], [1.0], [1.0]])
+    motion = Motion(rotations=rotvec_to_quat(np.array([[[0.0, 0.0, 0.5]]])), translations=[[[1.0, 2.0, 3.0]]],
+                    scales=[[[1.5, 1.0, 0.8]]], times=[0.0])
+    return encode_archive(rig, motion, {"unit": "m", "producer": "make_vectors minimal"},
+                          rotation_step=1e-3, translation_step=1e-3, scale_step=1e-3, bind_bits=14)
+
+
+def worm_100() -> bytes:
+    rig = load_rig()
+    motion = load_motion(slice(0, 4000, 40))
+    return encode_archive(rig, motion, {"unit": "sibernetic", "producer": "make_vectors worm-100",
+                                        "gravity": [0.0, 0.0, 1.0]}, max_error=0.05, block_frames=32)
+
+
+def worm_scaled() -> bytes:
+    rig = load_rig()
+    motion = load_motion(slice(1000, 1024), scales=True)
+    times = np.cumsum(np.linspace(0.01, 0.03, 24))
+    motion = Motion(motion.rotations, motion.translations, motion.scales, times)
+    return encode_archive(rig, motion, {"producer": "make_vectors worm-scaled"}, max_error=0.02,
+                          block_frames=5, weight_bits=16)
+
+
+def sibernetic_split() -> bytes:
+    """The Sibernetic cuticle mesh (Draco splits 4 of its vertices) plus one loose vertex;
+    three unparented bones along the body; three frames."""
+    d = np.load(SHARED / "sibernetic" / "worm-alone-halfres.npz")
+    v = d["positions"][0].astype(np.float32)
+    faces = d["faces"]
+    v = np.concatenate([v, [[50.0, 20.0, 90.0]]]).astype(np.float32)     # a loose vertex
+    z = v[:, 2].astype(np.float64)
+    centers = np.array([40.0, 90.0, 140.0])
+    w = 1.0 / (np.abs(z[:, None] - centers[None, :]) + 5.0) ** 2
+    w /= w.sum(1, keepdims=True)
+    rig = Rig(vertices=v, faces=faces, parents=[-1, -1, -1],
+              pivots=[[50.0, 6.0, c] for c in centers],
+              orientations=np.tile([1.0, 0, 0, 0], (3, 1)),
+              weight_indices=np.tile(np.arange(3), (len(v), 1)), weight_values=w)
+    f = np.arange(3)[:, None, None]
+    rv = np.zeros((3, 3, 3))
+    rv[..., 1] = 0.1 * f[..., 0] * np.array([1, -1, 0.5])
+    t = np.array(rig.pivots)[None] + f * np.array([0.5, 0.0, 1.0])
+    return encode_archive(rig, Motion(rotvec_to_quat(rv), t, None, times=[0.0, 0.016, 0.032]),
+                          {"unit": "sibernetic", "unit_m": 7.4e-6}, max_error=0.02, block_frames=2)
+
+
+# --------------------------------------------------------------------------------------------
+# editing helpers for invalid vectors
+
+
+def chunks_of(data: bytes):
+    """[(type, offset, length)] of a valid file."""
+    out, off = [], layout.HEADER_SIZE
+    while off < len(data):
+        t, n = layout.CHUNK_HEAD.unpack_from(data, off)
+        out.append((t, off, n))
+        off += layout.CHUNK_OVERHEAD + n
+    return out
+
+
+def find(data: bytes, ctype: bytes, nth: int = 0):
+    return [c for c in chunks_of(data) if c[0] == ctype][nth]
+
+
+def payload_of(data: bytes, ctype: bytes, nth: int = 0) -> bytes:
+    _, off, n = find(data, ctype, nth)
+    return data[off + 8:off + 8 + n]
+
+
+def replace_payload(data: bytes, ctype: bytes, payload: bytes, nth: int = 0, *, fix_index=True) -> bytes:
+    """Swap a chunk's payload (CRC recomputed) and keep the block index right."""
+    _, off, n = find(data, ctype, nth)
+    out = data[:off] + chunk(ctype, payload) + data[off + 12 + n:]
+    return reindex(out) if fix_index else out
+
+
+def reindex(data: bytes) -> bytes:
+    """Recompute STRM's Block_Offset fields after an edit that moved the blocks."""
+    cs = chunks_of(data)
+    strm = [c for c in cs if c[0] == layout.STRM]
+    if not strm:
+        return data
+    blocks = [c for c in cs if c[0] == layout.FBLK]
+    p = bytearray(payload_of(data, layout.STRM))
+    for i, (_, off, _) in enumerate(blocks):
+        struct.pack_into("<Q", p, layout.STRM_HEAD.size + 16 * i, off)
+    _, off, n = strm[0]
+    return data[:off] + chunk(layout.STRM, bytes(p)) + data[off + 12 + n:]
+
+
+def insert_chunk(data: bytes, before: bytes, ctype: bytes, payload: bytes) -> bytes:
+    _, off, _ = find(data, before)
+    return reindex(data[:off] + chunk(ctype, payload) + data[off:])
+
+
+def remove_chunk(data: bytes, ctype: bytes) -> bytes:
+    _, off, n = find(data, ctype)
+    return data[:off] + data[off + 12 + n:]
+
+
+def edit_meta(data: bytes, **changes) -> bytes:
+    meta = msgpack.unpackb(payload_of(data, layout.META), raw=False)
+    for k, v in changes.items():
+        if v is KeyError:
+            meta.pop(k)
+        else:
+            meta[k] = v
+    return replace_payload(data, layout.META, msgpack.packb(meta, use_bin_type=True))
+
+
+def set_bytes(data: bytes, offset: int, new: bytes) -> bytes:
+    return data[:offset] + new + data[offset + len(new):]
+
+
+def flip_crc(data: bytes, ctype: bytes) -> bytes:
+    _, off, n = find(data, ctype)
+    at = off + 8 + n
+    return set_bytes(data, at, bytes([data[at] ^ 0x01]))
+
+
+def zstd(raw: bytes) -> bytes:
+    return zstandard.ZstdCompressor(level=19, write_content_size=True, write_checksum=False).compress(raw)
+
+
+def edit_skin(data: bytes, fn) -> bytes:
+    p = payload_of(data, layout.SKIN)
+    raw = bytearray(zstandard.ZstdDecompressor().decompress(p[4:]))
+    fn(raw, p[:4])
+    return replace_payload(data, layout.SKIN, p[:4] + zstd(bytes(raw)))
+
+
+def edit_block(data: bytes, fn, nth: int = 0) -> bytes:
+    p = bytearray(payload_of(data, layout.FBLK, nth))
+    fn(p)
+    return replace_payload(data, layout.FBLK, bytes(p), nth)
+
+
+def bind_with(data: bytes, source_index: np.ndarray) -> bytes:
+    """Re-encode the minimal vector's Draco mesh with a given GENERIC attribute."""
+    import DracoPy
+    a = stretchskin.open(data)
+    v, f = a.rig.vertices, a.rig.faces
+    draco = DracoPy.encode(v, f.astype(np.uint32), quantization_bits=14, compression_level=10,
+                           generic_attributes={1: source_index.astype(np.uint32)[:, None]})
+    return replace_payload(data, layout.BIND, struct.pack("<I", len(draco)) + draco + struct.pack("<I", 0))
+
+
+def invalid_vectors(base: bytes, multi: bytes):
+    """(name, code name, description, bytes). ``base`` = minimal, ``multi`` = sibernetic-split."""
+    strm_at = find(base, layout.STRM)[1] + 8
+    out = [
+        ("empty", "TRUNCATED", "zero bytes", b""),
+        ("bad-signature", "NOT_ARCHIVE", "first signature byte 0x89 -> 0x88", set_bytes(base, 0, b"\x88")),
+        ("text-mode", "NOT_ARCHIVE", "CRLF of the signature turned into LF (text-mode transfer)",
+         base[:4] + base[5:]),
+        ("png-signature", "NOT_ARCHIVE", "a PNG file's signature", b"\x89PNG\r\n\x1a\n" + base[8:]),
+        ("version-2", "UNSUPPORTED_VERSION", "Version_Major 2", set_bytes(base, 8, b"\x02")),
+        ("flags-nonzero", "RESERVED", "Flags = 0x0001", set_bytes(base, 10, b"\x01\x00")),
+    ]
+    for t in (layout.META, layout.BIND, layout.BONE, layout.SKIN, layout.STRM, layout.FBLK, layout.SEND):
+        out.append((f"crc-{t.decode()}", "CHECKSUM", f"one bit of {t.decode()}'s CRC flipped", flip_crc(base, t)))
+    _, off, n = find(base, layout.META)
+    out += [
+        ("length-huge", "LIMIT", "META Length = 0xFFFFFFFF", set_bytes(base, off + 4, struct.pack("<I", 0xFFFFFFFF))),
+        ("length-past-end", "TRUNCATED", "SKIN Length larger than the bytes left",
+         set_bytes(base, find(base, layout.SKIN)[1] + 4, struct.pack("<I", len(base)))),
+        ("length-short", "CHECKSUM", "BONE Length 4 bytes shorter than its payload (CRC no longer matches)",
+         set_bytes(base, find(base, layout.BONE)[1] + 4, struct.pack("<I", find(base, layout.BONE)[2] - 4))),
+        ("bind-draco-size", "CORRUPT", "BIND Draco_Size larger than the payload",
+         replace_payload(base, layout.BIND, struct.pack("<I", 10 ** 6) + payload_of(base, layout.BIND)[4:])),
+        ("bind-draco-garbage", "BIND_POSE", "BIND's Draco bytes replaced by garbage of the same length",
+         replace_payload(base, layout.BIND, payload_of(base, layout.BIND)[:4]
+                         + bytes((i * 37 + 11) % 256 for i in range(len(payload_of(base, layout.BIND)) - 8))
+                         + struct.pack("<I", 0))),
+        ("bind-source-range", "BIND_POSE", "a Draco source index equal to vertex_count",
+         bind_with(base, np.array([0, 1, 3]))),
+        ("bind-missing-vertex", "BIND_POSE", "two Draco points name vertex 0, none names vertex 2",
+         bind_with(base, np.array([0, 1, 0]))),
+        ("bind-face-count", "BIND_POSE", "META face_count 2, the Draco mesh has 1 face", edit_meta(base, face_count=2)),
+        ("meta-nan-count", "CORRUPT", "META vertex_count is the float NaN", edit_meta(base, vertex_count=float("nan"))),
+        ("meta-negative-count", "CORRUPT", "META frame_count = -1", edit_meta(base, frame_count=-1)),
+        ("meta-bool-count", "CORRUPT", "META bone_count = true", edit_meta(base, bone_count=True)),
+        ("meta-missing-count", "CORRUPT", "META without bone_count", edit_meta(base, bone_count=KeyError)),
+        ("meta-huge-count", "LIMIT", "META vertex_count = 2^30", edit_meta(base, vertex_count=1 << 30)),
+        ("meta-dt-and-times", "CORRUPT", "META has both dt and times", edit_meta(base, times=[0.0])),
+        ("meta-times-order", "CORRUPT", "META times not increasing",
+         edit_meta(multi, dt=KeyError, t0=KeyError, times=[0.0, 0.5, 0.5])),
+        ("meta-not-map", "CORRUPT", "META payload is a msgpack array",
+         replace_payload(base, layout.META, msgpack.packb([1, 2, 3]))),
+        ("meta-trailing", "CORRUPT", "META payload has a byte after the map",
+         replace_payload(base, layout.META, payload_of(base, layout.META) + b"\xc0")),
+        ("bone-parent-forward", "CORRUPT", "bone 0 has parent 0",
+         replace_payload(base, layout.BONE, payload_of(base, layout.BONE)[:4] + struct.pack("<i", 0)
+                         + payload_of(base, layout.BONE)[8:])),
+        ("bone-orientation-norm", "CORRUPT", "bone 0 orientation (2, 0, 0, 0)",
+         replace_payload(base, layout.BONE, payload_of(base, layout.BONE)[:20] + struct.pack("<4f", 2, 0, 0, 0))),
+        ("bone-count", "CORRUPT", "BONE Bone_Count 2 with META bone_count 1",
+         replace_payload(base, layout.BONE, struct.pack("<I", 2) + payload_of(base, layout.BONE)[4:])),
+        ("skin-weights-sum", "CORRUPT", "vertex weights sum to 254",
+         edit_skin(base, lambda raw, h: raw.__setitem__(len(raw) - 1, raw[-1] - 1))),
+        ("skin-index-range", "CORRUPT", "a bone index equal to bone_count",
+         edit_skin(base, lambda raw, h: raw.__setitem__(0, 1))),
+        ("skin-reserved", "RESERVED", "SKIN Reserved byte = 1",
+         replace_payload(base, layout.SKIN, payload_of(base, layout.SKIN)[:3] + b"\x01" + payload_of(base, layout.SKIN)[4:])),
+        ("skin-influences-9", "CORRUPT", "SKIN Influences = 9",
+         replace_payload(base, layout.SKIN, b"\x09" + payload_of(base, layout.SKIN)[1:])),
+        ("skin-zstd-size", "CORRUPT", "SKIN zstd frame declares one byte more than N K (Index_Size + Weight_Size)",
+         replace_payload(base, layout.SKIN, payload_of(base, layout.SKIN)[:4]
+                         + zstd(zstandard.ZstdDecompressor().decompress(payload_of(base, layout.SKIN)[4:]) + b"\0"))),
+        ("strm-scale-mode", "RESERVED", "STRM Scale_Mode = 2", set_crc_fixed(base, layout.STRM, 8, b"\x02")),
+        ("strm-reserved", "RESERVED", "STRM Reserved byte = 1", set_crc_fixed(base, layout.STRM, 9, b"\x01")),
+        ("strm-step-zero", "CORRUPT", "STRM Rotation_Step = 0", set_crc_fixed(base, layout.STRM, 12, struct.pack("<d", 0))),
+        ("strm-step-nan", "CORRUPT", "STRM Translation_Step = NaN",
+         set_crc_fixed(base, layout.STRM, 20, struct.pack("<d", float("nan")))),
+        ("strm-block-offset", "CORRUPT", "STRM Block_Offset of block 0 off by one",
+         set_crc_fixed(base, layout.STRM, 36, struct.pack("<Q", struct.unpack_from("<Q", base, strm_at + 36)[0] + 1))),
+        ("strm-frame-count", "CORRUPT", "STRM Frame_Count 2 with META frame_count 1",
+         set_crc_fixed(base, layout.STRM, 0, struct.pack("<I", 2))),
+        ("strm-block-tiling", "CORRUPT", "block 1's First_Frame does not follow block 0",
+         set_crc_fixed(multi, layout.STRM, 36 + 16 + 8, struct.pack("<I", 1))),
+        ("fblk-predictor", "RESERVED", "FBLK Predictor = 3", edit_block(base, lambda p: p.__setitem__(8, 3))),
+        ("fblk-width", "CORRUPT", "FBLK plane 0 Width = 3", edit_block(base, lambda p: p.__setitem__(10, 3))),
+        ("fblk-first-frame", "CORRUPT", "FBLK First_Frame differs from the index",
+         edit_block(multi, lambda p: p.__setitem__(0, 5), nth=1)),
+        ("fblk-qmax", "CORRUPT", "a quantized value of 2^28 + 1", fblk_qmax(base)),
+        ("fblk-zstd-garbage", "CORRUPT", "FBLK zstd frame bytes damaged (CRC fixed)", fblk_garbage(base)),
+        ("unknown-critical", "UNKNOWN_CRITICAL", "a critical chunk XTRA before SEND",
+         insert_chunk(base, layout.SEND, b"XTRA", b"hello")),
+        ("chunk-bad-type", "CORRUPT", "a chunk type with a digit", insert_chunk(base, layout.SEND, b"X1RA", b"")),
+        ("missing-skin", "CHUNK_ORDER", "no SKIN chunk", reindex(remove_chunk(base, layout.SKIN))),
+        ("swapped-bone-skin", "CHUNK_ORDER", "SKIN before BONE", swap(base, layout.BONE, layout.SKIN)),
+        ("duplicate-meta", "CHUNK_ORDER", "META twice",
+         insert_chunk(base, layout.BIND, layout.META, payload_of(base, layout.META))),
+        ("no-blocks", "CHUNK_ORDER", "SEND right after STRM", remove_chunk(base, layout.FBLK)),
+        ("ancillary-first", "CHUNK_ORDER", "an ancillary chunk before META",
+         reindex(base[:12] + chunk(b"teXt", b"x") + base[12:])),
+        ("send-nonempty", "CORRUPT", "SEND with a 1-byte payload", replace_payload(base, layout.SEND, b"\0")),
+        ("trailing-bytes", "CORRUPT", "one byte after SEND", base + b"\0"),
+    ]
+    return out
+
+
+def set_crc_fixed(data: bytes, ctype: bytes, at: int, new: bytes) -> bytes:
+    p = payload_of(data, ctype)
+    return replace_payload(data, ctype, p[:at] + new + p[at + len(new):], fix_index=False)
+
+
+def swap(data: bytes, a: bytes, b: bytes) -> bytes:
+    _, oa, na = find(data, a)
+    _, ob, nb = find(data, b)
+    ca, cb = data[oa:oa + 12 + na], data[ob:ob + 12 + nb]
+    assert oa + 12 + na == ob
+    return reindex(data[:oa] + cb + ca + data[ob + 12 + nb:])
+
+
+def fblk_qmax(base: bytes) -> bytes:
+    p = payload_of(base, layout.FBLK)
+    first, n, _, c = layout.FBLK_HEAD.unpack_from(p)
+    a = stretchskin.open(base)
+    b = a.rig.bone_count
+    widths = [4] + [0] * (c - 1)
+    value = (1 << 28) + 1
+    raw = np.array([value << 1], dtype="<u4").repeat(b * n).tobytes()
+    return replace_payload(base, layout.FBLK, layout.FBLK_HEAD.pack(first, n, 0, c) + bytes(widths) + zstd(raw))
+
+
+def fblk_garbage(base: bytes) -> bytes:
+    p = bytearray(payload_of(base, layout.FBLK))
+    c = p[9]
+    start = 10 + c + 6            # past the zstd frame header
+    for i in range(start, len(p)):
+        p[i] ^= 0x5A
+    return replace_payload(base, layout.FBLK, bytes(p))
+
+
+# --------------------------------------------------------------------------------------------
+
+
+def expected_positions(data: bytes, frames: list[int]) -> np.ndarray:
+    a = stretchskin.open(data)
+    m = np.concatenate([a.bone_matrices(f, f + 1) for f in frames])
+    return positions_exact(a.rig.vertices, a.rig.weight_indices, a.rig.weight_values, m).astype("<f4")
+
+
+def build():
+    """{relative path: bytes} and the manifest rows."""
+    files, rows = {}, []
+    minimal_b = minimal()
+    valid = [
+        ("minimal", minimal_b, "all", "1 bone, 1 frame, 1 triangle, with scale"),
+        ("worm-100", worm_100(), "0,1,31,32,33,63,64,95,96,99",
+         "OpenWorm worm rig (5,695 vertices, 30 bones, 2 influences), 100 frames of its real rotation stream, "
+         "no scale, 4 blocks"),
+        ("worm-scaled", worm_scaled(), "0,4,5,9,10,14,15,19,20,23", "OpenWorm rig, 24 frames with scale, explicit frame times, "
+         "16-bit weights, 5 blocks"),
+        ("sibernetic-split", sibernetic_split(), "all", "Sibernetic cuticle: Draco splits 4 vertices; one loose "
+         "vertex; 3 root bones; 3 frames in 2 blocks"),
+        ("ancillary", insert_chunk(minimal_b, layout.SEND, b"teXt", b"an ancillary chunk a decoder skips"),
+         "all", "minimal with an unknown ancillary chunk"),
+        ("minor-version", set_bytes(minimal_b, 9, b"\x07"), "all", "minimal with Version_Minor 7"),
+    ]
+    for name, data, frames, desc in valid:
+        a = stretchskin.open(data)
+        flist = list(range(a.frame_count)) if frames == "all" else [int(x) for x in frames.split(",")]
+        files[f"valid/{name}.ssk"] = data
+        files[f"valid/{name}.expected.f32"] = expected_positions(data, flist).tobytes()
+        rows.append((f"valid/{name}.ssk", "ok", 0, "-", ",".join(map(str, flist)), hashlib.sha256(data).hexdigest(), desc))
+    multi = dict((n, d) for n, d, _, _ in valid)["sibernetic-split"]
+    for name, code, desc, data in invalid_vectors(minimal_b, multi):
+        files[f"invalid/{name}.ssk"] = data
+        rows.append((f"invalid/{name}.ssk", "error", CODES[code], code, "-", hashlib.sha256(data).hexdigest(), desc))
+    header = "path\texpect\tcode\terror\tframes\tsha256\tdescription\n"
+    files["manifest.tsv"] = (header + "".join("\t".join(map(str, r)) + "\n" for r in rows)).encode()
+    return files
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    g = ap.add_mutually_exclusive_group(required=True)
+    g.add_argument("--update", action="store_true", help="write the vectors")
+    g.add_argument("--check", action="store_true", help="compare with the files on disk")
+    args = ap.parse_args(argv)
+    files = build()
+    if args.check:
+        bad = [p for p, d in files.items() if not (VECTORS / p).exists() or (VECTORS / p).read_bytes() != d]
+        for p in bad:
+            print(f"differs: tests/vectors/{p}")
+        return 1 if bad else 0
+    for sub in ("valid", "invalid"):
+        (VECTORS / sub).mkdir(parents=True, exist_ok=True)
+        for old in (VECTORS / sub).iterdir():
+            if f"{sub}/{old.name}" not in files:
+                old.unlink()
+    for p, d in files.items():
+        (VECTORS / p).write_bytes(d)
+    print(f"wrote {len(files)} files to {VECTORS}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
