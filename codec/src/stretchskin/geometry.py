@@ -21,6 +21,17 @@ def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     ], axis=-1)
 
 
+def quat_mul_rows(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """``out = a * b`` for [n, 4] arrays, without temporaries of the stacked form (hot loop)."""
+    aw, ax, ay, az = a[:, 0], a[:, 1], a[:, 2], a[:, 3]
+    bw, bx, by, bz = b[:, 0], b[:, 1], b[:, 2], b[:, 3]
+    out[:, 0] = aw * bw - ax * bx - ay * by - az * bz
+    out[:, 1] = aw * bx + ax * bw + ay * bz - az * by
+    out[:, 2] = aw * by - ax * bz + ay * bw + az * bx
+    out[:, 3] = aw * bz + ax * by - ay * bx + az * bw
+    return out
+
+
 def quat_conj(q: np.ndarray) -> np.ndarray:
     q = np.asarray(q, dtype=np.float64)
     return q * np.array([1.0, -1.0, -1.0, -1.0])
@@ -54,7 +65,7 @@ def rotvec_to_quat(r: np.ndarray) -> np.ndarray:
     when ``theta < 1e-12`` (spec 7.2).
     """
     r = np.asarray(r, dtype=np.float64)
-    theta = np.linalg.norm(r, axis=-1)
+    theta = np.sqrt(r[..., 0] * r[..., 0] + r[..., 1] * r[..., 1] + r[..., 2] * r[..., 2])   # elementwise:
     small = theta < 1e-12
     safe = np.where(small, 1.0, theta)
     k = np.where(small, 0.5, np.sin(0.5 * theta) / safe)

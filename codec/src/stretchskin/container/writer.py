@@ -25,8 +25,8 @@ import numpy as np
 import zstandard
 
 from ..decode.bones import parse_bones
-from ..decode.motion import (absolute_rotation, linear_part, local_rotation, pivot_prediction,
-                             scale_factors)
+from ..decode.motion import (chain_pivot, chain_rotation, linear_parts, local_rotation,
+                             pivot_prediction, scale_factors)
 from ..errors import InputError
 from ..geometry import quat_conj, quat_mul, quat_to_matrix, quat_to_rotvec
 from ..model import Motion, Rig
@@ -131,7 +131,10 @@ def quantize_weights(indices: np.ndarray, values: np.ndarray, weight_size: int =
 
 
 class _ChainQuantizer:
-    """Closed-loop quantization of motion chunks against decoded parents (spec 11)."""
+    """Closed-loop quantization of motion chunks against decoded parents (spec 11).
+
+    Mirrors :func:`stretchskin.decode.motion.reconstruct` phase by phase with the same functions,
+    so the returned motion is bit for bit what a decoder computes."""
 
     def __init__(self, parents, pivots, orient_matrices, steps: Steps, has_scale: bool):
         self.parents, self.pivots, self.orient = parents, pivots, orient_matrices
@@ -140,35 +143,33 @@ class _ChainQuantizer:
     def __call__(self, motion: Motion, first_frame: int):
         st = self.steps
         n, b = motion.frame_count, motion.bone_count
-        planes = 9 if self.has_scale else 6
-        q = np.zeros((n, b, planes), dtype=np.int64)
+        q = np.zeros((n, b, 9 if self.has_scale else 6), dtype=np.int64)
         g = np.empty((n, b, 4))
-        t = np.empty((n, b, 3))
-        s = np.empty((n, b, 3)) if self.has_scale else None
-        a = np.empty((n, b, 3, 3))
-        for j in range(b):
+        for j in range(b):                                    # rotations, against decoded parents
             p = int(self.parents[j])
-            g_par = None if p < 0 else g[:, p]
-            rel = motion.rotations[:, j] if g_par is None else quat_mul(quat_conj(g_par), motion.rotations[:, j])
+            rel = motion.rotations[:, j] if p < 0 else quat_mul(quat_conj(g[:, p]), motion.rotations[:, j])
             q[:, j, 0:3] = self._round(quat_to_rotvec(rel) / st.rotation, "rotation", first_frame, j)
-            g[:, j] = absolute_rotation(g_par, local_rotation(q[:, j, 0:3], st.rotation))
-            sj = None
-            if self.has_scale:
-                q[:, j, 6:9] = self._round(np.log(motion.scales[:, j]) / st.scale, "scale", first_frame, j)
-                sj = s[:, j] = scale_factors(q[:, j, 6:9], st.scale)
-            a[:, j] = linear_part(g[:, j], sj, self.orient[j])
-            c = pivot_prediction(j, p, self.pivots, a[:, p], t[:, p], n)
+            chain_rotation(g, j, p, local_rotation(q[:, j, 0:3], st.rotation))
+        s = None
+        if self.has_scale:
+            q[:, :, 6:9] = self._round(np.log(motion.scales) / st.scale, "scale", first_frame, None)
+            s = scale_factors(q[:, :, 6:9], st.scale)
+        a = linear_parts(g, s, self.orient)
+        t = np.empty((n, b, 3))
+        for j in range(b):                                    # pivots, against decoded parents
+            p = int(self.parents[j])
+            c = pivot_prediction(t, a, j, p, self.pivots)
             q[:, j, 3:6] = self._round((motion.translations[:, j] - c) / st.translation, "translation", first_frame, j)
-            t[:, j] = c + st.translation * q[:, j, 3:6].astype(np.float64)
+            chain_pivot(t, a, j, p, self.pivots, q[:, j, 3:6], st.translation)
         return q, Motion(g, t, s, motion.times)
 
     @staticmethod
     def _round(x, what, first_frame, bone):
         r = np.rint(x)
         if np.abs(r).max(initial=0) > layout.QMAX:
-            f = int(np.argmax(np.abs(r).max(-1) > layout.QMAX))
+            bad = np.argwhere(np.abs(r) > layout.QMAX)[0]
             raise InputError(f"{what}: the {what} step is too small for this motion (a quantized value exceeds 2^28)",
-                             frame=first_frame + f, bone=bone)
+                             frame=first_frame + int(bad[0]), bone=bone if bone is not None else int(bad[1]))
         return r.astype(np.int64)
 
 

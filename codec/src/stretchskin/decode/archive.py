@@ -153,9 +153,18 @@ class Archive:
         """Decoded vertex positions, float32 [stop - start, N, 3], in the input's vertex order."""
         start, stop = self._range(start, stop)
         out = np.empty((stop - start, self.rig.vertex_count, 3), dtype=np.float32)
-        for i, lo, hi, at in self._blocks_in(start, stop):
-            g, t, s, a = self._block_motion(i)
-            out[at - start:at - start + hi - lo] = self._skinner.positions(affine(a[lo:hi], t[lo:hi], self._pivots))
+        h = self.header
+        batch, at = [], start
+        for i, lo, hi, first in self._blocks_in(start, stop):
+            batch.append(self._block_ints(i)[lo:hi])
+            # reconstruction is per frame, so blocks are batched into one product of <= 256 frames
+            if sum(len(b) for b in batch) >= 256 or hi + first - lo >= stop:
+                q = np.concatenate(batch)
+                _, t, _, a = reconstruct(q, self.rig.parents, self._pivots, self._orient, h.rotation_step,
+                                         h.translation_step, h.scale_step, h.scale_mode == layout.SCALE_AXIS)
+                self._skinner.positions(affine(a, t, self._pivots), out=out[at - start:at - start + len(q)])
+                at += len(q)
+                batch = []
         return out
 
     def frame(self, i: int) -> np.ndarray:

@@ -1,13 +1,16 @@
 """Quantized values to bone transforms (spec section 10, steps 1-5).
 
-The per-bone primitives below are also what the writer uses for closed-loop quantization, so a
-written motion and its decoded motion are the same float64 numbers.
+The decoder runs four phases over a block: local rotations of all bones (vectorised), the
+rotation chain (a loop over bones, parents first), the linear parts ``A_j = R_j S_j``
+(vectorised), and the pivot chain (a loop over bones). The writer's closed-loop quantizer calls
+these same functions on the same values, so what it stores decodes to exactly the float64
+motion it returns.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from ..geometry import quat_mul, quat_to_matrix, rotvec_to_quat
+from ..geometry import quat_mul_rows, quat_to_matrix, rotvec_to_quat
 
 
 def local_rotation(qr: np.ndarray, step: float) -> np.ndarray:
@@ -15,9 +18,14 @@ def local_rotation(qr: np.ndarray, step: float) -> np.ndarray:
     return rotvec_to_quat(step * qr.astype(np.float64))
 
 
-def absolute_rotation(g_parent, l_j):
-    """Step 2: g_j = g_parent * l_j (g_parent None for a root)."""
-    return l_j if g_parent is None else quat_mul(g_parent, l_j)
+def chain_rotation(g: np.ndarray, j: int, parent: int, l_j: np.ndarray) -> None:
+    """Step 2 for bone j: g[:, j] = g[:, parent] * l_j (l_j for a root). ``g`` is [n, B, 4]."""
+    if parent < 0:
+        g[:, j] = l_j
+    else:
+        out = np.empty_like(l_j)
+        quat_mul_rows(g[:, parent], l_j, out)
+        g[:, j] = out
 
 
 def scale_factors(qs: np.ndarray, step: float) -> np.ndarray:
@@ -25,39 +33,49 @@ def scale_factors(qs: np.ndarray, step: float) -> np.ndarray:
     return np.exp(step * qs.astype(np.float64))
 
 
-def linear_part(g_j, s_j, o_j):
-    """Step 4: A_j = R(g_j) O_j diag(s_j) O_j^T (S_j = I when s_j is None)."""
-    r = quat_to_matrix(g_j)
-    if s_j is None:
+def linear_parts(g: np.ndarray, s: np.ndarray | None, orient: np.ndarray) -> np.ndarray:
+    """Step 4 for all bones: A = R(g) O diag(s) O^T, [n, B, 3, 3] (S = I when s is None)."""
+    r = quat_to_matrix(g)
+    if s is None:
         return r
-    sm = (o_j * s_j[..., None, :]) @ o_j.T
-    return r @ sm
+    sm = np.einsum("bik,nbk,bjk->nbij", orient, s, orient)
+    return np.einsum("nbik,nbkj->nbij", r, sm)
 
 
-def pivot_prediction(j, parent, pivots, a_parent, t_parent, n):
-    """Step 5: c_j = p_j for a root, A_parent (p_j - p_parent) + t_parent otherwise ([n, 3])."""
+def chain_pivot(t: np.ndarray, a: np.ndarray, j: int, parent: int, pivots: np.ndarray,
+                qt_j: np.ndarray, step: float) -> None:
+    """Step 5 for bone j: t[:, j] = c_j + Translation_Step * qt_j, c_j from the parent."""
     if parent < 0:
-        return np.broadcast_to(pivots[j], (n, 3))
-    return np.einsum("fik,k->fi", a_parent, pivots[j] - pivots[parent]) + t_parent
+        c = pivots[j][None, :]
+    else:
+        d = pivots[j] - pivots[parent]
+        ap = a[:, parent]
+        c = (ap[:, :, 0] * d[0] + ap[:, :, 1] * d[1] + ap[:, :, 2] * d[2]) + t[:, parent]
+    t[:, j] = c + step * qt_j.astype(np.float64)
+
+
+def pivot_prediction(t: np.ndarray, a: np.ndarray, j: int, parent: int, pivots: np.ndarray) -> np.ndarray:
+    """c_j alone (what the writer quantizes against); same arithmetic as :func:`chain_pivot`."""
+    if parent < 0:
+        return np.broadcast_to(pivots[j][None, :], (t.shape[0], 3))
+    d = pivots[j] - pivots[parent]
+    ap = a[:, parent]
+    return (ap[:, :, 0] * d[0] + ap[:, :, 1] * d[1] + ap[:, :, 2] * d[2]) + t[:, parent]
 
 
 def reconstruct(q: np.ndarray, parents, pivots, orient_matrices, rotation_step, translation_step,
                 scale_step, has_scale: bool):
     """Integers [n, B, C] to (g [n,B,4], t [n,B,3], s [n,B,3] or None, A [n,B,3,3]), float64."""
     n, b, _ = q.shape
+    l = local_rotation(q[:, :, 0:3], rotation_step)
     g = np.empty((n, b, 4))
-    t = np.empty((n, b, 3))
-    a = np.empty((n, b, 3, 3))
-    s = np.empty((n, b, 3)) if has_scale else None
     for j in range(b):
-        p = int(parents[j])
-        g[:, j] = absolute_rotation(None if p < 0 else g[:, p], local_rotation(q[:, j, 0:3], rotation_step))
-        sj = scale_factors(q[:, j, 6:9], scale_step) if has_scale else None
-        if has_scale:
-            s[:, j] = sj
-        a[:, j] = linear_part(g[:, j], sj, orient_matrices[j])
-        c = pivot_prediction(j, p, pivots, a[:, p], t[:, p], n)
-        t[:, j] = c + translation_step * q[:, j, 3:6].astype(np.float64)
+        chain_rotation(g, j, int(parents[j]), l[:, j])
+    s = scale_factors(q[:, :, 6:9], scale_step) if has_scale else None
+    a = linear_parts(g, s, orient_matrices)
+    t = np.empty((n, b, 3))
+    for j in range(b):
+        chain_pivot(t, a, j, int(parents[j]), pivots, q[:, j, 3:6], translation_step)
     return g, t, s, a
 
 

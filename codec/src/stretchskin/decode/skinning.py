@@ -1,9 +1,18 @@
-"""Linear blend skinning (spec section 10, step 6), vectorised over a block of frames."""
+"""Linear blend skinning (spec section 10, step 6), vectorised over a block of frames.
+
+``v'_i = sum_j w_ij M_j [v_i; 1]``. Vertices are grouped by the set of bones that move them
+(a chain rig has about one group per bone); for a group with bones ``S`` the positions of all
+frames are one float32 product ``M[(f, r), (S, c)] @ Z[(S, c), i]`` with the fixed
+``Z[(j, c), i] = w_ij [v_i; 1]_c``. That costs ``12 K`` multiply-adds per vertex and frame.
+Rigs with many distinct bone sets use one dense product over all bones, or, when even that
+would not fit, a gather over the K influences.
+"""
 from __future__ import annotations
 
 import numpy as np
 
-DENSE_MAX_BONES = 512
+MAX_GROUPS = 256
+DENSE_MAX_ELEMENTS = 1 << 25
 
 
 class Skinner:
@@ -11,35 +20,66 @@ class Skinner:
 
     def __init__(self, rest: np.ndarray, indices: np.ndarray, weights: np.ndarray, bone_count: int):
         self.rest = np.asarray(rest, dtype=np.float32)
-        n = len(rest)
+        n = len(self.rest)
         self.bone_count = bone_count
-        if bone_count <= DENSE_MAX_BONES:
-            dense = np.zeros((n, bone_count), dtype=np.float64)
-            np.add.at(dense, (np.arange(n)[:, None], indices), weights)
-            self.dense = dense.astype(np.float32)          # [N, B]
-        else:
-            self.dense = None
-            self.indices = indices
-            self.weights = weights.astype(np.float32)
+        self.indices = np.asarray(indices, dtype=np.int64)
+        self.weights = np.asarray(weights, dtype=np.float64)
+        vh = np.concatenate([self.rest.astype(np.float64), np.ones((n, 1))], axis=1)
+        dense_rows = np.zeros((n, bone_count))
+        np.add.at(dense_rows, (np.arange(n)[:, None], self.indices), self.weights)
+        # bone set of each vertex: sorted bones with a nonzero weight, padded with -1
+        sets = np.where(self.weights > 0, self.indices, bone_count)
+        sets = np.sort(sets, axis=1)
+        sets[:, 1:][sets[:, 1:] == sets[:, :-1]] = bone_count           # drop repeats
+        sets = np.sort(sets, axis=1)
+        keys, inverse = np.unique(sets, axis=0, return_inverse=True)
+        inverse = inverse.reshape(-1)
+        self.groups = None
+        self.z_t = None
+        if len(keys) <= MAX_GROUPS:
+            order = np.argsort(inverse, kind="stable")
+            position_of = np.empty(n, dtype=np.int64)                  # vertex -> column in group order
+            position_of[order] = np.arange(n)
+            # out[f, 3 i + r] = res[f, r N + position_of[i]]: one gather per frame
+            self.gather = (np.arange(3)[None, :] * n + position_of[:, None]).reshape(-1)
+            self.groups = []
+            start = 0
+            counts = np.bincount(inverse, minlength=len(keys))
+            for g, key in enumerate(keys):
+                bones = key[key < bone_count]
+                members = order[start:start + counts[g]]
+                z = (dense_rows[members][:, bones][:, :, None] * vh[members][:, None, :]).reshape(len(members), -1)
+                cols = (bones[:, None] * 4 + np.arange(4)[None, :]).reshape(-1)
+                self.groups.append((start, start + counts[g], cols, np.ascontiguousarray(z.T.astype(np.float32))))
+                start += counts[g]
+        elif n * bone_count * 4 <= DENSE_MAX_ELEMENTS:
+            z = (dense_rows[:, :, None] * vh[:, None, :]).reshape(n, bone_count * 4)
+            self.z_t = np.ascontiguousarray(z.T.astype(np.float32))      # [4B, N]
 
-    def positions(self, m: np.ndarray) -> np.ndarray:
-        """float32 [n, N, 3] from bone matrices float64 [n, B, 3, 4]."""
+    def positions(self, m: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """float32 [n, N, 3] from bone matrices float64 [n, B, 3, 4] (written into ``out``)."""
         nf = m.shape[0]
         n = len(self.rest)
-        m32 = np.ascontiguousarray(m.astype(np.float32).transpose(1, 0, 2, 3)).reshape(self.bone_count, nf * 12)
-        if self.dense is not None:
-            blended = self.dense @ m32                       # [N, n*12]
+        if out is None:
+            out = np.empty((nf, n, 3), dtype=np.float32)
+        mm = np.ascontiguousarray(m.astype(np.float32).transpose(0, 2, 1, 3)).reshape(nf * 3, self.bone_count * 4)
+        if self.groups is not None:
+            res = np.empty((nf * 3, n), dtype=np.float32)
+            for lo, hi, cols, z_t in self.groups:
+                np.matmul(mm[:, cols], z_t, out=res[:, lo:hi])
+            flat_res, flat_out = res.reshape(nf, 3 * n), out.reshape(nf, 3 * n)
+            for f in range(nf):
+                np.take(flat_res[f], self.gather, out=flat_out[f])
+        elif self.z_t is not None:
+            out[...] = (mm @ self.z_t).reshape(nf, 3, n).transpose(0, 2, 1)
         else:
-            blended = np.zeros((n, nf * 12), dtype=np.float32)
+            m32 = m.astype(np.float32)
+            out[...] = 0
+            w = self.weights.astype(np.float32)
             for k in range(self.indices.shape[1]):
-                blended += self.weights[:, k, None] * m32[self.indices[:, k]]
-        blended = blended.reshape(n, nf, 3, 4)
-        x, y, z = self.rest[:, None, None, 0], self.rest[:, None, None, 1], self.rest[:, None, None, 2]
-        out = blended[..., 0] * x
-        out += blended[..., 1] * y
-        out += blended[..., 2] * z
-        out += blended[..., 3]                               # [N, n, 3]
-        return np.ascontiguousarray(out.transpose(1, 0, 2))
+                mk = m32[:, self.indices[:, k]]                             # n, N, 3, 4
+                out += w[None, :, k, None] * (np.einsum("fnij,nj->fni", mk[..., :3], self.rest) + mk[..., 3])
+        return out
 
 
 def positions_exact(rest, indices, weights, m) -> np.ndarray:

@@ -109,39 +109,94 @@ def frame_moments(m: RestMoments, frames) -> tuple[np.ndarray, np.ndarray]:
     return d, h0.transpose(1, 0, 2, 3)
 
 
+def _procrustes(h0, cov, o, *, scale_mode: str, scales=None, iterations: int = 3):
+    """Rotations [F, B, 3, 3] and scales [F, B, 3] (or None) from moments: ``h0`` [F, B, 3, 3] =
+    sum w (v - c)(x - d)^T, ``cov`` [B, 3, 3] = sum w (v - c)(v - c)^T, ``o`` [B, 3, 3] rest axes."""
+    if scale_mode == "none":
+        return kabsch(h0), None
+    if scale_mode == "given":
+        s = np.asarray(scales, dtype=np.float64)
+        smat = np.einsum("bij,fbj,bkj->fbik", o, s, o)
+        return kabsch(smat @ h0), s
+    if scale_mode != "fitted":
+        raise ValueError(f"scale_mode: expected none, given or fitted, got {scale_mode!r}")
+    r = kabsch(h0)
+    diag = np.einsum("bji,bjk,bki->bi", o, cov, o)                             # diag(O^T C O)
+    live = (diag > 1e-9 * np.maximum(diag.max(axis=1, keepdims=True), 1e-300))[None]
+    denom = np.where(diag > 0, diag, 1.0)
+    s = np.ones(h0.shape[:2] + (3,))
+    for _ in range(max(1, iterations)):
+        num = np.einsum("bji,fbjk,fbkl,bli->fbi", o, h0, r, o)                  # diag(O^T H0 R O)
+        s = np.where(live, np.clip(num / denom[None], *SCALE_LIMITS), 1.0)
+        smat = np.einsum("bij,fbj,bkj->fbik", o, s, o)
+        r = kabsch(smat @ h0)
+    return r, s
+
+
+def _linear(r, s, o):
+    return r if s is None else r @ np.einsum("bij,fbj,bkj->fbik", o, s, o)
+
+
 def fit_transforms(m: RestMoments, frames, pivots, orientations, *, scale_mode: str = "none",
                    scales=None, iterations: int = 3) -> BoneFit:
     """Fit every bone in every frame of ``frames`` (see the module docstring)."""
     d, h0 = frame_moments(m, frames)
-    fcount, b = d.shape[:2]
     o = quat_to_matrix(np.asarray(orientations, dtype=np.float64))            # B, 3, 3
+    r, s = _procrustes(h0, m.cov, o, scale_mode=scale_mode, scales=scales, iterations=iterations)
     empty = m.wsum <= 1e-12
-    if scale_mode == "none":
-        s = None
-        r = kabsch(h0)
-    elif scale_mode == "given":
-        s = np.asarray(scales, dtype=np.float64)
-        smat = np.einsum("bij,fbj,bkj->fbik", o, s, o)
-        r = kabsch(smat @ h0)
-    elif scale_mode == "fitted":
-        s = np.ones((fcount, b, 3))
-        r = kabsch(h0)
-        denom = np.einsum("bji,bjk,bki->bi", o, m.cov, o)                      # diag(O^T C O)
-        denom = np.where(denom > 1e-12, denom, 1.0)
-        for _ in range(max(1, iterations)):
-            num = np.einsum("bji,fbjk,fbkl,bli->fbi", o, h0, r, o)              # diag(O^T H0 R O)
-            s = np.clip(num / denom[None], *SCALE_LIMITS)
-            s = np.where((np.einsum("bji,bjk,bki->bi", o, m.cov, o) > 1e-9)[None], s, 1.0)
-            smat = np.einsum("bij,fbj,bkj->fbik", o, s, o)
-            r = kabsch(smat @ h0)
-    else:
-        raise ValueError(f"scale_mode: expected none, given or fitted, got {scale_mode!r}")
     if empty.any():
         r[:, empty] = np.eye(3)
-    a = r if s is None else r @ np.einsum("bij,fbj,bkj->fbik", o, s, o)
+    a = _linear(r, s, o)
     p = np.asarray(pivots, dtype=np.float64)
     t = np.einsum("fbij,bj->fbi", a, p - m.centroid) + d
     return BoneFit(matrix_to_quat(r), t, s, a)
+
+
+def update_bones(rest, frames, weights, fit: BoneFit, pivots, orientations, *, scale_mode: str = "none",
+                 scales=None, sweeps: int = 1, iterations: int = 2) -> BoneFit:
+    """Least-squares bone update of the *blended* skin, one bone at a time (Dem Bones' update).
+
+    With every other bone fixed, bone ``j`` minimises ``sum_i |w_ij T_j v_i - q_ij|^2`` where
+    ``q_ij`` is what the other bones leave unexplained at vertex ``i``: a weighted Procrustes
+    problem with weights ``w_ij^2`` and targets ``q_ij / w_ij``. Vectorised over frames."""
+    v = np.asarray(rest, dtype=np.float64)
+    x = np.asarray(frames, dtype=np.float64)
+    w = as_sparse(weights).tocsc()
+    p = np.asarray(pivots, dtype=np.float64)
+    o = quat_to_matrix(np.asarray(orientations, dtype=np.float64))
+    a = np.array(fit.linear, dtype=np.float64)
+    t = np.array(fit.translations, dtype=np.float64)
+    s_all = None if fit.scales is None else np.array(fit.scales, dtype=np.float64)
+    pred = skin(v, w, a, t, p)                                                 # F, N, 3
+    for _ in range(sweeps):
+        for j in range(w.shape[1]):                                            # bones; vectorised over frames and vertices
+            lo, hi = w.indptr[j], w.indptr[j + 1]
+            rows, wj = w.indices[lo:hi], w.data[lo:hi]
+            live = wj > 1e-6
+            rows, wj = rows[live], wj[live]
+            if len(rows) < 3:
+                continue
+            vj = v[rows]
+            old = np.einsum("fik,nk->fni", a[:, j], vj - p[j]) + t[:, j][:, None, :]   # F, n, 3
+            y = (x[:, rows] - pred[:, rows]) / wj[None, :, None] + old
+            om = wj ** 2
+            osum = om.sum()
+            c = om @ vj / osum
+            dv = vj - c
+            dfr = np.einsum("n,fni->fi", om, y) / osum
+            h0 = np.einsum("n,ni,fnk->fik", om, dv, y - dfr[:, None, :])[:, None]      # F, 1, 3, 3
+            cov = np.einsum("n,ni,nk->ik", om, dv, dv)[None]
+            sj = None if scales is None else np.asarray(scales)[:, j:j + 1]
+            r, s = _procrustes(h0, cov, o[j:j + 1], scale_mode=scale_mode, scales=sj, iterations=iterations)
+            aj = _linear(r, s, o[j:j + 1])[:, 0]
+            tj = np.einsum("fik,k->fi", aj, p[j] - c) + dfr
+            new = np.einsum("fik,nk->fni", aj, vj - p[j]) + tj[:, None, :]
+            pred[:, rows] += wj[None, :, None] * (new - old)
+            a[:, j], t[:, j] = aj, tj
+            if s is not None:
+                s_all[:, j] = s[:, 0]
+    r = a if s_all is None else a @ np.linalg.inv(np.einsum("bij,fbj,bkj->fbik", o, s_all, o))
+    return BoneFit(matrix_to_quat(r), t, s_all, a)
 
 
 def skin(rest, weights, linear, translations, pivots) -> np.ndarray:

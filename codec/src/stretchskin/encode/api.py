@@ -1,0 +1,447 @@
+"""The encoder's public entry points (issue 3): particle frames in, a stretch-skinned archive out.
+
+``encode(positions, faces, path=None, **options)`` takes arrays; :func:`encode_source` takes an
+:class:`~stretchskin.ingest.Source` (what the CLI reads from a file) and streams it. Both run the
+same stages, each a pure function of the previous stage's frozen result:
+
+1. :func:`prepare_rest` - frame 0 is the rest pose; it is Draco-encoded once and every later
+   stage fits against the *decoded* positions, so the bind-pose error does not add up;
+2. :func:`build_rig` - skeleton (:mod:`.skeleton`), skinning weights (:mod:`.weights`), the
+   optional refit of weights against a sample of frames alternating with the bone transforms
+   (Dem Bones style); the weights are quantized to 8 bits first, as the archive stores them;
+3. :func:`plan_stretch` - the stretching model (:mod:`.stretch`); the physical model needs one
+   cheap pass over all frames (joints only: length and curvature of the skeleton);
+4. :func:`fit_chunk` - per chunk of frames: weighted Kabsch per bone (:mod:`.transforms`),
+   then least-squares sweeps of the blended skin;
+5. the archive writer (:class:`stretchskin.container.writer.ArchiveWriter`) quantizes the motion
+   in closed loop; rate control turns ``max_error`` (scene units) or ``max_error_rel`` (fraction of
+   the first frame's bbox diagonal) into quantization steps (spec section 11).
+
+Output goes through the writer's atomic file replacement: an interrupted or failed encode leaves
+no file behind. The encoder is deterministic (no randomness; same input and options, same bytes).
+"""
+from __future__ import annotations
+
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from .. import metrics
+from ..errors import InputError
+from ..geometry import quat_to_matrix
+from ..ingest import Source, from_arrays
+from ..model import Motion, Rig
+from . import skeleton as sk
+from . import stretch as st
+from . import transforms as tf
+from . import weights as wt
+
+DEFAULT_MAX_ERROR_REL = 2e-3
+
+
+@dataclass(frozen=True)
+class EncodeOptions:
+    """Every option of the encoder (see ``stretchskin encode --help`` for the same in words)."""
+    bones: int = 30
+    skeleton: str = "auto"                 # auto | chain | clusters
+    stretch: str = "physical"              # none | physical | fitted
+    refine_weights: bool | None = None     # None: on for clusters, off for a chain
+    influences: int = 4
+    weight_power: float = 2.0              # inverse geodesic distance exponent
+    min_weight: float = 0.02               # influences below this are dropped (after the fit)
+    max_error: float | None = None         # scene units
+    max_error_rel: float | None = None     # fraction of the first frame's bbox diagonal
+    block_frames: int = 32
+    weight_bits: int = 8
+    bind_bits: int | None = None           # Draco position bits; None: from max_error
+    scene_unit: float | None = None        # metres per scene unit; None: from the input, else 1
+    up: tuple | None = None                # up direction; None: from the input, else estimated
+    E: float = st.TABLE1["E_pa"]
+    density: float = st.DENSITY
+    g: float = st.G
+    calibrate: bool = True
+    calibration_frames: int = 32
+    chunk_frames: int = 64
+    sample_frames: int = 64
+    refine_iterations: int = 8
+    bone_sweeps: int = 1
+
+    def check(self) -> "EncodeOptions":
+        def bad(what, value):
+            raise InputError(f"option {what}: {value!r}")
+        if not isinstance(self.bones, (int, np.integer)) or not 1 <= self.bones <= 1024:
+            bad("bones (expected an integer 1..1024)", self.bones)
+        if self.skeleton not in ("auto", "chain", "clusters"):
+            bad("skeleton (expected auto, chain or clusters)", self.skeleton)
+        if self.stretch not in st.MODES:
+            bad("stretch (expected none, physical or fitted)", self.stretch)
+        if not isinstance(self.influences, (int, np.integer)) or not 1 <= self.influences <= 8:
+            bad("influences (expected an integer 1..8)", self.influences)
+        if self.max_error is not None and self.max_error_rel is not None:
+            bad("max_error and max_error_rel (give one)", (self.max_error, self.max_error_rel))
+        for name in ("max_error", "max_error_rel", "scene_unit"):
+            v = getattr(self, name)
+            if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                bad(f"{name} (expected a number > 0)", v)
+        if not isinstance(self.block_frames, (int, np.integer)) or not 1 <= self.block_frames <= 65536:
+            bad("block_frames (expected an integer 1..65536)", self.block_frames)
+        if self.up is not None and (np.shape(self.up) != (3,) or np.linalg.norm(self.up) == 0):
+            bad("up (expected 3 numbers, not all zero)", self.up)
+        return self
+
+
+@dataclass(frozen=True)
+class RestPose:
+    """Stage 1: the bind pose as the archive stores it."""
+    vertices: np.ndarray          # float32 [N, 3] decoded Draco positions, input order
+    faces: np.ndarray             # input faces [M, 3]
+    bind: object                  # container.bindpose.EncodedBindPose
+    max_error: float
+    bbox_diagonal: float
+
+
+@dataclass(frozen=True)
+class RigBuild:
+    """Stage 2: the rig and what built it."""
+    rig: Rig
+    skeleton: sk.Skeleton
+    weights: wt.Weights
+    up: np.ndarray
+    refined: bool
+    seconds: float
+
+
+@dataclass(frozen=True)
+class StretchPlan:
+    """Stage 3: how scales are made. ``mode`` none | physical | fitted; for physical the model
+    and per-frame curvature and length; ``max_scale`` bounds the stored scales."""
+    mode: str
+    model: st.PhysicalModel | None = None
+    kappa: np.ndarray | None = None
+    length: np.ndarray | None = None
+    max_scale: float | None = None
+    note: str = ""
+
+    def scales(self, first: int, count: int) -> np.ndarray | None:
+        if self.mode != "physical":
+            return None
+        return st.physical_scales(self.model, self.kappa[first:first + count], np.arange(first, first + count))
+
+
+@dataclass
+class EncodeResult:
+    """What :func:`encode_source` made: the bytes (or the path written) and a report."""
+    data: bytes | None
+    path: Path | None
+    rig: Rig
+    report: dict = field(default_factory=dict)
+
+
+# --------------------------------------------------------------------------------------------- stages
+def resolve_max_error(opts: EncodeOptions, first_frame) -> tuple[float, float]:
+    diag = metrics.bbox_diagonal(first_frame)
+    if opts.max_error is not None:
+        return float(opts.max_error), diag
+    rel = DEFAULT_MAX_ERROR_REL if opts.max_error_rel is None else opts.max_error_rel
+    return float(rel * diag) if diag > 0 else float(rel), diag
+
+
+def prepare_rest(first_frame, faces, opts: EncodeOptions) -> RestPose:
+    """Draco-encode the rest pose; bits from the bind share of ``max_error`` unless given."""
+    from ..container.bindpose import bits_for_error, encode_bind_pose
+    from ..container.writer import SPLIT_SCALED
+    max_error, diag = resolve_max_error(opts, first_frame)
+    bits = opts.bind_bits
+    if bits is None:
+        smax = 1.0 if opts.stretch == "none" else 1.3
+        bits = min(max(bits_for_error(first_frame, SPLIT_SCALED["bind"] * max_error / smax), 8), 20)
+    bind = encode_bind_pose(first_frame, faces, int(bits))
+    return RestPose(np.asarray(bind.vertices, dtype=np.float32), np.asarray(faces), bind, max_error, diag)
+
+
+def _quantized(w: wt.Weights, min_weight: float, weight_bits: int) -> wt.Weights:
+    """Drop influences below ``min_weight``, then round as the archive does (sums exactly 1)."""
+    from ..container.writer import quantize_weights
+    val = np.where(w.values >= min_weight, w.values, 0.0)
+    val[:, 0] = np.where(val.sum(1) > 0, val[:, 0], 1.0)
+    val = val / val.sum(1, keepdims=True)
+    size = weight_bits // 8
+    idx, q = quantize_weights(w.indices, val, size)
+    wmax = 255 if size == 1 else 65535
+    return wt.Weights(idx.astype(np.int32), q / wmax, w.bone_count, w.distances)
+
+
+def _fit(rest, frames, weights: wt.Weights, skel: sk.Skeleton, mode: str, scales, sweeps: int,
+         max_scale=None) -> tf.BoneFit:
+    w = weights.matrix()
+    m = tf.rest_moments(rest, w)
+    scale_mode = {"none": "none", "physical": "given", "fitted": "fitted"}[mode]
+    fit = tf.fit_transforms(m, frames, skel.pivots, skel.orientations, scale_mode=scale_mode, scales=scales)
+    for _ in range(sweeps):
+        fit = tf.update_bones(rest, frames, w, fit, skel.pivots, skel.orientations, scale_mode=scale_mode,
+                              scales=scales)
+    if fit.scales is not None and max_scale is not None and mode == "fitted":
+        lo, hi = 1.0 / max_scale, max_scale
+        if fit.scales.min() < lo or fit.scales.max() > hi:
+            clipped = np.clip(fit.scales, lo, hi)
+            fit = tf.fit_transforms(m, frames, skel.pivots, skel.orientations, scale_mode="given", scales=clipped)
+    return fit
+
+
+def build_rig(rest: RestPose, sample, opts: EncodeOptions, up=None) -> RigBuild:
+    """Skeleton, weights and (optionally) their refit against ``sample`` frames [S, N, 3]."""
+    t0 = time.perf_counter()
+    v = rest.vertices.astype(np.float64)
+    x = np.asarray(sample, dtype=np.float64)
+    if up is None:
+        up = sk.estimate_up(x)
+    up = np.asarray(up, dtype=np.float64) / np.linalg.norm(up)
+    n = len(v)
+    bones = int(min(opts.bones, max(1, n // 3)))
+    skel = sk.build_skeleton(v, rest.faces, x[:: max(1, len(x) // 24)], bones=bones, kind=opts.skeleton, up=up)
+    weights = wt.geodesic_weights(v, rest.faces, skel, influences=opts.influences, power=opts.weight_power)
+    refine = opts.refine_weights if opts.refine_weights is not None else skel.kind == "clusters"
+    mode = opts.stretch if skel.kind == "chain" or opts.stretch != "physical" else "none"
+    if refine:
+        qw = _quantized(weights, opts.min_weight, opts.weight_bits)
+        fit = _fit(v, x, qw, skel, "none" if mode == "physical" else mode, None, 1)
+        for it in range(opts.refine_iterations):
+            weights = wt.refine_weights(v, x, fit.linear, fit.translations, skel.pivots, weights,
+                                        influences=opts.influences)
+            qw = _quantized(weights, opts.min_weight, opts.weight_bits)
+            fit = tf.update_bones(v, x, qw.matrix(), fit, skel.pivots, skel.orientations,
+                                  scale_mode="fitted" if mode == "fitted" else "none")
+    weights = _quantized(weights, opts.min_weight, opts.weight_bits)
+    rig = Rig(vertices=rest.bind.vertices, faces=rest.bind.faces, parents=skel.parents, pivots=skel.pivots,
+              orientations=skel.orientations, weight_indices=weights.indices, weight_values=weights.values)
+    return RigBuild(rig, skel, weights, up, bool(refine), time.perf_counter() - t0)
+
+
+def plan_stretch(source: Source, rb: RigBuild, opts: EncodeOptions, scene_unit: float, sample=None,
+                 progress=None) -> StretchPlan:
+    """The stretching model. ``physical`` reads all frames once (joints only) for Psi and
+    calibrates E on frames 1..calibration_frames."""
+    mode = opts.stretch
+    if mode == "none":
+        return StretchPlan("none")
+    skel = rb.skeleton
+    if mode == "physical" and skel.kind != "chain":
+        return StretchPlan("none", note="the physical model needs a chain skeleton; rigid skinning used")
+    if mode == "fitted":
+        # bound for the stored scales (the writer's error bound): from the sample, with a margin
+        fit = _fit(rb.rig.vertices.astype(np.float64), sample, rb.weights, skel, "fitted", None, 0)
+        smax = float(np.max(np.maximum(fit.scales, 1.0 / fit.scales))) * 1.05
+        return StretchPlan("fitted", max_scale=min(max(smax, 1.01), tf.SCALE_LIMITS[1]))
+    kappa, length = [], []
+    measured_up = None
+    v = rb.rig.vertices.astype(np.float64)
+    ncal = int(min(opts.calibration_frames, source.frame_count - 1))
+    for first, block in source.chunks(opts.chunk_frames):
+        joints = sk.track_joints(skel, block)
+        L, k = sk.chain_measures(joints)
+        kappa.append(k)
+        length.append(L)
+        if opts.calibrate and first <= ncal and measured_up is None:
+            cal = block[1:1 + ncal] if first == 0 else None
+            if cal is not None and len(cal):
+                m = tf.rest_moments(v, rb.weights.matrix())
+                fit = tf.fit_transforms(m, cal, skel.pivots, skel.orientations, scale_mode="fitted")
+                measured_up = fit.scales[..., 2]
+        if progress is not None:
+            progress.update(len(block))
+    kappa = np.concatenate(kappa)
+    length = np.concatenate(length)
+    model = st.physical_model(skel, kappa, length, scene_unit_m=scene_unit, E_pa=opts.E, density=opts.density,
+                              g=opts.g, calibrate=opts.calibrate, measured_up=measured_up,
+                              calibration_frames=0 if measured_up is None else len(measured_up))
+    plan = StretchPlan("physical", model, kappa, length)
+    smax = 1.0
+    for s0 in range(0, source.frame_count, 4096):
+        s = plan.scales(s0, min(4096, source.frame_count - s0))
+        smax = max(smax, float(np.max(np.maximum(s, 1.0 / s))))
+    return replace(plan, max_scale=smax)
+
+
+def fit_chunk(rb: RigBuild, plan: StretchPlan, first: int, block, times, opts: EncodeOptions) -> Motion:
+    """Bone transforms of one chunk of frames as a :class:`Motion`."""
+    v = rb.rig.vertices.astype(np.float64)
+    x = np.asarray(block, dtype=np.float64)
+    scales = plan.scales(first, len(x))
+    fit = _fit(v, x, rb.weights, rb.skeleton, plan.mode, scales, opts.bone_sweeps, plan.max_scale)
+    return Motion(fit.rotations, fit.translations, fit.scales, times)
+
+
+def body_measures(rb: RigBuild, block, motion: Motion) -> dict:
+    """Measured mid-body width and height per frame (the extent of the middle segment's vertices
+    across and along up in the bone's current frame, 5-95 percentile) and skeleton length."""
+    skel = rb.skeleton
+    j = skel.bone_count // 2
+    sel = skel.labels == j
+    x = np.asarray(block, dtype=np.float64)[:, sel]
+    axes = quat_to_matrix(motion.rotations[:, j]) @ quat_to_matrix(skel.orientations[j])      # F, 3, 3
+    local = np.einsum("fni,fik->fnk", x - x.mean(1, keepdims=True), axes)
+    ext = np.percentile(local, 95, axis=1) - np.percentile(local, 5, axis=1)
+    out = {"width": ext[:, 1], "height": ext[:, 2]}
+    if skel.kind == "chain":
+        out["length"] = sk.chain_measures(sk.track_joints(skel, block))[0]
+    return out
+
+
+# --------------------------------------------------------------------------------------------- driver
+def source_id_metadata(ids) -> dict:
+    """The producer's index of every vertex: ``source_ids`` (a list), or, when shorter,
+    ``source_id_runs`` = [start_0, count_0, start_1, count_1, ...] (runs of consecutive indices;
+    vertex order is the concatenation of the runs)."""
+    ids = np.asarray(ids, dtype=np.int64).reshape(-1)
+    if len(ids) == 0:
+        return {"source_ids": []}
+    breaks = np.flatnonzero(np.diff(ids) != 1) + 1
+    starts = np.r_[0, breaks]
+    counts = np.diff(np.r_[starts, len(ids)])
+    if 2 * len(starts) < len(ids) // 2:
+        return {"source_id_runs": [int(x) for pair in zip(ids[starts], counts) for x in pair]}
+    return {"source_ids": [int(i) for i in ids]}
+
+
+def _metadata(source: Source, opts: EncodeOptions, rb: RigBuild, plan: StretchPlan, rest: RestPose,
+              scene_unit: float, extra: dict | None) -> dict:
+    meta = {k: v for k, v in source.metadata.items() if k not in ("dt", "t0", "times")}
+    meta["unit_m"] = float(scene_unit)
+    meta["up"] = [float(x) for x in rb.up]
+    if "gravity" not in meta:
+        meta["gravity"] = [float(-9.81 * x) for x in rb.up]
+    enc = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(opts).items() if v is not None}
+    enc.update(skeleton_used=rb.skeleton.kind, bones_used=rb.rig.bone_count, refined_weights=rb.refined,
+               max_error_used=rest.max_error, bind_bits=rest.bind.quantization_bits, stretch_used=plan.mode)
+    meta["encoder"] = enc
+    if plan.mode == "physical":
+        meta["stretch"] = plan.model.metadata()
+    else:
+        meta["stretch"] = {"model": plan.mode, **({"note": plan.note} if plan.note else {})}
+    if source.source_ids is not None:
+        meta.update(source_id_metadata(source.source_ids))
+    if extra:
+        meta.update(extra)
+    return meta
+
+
+def encode_source(source: Source, path=None, options: EncodeOptions | None = None, *, progress: bool = False,
+                  metadata: dict | None = None, times=None, measure: bool = True) -> EncodeResult:
+    """Encode every frame of ``source``; write ``path`` atomically if given, else return bytes."""
+    from ..container.bindpose import bits_for_error  # noqa: F401  (imported early: fail fast)
+    from ..container.writer import ArchiveWriter, atomic_output, steps_for_error
+    opts = (options or EncodeOptions()).check()
+    t_start = time.perf_counter()
+    if path is not None:
+        out_dir = Path(path).parent if str(Path(path).parent) else Path(".")
+        if not out_dir.is_dir():
+            raise InputError(f"{path}: output directory {out_dir} does not exist")
+    frame_times = source.times if times is None else np.asarray(times, dtype=np.float64)
+    if frame_times is not None and len(frame_times) != source.frame_count:
+        raise InputError(f"times: expected {source.frame_count} frame times, found {len(frame_times)}")
+    if frame_times is None:
+        dt = float(source.metadata.get("dt", 1.0))
+        frame_times = float(source.metadata.get("t0", 0.0)) + dt * np.arange(source.frame_count)
+    if source.frame_count > 1 and np.any(np.diff(frame_times) <= 0):
+        f = int(np.argmax(np.diff(frame_times) <= 0)) + 1
+        raise InputError(f"{source.name}: frame {f} has time {frame_times[f]} after {frame_times[f - 1]}", frame=f)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        passes = 2 if opts.stretch == "physical" else 1
+        bar = tqdm(total=source.frame_count * passes, unit="frame", desc="encode", leave=False)
+    try:
+        first = source.frame(0)
+        rest = prepare_rest(first, source.faces, opts)
+        idx, sample = source.sample(opts.sample_frames)
+        up = opts.up if opts.up is not None else source.metadata.get("up")
+        if up is None and "gravity" in source.metadata:
+            up = -np.asarray(source.metadata["gravity"], dtype=np.float64)
+        rb = build_rig(rest, sample, opts, up)
+        t_rig = time.perf_counter()
+        scene_unit = float(opts.scene_unit or source.metadata.get("unit_m", 1.0))
+        plan = plan_stretch(source, rb, opts, scene_unit, sample, bar)
+        steps, _ = steps_for_error(rb.rig, rest.max_error, None if plan.mode == "none" else plan.max_scale)
+        meta = _metadata(source, opts, rb, plan, rest, scene_unit, metadata)
+        writer = ArchiveWriter(rb.rig, steps, has_scale=plan.mode != "none", metadata=meta,
+                               block_frames=int(opts.block_frames), weight_bits=opts.weight_bits, bind_pose=rest.bind)
+        acc, acc_fit = metrics.ErrorAccumulator(), metrics.ErrorAccumulator()
+        from ..decode.skinning import Skinner
+        from ..model import bone_matrices
+        skinner = Skinner(rb.rig.vertices, rb.rig.weight_indices, rb.rig.weight_values, rb.rig.bone_count)
+        fit_seconds = 0.0
+        measures = {"width": [], "height": [], "length": []}
+        predicted_scales = []
+        for s0, block in source.chunks(opts.chunk_frames):
+            t0 = time.perf_counter()
+            motion = fit_chunk(rb, plan, s0, block, frame_times[s0:s0 + len(block)], opts)
+            fit_seconds += time.perf_counter() - t0
+            decoded = writer.add(motion)
+            if measure:
+                acc.add(block, skinner.positions(bone_matrices(rb.rig.pivots, rb.rig.orientations, decoded)))
+                acc_fit.add(block, skinner.positions(bone_matrices(rb.rig.pivots, rb.rig.orientations, motion)))
+                if rb.skeleton.kind == "chain":
+                    bm = body_measures(rb, block, motion)
+                    for k in measures:
+                        measures[k].append(bm[k])
+                    if plan.mode == "physical":
+                        predicted_scales.append(plan.scales(s0, len(block))[:, rb.skeleton.bone_count // 2])
+            if bar is not None:
+                bar.update(len(block))
+        data = writer.finish()
+        if path is not None:
+            with atomic_output(path) as fh:
+                fh.write(data)
+    finally:
+        if bar is not None:
+            bar.close()
+    t_end = time.perf_counter()
+    raw = source.frame_count * source.vertex_count * 12
+    report = {"frames": source.frame_count, "vertices": source.vertex_count, "bones": rb.rig.bone_count,
+              "skeleton": rb.skeleton.kind, "stretch": plan.mode, "archive_bytes": len(data), "raw_bytes": raw,
+              "ratio": raw / len(data), "bits_per_frame_vertex": 8 * len(data) / (source.frame_count * source.vertex_count),
+              "max_error_setting": rest.max_error, "bind_bits": rest.bind.quantization_bits,
+              "seconds": t_end - t_start, "rig_seconds": rb.seconds, "setup_seconds": t_rig - t_start,
+              "fit_fps": source.frame_count / fit_seconds if fit_seconds > 0 else float("inf"),
+              "bbox_diagonal": rest.bbox_diagonal}
+    if measure:
+        report.update(rmse=acc.rmse, max_error=acc.max_error, kg=acc.kg, fit_rmse=acc_fit.rmse, fit_kg=acc_fit.kg,
+                      rmse_rel=acc.rmse / rest.bbox_diagonal, max_error_rel=acc.max_error / rest.bbox_diagonal)
+        if measures["width"]:
+            report["measured"] = {k: np.concatenate(v) for k, v in measures.items() if v}
+        if predicted_scales:
+            ps = np.concatenate(predicted_scales)
+            m0 = report["measured"]
+            report["predicted"] = {"length": plan.model.length_factor(plan.kappa) * plan.model.rest_length,
+                                   "width": m0["width"][0] * ps[:, 1], "height": m0["height"][0] * ps[:, 2]}
+    if plan.mode == "physical":
+        report["physical"] = {"E": plan.model.E_pa, "psi": plan.model.psi, "r2": plan.model.r2,
+                              "mid_compression": float(plan.model.compression[rb.skeleton.bone_count // 2])}
+    return EncodeResult(None if path is not None else data, Path(path) if path is not None else None, rb.rig, report)
+
+
+def encode(positions, faces, path=None, *, times=None, metadata=None, progress: bool = False,
+           source_ids=None, **options):
+    """Encode frames ``positions`` [F, N, 3] with triangles ``faces`` [M, 3] into an archive.
+
+    Returns the archive's bytes, or the :class:`~pathlib.Path` written when ``path`` is given.
+    Options are the fields of :class:`EncodeOptions` (``bones=30, skeleton="auto",
+    stretch="physical", refine_weights=None, influences=4, max_error=None, max_error_rel=None,
+    block_frames=32, scene_unit=None, up=None, ...``).
+
+    Examples
+    --------
+    >>> import numpy as np, stretchskin
+    >>> d = np.load("examples/worm-slice.npz")                       # doctest: +SKIP
+    >>> data = stretchskin.encode(d["positions"], d["faces"], times=d["times"])   # doctest: +SKIP
+    """
+    unknown = set(options) - set(EncodeOptions.__dataclass_fields__)
+    if unknown:
+        raise InputError(f"unknown encode option(s): {', '.join(sorted(unknown))}")
+    source = from_arrays(positions, faces, times=times, metadata=metadata, source_ids=source_ids)
+    result = encode_source(source, path, EncodeOptions(**options), progress=progress, measure=False)
+    return result.path if path is not None else result.data

@@ -1,0 +1,73 @@
+"""Conformance: every vector in tests/vectors/manifest.tsv (spec sections 2-13)."""
+from __future__ import annotations
+
+import hashlib
+
+import numpy as np
+import pytest
+
+import stretchskin
+from conftest import VECTORS, read_manifest
+
+ROWS = read_manifest()
+VALID = [r for r in ROWS if r["expect"] == "ok"]
+INVALID = [r for r in ROWS if r["expect"] == "error"]
+
+
+def tolerance(rest: np.ndarray, expected: np.ndarray) -> np.ndarray:
+    """tau_f = 1e-5 D + 1e-6 X_f per frame (spec section 10)."""
+    d = float(np.linalg.norm(rest.max(0).astype(np.float64) - rest.min(0)))
+    return 1e-5 * d + 1e-6 * np.abs(expected).reshape(len(expected), -1).max(1)
+
+
+def test_manifest_is_complete():
+    assert len(VALID) >= 4 and len(INVALID) >= 20
+    for r in ROWS:
+        data = (VECTORS / r["path"]).read_bytes()
+        assert hashlib.sha256(data).hexdigest() == r["sha256"], r["path"]
+
+
+@pytest.mark.parametrize("row", VALID, ids=[r["path"] for r in VALID])
+def test_valid_vector_decodes(row):
+    a = stretchskin.open(VECTORS / row["path"], verify=True)
+    frames = [int(x) for x in row["frames"].split(",")]
+    expected = np.fromfile(VECTORS / row["path"].replace(".ssk", ".expected.f32"), dtype="<f4")
+    expected = expected.reshape(len(frames), a.rig.vertex_count, 3)
+    everything = a.frames()
+    assert everything.shape == (a.frame_count, a.rig.vertex_count, 3) and everything.dtype == np.float32
+    got = everything[frames]
+    err = np.abs(got.astype(np.float64) - expected).reshape(len(frames), -1).max(1)
+    assert (err <= tolerance(a.rig.vertices, expected)).all(), err
+    for i, f in enumerate(frames):          # random access gives the same frames
+        np.testing.assert_array_equal(a.frame(f), got[i])
+
+
+@pytest.mark.parametrize("row", INVALID, ids=[r["path"] for r in INVALID])
+def test_invalid_vector_raises_its_code(row):
+    data = (VECTORS / row["path"]).read_bytes()
+    with pytest.raises(stretchskin.StretchSkinError) as info:
+        a = stretchskin.open(data)
+        a.frames()
+    assert info.value.code == int(row["code"]), f"{row['path']}: {info.value}"
+    assert type(info.value).name == row["error"]
+
+
+@pytest.mark.parametrize("row", VALID, ids=[r["path"] for r in VALID])
+def test_every_prefix_is_truncated(row):
+    data = (VECTORS / row["path"]).read_bytes()
+    for n in range(len(data)):
+        try:
+            stretchskin.open(data[:n]).frames()
+        except stretchskin.TruncatedError:
+            continue
+        except stretchskin.StretchSkinError as exc:
+            pytest.fail(f"prefix of {n} bytes raised {exc!r}, expected TRUNCATED")
+        pytest.fail(f"prefix of {n} of {len(data)} bytes decoded without error")
+
+
+def test_files_and_file_objects_decode_like_bytes(tmp_path):
+    path = VECTORS / "valid" / "worm-scaled.ssk"
+    from_bytes = stretchskin.open(path.read_bytes()).frames()
+    with open(path, "rb") as f:
+        np.testing.assert_array_equal(stretchskin.open(f).frames(), from_bytes)
+    np.testing.assert_array_equal(stretchskin.open(str(path)).frames(), from_bytes)
