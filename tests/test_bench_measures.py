@@ -19,7 +19,7 @@ from benchmarks import measures, report, runner  # noqa: E402
 from benchmarks.datasets import Dataset  # noqa: E402
 from benchmarks.measures import Check, RoundTripError, check_round_trip  # noqa: E402
 from benchmarks.methods import (PCA, SZ3, DracoFrames, Fpzip, QuantDeltaZstd, RawFloat32,  # noqa: E402
-                                ZstdFloat32, Zfp)
+                                StretchSkin, ZstdFloat32, Zfp)
 
 SIBERNETIC = ROOT.parent / "shared" / "data" / "sibernetic" / "worm-alone-halfres.npz"
 
@@ -40,9 +40,10 @@ def test_rmse_max_kg_of_a_known_offset():
     b = a + off
     assert measures.rmse(a, b) == pytest.approx(5.0)
     assert measures.max_error(a, b) == pytest.approx(5.0)
-    # KG = 100 * ||A - B||_F / ||A - per-frame centroid||_F; the centred tetrahedron has
-    # sum of squared distances to its centroid (0.25, 0.25, 0.25): 3 * (4 * 0.25^2 ... ) = 3 * 0.75
-    centred_sq_per_frame = 3 * (0.75 ** 2 + 3 * 0.25 ** 2)   # per axis: one 0.75 and three -0.25
+    # KG = 100 * ||A - B||_F / ||A - per-frame centroid||_F. The tetrahedron's centroid is
+    # (0.25, 0.25, 0.25); per axis the deviations are one 0.75 and three -0.25, so each frame
+    # has 3 * (0.75^2 + 3 * 0.25^2) = 2.25 of centred squared norm; ||A - B||^2 = 8 * 25.
+    centred_sq_per_frame = 3 * (0.75 ** 2 + 3 * 0.25 ** 2)
     expected_kg = 100 * math.sqrt(8 * 25.0) / math.sqrt(2 * centred_sq_per_frame)
     assert measures.kg_error(a, b) == pytest.approx(expected_kg)
 
@@ -159,6 +160,11 @@ def _methods():
         except ImportError:
             continue
         out.append(cls() if cls is Fpzip else cls(0.05))
+    try:
+        from stretchskin.encode.api import encode  # noqa: F401
+        out.append(StretchSkin("fitted", 8))
+    except ImportError:
+        pass
     return out
 
 

@@ -127,8 +127,9 @@ class Archive:
         """Decoded (dequantized) bone transforms of frames ``start:stop``."""
         start, stop = self._range(start, stop)
         parts = [[], [], []]
-        for i, lo, hi, _ in self._blocks_in(start, stop):
-            g, t, s, _ = self._block_motion(i)
+        for i, lo, hi, first in self._blocks_in(start, stop):
+            g, t, s, a = self._block_motion(i)
+            affine(a[lo:hi], t[lo:hi], self._pivots, first)          # the bound check of spec 10
             parts[0].append(g[lo:hi])
             parts[1].append(t[lo:hi])
             parts[2].append(None if s is None else s[lo:hi])
@@ -144,9 +145,9 @@ class Archive:
         """Affine bone matrices float64 [n, B, 3, 4] (``v' = sum_k w_k M_j [v; 1]``)."""
         start, stop = self._range(start, stop)
         out = []
-        for i, lo, hi, _ in self._blocks_in(start, stop):
+        for i, lo, hi, first in self._blocks_in(start, stop):
             g, t, s, a = self._block_motion(i)
-            out.append(affine(a[lo:hi], t[lo:hi], self._pivots))
+            out.append(affine(a[lo:hi], t[lo:hi], self._pivots, first))
         return np.concatenate(out) if out else np.zeros((0, self.rig.bone_count, 3, 4))
 
     def frames(self, start: int = 0, stop: int | None = None) -> np.ndarray:
@@ -162,7 +163,7 @@ class Archive:
                 q = np.concatenate(batch)
                 _, t, _, a = reconstruct(q, self.rig.parents, self._pivots, self._orient, h.rotation_step,
                                          h.translation_step, h.scale_step, h.scale_mode == layout.SCALE_AXIS)
-                self._skinner.positions(affine(a, t, self._pivots), out=out[at - start:at - start + len(q)])
+                self._skinner.positions(affine(a, t, self._pivots, at), out=out[at - start:at - start + len(q)])
                 at += len(q)
                 batch = []
         return out

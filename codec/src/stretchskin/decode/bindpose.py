@@ -95,8 +95,8 @@ def decode_bind_pose(payload, offset: int, vertex_count: int, face_count: int) -
         missing = int(np.argmin(seen))
         raise BindPoseError(f"BIND: vertex {missing} (of {n}) receives no position; {int((~seen).sum())} are missing",
                             offset=offset)
-    if not np.isfinite(vertices).all():
-        raise BindPoseError("BIND: a rest position is not finite", offset=offset)
+    if not (np.abs(vertices) <= 2.0 ** 48).all():                 # False for NaN and inf too
+        raise BindPoseError("BIND: a rest position is not finite or beyond 2^48 in magnitude", offset=offset)
     faces = src[tri]
     if len(faces) != face_count:
         raise BindPoseError(f"BIND: expected {face_count} faces (META), the Draco mesh has {len(faces)}", offset=offset + 4)

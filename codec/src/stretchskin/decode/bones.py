@@ -24,13 +24,14 @@ def parse_bones(payload, offset: int, bone_count: int):
         b = int(np.argmax(bad))
         raise CorruptError(f"BONE: bone {b} has parent {parents[b]}, expected -1 or 0..{b - 1}",
                            offset=offset + 4 + 32 * b, bone=b)
-    pivots = rec["pivot"].astype(np.float64)
+    pivots = rec["pivot"].astype(np.float64)     # float32 -> float64 is exact (NaN stays NaN)
     ori = rec["ori"].astype(np.float64)
     finite = np.isfinite(pivots).all(1) & np.isfinite(ori).all(1)
     if not finite.all():
         b = int(np.argmin(finite))
         raise CorruptError(f"BONE: bone {b} has a non-finite pivot or orientation", offset=offset + 8 + 32 * b, bone=b)
-    norm = np.linalg.norm(ori, axis=1)
+    with np.errstate(over="ignore", invalid="ignore"):
+        norm = np.linalg.norm(ori, axis=1)
     off = np.abs(norm - 1) > 1e-3
     if off.any():
         b = int(np.argmax(off))

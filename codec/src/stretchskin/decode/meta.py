@@ -74,6 +74,11 @@ def parse_meta(payload, offset: int, limits: layout.Limits) -> dict:
         meta.setdefault("t0", 0.0)
         if not _is_float(meta["t0"]):
             bad("t0", "a finite number")
+        t0, dt = float(meta["t0"]), float(meta["dt"])
+        end = t0 + dt * (frames - 1)
+        if not math.isfinite(end) or dt < 2.0 ** -40 * max(abs(t0), abs(end)):
+            raise CorruptError(f"META: dt = {dt!r} is too small against t0 = {t0!r} for {frames} distinct frame "
+                               "times (spec: dt >= 2^-40 max(|t0|, |t0 + dt (F-1)|))", offset=offset)
     else:
         if "t0" in meta:
             raise CorruptError("META: 't0' is only allowed with 'dt'", offset=offset)

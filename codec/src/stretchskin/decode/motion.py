@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import CorruptError
 from ..geometry import quat_mul_rows, quat_to_matrix, rotvec_to_quat
 
 
@@ -66,6 +67,12 @@ def pivot_prediction(t: np.ndarray, a: np.ndarray, j: int, parent: int, pivots: 
 def reconstruct(q: np.ndarray, parents, pivots, orient_matrices, rotation_step, translation_step,
                 scale_step, has_scale: bool):
     """Integers [n, B, C] to (g [n,B,4], t [n,B,3], s [n,B,3] or None, A [n,B,3,3]), float64."""
+    with np.errstate(over="ignore", invalid="ignore"):    # hostile steps give inf; affine() rejects them
+        return _reconstruct(q, parents, pivots, orient_matrices, rotation_step, translation_step, scale_step,
+                            has_scale)
+
+
+def _reconstruct(q, parents, pivots, orient_matrices, rotation_step, translation_step, scale_step, has_scale):
     n, b, _ = q.shape
     l = local_rotation(q[:, :, 0:3], rotation_step)
     g = np.empty((n, b, 4))
@@ -79,7 +86,18 @@ def reconstruct(q: np.ndarray, parents, pivots, orient_matrices, rotation_step, 
     return g, t, s, a
 
 
-def affine(a: np.ndarray, t: np.ndarray, pivots: np.ndarray) -> np.ndarray:
-    """Bone matrices [n, B, 3, 4]: [A_j | t_j - A_j p_j]."""
-    b = t - np.einsum("fbij,bj->fbi", a, pivots)
-    return np.concatenate([a, b[..., None]], axis=-1)
+MATRIX_BOUND = 2.0 ** 48
+
+
+def affine(a: np.ndarray, t: np.ndarray, pivots: np.ndarray, first_frame: int = 0) -> np.ndarray:
+    """Bone matrices [n, B, 3, 4]: [A_j | t_j - A_j p_j], each entry checked to be at most
+    2^48 in magnitude (spec section 10), so that skinning cannot overflow float32."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        b = t - np.einsum("fbij,bj->fbi", a, pivots)
+    m = np.concatenate([a, b[..., None]], axis=-1)
+    ok = np.abs(m) <= MATRIX_BOUND                      # False for NaN too
+    if not ok.all():
+        f, j = np.argwhere(~ok.all(axis=(2, 3)))[0]
+        raise CorruptError(f"bone matrix has an entry beyond 2^48 or not finite: {m[f, j].max():g}",
+                           frame=first_frame + int(f), bone=int(j))
+    return m

@@ -11,6 +11,9 @@ from ..errors import CorruptError, LimitError, ReservedValueError
 from .zstd import decompress_exact
 
 
+MAX_LOG_SCALE = 64.0      # |Scale_Step q| bound of spec section 9
+
+
 @dataclass(frozen=True)
 class StreamHeader:
     frame_count: int
@@ -118,6 +121,12 @@ def parse_block(payload, offset: int, header: StreamHeader, block: int, bone_cou
             q[c] = unzigzag(u)
             at += w * per_plane
     q = _unpredict(q, predictor, offset, first)
+    if planes == 9:
+        top = np.abs(q[6:9]).max(initial=0)
+        if top * header.scale_step > MAX_LOG_SCALE:
+            c, j, f = np.unravel_index(int(np.argmax(np.abs(q[6:9]))), q[6:9].shape)
+            raise CorruptError(f"FBLK: log-scale {top * header.scale_step:g} is beyond +-{MAX_LOG_SCALE:g}",
+                               offset=offset, frame=first + int(f), bone=int(j))
     return np.ascontiguousarray(q.transpose(2, 1, 0))
 
 

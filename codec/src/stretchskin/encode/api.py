@@ -41,6 +41,7 @@ from . import transforms as tf
 from . import weights as wt
 
 DEFAULT_MAX_ERROR_REL = 2e-3
+BIND_SHARE = 0.25
 
 
 @dataclass(frozen=True)
@@ -50,7 +51,7 @@ class EncodeOptions:
     skeleton: str = "auto"                 # auto | chain | clusters
     stretch: str = "physical"              # none | physical | fitted
     refine_weights: bool | None = None     # None: on for clusters, off for a chain
-    influences: int = 4
+    influences: int | None = None         # None: 2 for a chain (the paper's), 4 for clusters
     weight_power: float = 2.0              # inverse geodesic distance exponent
     min_weight: float = 0.02               # influences below this are dropped (after the fit)
     max_error: float | None = None         # scene units
@@ -68,7 +69,7 @@ class EncodeOptions:
     chunk_frames: int = 64
     sample_frames: int = 64
     refine_iterations: int = 8
-    bone_sweeps: int = 1
+    bone_sweeps: int | None = None         # None: 1 for a chain, 4 for clusters
 
     def check(self) -> "EncodeOptions":
         def bad(what, value):
@@ -79,7 +80,8 @@ class EncodeOptions:
             bad("skeleton (expected auto, chain or clusters)", self.skeleton)
         if self.stretch not in st.MODES:
             bad("stretch (expected none, physical or fitted)", self.stretch)
-        if not isinstance(self.influences, (int, np.integer)) or not 1 <= self.influences <= 8:
+        if self.influences is not None and (not isinstance(self.influences, (int, np.integer))
+                                            or not 1 <= self.influences <= 8):
             bad("influences (expected an integer 1..8)", self.influences)
         if self.max_error is not None and self.max_error_rel is not None:
             bad("max_error and max_error_rel (give one)", (self.max_error, self.max_error_rel))
@@ -153,12 +155,12 @@ def resolve_max_error(opts: EncodeOptions, first_frame) -> tuple[float, float]:
 def prepare_rest(first_frame, faces, opts: EncodeOptions) -> RestPose:
     """Draco-encode the rest pose; bits from the bind share of ``max_error`` unless given."""
     from ..container.bindpose import bits_for_error, encode_bind_pose
-    from ..container.writer import SPLIT_SCALED
     max_error, diag = resolve_max_error(opts, first_frame)
     bits = opts.bind_bits
     if bits is None:
-        smax = 1.0 if opts.stretch == "none" else 1.3
-        bits = min(max(bits_for_error(first_frame, SPLIT_SCALED["bind"] * max_error / smax), 8), 20)
+        # the bind pose's share of max_error, as the writer splits it (spec 11): its rounding
+        # error reaches the decoded frames as it is
+        bits = min(max(bits_for_error(first_frame, BIND_SHARE * max_error), 8), 20)
     bind = encode_bind_pose(first_frame, faces, int(bits))
     return RestPose(np.asarray(bind.vertices, dtype=np.float32), np.asarray(faces), bind, max_error, diag)
 
@@ -203,7 +205,8 @@ def build_rig(rest: RestPose, sample, opts: EncodeOptions, up=None) -> RigBuild:
     n = len(v)
     bones = int(min(opts.bones, max(1, n // 3)))
     skel = sk.build_skeleton(v, rest.faces, x[:: max(1, len(x) // 24)], bones=bones, kind=opts.skeleton, up=up)
-    weights = wt.geodesic_weights(v, rest.faces, skel, influences=opts.influences, power=opts.weight_power)
+    k = opts.influences or (2 if skel.kind == "chain" else 4)
+    weights = wt.geodesic_weights(v, rest.faces, skel, influences=k, power=opts.weight_power)
     refine = opts.refine_weights if opts.refine_weights is not None else skel.kind == "clusters"
     mode = opts.stretch if skel.kind == "chain" or opts.stretch != "physical" else "none"
     if refine:
@@ -211,7 +214,7 @@ def build_rig(rest: RestPose, sample, opts: EncodeOptions, up=None) -> RigBuild:
         fit = _fit(v, x, qw, skel, "none" if mode == "physical" else mode, None, 1)
         for it in range(opts.refine_iterations):
             weights = wt.refine_weights(v, x, fit.linear, fit.translations, skel.pivots, weights,
-                                        influences=opts.influences)
+                                        influences=k)
             qw = _quantized(weights, opts.min_weight, opts.weight_bits)
             fit = tf.update_bones(v, x, qw.matrix(), fit, skel.pivots, skel.orientations,
                                   scale_mode="fitted" if mode == "fitted" else "none")
@@ -271,7 +274,8 @@ def fit_chunk(rb: RigBuild, plan: StretchPlan, first: int, block, times, opts: E
     v = rb.rig.vertices.astype(np.float64)
     x = np.asarray(block, dtype=np.float64)
     scales = plan.scales(first, len(x))
-    fit = _fit(v, x, rb.weights, rb.skeleton, plan.mode, scales, opts.bone_sweeps, plan.max_scale)
+    sweeps = opts.bone_sweeps if opts.bone_sweeps is not None else (1 if rb.skeleton.kind == "chain" else 4)
+    fit = _fit(v, x, rb.weights, rb.skeleton, plan.mode, scales, sweeps, plan.max_scale)
     return Motion(fit.rotations, fit.translations, fit.scales, times)
 
 

@@ -84,6 +84,8 @@ def shape_diameter(vertices, faces, *, rays: int = 7, cone_degrees: float = 25.0
     v = np.asarray(vertices, dtype=np.float64)
     f = orient_faces(v, faces)
     n = vertex_normals(v, f)
+    zero = np.linalg.norm(n, axis=1) < 0.5                 # vertices no face uses
+    n[zero] = [0.0, 0.0, 1.0]
     mesh = trimesh.Trimesh(v, f, process=False)
     try:
         from trimesh.ray.ray_pyembree import RayMeshIntersector
@@ -233,18 +235,24 @@ def chain_measures(joints) -> tuple[np.ndarray, np.ndarray]:
 
 # ----------------------------------------------------------------------------- clusters
 def _rigid_errors(rest, frames, labels, bones):
-    """Per vertex and cluster the squared error of that cluster's rigid motion [N, B]."""
+    """Per vertex and cluster the squared error of that cluster's rigid motion summed over the
+    frames [N, B]; expanded so that the heavy terms are matrix products over all frames at once."""
     from .transforms import fit_transforms, rest_moments
     n = len(rest)
+    f = len(frames)
     w = sparse.csr_matrix((np.ones(n), (np.arange(n), labels)), shape=(n, bones))
     m = rest_moments(rest, w)
     fit = fit_transforms(m, frames, m.centroid, np.tile([1.0, 0, 0, 0], (bones, 1)))
-    err = np.zeros((n, bones))
-    vc = rest[None, :, :] - m.centroid[:, None, :]                         # B, N, 3
-    for f in range(len(frames)):                                           # frames, vectorised over bones
-        pred = np.einsum("bij,bnj->bni", fit.linear[f], vc) + fit.translations[f][:, None, :]
-        err += np.sum((pred - frames[f][None]) ** 2, axis=2).T
-    return err
+    r, t = fit.linear, fit.translations                                     # F,B,3,3 ; F,B,3
+    x = frames.transpose(1, 0, 2).reshape(n, 3 * f)                         # N, 3F
+    # sum_f R_fb^T x_fi  -> N, B, 3
+    rx = (x @ r.transpose(0, 2, 1, 3).reshape(3 * f, bones * 3)).reshape(n, bones, 3)
+    tx = x @ t.transpose(0, 2, 1).reshape(3 * f, bones)                      # sum_f t_fb . x_fi
+    rt = np.einsum("fbji,fbj->bi", r, t)                                     # sum_f R^T t
+    dv = rest[:, None, :] - m.centroid[None]                                 # N, B, 3
+    err = (f * np.sum(dv ** 2, axis=2) + np.sum(t ** 2, axis=(0, 2))[None] + np.sum(x ** 2, axis=1)[:, None]
+           + 2 * np.sum(dv * rt[None], axis=2) - 2 * np.sum(dv * rx, axis=2) - 2 * tx)
+    return np.maximum(err, 0.0)
 
 
 def cluster_skeleton(vertices, faces, frames, *, bones: int = 30, up=None, sdf=None,

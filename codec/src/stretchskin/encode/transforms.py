@@ -177,20 +177,20 @@ def update_bones(rest, frames, weights, fit: BoneFit, pivots, orientations, *, s
             if len(rows) < 3:
                 continue
             vj = v[rows]
-            old = np.einsum("fik,nk->fni", a[:, j], vj - p[j]) + t[:, j][:, None, :]   # F, n, 3
+            old = (vj - p[j])[None] @ a[:, j].transpose(0, 2, 1) + t[:, j][:, None, :]   # F, n, 3
             y = (x[:, rows] - pred[:, rows]) / wj[None, :, None] + old
             om = wj ** 2
             osum = om.sum()
             c = om @ vj / osum
             dv = vj - c
-            dfr = np.einsum("n,fni->fi", om, y) / osum
-            h0 = np.einsum("n,ni,fnk->fik", om, dv, y - dfr[:, None, :])[:, None]      # F, 1, 3, 3
+            dfr = (om @ y) / osum                                                        # F, 3
+            h0 = ((om[:, None] * dv).T[None] @ (y - dfr[:, None, :]))[:, None]          # F, 1, 3, 3
             cov = np.einsum("n,ni,nk->ik", om, dv, dv)[None]
             sj = None if scales is None else np.asarray(scales)[:, j:j + 1]
             r, s = _procrustes(h0, cov, o[j:j + 1], scale_mode=scale_mode, scales=sj, iterations=iterations)
             aj = _linear(r, s, o[j:j + 1])[:, 0]
             tj = np.einsum("fik,k->fi", aj, p[j] - c) + dfr
-            new = np.einsum("fik,nk->fni", aj, vj - p[j]) + tj[:, None, :]
+            new = (vj - p[j])[None] @ aj.transpose(0, 2, 1) + tj[:, None, :]
             pred[:, rows] += wj[None, :, None] * (new - old)
             a[:, j], t[:, j] = aj, tj
             if s is not None:

@@ -173,18 +173,30 @@ def refine_weights(vertices, frames, linear, translations, pivots, weights: Weig
         sel = keep & (cnt <= c)
         cand[sl] = order[sel].reshape(-1, c)
     p = np.asarray(pivots, dtype=np.float64)
-    b_off = translations - np.einsum("fbij,bj->fbi", linear, p)                 # F, B, 3
-    prev = np.zeros((n, c))
+    lin = np.asarray(linear, dtype=np.float64)                                  # F, B, 3, 3
+    f = len(x)
+    b_off = np.asarray(translations, dtype=np.float64) - np.einsum("fbij,bj->fbi", lin, p)   # F, B, 3
+    # Gram terms of the per-bone predictions A_fc v + b_fc, summed over frames, for every bone pair:
+    # G_cd(v) = v^T M_cd v + v . (u_cd + u_dc) + beta_cd ;  h_c(v) = v . ax_c + bx_c
+    mm = np.einsum("fcki,fdkj->cdij", lin, lin)                                 # B, B, 3, 3
+    uu = np.einsum("fcki,fdk->cdi", lin, b_off)                                 # B, B, 3
+    beta = np.einsum("fci,fdi->cd", b_off, b_off)                               # B, B
+    xs = x.transpose(1, 0, 2).reshape(n, 3 * f)                                 # N, 3F
+    ax = (xs @ lin.transpose(0, 2, 1, 3).reshape(3 * f, b * 3)).reshape(n, b, 3)   # sum_f A^T x
+    bx = xs @ b_off.transpose(0, 2, 1).reshape(3 * f, b)                        # sum_f b . x
     match = cand[:, :, None] == weights.indices[:, None, :]
     prev = np.sum(np.where(match, weights.values[:, None, :], 0.0), axis=2)
     out_w = np.zeros((n, c))
     for i0 in range(0, n, chunk):
         sl = slice(i0, min(i0 + chunk, n))
         cb = cand[sl]                                                           # n_, C
-        # predicted position of each vertex under each candidate bone, every frame: F, n_, C, 3
-        pred = np.einsum("fncij,nj->fnci", linear[:, cb], v[sl]) + b_off[:, cb]
-        g = np.einsum("fnci,fndi->ncd", pred, pred)
-        h = np.einsum("fnci,fni->nc", pred, x[:, sl])
+        vv = v[sl]
+        m_g = mm[cb[:, :, None], cb[:, None, :]]                                # n_, C, C, 3, 3
+        u_g = uu[cb[:, :, None], cb[:, None, :]]                                # n_, C, C, 3
+        g = (np.einsum("ni,ncdij,nj->ncd", vv, m_g, vv) + np.einsum("ni,ncdi->ncd", vv, u_g)
+             + np.einsum("ni,ndci->ncd", vv, u_g) + beta[cb[:, :, None], cb[:, None, :]])
+        rows = np.arange(sl.start, sl.stop)[:, None]
+        h = np.einsum("ni,nci->nc", vv, ax[rows, cb]) + bx[rows, cb]
         lam = ridge * np.trace(g, axis1=1, axis2=2)[:, None] / c
         g = g + lam[:, :, None] * np.eye(c)[None]
         h = h + lam * prev[sl]

@@ -1,0 +1,50 @@
+"""``stretchskin export-gltf IN.ssk OUT.glb [--frames A:B] [--draco] [--fps F] [--quantize]``.
+
+Writes the archive as a skinned, animated glTF 2.0 binary (docs/gltf.md): the bind pose, one
+joint per bone, one animation sampled at the archive's frames.
+"""
+from __future__ import annotations
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("export-gltf", help="export an archive as an animated glTF 2.0 binary (.glb)",
+                              description=__doc__.split("\n\n")[1])
+    p.add_argument("input", metavar="IN.ssk", help="the archive")
+    p.add_argument("output", metavar="OUT.glb", help="the glTF binary to write (atomically)")
+    p.add_argument("--frames", default=None, metavar="A:B",
+                   help="archive frames A (inclusive) to B (exclusive); either may be left out, "
+                        "negatives count from the end (default: all)")
+    p.add_argument("--draco", action="store_true",
+                   help="compress the mesh with KHR_draco_mesh_compression (the viewer needs a Draco decoder)")
+    p.add_argument("--fps", type=float, default=None, metavar="F",
+                   help="play the frames at F per second instead of at the archive's times (no resampling)")
+    p.add_argument("--quantize", action="store_true",
+                   help="i16 positions, i8 normals (KHR_mesh_quantization) and i16 rotations: smaller; "
+                        "adds about 1e-5 of the bounding-box diagonal (docs/gltf.md)")
+    p.add_argument("--no-normals", action="store_true", help="leave out vertex normals (viewers shade flat)")
+    p.add_argument("--keep-axes", action="store_true",
+                   help="keep the archive's axes and unit (default: its up axis becomes +Y, unit_m metres)")
+    p.add_argument("--draco-bits", type=int, default=None, metavar="BITS",
+                   help="Draco position bits (default: lossless for the archive's own bind pose, else 16)")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    try:
+        from ..gltf import export_gltf
+    except ImportError as exc:          # pygltflib is the optional "gltf" extra
+        print(f"stretchskin export-gltf: {exc}; install it with: pip install 'stretchskin[gltf]'")
+        return 2
+    r = export_gltf(args.input, args.output, frames=args.frames, draco=args.draco, fps=args.fps,
+                    quantize=args.quantize, normals=not args.no_normals, scene_axes=not args.keep_axes,
+                    draco_bits=args.draco_bits)
+    ext = ", ".join(r.extensions) or "no extensions"
+    print(f"{r.path}: {r.bytes:,} bytes, frames {r.frames[0]}:{r.frames[1]} ({r.duration:.4g} s), "
+          f"{r.vertices:,} vertices, {r.joints} joints, {ext}")
+    frames = r.frames[1] - r.frames[0]
+    if args.fps is None and frames > 1:
+        step = r.duration / (frames - 1)
+        if not 1e-3 <= step <= 0.5:
+            print(f"note: the archive's frames are {step:.3g} s apart and viewers play them in real time; "
+                  f"--fps 30 plays 30 frames a second")
+    return 0

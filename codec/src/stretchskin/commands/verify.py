@@ -1,0 +1,64 @@
+"""``stretchskin verify IN.ssk ORIGINAL [--json]``: compare an archive with the frames it came from.
+
+Prints the raw size (float32 frames), the archive size, their ratio, bits per frame per vertex,
+the RMSE and the largest vertex error (also relative to the bbox diagonal of the first original
+frame) and the KG error ``100 ||A - A'||_F / ||A - per-frame centroid||_F``. ORIGINAL is anything
+``stretchskin encode`` reads; frames are compared chunk by chunk.
+"""
+from __future__ import annotations
+
+import json
+import os
+
+from ..errors import InputError
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("verify", help="measure an archive against the original frames", description=__doc__)
+    p.add_argument("archive", help="archive (.ssk)")
+    p.add_argument("original", help="the original frames (.npz, Sibernetic folder, OBJ/PLY sequence)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=run)
+
+
+def verify(archive_path, original_path, chunk: int = 64) -> dict:
+    """The measures ``verify`` prints, as a dict."""
+    import stretchskin
+    from .. import metrics
+    from ..ingest import open_input
+    archive = stretchskin.open(archive_path)
+    source = open_input(original_path)
+    if archive.frame_count != source.frame_count or archive.rig.vertex_count != source.vertex_count:
+        raise InputError(f"{original_path}: {source.frame_count} frames x {source.vertex_count} vertices; "
+                         f"the archive has {archive.frame_count} x {archive.rig.vertex_count}")
+    acc = metrics.ErrorAccumulator()
+    diag = None
+    for first, block in source.chunks(chunk):
+        if diag is None:
+            diag = metrics.bbox_diagonal(block[0])
+        acc.add(block, archive.frames(first, first + len(block)))
+    size = os.path.getsize(archive_path)
+    raw = source.frame_count * source.vertex_count * 3 * 4
+    return {"archive": str(archive_path), "original": str(original_path), "frames": source.frame_count,
+            "vertices": source.vertex_count, "raw_bytes": raw, "archive_bytes": size, "ratio": raw / size,
+            "bits_per_frame_vertex": 8.0 * size / (source.frame_count * source.vertex_count),
+            "rmse": acc.rmse, "max_error": acc.max_error, "bbox_diagonal": diag,
+            "rmse_rel": acc.rmse / diag if diag else float("nan"),
+            "max_error_rel": acc.max_error / diag if diag else float("nan"), "kg": acc.kg}
+
+
+def run(args) -> int:
+    r = verify(args.archive, args.original)
+    if args.json:
+        print(json.dumps(r, indent=2))
+        return 0
+    print(f"archive        {r['archive']}")
+    print(f"original       {r['original']} ({r['frames']} frames x {r['vertices']} vertices)")
+    print(f"raw bytes      {r['raw_bytes']}")
+    print(f"archive bytes  {r['archive_bytes']}")
+    print(f"ratio          {r['ratio']:.2f}")
+    print(f"bits/frame/vtx {r['bits_per_frame_vertex']:.4f}")
+    print(f"RMSE           {r['rmse']:.6g} ({r['rmse_rel']:.3e} of the bbox diagonal {r['bbox_diagonal']:.6g})")
+    print(f"max error      {r['max_error']:.6g} ({r['max_error_rel']:.3e} of the bbox diagonal)")
+    print(f"KG error       {r['kg']:.4f}")
+    return 0

@@ -1,0 +1,361 @@
+"""Export an archive as a skinned, animated glTF 2.0 binary (.glb) (docs/gltf.md).
+
+Takes a decoded archive (:func:`stretchskin.open`; it uses the rig, the quantized weights, the
+motion and the frame times of spec sections 4-10); gives one GLB file, written atomically, that
+every glTF viewer plays without stretchskin code:
+
+* the bind pose as one skinned triangle primitive: POSITION, NORMAL (rest-pose normals),
+  JOINTS_n / WEIGHTS_n (the archive's own integer weights, u8 or u16, exact sums; more than
+  four influences use a second set), and the archive's faces as indices;
+* one joint node per bone (:mod:`.mapping`), all children of one ``skeleton`` node that turns
+  the archive's axes and unit into glTF's (+Y up, metres), and the inverse bind matrices;
+* one animation, per joint a translation, rotation and (if the archive has scale) scale
+  channel with LINEAR interpolation, sampled at the archive's frame times.
+
+The glTF container (JSON, buffers, GLB chunks) is written by pygltflib.
+"""
+from __future__ import annotations
+
+import os
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from . import mapping
+from .skinweights import joint_weight_sets, quantize_normals, vertex_normals
+
+GENERATOR = "stretchskin export-gltf"
+KHR_DRACO = "KHR_draco_mesh_compression"
+KHR_QUANT = "KHR_mesh_quantization"
+
+# glTF component types and buffer targets (glTF 2.0, 3.6.2.2 and 5.11)
+BYTE, UNSIGNED_BYTE, SHORT, UNSIGNED_SHORT, UNSIGNED_INT, FLOAT = 5120, 5121, 5122, 5123, 5125, 5126
+ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER = 34962, 34963
+_COMPONENT = {np.dtype(np.int8): BYTE, np.dtype(np.uint8): UNSIGNED_BYTE, np.dtype(np.int16): SHORT,
+              np.dtype(np.uint16): UNSIGNED_SHORT, np.dtype(np.uint32): UNSIGNED_INT,
+              np.dtype(np.float32): FLOAT}
+_TYPE = {1: "SCALAR", 3: "VEC3", 4: "VEC4", 16: "MAT4"}
+
+
+@dataclass(frozen=True)
+class ExportReport:
+    """What :func:`export_gltf` wrote."""
+
+    path: Path
+    bytes: int
+    frames: tuple[int, int]          # archive frames start:stop
+    duration: float                  # seconds of animation
+    vertices: int                    # in the glTF primitive (after Draco, if used)
+    joints: int
+    extensions: tuple[str, ...]
+    sections: dict = field(default_factory=dict)   # bytes of the binary chunk per part
+
+
+def parse_frames(spec, frame_count: int) -> tuple[int, int]:
+    """``None``, ``"A:B"`` (either side may be empty, negatives count from the end), a slice or a
+    pair, as ``(start, stop)`` within ``0..frame_count``; at least one frame."""
+    if spec is None:
+        start, stop = None, None
+    elif isinstance(spec, slice):
+        if spec.step not in (None, 1):
+            raise InputError(f"frames: a step is not supported, got {spec}")
+        start, stop = spec.start, spec.stop
+    elif isinstance(spec, str):
+        m = re.fullmatch(r"\s*(-?\d*)\s*:\s*(-?\d*)\s*", spec)
+        if not m:
+            raise InputError(f"frames: expected A:B (e.g. 0:100, :50, 10:), got {spec!r}")
+        start, stop = (int(x) if x else None for x in m.groups())
+    else:
+        try:
+            start, stop = spec
+        except (TypeError, ValueError):
+            raise InputError(f"frames: expected 'A:B', a slice or a (start, stop) pair, got {spec!r}") from None
+    start, stop, _ = slice(start, stop).indices(frame_count)
+    if stop <= start:
+        raise InputError(f"frames: {spec!r} selects no frame of the archive's {frame_count}")
+    return start, stop
+
+
+def _times(archive_times: np.ndarray, start: int, stop: int, fps: float | None) -> np.ndarray:
+    if fps is not None:
+        if not (np.isfinite(fps) and fps > 0):
+            raise InputError(f"fps: expected a positive number, got {fps}")
+        t = np.arange(stop - start, dtype=np.float64) / float(fps)
+    else:
+        t = np.asarray(archive_times[start:stop], dtype=np.float64) - float(archive_times[start])
+    t32 = t.astype(np.float32)
+    if len(t32) > 1 and np.any(np.diff(t32) <= 0):
+        f = int(np.argmax(np.diff(t32) <= 0)) + 1 + start
+        raise InputError(f"frame times are not strictly increasing in float32 (as glTF stores them) at "
+                         f"frame {f} ({t[f - start - 1]!r} then {t[f - start]!r} s after the first); "
+                         f"give --fps to play the frames at a fixed rate")
+    return t32
+
+
+class _Blob:
+    """The GLB binary chunk: bufferViews aligned to 4 bytes, accessors on them."""
+
+    def __init__(self, gltf, pg):
+        self.gltf, self.pg = gltf, pg
+        self.parts: list[bytes] = []
+        self.size = 0
+        self.sections: dict[str, int] = {}
+
+    def view(self, data: bytes, section: str, target=None, stride=None) -> int:
+        pad = -self.size % 4
+        if pad:
+            self.parts.append(b"\0" * pad)
+            self.size += pad
+        self.gltf.bufferViews.append(self.pg.BufferView(buffer=0, byteOffset=self.size, byteLength=len(data),
+                                                        target=target, byteStride=stride))
+        self.parts.append(data)
+        self.size += len(data)
+        self.sections[section] = self.sections.get(section, 0) + len(data) + pad
+        return len(self.gltf.bufferViews) - 1
+
+    def accessor(self, view: int | None, dtype, count: int, components: int, *, offset: int = 0,
+                 normalized: bool = False, lo=None, hi=None, name=None) -> int:
+        acc = self.pg.Accessor(bufferView=view, byteOffset=offset or None,
+                               componentType=_COMPONENT[np.dtype(dtype)], count=int(count),
+                               type=_TYPE[components], normalized=True if normalized else None, name=name)
+        if lo is not None:
+            acc.min, acc.max = [_num(x) for x in lo], [_num(x) for x in hi]
+        else:
+            acc.min, acc.max = None, None
+        self.gltf.accessors.append(acc)
+        return len(self.gltf.accessors) - 1
+
+    def attribute(self, array: np.ndarray, section: str, *, normalized=False, minmax=False, name=None) -> int:
+        """A vertex attribute [N, C]; elements padded to 4 bytes (glTF 3.6.2.4)."""
+        a = np.ascontiguousarray(array)
+        n, c = a.shape
+        stride = None
+        if (a.itemsize * c) % 4:
+            width = -(-a.itemsize * c // 4) * 4 // a.itemsize
+            padded = np.zeros((n, width), dtype=a.dtype)
+            padded[:, :c] = a
+            data, stride = padded.tobytes(), width * a.itemsize
+        else:
+            data = a.tobytes()
+        v = self.view(data, section, target=ARRAY_BUFFER, stride=stride)
+        lo, hi = (a.min(0), a.max(0)) if minmax else (None, None)
+        return self.accessor(v, a.dtype, n, c, normalized=normalized, lo=lo, hi=hi, name=name)
+
+    def blob(self) -> bytes:
+        pad = -self.size % 4
+        return b"".join(self.parts) + b"\0" * pad
+
+
+def _num(x):
+    return int(x) if np.issubdtype(type(x), np.integer) else float(x)
+
+
+def _f32(values) -> list[float]:
+    """float32 values for the JSON, in the shortest decimals that parse back to the same float32."""
+    return [float(np.format_float_positional(np.float32(x), unique=True, trim="-")) for x in values]
+
+
+def _quantize_positions(v: np.ndarray):
+    """Positions as i16 (KHR_mesh_quantization) and the 4x4 map back to scene units."""
+    v = np.asarray(v, dtype=np.float64)
+    lo, hi = v.min(0), v.max(0)
+    centre = 0.5 * (lo + hi)
+    step = (hi - lo) / 65534.0
+    step[~(step > 0)] = 1.0
+    q = np.clip(np.round((v - centre) / step), -32767, 32767).astype(np.int16)
+    deq = np.eye(4)
+    deq[:3, :3] = np.diag(step)
+    deq[:3, 3] = centre
+    return q, deq
+
+
+def _rotations_i16(q: np.ndarray) -> np.ndarray:
+    """Unit quaternions as normalized i16 (glTF 3.11: allowed for rotation samplers)."""
+    return np.clip(np.round(q * 32767.0), -32767, 32767).astype(np.int16)
+
+
+def export_gltf(archive_or_path, out_path, frames=None, draco: bool = False, fps: float | None = None, *,
+                quantize: bool = False, normals: bool = True, scene_axes: bool = True,
+                draco_bits: int | None = None) -> ExportReport:
+    """Write ``archive_or_path`` (an archive from :func:`stretchskin.open`, a path or bytes) as a GLB.
+
+    Parameters
+    ----------
+    out_path : str or os.PathLike
+        Written atomically (a temporary file in the same folder, renamed on success).
+    frames : None, "A:B", slice or (start, stop)
+        Archive frames to export (default all). The animation starts at time 0.
+    draco : bool
+        Compress the mesh with KHR_draco_mesh_compression (extension required by the file).
+    fps : float, optional
+        Play frame ``start + i`` at ``i / fps`` seconds instead of at the archive's own times
+        (shifted to start at 0). The samples are the archive's frames either way: nothing is
+        resampled or interpolated.
+    quantize : bool
+        Store positions as i16 and normals as i8 (KHR_mesh_quantization, required by the file;
+        not with ``draco``, which quantizes the mesh itself) and rotations as normalized i16
+        (core glTF). Adds at most ~1e-5 of the bounding box to a vertex; see docs/gltf.md.
+    normals : bool
+        Include rest-pose vertex normals (smooth shading; glTF viewers shade flat without them).
+    scene_axes : bool
+        Turn the archive's up axis (META ``up``, else minus ``gravity``) to glTF's +Y and scale
+        by ``unit_m`` to metres, on the skeleton node. ``False`` keeps the archive's coordinates.
+    draco_bits : int, optional
+        Draco position bits (default: the smallest depth that re-quantizes the archive's own bind
+        pose without change, else 16).
+
+    Returns
+    -------
+    ExportReport
+
+    Examples
+    --------
+    >>> import stretchskin, stretchskin.gltf
+    >>> r = stretchskin.gltf.export_gltf("tests/vectors/valid/worm-100.ssk", "/tmp/worm.glb")  # doctest: +SKIP
+    """
+    import pygltflib as pg
+
+    from ..container.writer import atomic_output
+
+    if isinstance(archive_or_path, (str, os.PathLike, bytes, bytearray, memoryview)):
+        from .. import open as open_archive
+        with open_archive(archive_or_path) as archive:
+            return export_gltf(archive, out_path, frames, draco, fps, quantize=quantize, normals=normals,
+                               scene_axes=scene_axes, draco_bits=draco_bits)
+    archive = archive_or_path
+    rig = archive.rig
+    start, stop = parse_frames(frames, archive.frame_count)
+    times = _times(archive.times, start, stop, fps)
+    motion = archive.motion(start, stop)
+    n, b = stop - start, rig.bone_count
+
+    gltf = pg.GLTF2()
+    blob = _Blob(gltf, pg)
+    used: list[str] = []
+    required: list[str] = []
+
+    # -- the mesh -----------------------------------------------------------------------------
+    joints, weights = joint_weight_sets(rig.weight_indices, archive.quantized_weights, archive.weight_max, b)
+    vnormals = vertex_normals(rig.vertices, rig.faces) if normals else None
+    attrs = pg.Attributes()
+    dequantize = None
+    prim_ext = {}
+    if draco:
+        from .draco import encode_primitive
+        dp = encode_primitive(rig.vertices, rig.faces, vnormals, joints, weights, position_bits=draco_bits)
+        view = blob.view(dp.data, "mesh (draco)")
+        d = dp.decoded
+        p = d["POSITION"]
+        attrs.POSITION = blob.accessor(None, np.float32, len(p), 3, lo=p.min(0), hi=p.max(0), name="POSITION")
+        if vnormals is not None:
+            attrs.NORMAL = blob.accessor(None, np.float32, len(p), 3, name="NORMAL")
+        for s in range(len(joints)):
+            setattr(attrs, f"JOINTS_{s}", blob.accessor(None, joints[s].dtype, len(p), 4, name=f"JOINTS_{s}"))
+            setattr(attrs, f"WEIGHTS_{s}", blob.accessor(None, weights[s].dtype, len(p), 4, normalized=True,
+                                                         name=f"WEIGHTS_{s}"))
+        ni = d["indices"].size
+        itype = np.uint16 if len(p) <= 65535 else np.uint32
+        indices = blob.accessor(None, itype, ni, 1, name="indices")
+        prim_ext[KHR_DRACO] = {"bufferView": view, "attributes": dict(dp.attribute_ids)}
+        used.append(KHR_DRACO)
+        required.append(KHR_DRACO)
+        vertex_count = len(p)
+    else:
+        if quantize:
+            qpos, dequantize = _quantize_positions(rig.vertices)
+            attrs.POSITION = blob.attribute(qpos, "positions", minmax=True, name="POSITION")
+            if vnormals is not None:
+                attrs.NORMAL = blob.attribute(quantize_normals(vnormals), "normals", normalized=True, name="NORMAL")
+            used.append(KHR_QUANT)
+            required.append(KHR_QUANT)
+        else:
+            attrs.POSITION = blob.attribute(np.asarray(rig.vertices, dtype=np.float32), "positions", minmax=True,
+                                            name="POSITION")
+            if vnormals is not None:
+                attrs.NORMAL = blob.attribute(vnormals, "normals", name="NORMAL")
+        for s in range(len(joints)):
+            setattr(attrs, f"JOINTS_{s}", blob.attribute(joints[s], "joints+weights", name=f"JOINTS_{s}"))
+            setattr(attrs, f"WEIGHTS_{s}", blob.attribute(weights[s], "joints+weights", normalized=True,
+                                                          name=f"WEIGHTS_{s}"))
+        nv = rig.vertex_count
+        itype = np.uint8 if nv <= 255 else np.uint16 if nv <= 65535 else np.uint32
+        faces = np.ascontiguousarray(rig.faces, dtype=itype).reshape(-1)
+        iview = blob.view(faces.tobytes(), "indices", target=ELEMENT_ARRAY_BUFFER)
+        indices = blob.accessor(iview, itype, faces.size, 1, name="indices")
+        vertex_count = nv
+
+    gltf.materials.append(pg.Material(
+        name="stretchskin", doubleSided=True,
+        pbrMetallicRoughness=pg.PbrMetallicRoughness(baseColorFactor=[0.80, 0.72, 0.62, 1.0],
+                                                     metallicFactor=0.0, roughnessFactor=0.7)))
+    gltf.meshes.append(pg.Mesh(name="bind pose", primitives=[
+        pg.Primitive(attributes=attrs, indices=indices, material=0, mode=4, extensions=prim_ext)]))
+
+    # -- the skeleton -------------------------------------------------------------------------
+    names = archive.metadata.get("bone_names") or [f"bone_{j}" for j in range(b)]
+    rest = mapping.joint_tracks(rig.orientations, np.tile([1.0, 0.0, 0.0, 0.0], (1, b, 1)),
+                                np.asarray(rig.pivots)[None], None)
+    skeleton = pg.Node(name="skeleton", children=list(range(2, 2 + b)))
+    if scene_axes:
+        q, unit = mapping.scene_transform(archive.metadata)
+        if not np.allclose(q, [1, 0, 0, 0]):
+            skeleton.rotation = [float(x) for x in mapping.wxyz_to_xyzw(q)]      # float64: exact unit
+        if unit != 1.0:
+            skeleton.scale = [unit] * 3
+    gltf.nodes.append(pg.Node(name="mesh", mesh=0, skin=0))
+    gltf.nodes.append(skeleton)
+    for j in range(b):
+        gltf.nodes.append(pg.Node(name=str(names[j]), translation=_f32(rest.translations[0, j]),
+                                  rotation=_f32(rest.rotations[0, j])))
+    ibm = mapping.inverse_bind_matrices(rig.pivots, rig.orientations, dequantize)
+    ibm_cm = np.ascontiguousarray(np.swapaxes(ibm, -1, -2), dtype=np.float32)     # glTF: column-major
+    ibm_acc = blob.accessor(blob.view(ibm_cm.tobytes(), "inverse bind matrices"), np.float32, b, 16,
+                            name="inverse bind matrices")
+    gltf.skins.append(pg.Skin(name="bones", inverseBindMatrices=ibm_acc, skeleton=1, joints=list(range(2, 2 + b))))
+    gltf.scenes.append(pg.Scene(name="stretchskin", nodes=[0, 1]))
+    gltf.scene = 0
+
+    # -- the animation --------------------------------------------------------------------------
+    tracks = mapping.joint_tracks(rig.orientations, motion.rotations, motion.translations, motion.scales)
+    t_acc = blob.accessor(blob.view(times.tobytes(), "animation"), np.float32, n, 1,
+                          lo=[times[0]], hi=[times[-1]], name="times")
+    anim = pg.Animation(name="stretchskin")
+    channels = [("translation", np.swapaxes(tracks.translations, 0, 1).astype(np.float32), 3, False)]
+    rot = np.swapaxes(tracks.rotations, 0, 1)
+    channels.append(("rotation", _rotations_i16(rot) if quantize else rot.astype(np.float32), 4, quantize))
+    if tracks.scales is not None:
+        channels.append(("scale", np.swapaxes(tracks.scales, 0, 1).astype(np.float32), 3, False))
+    for path, data, comps, normalized in channels:
+        data = np.ascontiguousarray(data)
+        view = blob.view(data.tobytes(), "animation")
+        per_joint = n * comps * data.itemsize
+        for j in range(b):
+            acc = blob.accessor(view, data.dtype, n, comps, offset=j * per_joint, normalized=normalized)
+            anim.samplers.append(pg.AnimationSampler(input=t_acc, output=acc, interpolation="LINEAR"))
+            anim.channels.append(pg.AnimationChannel(sampler=len(anim.samplers) - 1,
+                                                     target=pg.AnimationChannelTarget(node=2 + j, path=path)))
+    gltf.animations.append(anim)
+
+    # -- the container --------------------------------------------------------------------------
+    from .. import __version__
+    extras = {"stretchskin": {"version": __version__, "frames": [start, stop],
+                              "time_of_first_frame": float(archive.times[start])}}
+    if fps is not None:
+        extras["stretchskin"]["fps"] = float(fps)
+    for key in ("unit", "unit_m", "producer"):
+        if key in archive.metadata:
+            extras["stretchskin"][key] = archive.metadata[key]
+    gltf.asset = pg.Asset(version="2.0", generator=f"{GENERATOR} {__version__} (pygltflib)", extras=extras)
+    gltf.extensionsUsed = used
+    gltf.extensionsRequired = required
+    data = blob.blob()
+    gltf.buffers.append(pg.Buffer(byteLength=len(data)))
+    gltf.set_binary_blob(data)
+    glb = b"".join(gltf.save_to_bytes())
+    with atomic_output(out_path) as f:
+        f.write(glb)
+    return ExportReport(Path(out_path), len(glb), (start, stop), float(times[-1]), vertex_count, b,
+                        tuple(used), dict(blob.sections))

@@ -1,0 +1,44 @@
+#!/usr/bin/env bash
+# Set up everything stretchskin needs on a fresh Debian machine, then run the main job on the
+# bundled example: encode examples/worm-slice.npz (real Sibernetic frames), verify it, print sizes.
+#   ./setup.sh            set up + demo
+#   ./setup.sh --no-demo  set up only
+set -euo pipefail
+cd "$(dirname "$0")"
+export DEBIAN_FRONTEND=noninteractive
+
+# 1. Debian packages for the C decoder, the browser test and the builds (root on CI machines)
+APT_PACKAGES="build-essential cmake pkg-config clang libdraco-dev libzstd-dev libmsgpack-dev zlib1g-dev chromium"
+missing=$(for p in $APT_PACKAGES; do dpkg -s "$p" >/dev/null 2>&1 || echo "$p"; done)
+if [ -n "$missing" ]; then
+  SUDO=""; [ "$(id -u)" = 0 ] || SUDO="sudo"
+  echo "setup: installing Debian packages:" $missing
+  $SUDO apt-get update -qq
+  $SUDO apt-get install -y -qq --no-install-recommends $missing >/dev/null
+fi
+
+# 2. Python: a virtual environment with the package and its test, glTF and benchmark extras
+PY=${PYTHON:-python3}
+[ -x .venv/bin/python ] || "$PY" -m venv .venv
+.venv/bin/python -m pip install -q --upgrade pip
+.venv/bin/python -m pip install -q -e "codec[test,gltf,bench]"
+
+# 3. Node packages (TypeScript decoder, viewer, glTF validator), from the committed lock files
+for d in bindings/ts tests/gltf; do
+  if [ -f "$d/package-lock.json" ]; then (cd "$d" && npm ci --silent --no-audit --no-fund); fi
+done
+if [ -f bindings/ts/package.json ]; then (cd bindings/ts && npm run --silent build); fi
+
+# 4. The C library and its command-line decoder (release build in bindings/c/build)
+if [ -f bindings/c/CMakeLists.txt ]; then
+  cmake -S bindings/c -B bindings/c/build -DCMAKE_BUILD_TYPE=Release >/dev/null
+  cmake --build bindings/c/build -j2 >/dev/null
+fi
+
+[ "${1:-}" = "--no-demo" ] && exit 0
+
+# 5. The main job on bundled data
+mkdir -p out
+.venv/bin/stretchskin encode examples/worm-slice.npz out/worm-slice.ssk
+.venv/bin/stretchskin verify out/worm-slice.ssk examples/worm-slice.npz
+.venv/bin/stretchskin info out/worm-slice.ssk
