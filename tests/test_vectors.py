@@ -71,3 +71,28 @@ def test_files_and_file_objects_decode_like_bytes(tmp_path):
     with open(path, "rb") as f:
         np.testing.assert_array_equal(stretchskin.open(f).frames(), from_bytes)
     np.testing.assert_array_equal(stretchskin.open(str(path)).frames(), from_bytes)
+
+
+ARCHIVED = sorted((VECTORS / "archive").glob("*/manifest.tsv"))
+
+
+def test_archive_folder_exists():
+    assert ARCHIVED, "tests/vectors/archive/<version>/ must hold the vectors of every released version"
+
+
+@pytest.mark.parametrize("manifest", ARCHIVED, ids=[m.parent.name for m in ARCHIVED])
+def test_archived_versions_still_decode(manifest):
+    lines = manifest.read_text().splitlines()
+    keys = lines[0].split("\t")
+    rows = [dict(zip(keys, line.split("\t"))) for line in lines[1:]]
+    assert rows
+    for row in rows:
+        path = manifest.parent / row["path"]
+        assert hashlib.sha256(path.read_bytes()).hexdigest() == row["sha256"], "archived vectors never change"
+        a = stretchskin.open(path)
+        frames = [int(x) for x in row["frames"].split(",")]
+        expected = np.fromfile(str(path).replace(".ssk", ".expected.f32"), dtype="<f4")
+        expected = expected.reshape(len(frames), a.rig.vertex_count, 3)
+        got = a.frames()[frames]
+        err = np.abs(got.astype(np.float64) - expected).reshape(len(frames), -1).max(1)
+        assert (err <= tolerance(a.rig.vertices, expected)).all(), (row["path"], err)

@@ -182,8 +182,19 @@ def run_atheris(argv):
     corpus.mkdir(parents=True, exist_ok=True)
     for i, s in enumerate(seeds()):
         (corpus / f"seed-{i:03d}").write_bytes(s)
+    def fix_crcs(data: bytes, max_size: int, seed: int) -> bytes:
+        """libFuzzer's mutation, then (half the time) every chunk's CRC made right again, so that
+        coverage guidance reaches the payload parsers behind the checksums."""
+        out = atheris.Mutate(data, max_size)
+        if seed % 2:
+            d = bytearray(out)
+            for off, n in _chunks(out):
+                _recrc(d, off, n)
+            out = bytes(d)
+        return out
+
     atheris.instrument_all()
-    atheris.Setup([sys.argv[0]] + argv + [str(corpus)], one)
+    atheris.Setup([sys.argv[0]] + argv + [str(corpus)], one, custom_mutator=fix_crcs)
     atheris.Fuzz()
 
 

@@ -457,8 +457,10 @@ def atomic_output(path):
 
 
 def write_archive(path, rig: Rig, motion: Motion, metadata: dict | None = None, **quantization) -> Path:
-    """Encode and write atomically; returns the path. Options as :func:`encode_archive`."""
-    data = encode_archive(rig, motion, metadata, **quantization)
+    """Encode and write atomically; returns the path. Options as :func:`encode_archive`.
+
+    The temporary file exists from the start of the encode, so that an interruption at any point
+    (an exception in a stage, a full disk, Ctrl-C, SIGTERM) is cleaned up the same way."""
     with atomic_output(path) as f:
-        f.write(data)
+        f.write(encode_archive(rig, motion, metadata, **quantization))
     return Path(path)

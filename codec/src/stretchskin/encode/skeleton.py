@@ -115,14 +115,23 @@ def shape_diameter(vertices, faces, *, rays: int = 7, cone_degrees: float = 25.0
 
 
 # ----------------------------------------------------------------------------- helpers
+UP_SNAP_DEGREES = 15.0
+
+
 def estimate_up(frames) -> np.ndarray:
     """Up direction when none is given: the axis along which the vertices spread least over the
-    sampled frames (a body moving on a floor), sign chosen so its largest component is positive."""
+    sampled frames (a body moving on a floor), sign chosen so its largest component is positive.
+    Simulations put gravity along a coordinate axis: an estimate within 15 degrees of one is
+    snapped to it."""
     x = np.asarray(frames, dtype=np.float64).reshape(-1, 3)
     x = x - x.mean(0)
     _, vecs = np.linalg.eigh(x.T @ x)
     up = vecs[:, 0]
-    return up * np.sign(up[np.argmax(np.abs(up))])
+    k = int(np.argmax(np.abs(up)))
+    up = up * np.sign(up[k])
+    if up[k] >= np.cos(np.radians(UP_SNAP_DEGREES)):
+        up = np.eye(3)[k]
+    return up
 
 
 def orientations_from_axes(along: np.ndarray, up) -> np.ndarray:

@@ -76,6 +76,7 @@ class RestMoments:
     origin: np.ndarray
     wt: sparse.csr_matrix
     rest: np.ndarray
+    wtv: tuple = ()             # W^T scaled by each centred rest coordinate: 3 csr [B, N]
 
 
 def rest_moments(rest, weights) -> RestMoments:
@@ -89,7 +90,8 @@ def rest_moments(rest, weights) -> RestMoments:
     centroid = (wt @ vc) / safe[:, None]
     second = (wt @ (vc[:, :, None] * vc[:, None, :]).reshape(len(v), 9)).reshape(-1, 3, 3) / safe[:, None, None]
     cov = second - centroid[:, :, None] * centroid[:, None, :]
-    return RestMoments(wsum, centroid + origin, cov * wsum[:, None, None], origin, wt, v)
+    wtv = tuple((wt @ sparse.diags(vc[:, a])).tocsr() for a in range(3))
+    return RestMoments(wsum, centroid + origin, cov * wsum[:, None, None], origin, wt, v, wtv)
 
 
 def frame_moments(m: RestMoments, frames) -> tuple[np.ndarray, np.ndarray]:
@@ -97,12 +99,12 @@ def frame_moments(m: RestMoments, frames) -> tuple[np.ndarray, np.ndarray]:
     x = np.asarray(frames, dtype=np.float64)
     f, n, _ = x.shape
     shift = x.mean(1)                                   # per-frame centring (precision)
-    xc = (x - shift[:, None, :]).transpose(1, 0, 2)     # N, F, 3
-    vc = m.rest - m.origin
+    xc = (x - shift[:, None, :]).transpose(1, 0, 2).reshape(n, f * 3)          # N, F*3
     safe = np.where(m.wsum > 1e-12, m.wsum, 1.0)
-    sx = (m.wt @ xc.reshape(n, f * 3)).reshape(-1, f, 3)                      # B, F, 3
+    sx = (m.wt @ xc).reshape(-1, f, 3)                                          # B, F, 3
     d = sx / safe[:, None, None]
-    svx = (m.wt @ (vc[:, None, :, None] * xc[:, :, None, :]).reshape(n, f * 9)).reshape(-1, f, 3, 3)
+    # sum_i w_ij (v_i)_a (x_fi)_b with one sparse product per rest coordinate a
+    svx = np.stack([(m.wtv[a] @ xc).reshape(-1, f, 3) for a in range(3)], axis=2)   # B, F, 3(a), 3(b)
     c = m.centroid - m.origin                                                  # B, 3
     h0 = svx - m.wsum[:, None, None, None] * c[:, None, :, None] * d[:, :, None, :]
     d = d.transpose(1, 0, 2) + shift[:, None, :]
@@ -152,68 +154,84 @@ def fit_transforms(m: RestMoments, frames, pivots, orientations, *, scale_mode: 
     return BoneFit(matrix_to_quat(r), t, s, a)
 
 
+def _stack(a_j: np.ndarray) -> np.ndarray:
+    """[F, 3, 3] -> [3, F*3] so that ``u @ stack`` gives ``A_f u`` for all frames, vertex-major."""
+    return a_j.transpose(2, 0, 1).reshape(3, -1)
+
+
+def _skin_vertex_major(v, w_csc, a, t, p) -> np.ndarray:
+    """LBS as [N, F, 3] with one matrix product per bone over the vertices it influences."""
+    f = a.shape[0]
+    out = np.zeros((len(v), f, 3))
+    for j in range(w_csc.shape[1]):                         # bones; vectorised over vertices and frames
+        lo, hi = w_csc.indptr[j], w_csc.indptr[j + 1]
+        if hi == lo:
+            continue
+        rows, wj = w_csc.indices[lo:hi], w_csc.data[lo:hi]
+        local = ((v[rows] - p[j]) @ _stack(a[:, j])).reshape(len(rows), f, 3) + t[:, j][None]
+        out[rows] += wj[:, None, None] * local
+    return out
+
+
+def skin(rest, weights, linear, translations, pivots) -> np.ndarray:
+    """Linear blend skinning of ``rest`` with affine parts ``linear`` [F, B, 3, 3] and pivot
+    positions ``translations`` [F, B, 3]: ``v' = sum_j w_ij (A_j (v - p_j) + t_j)``; float64 [F, N, 3]."""
+    w = as_sparse(weights).tocsc()
+    out = _skin_vertex_major(np.asarray(rest, dtype=np.float64), w, np.asarray(linear, dtype=np.float64),
+                             np.asarray(translations, dtype=np.float64), np.asarray(pivots, dtype=np.float64))
+    return out.transpose(1, 0, 2)
+
+
 def update_bones(rest, frames, weights, fit: BoneFit, pivots, orientations, *, scale_mode: str = "none",
                  scales=None, sweeps: int = 1, iterations: int = 2) -> BoneFit:
     """Least-squares bone update of the *blended* skin, one bone at a time (Dem Bones' update).
 
     With every other bone fixed, bone ``j`` minimises ``sum_i |w_ij T_j v_i - q_ij|^2`` where
     ``q_ij`` is what the other bones leave unexplained at vertex ``i``: a weighted Procrustes
-    problem with weights ``w_ij^2`` and targets ``q_ij / w_ij``. Vectorised over frames."""
+    problem with weights ``w_ij^2`` and targets ``q_ij / w_ij``. Vectorised over frames and the
+    bone's vertices (vertex-major arrays, one matrix product per bone)."""
     v = np.asarray(rest, dtype=np.float64)
     x = np.asarray(frames, dtype=np.float64)
+    f = x.shape[0]
     w = as_sparse(weights).tocsc()
+    w.sort_indices()
     p = np.asarray(pivots, dtype=np.float64)
     o = quat_to_matrix(np.asarray(orientations, dtype=np.float64))
     a = np.array(fit.linear, dtype=np.float64)
     t = np.array(fit.translations, dtype=np.float64)
     s_all = None if fit.scales is None else np.array(fit.scales, dtype=np.float64)
-    pred = skin(v, w, a, t, p)                                                 # F, N, 3
+    xv = np.ascontiguousarray(x.transpose(1, 0, 2))                            # N, F, 3
+    pred = _skin_vertex_major(v, w, a, t, p)                                   # N, F, 3
     for _ in range(sweeps):
-        for j in range(w.shape[1]):                                            # bones; vectorised over frames and vertices
+        for j in range(w.shape[1]):                                            # bones
             lo, hi = w.indptr[j], w.indptr[j + 1]
             rows, wj = w.indices[lo:hi], w.data[lo:hi]
             live = wj > 1e-6
             rows, wj = rows[live], wj[live]
             if len(rows) < 3:
                 continue
-            vj = v[rows]
-            old = (vj - p[j])[None] @ a[:, j].transpose(0, 2, 1) + t[:, j][:, None, :]   # F, n, 3
-            y = (x[:, rows] - pred[:, rows]) / wj[None, :, None] + old
+            local = v[rows] - p[j]
+            old = (local @ _stack(a[:, j])).reshape(len(rows), f, 3) + t[:, j][None]
+            y = (xv[rows] - pred[rows]) / wj[:, None, None] + old                    # n, F, 3
             om = wj ** 2
             osum = om.sum()
-            c = om @ vj / osum
-            dv = vj - c
-            dfr = (om @ y) / osum                                                        # F, 3
-            h0 = ((om[:, None] * dv).T[None] @ (y - dfr[:, None, :]))[:, None]          # F, 1, 3, 3
-            cov = np.einsum("n,ni,nk->ik", om, dv, dv)[None]
+            c = om @ v[rows] / osum
+            dv = v[rows] - c
+            yf = y.reshape(len(rows), f * 3)
+            dfr = (om @ yf).reshape(f, 3) / osum                                         # F, 3
+            h0 = ((om[:, None] * dv).T @ yf).reshape(3, f, 3).transpose(1, 0, 2)[:, None]   # F, 1, 3, 3
+            cov = ((om[:, None] * dv).T @ dv)[None]
             sj = None if scales is None else np.asarray(scales)[:, j:j + 1]
             r, s = _procrustes(h0, cov, o[j:j + 1], scale_mode=scale_mode, scales=sj, iterations=iterations)
             aj = _linear(r, s, o[j:j + 1])[:, 0]
             tj = np.einsum("fik,k->fi", aj, p[j] - c) + dfr
-            new = (vj - p[j])[None] @ aj.transpose(0, 2, 1) + tj[:, None, :]
-            pred[:, rows] += wj[None, :, None] * (new - old)
+            new = (local @ _stack(aj)).reshape(len(rows), f, 3) + tj[None]
+            pred[rows] += wj[:, None, None] * (new - old)
             a[:, j], t[:, j] = aj, tj
             if s is not None:
                 s_all[:, j] = s[:, 0]
     r = a if s_all is None else a @ np.linalg.inv(np.einsum("bij,fbj,bkj->fbik", o, s_all, o))
     return BoneFit(matrix_to_quat(r), t, s_all, a)
-
-
-def skin(rest, weights, linear, translations, pivots) -> np.ndarray:
-    """Linear blend skinning of ``rest`` with affine parts ``linear`` [F, B, 3, 3] and pivot
-    positions ``translations`` [F, B, 3]: ``v' = sum_j w_ij (A_j (v - p_j) + t_j)``; float64 [F, N, 3]."""
-    v = np.asarray(rest, dtype=np.float64)
-    w = as_sparse(weights).tocoo()
-    p = np.asarray(pivots, dtype=np.float64)
-    a = np.asarray(linear, dtype=np.float64)
-    b = np.asarray(translations, dtype=np.float64) - np.einsum("fbij,bj->fbi", a, p)   # F, B, 3
-    rows, cols, vals = w.row, w.col, w.data
-    gather = sparse.csr_matrix((vals, (rows, np.arange(len(rows)))), shape=(w.shape[0], len(rows)))
-    out = np.empty((a.shape[0], len(v), 3))
-    vr = v[rows]
-    for f in range(a.shape[0]):       # per frame; vectorised over all (vertex, influence) pairs
-        out[f] = gather @ (np.einsum("kij,kj->ki", a[f, cols], vr) + b[f, cols])
-    return out
 
 
 def refit_translations(m: RestMoments, frames, weights, linear, pivots, *, ridge: float = 1e-6) -> np.ndarray:

@@ -25,7 +25,8 @@ import numpy as np
 
 from ..errors import InputError
 from . import mapping
-from .skinweights import joint_weight_sets, quantize_normals, vertex_normals
+from .quantize import quantize_normals, quantize_positions, quantize_rotations
+from .skinweights import joint_weight_sets, vertex_normals
 
 GENERATOR = "stretchskin export-gltf"
 KHR_DRACO = "KHR_draco_mesh_compression"
@@ -158,25 +159,6 @@ def _f32(values) -> list[float]:
     return [float(np.format_float_positional(np.float32(x), unique=True, trim="-")) for x in values]
 
 
-def _quantize_positions(v: np.ndarray):
-    """Positions as i16 (KHR_mesh_quantization) and the 4x4 map back to scene units."""
-    v = np.asarray(v, dtype=np.float64)
-    lo, hi = v.min(0), v.max(0)
-    centre = 0.5 * (lo + hi)
-    step = (hi - lo) / 65534.0
-    step[~(step > 0)] = 1.0
-    q = np.clip(np.round((v - centre) / step), -32767, 32767).astype(np.int16)
-    deq = np.eye(4)
-    deq[:3, :3] = np.diag(step)
-    deq[:3, 3] = centre
-    return q, deq
-
-
-def _rotations_i16(q: np.ndarray) -> np.ndarray:
-    """Unit quaternions as normalized i16 (glTF 3.11: allowed for rotation samplers)."""
-    return np.clip(np.round(q * 32767.0), -32767, 32767).astype(np.int16)
-
-
 def export_gltf(archive_or_path, out_path, frames=None, draco: bool = False, fps: float | None = None, *,
                 quantize: bool = False, normals: bool = True, scene_axes: bool = True,
                 draco_bits: int | None = None) -> ExportReport:
@@ -265,7 +247,7 @@ def export_gltf(archive_or_path, out_path, frames=None, draco: bool = False, fps
         vertex_count = len(p)
     else:
         if quantize:
-            qpos, dequantize = _quantize_positions(rig.vertices)
+            qpos, dequantize = quantize_positions(rig.vertices)
             attrs.POSITION = blob.attribute(qpos, "positions", minmax=True, name="POSITION")
             if vnormals is not None:
                 attrs.NORMAL = blob.attribute(quantize_normals(vnormals), "normals", normalized=True, name="NORMAL")
@@ -325,7 +307,7 @@ def export_gltf(archive_or_path, out_path, frames=None, draco: bool = False, fps
     anim = pg.Animation(name="stretchskin")
     channels = [("translation", np.swapaxes(tracks.translations, 0, 1).astype(np.float32), 3, False)]
     rot = np.swapaxes(tracks.rotations, 0, 1)
-    channels.append(("rotation", _rotations_i16(rot) if quantize else rot.astype(np.float32), 4, quantize))
+    channels.append(("rotation", quantize_rotations(rot) if quantize else rot.astype(np.float32), 4, quantize))
     if tracks.scales is not None:
         channels.append(("scale", np.swapaxes(tracks.scales, 0, 1).astype(np.float32), 3, False))
     for path, data, comps, normalized in channels:
@@ -334,7 +316,7 @@ def export_gltf(archive_or_path, out_path, frames=None, draco: bool = False, fps
         per_joint = n * comps * data.itemsize
         for j in range(b):
             acc = blob.accessor(view, data.dtype, n, comps, offset=j * per_joint, normalized=normalized)
-            anim.samplers.append(pg.AnimationSampler(input=t_acc, output=acc, interpolation="LINEAR"))
+            anim.samplers.append(pg.AnimationSampler(input=t_acc, output=acc, interpolation=None))  # LINEAR
             anim.channels.append(pg.AnimationChannel(sampler=len(anim.samplers) - 1,
                                                      target=pg.AnimationChannelTarget(node=2 + j, path=path)))
     gltf.animations.append(anim)

@@ -75,8 +75,3 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     acc[bad] = (0.0, 1.0, 0.0)
     norm[bad] = 1.0
     return (acc / norm[:, None]).astype(np.float32)
-
-
-def quantize_normals(normals: np.ndarray) -> np.ndarray:
-    """Unit normals as normalized i8 [N, 3] (KHR_mesh_quantization): ``round(127 n)``."""
-    return np.clip(np.round(np.asarray(normals, dtype=np.float64) * 127.0), -127, 127).astype(np.int8)
