@@ -1,0 +1,70 @@
+"""Cross-binding agreement (issue 8): the Python, C and TypeScript decoders decode every valid
+vector to the same positions within the spec's tolerance. Both other decoders are built by
+./setup.sh (bindings/c/build/ssk-decode, bindings/ts/dist); a missing build fails, never skips."""
+from __future__ import annotations
+
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+import stretchskin
+from conftest import ROOT, VECTORS, read_manifest
+from test_vectors import tolerance
+
+VALID = [r for r in read_manifest() if r["expect"] == "ok"]
+C_DECODER = ROOT / "bindings" / "c" / "build" / "ssk-decode"
+TS_DECODER = ROOT / "bindings" / "ts" / "dist" / "src" / "cli" / "ssk-decode.js"
+
+
+def decoders():
+    if not C_DECODER.exists():
+        pytest.fail(f"{C_DECODER} is missing: run ./setup.sh --no-demo")
+    if not TS_DECODER.exists():
+        pytest.fail(f"{TS_DECODER} is missing: run ./setup.sh --no-demo")
+    node = shutil.which("node")
+    if node is None:
+        pytest.fail("node is not installed")
+    return {"c": [str(C_DECODER)], "ts": [node, str(TS_DECODER)]}
+
+
+@pytest.mark.parametrize("row", VALID, ids=[r["path"] for r in VALID])
+def test_all_decoders_agree(row, tmp_path):
+    path = VECTORS / row["path"]
+    a = stretchskin.open(path)
+    py = a.frames()
+    tau = tolerance(a.rig.vertices, py)[:, None, None]
+    outputs = {}
+    for name, cmd in decoders().items():
+        out = tmp_path / f"{name}.f32"
+        proc = subprocess.run(cmd + [str(path), str(out)], capture_output=True, text=True, timeout=120)
+        assert proc.returncode == 0, f"{name}: {proc.stderr}"
+        outputs[name] = np.fromfile(out, dtype="<f4").reshape(py.shape)
+        assert (np.abs(outputs[name].astype(np.float64) - py) <= tau).all(), f"{name} differs from Python"
+    assert (np.abs(outputs["c"].astype(np.float64) - outputs["ts"]) <= 2 * tau).all()
+
+
+@pytest.mark.parametrize("frames", ["1:3", "0:1"])
+def test_frame_ranges_agree(frames, tmp_path):
+    path = VECTORS / "valid" / "worm-scaled.ssk"
+    lo, hi = map(int, frames.split(":"))
+    py = stretchskin.open(path).frames(lo, hi)
+    for name, cmd in decoders().items():
+        out = tmp_path / f"{name}.f32"
+        proc = subprocess.run(cmd + [str(path), str(out), "--frames", frames], capture_output=True, text=True,
+                              timeout=120)
+        assert proc.returncode == 0, f"{name}: {proc.stderr}"
+        got = np.fromfile(out, dtype="<f4").reshape(py.shape)
+        assert np.abs(got.astype(np.float64) - py).max() < 1e-3
+
+
+@pytest.mark.parametrize("vector,code", [("invalid/crc-SKIN.ssk", 5), ("invalid/skin-weights-sum.ssk", 6),
+                                         ("invalid/bad-signature.ssk", 1)])
+def test_all_decoders_reject_with_the_same_code(vector, code, tmp_path):
+    for name, cmd in decoders().items():
+        proc = subprocess.run(cmd + [str(VECTORS / vector), str(tmp_path / "x.f32")], capture_output=True,
+                              text=True, timeout=60)
+        assert proc.returncode != 0, name
+        assert not (tmp_path / "x.f32").exists(), f"{name} left a partial output file"
+        assert stretchskin.errors.CODES[code].name in proc.stderr, f"{name}: {proc.stderr}"
