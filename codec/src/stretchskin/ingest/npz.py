@@ -4,8 +4,8 @@ Optional members, used when present: ``times`` or ``time_s`` [F] (seconds), ``dt
 ``particle_ids`` or ``source_ids`` [N], ``simulation_scale_m`` or ``unit_m`` (metres per
 scene unit), ``gravity`` [3], ``up`` [3].
 
-``positions`` is never loaded whole: a stored (uncompressed) member is memory-mapped; a
-deflated one is read frame range by frame range from the zip stream.
+``positions`` is never loaded whole: a stored (uncompressed) member is read frame range by
+frame range at its offset in the file; a deflated one from the zip stream.
 """
 from __future__ import annotations
 
@@ -48,14 +48,18 @@ class NpyMember:
             raise InputError(f"{path}: member {member} holds Python objects; expected numbers")
         self.shape, self.dtype = tuple(shape), np.dtype(dtype)
         self.row_bytes = int(np.prod(self.shape[1:], dtype=np.int64)) * self.dtype.itemsize
-        self._map = None
 
     def read(self, start: int, stop: int) -> np.ndarray:
         if self.stored:
-            if self._map is None:
-                self._map = np.memmap(self.path, dtype=self.dtype, mode="r", offset=self.data_offset,
-                                      shape=self.shape)
-            return np.array(self._map[start:stop])
+            # positional reads, not a memory map: mapped pages stay resident in the process and
+            # its peak memory would grow with the archive's length
+            n = (stop - start) * self.row_bytes
+            with open(self.path, "rb") as raw:
+                raw.seek(self.data_offset + start * self.row_bytes)
+                data = raw.read(n)
+            if len(data) != n:
+                raise InputError(f"{self.path}: member {self.member} ends before frame {stop - 1}", frame=stop - 1)
+            return np.frombuffer(data, dtype=self.dtype).reshape((stop - start,) + self.shape[1:]).copy()
         with zipfile.ZipFile(self.path) as z, z.open(self.member) as fh:
             fh.seek(self.header_size + start * self.row_bytes)
             data = fh.read((stop - start) * self.row_bytes)
