@@ -40,7 +40,7 @@ class Skinner:
             order = np.argsort(inverse, kind="stable")
             position_of = np.empty(n, dtype=np.int64)                  # vertex -> column in group order
             position_of[order] = np.arange(n)
-            # out[f, 3 i + r] = res[f, r N + position_of[i]]: one gather per frame
+            # out[f, 3 i + r] = res[f, r N + position_of[i]]: one gather for all frames
             self.gather = (np.arange(3)[None, :] * n + position_of[:, None]).reshape(-1)
             self.groups = []
             start = 0
@@ -67,9 +67,7 @@ class Skinner:
             res = np.empty((nf * 3, n), dtype=np.float32)
             for lo, hi, cols, z_t in self.groups:
                 np.matmul(mm[:, cols], z_t, out=res[:, lo:hi])
-            flat_res, flat_out = res.reshape(nf, 3 * n), out.reshape(nf, 3 * n)
-            for f in range(nf):
-                np.take(flat_res[f], self.gather, out=flat_out[f])
+            np.take(res.reshape(nf, 3 * n), self.gather, axis=1, out=out.reshape(nf, 3 * n))
         elif self.z_t is not None:
             out[...] = (mm @ self.z_t).reshape(nf, 3, n).transpose(0, 2, 1)
         else:
