@@ -8,8 +8,12 @@ matrix * position; accessors decoded from their bufferViews (normalized integers
 ``max(c / (2^(b-1) - 1), -1)`` / ``c / (2^b - 1)``), Draco primitives decoded with DracoPy. The
 result must match ``stretchskin.open(...).frames()`` within 1e-4 of the bounding-box diagonal.
 
-The validator tests need node and the npm package of tests/gltf (``bash tests/gltf/ci.sh``);
-without them they fail, they do not skip.
+A second opinion comes from three.js: tests/gltf/three_skin.mjs loads the same files with
+GLTFLoader (Draco through draco3d), plays the animation with an AnimationMixer and reads the
+skinned vertices back (SkinnedMesh.getVertexPosition); they must match the decoder too.
+
+The validator and three.js tests need node and the npm packages of tests/gltf
+(``bash tests/gltf/ci.sh``); without them they fail, they do not skip.
 """
 from __future__ import annotations
 
@@ -28,6 +32,7 @@ from stretchskin.gltf import export_gltf, parse_frames
 ROOT = Path(__file__).resolve().parents[1]
 VALID = ROOT / "tests" / "vectors" / "valid"
 VALIDATE_JS = ROOT / "tests" / "gltf" / "validate.js"
+THREE_JS = ROOT / "tests" / "gltf" / "three_skin.mjs"
 HORSE = ROOT.parent / "shared" / "data" / "mesh-animations" / "horse-gallop.npz"
 TOLERANCE = 1e-4          # of the rest pose's bounding-box diagonal
 
@@ -128,7 +133,7 @@ def animated_trs(glb, anim, time):
     out = {}
     for ch in anim.channels:
         smp = anim.samplers[ch.sampler]
-        assert smp.interpolation == "LINEAR"
+        assert smp.interpolation in (None, "LINEAR")         # the default is LINEAR
         t = glb.accessor(smp.input)[:, 0]
         v = glb.accessor(smp.output)
         k = int(np.clip(np.searchsorted(t, time, side="right") - 1, 0, len(t) - 1))
@@ -195,21 +200,27 @@ def diag(archive):
     return float(np.linalg.norm(v.max(0) - v.min(0)))
 
 
-def max_error(glb_path, archive, frames, *, start=0, scene=np.eye(3)):
+def max_error(glb_path, archive, frames, *, start=0, scene=np.eye(3), three=False):
     """Largest distance between the glTF's skinned vertices and the archive's decoded frames,
-    over ``frames`` (archive frame indices), as a fraction of the bbox diagonal."""
+    over ``frames`` (archive frame indices), as a fraction of the bbox diagonal. The glTF is
+    evaluated here (glTF semantics above) or, with ``three``, by three.js under node."""
     glb = Glb(glb_path)
     times = frame_times(glb)
+    frames = list(frames)
+    rest_points = glb.primitive_attributes(glb.doc.meshes[0].primitives[0])["POSITION"]
+    if three:
+        played = run_three(glb_path, [times[f - start] for f in frames])
     worst = 0.0
-    for f in frames:
-        got, attr = skinned_positions(glb, float(times[f - start]))
+    for k, f in enumerate(frames):
+        got = played[k] if three else skinned_positions(glb, float(times[f - start]))[0]
         want = archive.frames(f, f + 1)[0].astype(np.float64) @ scene.T
-        if len(got) == archive.rig.vertex_count and "KHR_draco_mesh_compression" not in (glb.doc.extensionsUsed or []):
+        if "KHR_draco_mesh_compression" not in (glb.doc.extensionsUsed or []):
+            assert len(got) == archive.rig.vertex_count
             err = np.linalg.norm(got - want, axis=1)
         else:          # Draco reorders vertices: match each point to the rest vertex it came from
             from scipy.spatial import cKDTree
             rest = archive.rig.vertices.astype(np.float64)
-            d, cand = cKDTree(rest).query(attr["POSITION"], k=4)
+            d, cand = cKDTree(rest).query(rest_points, k=4)
             ok = d <= d[:, :1] + 1e-9 * diag(archive)
             e = np.linalg.norm(got[:, None, :] - want[cand], axis=2)
             err = np.where(ok, e, np.inf).min(1)
@@ -221,13 +232,31 @@ def max_error(glb_path, archive, frames, *, start=0, scene=np.eye(3)):
 # fixtures
 
 
-def run_validator(paths):
+def _node(package):
     node = shutil.which("node")
     if node is None:
-        pytest.fail("node is not installed: the glTF-Validator tests need node and npm "
+        pytest.fail("node is not installed: the glTF-Validator and three.js tests need node and npm "
                     "(apt-get install nodejs npm, then bash tests/gltf/ci.sh)")
-    if not (ROOT / "tests" / "gltf" / "node_modules" / "gltf-validator").is_dir():
-        pytest.fail("the npm package gltf-validator is not installed: run bash tests/gltf/ci.sh")
+    if not (ROOT / "tests" / "gltf" / "node_modules" / package).is_dir():
+        pytest.fail(f"the npm package {package} is not installed in tests/gltf: run bash tests/gltf/ci.sh")
+    return node
+
+
+def run_three(glb_path, times):
+    """Skinned world positions [len(times), P, 3] as three.js's GLTFLoader + AnimationMixer play them."""
+    node = _node("three")
+    out = Path(str(glb_path) + ".three.f32")
+    args = [repr(float(np.float32(t))) for t in times]          # the file's own float32 key times
+    proc = subprocess.run([node, str(THREE_JS), str(glb_path), str(out), *args], capture_output=True, text=True,
+                          timeout=300)
+    if proc.returncode != 0:
+        pytest.fail(f"three_skin.mjs failed ({proc.returncode}): {proc.stderr}")
+    n = json.loads(proc.stdout)["vertices"]
+    return np.fromfile(out, dtype="<f4").reshape(len(times), n, 3).astype(np.float64)
+
+
+def run_validator(paths):
+    node = _node("gltf-validator")
     proc = subprocess.run([node, str(VALIDATE_JS), *map(str, paths)], capture_output=True, text=True, timeout=300)
     if proc.returncode not in (0, 1):
         pytest.fail(f"validate.js failed ({proc.returncode}): {proc.stderr}")
@@ -294,7 +323,7 @@ def horse_rig_archive(tmp_path_factory):
 
 def test_validator_runs_and_finds_errors(tmp_path):
     """The validator is really run: a broken file is reported with errors."""
-    out = tmp_path / "worm.glb"
+    out = tmp_path / "minimal.glb"
     export_gltf(VALID / "minimal.ssk", out)
     doc = pygltflib.GLTF2().load_binary(str(out))
     doc.accessors[0].count += 1000                         # POSITION past its bufferView
@@ -373,6 +402,40 @@ def test_matches_decoder_six_influences_scale_u16(tmp_path, horse_rig_archive):
         assert err < TOLERANCE, (options, err)
 
 
+def test_many_bones_u16_joints(tmp_path):
+    """300 bones: u16 joint indices; a bone repeated in two slots of a vertex is merged."""
+    rng = np.random.default_rng(3)
+    n, b = 900, 300
+    xy = np.stack(np.meshgrid(np.arange(30.0), np.arange(30.0)), -1).reshape(-1, 2)
+    verts = np.concatenate([xy, np.zeros((n, 1))], 1)
+    i = np.arange(29 * 30).reshape(29, 30)[:, :29].ravel()
+    faces = np.concatenate([np.stack([i, i + 1, i + 30], 1), np.stack([i + 1, i + 31, i + 30], 1)])
+    pivots = np.concatenate([rng.uniform(0, 29, (b, 2)), np.zeros((b, 1))], 1)
+    near = np.argsort(np.linalg.norm(verts[:, None] - pivots[None], axis=2), 1)[:, :3]
+    near[::7, 2] = near[::7, 0]                                        # a repeated bone
+    w = rng.uniform(0.2, 1.0, (n, 3))
+    w /= w.sum(1, keepdims=True)
+    ori = rng.normal(size=(b, 4))
+    ori /= np.linalg.norm(ori, axis=1, keepdims=True)
+    rig = stretchskin.Rig(vertices=verts, faces=faces, parents=[-1] * b, pivots=pivots, orientations=ori,
+                          weight_indices=near, weight_values=w)
+    f = 5
+    ang = rng.normal(scale=0.2, size=(f, b, 3))
+    from stretchskin.geometry import rotvec_to_quat
+    motion = stretchskin.Motion(rotvec_to_quat(ang), pivots + rng.normal(scale=0.3, size=(f, b, 3)),
+                                np.exp(rng.normal(scale=0.1, size=(f, b, 3))))
+    src = tmp_path / "grid.ssk"
+    stretchskin.write(src, rig, motion)
+    archive = stretchskin.open(src)
+    out = tmp_path / "grid.glb"
+    export_gltf(archive, out, scene_axes=False)
+    doc = pygltflib.GLTF2().load_binary(str(out))
+    assert doc.accessors[doc.meshes[0].primitives[0].attributes.JOINTS_0].componentType == 5123
+    (report,) = run_validator([out])
+    assert report["errors"] == 0 and report["warnings"] == 0, report["messages"][:10]
+    assert max_error(out, archive, range(f)) < TOLERANCE
+
+
 def test_weights_sum_exactly(tmp_path, horse_rig_archive):
     for src, wmax in ((VALID / "worm-100.ssk", 255), (horse_rig_archive, 65535)):
         out = tmp_path / "w.glb"
@@ -416,6 +479,41 @@ def test_frames_and_fps(tmp_path):
     for bad in ("5:5", "a:b", "1:2:3"):
         with pytest.raises(stretchskin.InputError):
             parse_frames(bad, 100)
+
+
+@pytest.mark.parametrize("options", [{}, {"quantize": True}, {"draco": True, "quantize": True}],
+                         ids=["plain", "quantize", "draco+quantize"])
+def test_three_js_plays_it_like_the_decoder(tmp_path, horse_archive, horse_rig_archive, options):
+    """three.js (GLTFLoader, AnimationMixer, SkinnedMesh) reproduces the decoder's frames."""
+    for src, frames, opts in ((VALID / "worm-100.ssk", [0, 1, 50, 99], {}),
+                              (VALID / "worm-scaled.ssk", [0, 11, 23], {}),
+                              (horse_archive, [0, 24, 47], {"fps": 30}),
+                              (horse_rig_archive, [0, 12, 23], {})):
+        archive = stretchskin.open(src)
+        out = tmp_path / f"{Path(src).stem}.glb"
+        export_gltf(archive, out, **opts, **options)
+        q, unit = scene_rotation(out)
+        err = max_error(out, archive, frames, scene=unit * q, three=True)
+        assert err < TOLERANCE, (src, options, err)
+
+
+def scene_rotation(glb_path):
+    """The skeleton node's rotation matrix and uniform scale."""
+    doc = pygltflib.GLTF2().load_binary(str(glb_path))
+    skel = doc.nodes[doc.skins[0].skeleton]
+    r = quat_xyzw_to_matrix(np.asarray(skel.rotation or [0, 0, 0, 1], dtype=np.float64))
+    s = skel.scale or [1.0, 1.0, 1.0]
+    assert s[0] == s[1] == s[2]
+    return r, float(s[0])
+
+
+def test_deterministic(tmp_path):
+    """The same archive and options give the same bytes."""
+    for options in ({}, {"draco": True, "quantize": True}):
+        a, b = tmp_path / "a.glb", tmp_path / "b.glb"
+        export_gltf(VALID / "worm-scaled.ssk", a, **options)
+        export_gltf(VALID / "worm-scaled.ssk", b, **options)
+        assert a.read_bytes() == b.read_bytes()
 
 
 def test_cli(tmp_path, capsys):

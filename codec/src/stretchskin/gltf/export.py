@@ -177,9 +177,10 @@ def export_gltf(archive_or_path, out_path, frames=None, draco: bool = False, fps
         (shifted to start at 0). The samples are the archive's frames either way: nothing is
         resampled or interpolated.
     quantize : bool
-        Store positions as i16 and normals as i8 (KHR_mesh_quantization, required by the file;
-        not with ``draco``, which quantizes the mesh itself) and rotations as normalized i16
-        (core glTF). Adds at most ~1e-5 of the bounding box to a vertex; see docs/gltf.md.
+        Store positions as integers (u16 indices on the archive's own Draco grid when it has one,
+        which is lossless, else i16) and normals as i8 (KHR_mesh_quantization, required by the
+        file; not with ``draco``, which quantizes the mesh itself), and rotations as normalized
+        i16 (core glTF). Measured: adds 2e-6 to 6e-6 of the bounding-box diagonal; docs/gltf.md.
     normals : bool
         Include rest-pose vertex normals (smooth shading; glTF viewers shade flat without them).
     scene_axes : bool
@@ -202,7 +203,9 @@ def export_gltf(archive_or_path, out_path, frames=None, draco: bool = False, fps
 
     from ..container.writer import atomic_output
 
-    if isinstance(archive_or_path, (str, os.PathLike, bytes, bytearray, memoryview)):
+    if draco_bits is not None and not (isinstance(draco_bits, int) and 1 <= draco_bits <= 30):
+        raise InputError(f"draco_bits: expected an integer from 1 to 30, got {draco_bits!r}")
+    if isinstance(archive_or_path, (str, os.PathLike, bytes, bytearray)):
         from .. import open as open_archive
         with open_archive(archive_or_path) as archive:
             return export_gltf(archive, out_path, frames, draco, fps, quantize=quantize, normals=normals,

@@ -11,23 +11,26 @@ from __future__ import annotations
 import numpy as np
 
 
-def position_grid(vertices: np.ndarray, *, lo: int = 8, hi: int = 16, tolerance: float = 0.05):
+def position_grid(vertices: np.ndarray, *, lo: int = 8, hi: int = 16, ulps: float = 4.0):
     """The Draco grid the archive's bind pose lies on (spec section 5), if any.
 
     Draco quantizes positions to ``origin + k * extent / (2^bits - 1)``, with ``origin`` the
     per-axis minimum and ``extent`` the largest axis range. Returns ``(bits, origin, step)``
-    for the smallest ``bits`` in ``lo..hi`` whose grid holds every vertex to within
-    ``tolerance`` of a step (float32 rounding), else None.
+    for the smallest ``bits`` in ``lo..hi`` whose grid holds every vertex to within ``ulps``
+    float32 units in the last place of the largest coordinate (Draco dequantizes in float32),
+    and to within 1/20 of a step, else None.
     """
     v = np.asarray(vertices, dtype=np.float64)
     origin = v.min(0)
     extent = float((v.max(0) - origin).max())
     if not extent > 0:
         return None
+    slack = ulps * float(np.spacing(np.float32(np.abs(v).max())))
     for bits in range(lo, hi + 1):
         step = extent / (2 ** bits - 1)
         q = (v - origin) / step
-        if float(np.abs(q - np.round(q)).max()) <= tolerance:
+        off = float(np.abs(q - np.round(q)).max())
+        if off <= 0.05 and off * step <= slack:
             return bits, origin, step
     return None
 

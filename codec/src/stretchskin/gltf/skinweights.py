@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import InputError
+
 
 def joint_weight_sets(indices: np.ndarray, weights: np.ndarray, weight_max: int,
                       bone_count: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
@@ -36,11 +38,11 @@ def joint_weight_sets(indices: np.ndarray, weights: np.ndarray, weight_max: int,
     w = np.asarray(weights, dtype=np.int64).copy()
     n, k = idx.shape
     if weight_max not in (255, 65535):
-        raise ValueError(f"weight_max must be 255 or 65535, got {weight_max}")
+        raise InputError(f"weight_max must be 255 or 65535, got {weight_max}")
     sums = w.sum(1)
     if np.any(sums != weight_max):
         i = int(np.argmax(sums != weight_max))
-        raise ValueError(f"vertex {i}: weights sum to {sums[i]}, expected {weight_max}")
+        raise InputError(f"vertex {i}: weights sum to {sums[i]}, expected {weight_max}")
     for a in range(k):                       # K <= 8: a loop over slots, vectorised over vertices
         for b in range(a + 1, k):
             dup = (idx[:, b] == idx[:, a]) & (w[:, b] > 0)
