@@ -219,3 +219,19 @@ def test_smoke_runner_and_report(tmp_path):
     assert (tmp_path / files["worm-slice"]).stat().st_size > 1000
     summary = (tmp_path / "summary.md").read_text()
     assert "| method | setting |" in summary and "worm-slice" in summary
+
+
+def test_cli_bench_runs_and_replots(tmp_path, capsys):
+    if not SIBERNETIC.is_file():
+        pytest.skip(f"shared data not found: {SIBERNETIC}")
+    from stretchskin.cli import main
+
+    out = tmp_path / "out"
+    rc = main(["bench", str(SIBERNETIC), "--frames", "4", "--only", "raw-f32", "--only", "quant-delta-zstd",
+               "--out", str(out), "--no-progress"])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "quant-delta-zstd" in text and "5 runs: 5 ok" in text
+    assert main(["bench", "--plot", "--out", str(out)]) == 0
+    assert (out / "rd-worm-alone-halfres.png").is_file() and (out / "summary.md").is_file()
+    assert main(["bench", "--out", str(out)]) == 2      # neither inputs nor --plot

@@ -233,6 +233,8 @@ def invalid_vectors(base: bytes, multi: bytes):
          edit_meta(multi, dt=KeyError, t0=KeyError, times=[0.0, 0.5, 0.5])),
         ("meta-dt-vanishing", "CORRUPT", "META dt = 1e-3 with t0 = 2^49: frame times not distinct",
          edit_meta(multi, t0=float(2 ** 49), dt=1e-3)),
+        ("meta-source-runs", "CORRUPT", "META source_id_runs counts sum to N + 1",
+         edit_meta(base, source_id_runs=[10, 2, 40, 2])),
         ("meta-not-map", "CORRUPT", "META payload is a msgpack array",
          replace_payload(base, layout.META, msgpack.packb([1, 2, 3]))),
         ("meta-trailing", "CORRUPT", "META payload has a byte after the map",

@@ -35,7 +35,9 @@ def _import_benchmarks():
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("bench", help="rate-distortion benchmark against other compressors",
-                              description=__doc__.split("\n\n")[0])
+                              description="Rate-distortion benchmark: every method encodes, decodes for "
+                                          "real, is checked and measured; one line per run, a JSONL "
+                                          "file, plots and Pareto tables.")
     p.add_argument("inputs", nargs="*", metavar="INPUT",
                    help=".npz sequences, folders holding them (searched recursively), the "
                         "openworm-reference folder, or (with --plot alone) .jsonl results")

@@ -56,7 +56,7 @@ def run(args) -> int:
                       "weights": s.skin, "stream_index": s.stream_index, "frame_blocks": s.blocks, "other": s.other},
             "bytes_per_frame": s.blocks / f, "raw_float32_bytes": raw, "ratio": raw / s.total,
             "bits_per_frame_per_vertex": 8 * s.total / (f * n),
-            "metadata": {k: v for k, v in a.metadata.items() if k not in ("source_ids", "times")},
+            "metadata": {k: v for k, v in a.metadata.items() if k not in ("source_ids", "source_id_runs", "times")},
         })
         a.close()
     if args.json:

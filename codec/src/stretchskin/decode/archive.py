@@ -16,7 +16,7 @@ from ..geometry import quat_to_matrix
 from ..model import Motion, Rig
 from .bindpose import decode_bind_pose
 from .bones import parse_bones
-from .meta import frame_times, parse_meta
+from .meta import frame_times, parse_meta, source_ids
 from .motion import affine, reconstruct
 from .skin import parse_skin
 from .skinning import Skinner
@@ -181,6 +181,11 @@ class Archive:
         for i in range(self.header.block_count):
             first = int(self.header.first_frames[i])
             yield first, self.frames(first, first + int(self.header.block_frames[i]))
+
+    @property
+    def source_ids(self):
+        """Per-vertex index in the simulation (metadata ``source_ids``/``source_id_runs``), or None."""
+        return source_ids(self.metadata)
 
     @property
     def bytes_read(self) -> int:

@@ -102,11 +102,29 @@ def parse_meta(payload, offset: int, limits: layout.Limits) -> dict:
         v = meta["source_ids"]
         if not isinstance(v, list) or len(v) != meta["vertex_count"] or not all(_is_int(x) for x in v):
             bad("source_ids", f"an array of {meta['vertex_count']} integers")
+    if "source_id_runs" in meta:
+        v = meta["source_id_runs"]
+        if "source_ids" in meta:
+            raise CorruptError("META: 'source_ids' and 'source_id_runs' exclude each other", offset=offset)
+        if (not isinstance(v, list) or len(v) % 2 or not all(_is_int(x) for x in v)
+                or any(c < 1 for c in v[1::2]) or sum(v[1::2]) != meta["vertex_count"]):
+            bad("source_id_runs", f"[start, count, ...] pairs with counts >= 1 summing to {meta['vertex_count']}")
     if "bone_names" in meta:
         v = meta["bone_names"]
         if not isinstance(v, list) or len(v) != meta["bone_count"] or not all(isinstance(x, str) for x in v):
             bad("bone_names", f"an array of {meta['bone_count']} strings")
     return meta
+
+
+def source_ids(meta: dict):
+    """Per-vertex source indices (int64 [N]) from ``source_ids`` or ``source_id_runs``, or None."""
+    import numpy as np
+    if "source_ids" in meta:
+        return np.asarray(meta["source_ids"], dtype=np.int64)
+    if "source_id_runs" in meta:
+        runs = meta["source_id_runs"]
+        return np.concatenate([np.arange(s, s + c, dtype=np.int64) for s, c in zip(runs[::2], runs[1::2])])
+    return None
 
 
 def frame_times(meta: dict):

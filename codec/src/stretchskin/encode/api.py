@@ -23,7 +23,6 @@ no file behind. The encoder is deterministic (no randomness; same input and opti
 from __future__ import annotations
 
 import math
-import os
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -68,8 +67,8 @@ class EncodeOptions:
     calibration_frames: int = 32
     chunk_frames: int = 64
     sample_frames: int = 64
-    refine_iterations: int = 8
-    bone_sweeps: int | None = None         # None: 1 for a chain, 4 for clusters
+    refine_iterations: int = 5
+    bone_sweeps: int | None = None         # None: 0 for a chain (no gain with its 2 influences), 2 for clusters
 
     def check(self) -> "EncodeOptions":
         def bad(what, value):
@@ -256,7 +255,9 @@ def plan_stretch(source: Source, rb: RigBuild, opts: EncodeOptions, scene_unit: 
                 measured_up = fit.scales[..., 2]
         if progress is not None:
             progress.update(len(block))
-    kappa = np.concatenate(kappa)
+    # the per-frame curvature is stored (float16, metadata "stretch"/"kappa_f16le"), and the scales
+    # are computed from the stored values, so a reader reproduces them exactly
+    kappa = np.concatenate(kappa).astype("<f2").astype(np.float64)
     length = np.concatenate(length)
     model = st.physical_model(skel, kappa, length, scene_unit_m=scene_unit, E_pa=opts.E, density=opts.density,
                               g=opts.g, calibrate=opts.calibrate, measured_up=measured_up,
@@ -274,7 +275,7 @@ def fit_chunk(rb: RigBuild, plan: StretchPlan, first: int, block, times, opts: E
     v = rb.rig.vertices.astype(np.float64)
     x = np.asarray(block, dtype=np.float64)
     scales = plan.scales(first, len(x))
-    sweeps = opts.bone_sweeps if opts.bone_sweeps is not None else (1 if rb.skeleton.kind == "chain" else 4)
+    sweeps = opts.bone_sweeps if opts.bone_sweeps is not None else (0 if rb.skeleton.kind == "chain" else 2)
     fit = _fit(v, x, rb.weights, rb.skeleton, plan.mode, scales, sweeps, plan.max_scale)
     return Motion(fit.rotations, fit.translations, fit.scales, times)
 
@@ -324,6 +325,7 @@ def _metadata(source: Source, opts: EncodeOptions, rb: RigBuild, plan: StretchPl
     meta["encoder"] = enc
     if plan.mode == "physical":
         meta["stretch"] = plan.model.metadata()
+        meta["stretch"]["kappa_f16le"] = plan.kappa.astype("<f2").tobytes()
     else:
         meta["stretch"] = {"model": plan.mode, **({"note": plan.note} if plan.note else {})}
     if source.source_ids is not None:
@@ -336,7 +338,6 @@ def _metadata(source: Source, opts: EncodeOptions, rb: RigBuild, plan: StretchPl
 def encode_source(source: Source, path=None, options: EncodeOptions | None = None, *, progress: bool = False,
                   metadata: dict | None = None, times=None, measure: bool = True) -> EncodeResult:
     """Encode every frame of ``source``; write ``path`` atomically if given, else return bytes."""
-    from ..container.bindpose import bits_for_error  # noqa: F401  (imported early: fail fast)
     from ..container.writer import ArchiveWriter, atomic_output, steps_for_error
     opts = (options or EncodeOptions()).check()
     t_start = time.perf_counter()
@@ -368,6 +369,9 @@ def encode_source(source: Source, path=None, options: EncodeOptions | None = Non
         rb = build_rig(rest, sample, opts, up)
         t_rig = time.perf_counter()
         scene_unit = float(opts.scene_unit or source.metadata.get("unit_m", 1.0))
+        if bar is not None and not (rb.skeleton.kind == "chain" and opts.stretch == "physical"):
+            bar.total = source.frame_count                 # no curvature pass
+            bar.refresh()
         plan = plan_stretch(source, rb, opts, scene_unit, sample, bar)
         steps, _ = steps_for_error(rb.rig, rest.max_error, None if plan.mode == "none" else plan.max_scale)
         meta = _metadata(source, opts, rb, plan, rest, scene_unit, metadata)

@@ -34,6 +34,7 @@ from ..ingest.winding import orient_faces
 from .meshgraph import mesh_graph, vertex_normals
 
 CHAIN_TUBE_RATIO = 2.0     # auto: 90th percentile of |v - curve| / (SDF/2) below this -> chain
+TUBE_TEST_BONES = 30
 
 
 @dataclass(frozen=True)
@@ -216,6 +217,10 @@ def chain_skeleton(vertices, faces, *, bones: int = 30, up=None, sdf=None) -> Sk
     up = np.asarray(up, dtype=np.float64) / np.linalg.norm(up)
     labels = np.clip(np.searchsorted(u_joint, u, side="right") - 1, 0, bones - 1).astype(np.int32)
     # tube test: a vertex lies about SDF/2 from the curve point at its place along the body
+    # (on a curve at least as fine as 30 segments, so that the test does not depend on B)
+    if bones < TUBE_TEST_BONES:
+        grid = np.linspace(0, 1, 8 * TUBE_TEST_BONES + 1)
+        curve = _kernel_rows(u, grid, 0.5 / TUBE_TEST_BONES) @ medial
     at = np.stack([np.interp(u, grid, curve[:, k]) for k in range(3)], axis=1)
     ratio = float(np.percentile(np.linalg.norm(v - at, axis=1) / np.maximum(0.5 * sdf, 1e-12), 90))
     return Skeleton(kind="chain", pivots=joints[:-1].copy(), orientations=orientations_from_axes(along, up),
@@ -265,7 +270,7 @@ def _rigid_errors(rest, frames, labels, bones):
 
 
 def cluster_skeleton(vertices, faces, frames, *, bones: int = 30, up=None, sdf=None,
-                     iterations: int = 6) -> Skeleton:
+                     iterations: int = 4) -> Skeleton:
     """``bones`` clusters of vertices that move alike (see the module docstring)."""
     v = np.asarray(vertices, dtype=np.float64)
     x = np.asarray(frames, dtype=np.float64)
@@ -282,7 +287,7 @@ def cluster_skeleton(vertices, faces, frames, *, bones: int = 30, up=None, sdf=N
         dmin = np.minimum(dmin, np.sum((feat - feat[c]) ** 2, axis=1))
     cent = feat[centres]
     fsq = np.sum(feat ** 2, axis=1)
-    for _ in range(10):
+    for _ in range(6):
         d = fsq[:, None] - 2 * feat @ cent.T + np.sum(cent ** 2, axis=1)[None]
         labels = np.argmin(d, axis=1)
         counts = np.bincount(labels, minlength=bones)

@@ -30,8 +30,9 @@ Takes the skeleton, the rest pose and per-frame measurements of the body; gives 
     ``c_measured = 1 - s_up`` comes from the per-bone least-squares scale fit, and
     ``E = density pi^2 g / (8 K)``. Both the Table 1 value and the calibrated one are stored in
     the archive's metadata ("stretch"), with Psi, R^2, the segment widths and lengths, the
-    compression factors and the per-frame curvature, from which the stored scales are reproduced
-    by :func:`physical_scales`. ``calibrate=False`` uses ``E`` as given (Table 1 by default).
+    compression factors and the per-frame curvature (``kappa_f16le``: float16, little-endian, one
+    per frame; the encoder uses the rounded values), from which the stored scales are reproduced
+    by :func:`physical_scales` (before quantization). ``calibrate=False`` uses ``E`` as given (Table 1 by default).
 ``fitted`` (beyond the paper)
     Per bone and frame the least-squares scale along the bone's rest axes
     (:func:`stretchskin.encode.transforms.fit_transforms` with ``scale_mode="fitted"``).
@@ -97,6 +98,16 @@ class PhysicalModel:
         a, b = self.psi
         return np.clip((a * np.asarray(kappa) + b) / self.rest_length, 0.5, 2.0)
 
+    @classmethod
+    def from_metadata(cls, meta: dict) -> "PhysicalModel":
+        """The model back from an archive's ``metadata["stretch"]``."""
+        return cls(float(meta["E"]), float(meta["E_table"]), float(meta["density"]), float(meta["g"]),
+                   float(meta["scene_unit"]), tuple(meta["psi"]), float(meta["psi_r2"]), float(meta["rest_length"]),
+                   np.asarray(meta["segment_width"], dtype=np.float64),
+                   np.asarray(meta["segment_length"], dtype=np.float64),
+                   np.asarray(meta["compression"], dtype=np.float64), bool(meta["E_calibrated"]),
+                   int(meta["calibration_frames"]), int(meta["loaded_from_frame"]), float(meta["dw_table1_si_m"]))
+
     def metadata(self, kappa=None) -> dict:
         out = {"model": "physical", "E": self.E_pa, "E_table": self.E_table_pa, "E_calibrated": self.calibrated,
                "calibration_frames": self.calibration_frames, "density": self.density, "g": self.g,
@@ -106,7 +117,7 @@ class PhysicalModel:
                "compression": [float(x) for x in self.compression], "loaded_from_frame": self.loaded_from_frame,
                "dw_table1_si_m": self.dw_table_m, "axes": ["along bone", "across (floor plane)", "up"]}
         if kappa is not None:
-            out["kappa"] = [round(float(x), 6) for x in np.asarray(kappa)]
+            out["kappa_f16le"] = np.asarray(kappa).astype("<f2").tobytes()
         return out
 
 

@@ -135,7 +135,7 @@ def _simplex_lstsq(g: np.ndarray, h: np.ndarray, active: np.ndarray, iterations:
 
 
 def refine_weights(vertices, frames, linear, translations, pivots, weights: Weights, *,
-                   influences: int | None = None, candidates: int = 8, ridge: float = 1e-3,
+                   influences: int | None = None, candidates: int = 6, ridge: float = 1e-3,
                    chunk: int = 2048) -> Weights:
     """Least-squares weights for fixed bone transforms (module docstring).
 
@@ -157,14 +157,11 @@ def refine_weights(vertices, frames, linear, translations, pivots, weights: Weig
     cur = weights.indices
     for i0 in range(0, n, chunk):
         sl = slice(i0, i0 + chunk)
-        mask = np.zeros((len(cur[sl]), b), dtype=bool)
-        np.put_along_axis(mask, cur[sl].astype(np.int64), True, axis=1)
-        order = np.concatenate([cur[sl], near[sl]], axis=1)
+        order = np.concatenate([cur[sl], near[sl, :c]], axis=1)      # holds at least c distinct bones
         # stable unique per row keeping first occurrences
         seen = np.zeros((len(order), b), dtype=bool)
-        rows = []
         keep = np.zeros(order.shape, dtype=bool)
-        for col in range(order.shape[1]):          # loop over columns (<= B + K), vectorised over vertices
+        for col in range(order.shape[1]):          # loop over columns (K + C), vectorised over vertices
             o = order[:, col]
             new = ~seen[np.arange(len(o)), o]
             keep[:, col] = new

@@ -12,7 +12,6 @@ read, so a bad frame late in a long file is reported when the encoder reaches it
 """
 from __future__ import annotations
 
-import glob as _glob
 import os
 from dataclasses import dataclass, field
 from pathlib import Path

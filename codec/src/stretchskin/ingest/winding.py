@@ -49,18 +49,27 @@ def orient_faces(vertices, faces) -> np.ndarray:
     pair_key = np.minimum(f1, f2) * m + np.maximum(f1, f2)
     pk_order = np.argsort(pair_key)
     pk_sorted = pair_key[pk_order]
-    flip = np.zeros(m, dtype=bool)
-    seen = np.zeros(m, dtype=bool)
     ncomp, labels = connected_components(graph, directed=False)
-    for c in range(ncomp):
-        root = int(np.argmax(labels == c))
-        nodes, pred = breadth_first_order(graph, root, directed=False, return_predecessors=True)
-        for node in nodes[1:]:                       # BFS order: a parent is settled before its child
-            p = pred[node]
-            k = min(p, node) * m + max(p, node)
-            j = pk_order[np.searchsorted(pk_sorted, k)]
-            flip[node] = flip[p] ^ bool(same_dir[j])
-        seen[nodes] = True
+    # a BFS tree per piece; a face's flip is the XOR of the parities on its path to the root,
+    # found by pointer jumping (log(depth) vectorised steps)
+    pred = np.full(m, -1, dtype=np.int64)
+    roots = np.unique(labels, return_index=True)[1]
+    for root in roots:                                   # one per connected piece
+        nodes, pr = breadth_first_order(graph, int(root), directed=False, return_predecessors=True)
+        pred[nodes[1:]] = pr[nodes[1:]]
+    child = np.flatnonzero(pred >= 0)
+    key = np.minimum(pred[child], child) * m + np.maximum(pred[child], child)
+    j = pk_order[np.searchsorted(pk_sorted, key)]
+    acc = np.zeros(m, dtype=bool)
+    acc[child] = same_dir[j]
+    anc = pred.copy()
+    while True:
+        live = anc >= 0
+        if not live.any():
+            break
+        acc[live] ^= acc[anc[live]]
+        anc[live] = anc[anc[live]]
+    flip = acc
     out = f.copy()
     out[flip] = out[flip][:, ::-1]
     # outward: the signed volume of each component must be positive
