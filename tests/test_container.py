@@ -140,3 +140,15 @@ def test_bad_steps_are_bad_input(worm, shared):
             encode_archive(worm, motion, **kwargs)
     with pytest.raises(stretchskin.InputError):       # a step so small the values exceed 2^28
         encode_archive(worm, motion, rotation_step=1e-12, translation_step=1e-12)
+
+
+def test_the_decoder_never_imports_the_encoder():
+    import subprocess
+    import sys
+    from conftest import VECTORS
+    code = ("import sys, stretchskin; a = stretchskin.open(sys.argv[1]); a.frames(); a.motion(); "
+            "bad = [m for m in sys.modules if m.startswith(('stretchskin.encode', 'stretchskin.container.writer', "
+            "'stretchskin.container.bindpose', 'stretchskin.ingest', 'scipy', 'trimesh'))]; print(bad)")
+    out = subprocess.run([sys.executable, "-c", code, str(VECTORS / "valid" / "worm-scaled.ssk")],
+                         capture_output=True, text=True, check=True).stdout.strip()
+    assert out == "[]", out
