@@ -21,7 +21,8 @@ class Dataset:
     positions: np.ndarray          # float32 [F, N, 3]
     faces: np.ndarray              # int32 [M, 3]
     source: str
-    extra: dict = field(default_factory=dict)  # optional per-set facts (e.g. times)
+    extra: dict = field(default_factory=dict)  # what the file says besides positions: times
+    # [F] (seconds), metadata {"unit_m", "gravity", "up"}, as ``stretchskin encode`` reads them
 
     @property
     def frame_count(self) -> int:
@@ -62,6 +63,15 @@ def load_npz(path: Path) -> Dataset:
             if key in z.files:
                 extra["times"] = np.asarray(z[key], dtype=np.float64)
                 break
+        meta = {}
+        for key, name in (("simulation_scale_m", "unit_m"), ("unit_m", "unit_m")):
+            if key in z.files and np.ndim(z[key]) == 0:
+                meta[name] = float(z[key])
+        for key in ("gravity", "up"):
+            if key in z.files:
+                meta[key] = [float(v) for v in np.asarray(z[key]).ravel()]
+        if meta:
+            extra["metadata"] = meta
     name = path.stem
     _check(name, positions, faces)
     return Dataset(name, positions, faces, str(path), extra)

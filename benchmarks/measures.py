@@ -76,28 +76,37 @@ def _weighted_local_std(values, weights, groups: sp.csr_matrix) -> np.ndarray:
 
     Two passes (mean, then squared deviations) so that a large common offset does not cancel
     away the precision of a small spread. Returns [F, G]; groups with zero weight give NaN.
+    Sparse-times-dense products only, over chunks of rows, so memory stays bounded.
     """
-    gt = groups.T.tocsr()
-    wsum = np.asarray(weights @ gt)                      # [F, G]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        mean = np.asarray((weights * values) @ gt) / wsum
-    # mean of each member's group, one column per (group, member) incidence
+    groups = sp.csr_matrix(groups)
     coo = groups.tocoo()
     g, k = coo.row, coo.col
-    dev2 = weights[:, k] * (values[:, k] - mean[:, g]) ** 2
-    inc = sp.csr_matrix((np.ones(len(g)), (np.arange(len(g)), g)), shape=(len(g), groups.shape[0]))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        var = np.asarray(dev2 @ inc) / wsum
-    return np.sqrt(np.maximum(var, 0.0))
+    # incidence i -> its group, to sum per-incidence terms by group
+    inc = sp.csr_matrix((np.ones(len(g)), (g, np.arange(len(g)))), shape=(groups.shape[0], len(g)))
+    out = np.empty((values.shape[0], groups.shape[0]))
+    step = max(1, 2_000_000 // max(1, len(g)))
+    for lo in range(0, values.shape[0], step):
+        v, w = values[lo:lo + step], weights[lo:lo + step]
+        wsum = (groups @ w.T)                                  # [G, f]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            mean = (groups @ (w * v).T) / wsum
+            dev2 = np.take(w, k, axis=1).T * (np.take(v, k, axis=1).T - np.take(mean, g, axis=0)) ** 2
+            out[lo:lo + step] = np.sqrt(np.maximum((inc @ dev2) / wsum, 0.0)).T
+    return out
 
 
 def sted_spatial(a, b, faces) -> float:
+    """STED_s: mean over vertices and frames of the length-weighted std of relative edge-length
+    differences over each vertex's incident edges (vertices without edges are left out)."""
     a = np.asarray(a, dtype=np.float64)
     b = np.asarray(b, dtype=np.float64)
     e = edges_of(faces)
     n = a.shape[1]
-    la = np.linalg.norm(a[:, e[:, 0]] - a[:, e[:, 1]], axis=-1)     # [F, E]
-    lb = np.linalg.norm(b[:, e[:, 0]] - b[:, e[:, 1]], axis=-1)
+
+    def lengths(x):   # np.take: much faster than x[:, idx] for this gather
+        d = np.take(x, e[:, 0], axis=1) - np.take(x, e[:, 1], axis=1)
+        return np.sqrt(np.einsum("fei,fei->fe", d, d))
+    la, lb = lengths(a), lengths(b)                                  # [F, E]
     valid = la > 0
     with np.errstate(invalid="ignore", divide="ignore"):
         ed = np.where(valid, (lb - la) / np.where(valid, la, 1.0), 0.0)
@@ -111,6 +120,8 @@ def sted_spatial(a, b, faces) -> float:
 
 def sted_temporal(a, b, scale: float, dt: float = STED_FRAME_DISTANCE,
                   window: int = STED_SPEED_WINDOW) -> float:
+    """STED_t: mean over vertices and temporal edges of the length-weighted std of relative
+    temporal-edge-length differences within a window of ``window`` temporal edges."""
     a = np.asarray(a, dtype=np.float64) / scale
     b = np.asarray(b, dtype=np.float64) / scale
     if a.shape[0] < 2:

@@ -81,7 +81,8 @@ def environment(argv=None, quick: bool = False) -> dict:
             "git_commit": _git("rev-parse", "HEAD") or None,
             "git_dirty": bool(_git("status", "--porcelain")),
             "python": sys.version.split()[0], "platform": platform.platform(), "cpu": _cpu(),
-            "cpu_count": os.cpu_count(), "libraries": versions, "argv": list(argv or sys.argv),
+            "cpu_count": os.cpu_count(), "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
+            "libraries": versions, "argv": list(argv or sys.argv),
             "quick": quick}
 
 
@@ -173,12 +174,15 @@ def pareto_table(runs, dataset: str, error: str = "rmse_rel") -> str:
     return "\n".join(rows)
 
 
-LEVELS = (3e-2, 1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 0.0)
+LEVELS = {"rmse_rel": (3e-2, 1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 0.0),
+          "max_rel": (1e-1, 3e-2, 1e-2, 3e-3, 1e-3, 1e-4, 0.0),
+          "kg": (10.0, 3.0, 1.0, 0.5, 0.3, 0.1, 0.03, 0.0)}
 
 
-def leader_table(runs, dataset: str, error: str = "rmse_rel", levels=LEVELS) -> str:
+def leader_table(runs, dataset: str, error: str = "rmse_rel", levels=None) -> str:
     """For each error level: the smallest stream of any method, and of stretchskin, at or below it."""
     rs = ok_runs(runs, dataset)
+    levels = LEVELS[error] if levels is None else levels
     rows = [f"| {ERRORS[error]} at most | best method (bpfv) | best other than stretchskin (bpfv) | "
             "best stretchskin (bpfv) | stretchskin ahead? |", "|---:|---|---|---|---|"]
 
@@ -192,8 +196,8 @@ def leader_table(runs, dataset: str, error: str = "rmse_rel", levels=LEVELS) -> 
         o = best(lambda r: fits(r) and r["method"] != "stretchskin")
         s = best(lambda r: fits(r) and r["method"] == "stretchskin")
         cell = (lambda r: f"{r['curve']} {r['setting']} ({r['bpfv']:.3g})" if r else "none")
-        ahead = "n/a" if s is None else ("yes" if o is None or s["bpfv"] < o["bpfv"] else
-                                        f"no ({s['bpfv'] / o['bpfv']:.1f}x the bits)")
+        ahead = "no: no setting gets this low" if s is None else ("yes" if o is None or s["bpfv"] < o["bpfv"] else
+                                        f"no ({s['bpfv'] / o['bpfv']:.2f}x the bits)")
         rows.append(f"| {lev:g} | {cell(b)} | {cell(o)} | {cell(s)} | {ahead} |")
     return "\n".join(rows)
 
@@ -214,7 +218,9 @@ def markdown(runs, envs=(), plots: dict | None = None) -> str:
     if envs:
         e = envs[-1]
         libs = ", ".join(f"{k} {v}" for k, v in e.get("libraries", {}).items() if v)
-        out += [f"Run {e.get('time_utc')} on {e.get('cpu')} ({e.get('cpu_count')} CPUs), commit "
+        load = e.get("load_average")
+        load = f", load average {load[0]:.1f} at the start" if load else ""
+        out += [f"Run {e.get('time_utc')} on {e.get('cpu')} ({e.get('cpu_count')} CPUs{load}), commit "
                 f"`{(e.get('git_commit') or '?')[:12]}`{' (+ uncommitted changes)' if e.get('git_dirty') else ''}"
                 f"{', quick mode' if e.get('quick') else ''}; {libs}.", ""]
     for ds in datasets_of(runs):
@@ -227,22 +233,25 @@ def markdown(runs, envs=(), plots: dict | None = None) -> str:
         if plots and ds in plots:
             out += [f"![rate-distortion, {ds}]({plots[ds]})", ""]
         out += ["Pareto front (bits per frame per vertex vs RMSE / bbox diagonal):", "",
-                pareto_table(runs, ds), "", "Smallest stream at each error level:", "",
-                leader_table(runs, ds), ""]
+                pareto_table(runs, ds), ""]
+        for err in ("rmse_rel", "kg", "max_rel"):
+            out += [f"Smallest stream at each level of {ERRORS[err]}:", "", leader_table(runs, ds, err), ""]
     out += ["## Runs that did not complete", "", failures_table(runs), ""]
     return "\n".join(out)
 
 
 # --- plots ------------------------------------------------------------------------------------
 
+_SS_COLOURS = ("#d62728", "#ff7f0e", "#e377c2", "#a50026", "#f4a582", "#8c2d04")
+_BASE_COLOURS = ("#1f77b4", "#2ca02c", "#9467bd", "#17becf", "#7f7f7f", "#bcbd22", "#08306b", "#006d2c")
+
+
 def _style(curve: str, index: int):
-    import matplotlib.pyplot as plt
-    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    """stretchskin curves in warm colours and thick lines, every baseline in cool colours."""
     if curve.startswith("stretchskin"):
-        return {"color": ["#d62728", "#ff7f0e", "#8c564b", "#e377c2", "#bcbd22", "#17becf"][index % 6],
-                "marker": "o", "linewidth": 2.2, "markersize": 5}
-    return {"color": colors[index % len(colors)], "marker": "s^vD<>ph*"[index % 9], "linewidth": 1.2,
-            "markersize": 4, "alpha": 0.85}
+        return {"color": _SS_COLOURS[index % len(_SS_COLOURS)], "marker": "o", "linewidth": 2.2, "markersize": 5}
+    return {"color": _BASE_COLOURS[index % len(_BASE_COLOURS)], "marker": "s^vD<>ph*"[index % 9], "linewidth": 1.2,
+            "markersize": 4, "alpha": 0.9}
 
 
 def plot(runs, out_dir, errors=("rmse_rel", "max_rel", "kg", "sted")) -> dict:
@@ -320,6 +329,7 @@ def update_readme(readme: Path, summary: str, out_dir: Path) -> None:
     """Replace the text between the result markers of ``readme`` with ``summary``."""
     rel = os.path.relpath(out_dir, readme.parent)
     body = summary.replace("](rd-", f"]({rel}/rd-").split("\n", 2)[2]   # drop the title line
+    body = "\n".join("#" + line if line.startswith("## ") else line for line in body.split("\n"))
     text = readme.read_text(encoding="utf-8")
     if BEGIN not in text or END not in text:
         raise ValueError(f"{readme}: no result markers ({BEGIN} ... {END})")

@@ -58,14 +58,18 @@ def time_decode(method: Method, data: bytes) -> tuple[np.ndarray, float, int]:
     return first, best, reps
 
 
-def run_one(ctx: DatasetContext, method: Method, keep_going: bool = False) -> dict:
-    """Encode, decode, check and measure one method on one dataset; return its record."""
+def run_one(ctx: DatasetContext, method: Method, keep_going: bool = False, decoded_sink: list | None = None) -> dict:
+    """Encode, decode, check and measure one method on one dataset; return its record.
+
+    ``decoded_sink``: a list to which ``(decoded frames, encoded bytes)`` are appended once
+    checked (for figures).
+    """
     rec = _base_record(ctx, method)
     ds = ctx.ds
     where = f"{ds.name} {method!r}"
     try:
         t0 = time.perf_counter()
-        enc = method.encode(ds.positions, ds.faces)
+        enc = method.encode(ds.positions, ds.faces, **ds.extra)
         rec["encode_s"] = time.perf_counter() - t0
         decoded, dec_s, reps = time_decode(method, enc.data)
         measures.check_round_trip(ds.positions, decoded, enc.check, where)
@@ -81,6 +85,8 @@ def run_one(ctx: DatasetContext, method: Method, keep_going: bool = False) -> di
         rec.update(status="failed", error=f"{type(exc).__name__}: {exc}",
                    trace=traceback.format_exc(limit=6))
         return rec
+    if decoded_sink is not None:
+        decoded_sink.append((decoded, enc.data))
     rec.update(status="ok", check=enc.check.describe(), info=enc.info)
     rec.update(measures.rate_measures(len(enc.data), ds.frame_count, ds.vertex_count))
     rec.update(measures.error_measures(ds.positions, decoded, ds.faces, ctx.diag, ctx.scale))

@@ -23,13 +23,17 @@ from .zstd_f32 import ZstdFloat32
 REL_TOLERANCES = (1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 1e-5)
 QUICK_REL_TOLERANCES = (1e-3, 1e-4)
 
-# stretchskin: (stretch, refine_weights) curves x bone counts x quantization settings
-SS_CURVES = (("none", False), ("physical", False), ("fitted", False), ("none", True),
-             ("physical", True), ("fitted", True))
-SS_BONES = (10, 20, 30)
-SS_QERR = (1e-3, 1e-4)
-QUICK_SS = (("none", False, 30, 1e-3), ("physical", False, 30, 1e-3), ("fitted", False, 30, 1e-3),
-            ("fitted", True, 30, 1e-3))
+# stretchskin: each (stretch model, refine_weights) pair is a curve; bone counts and quantization
+# (max_error_rel, the encoder's default is 2e-3) move along it. Sized to keep the full run on all
+# shared datasets under 20 minutes on a 2-core machine.
+SS_BONES = (8, 16, 30, 60)
+SS_RUNS = ([(s, False, b, q) for s in ("none", "fitted") for b in SS_BONES for q in (1e-2, 2e-3)]
+           + [(s, False, 30, 2e-4) for s in ("none", "fitted")]
+           + [("physical", False, b, 2e-3) for b in (16, 30, 60)]
+           + [(s, True, b, 2e-3) for s in ("none", "fitted") for b in (16, 30)]
+           + [("physical", True, 30, 2e-3)])
+QUICK_SS = (("none", False, 30, 2e-3), ("physical", False, 30, 2e-3), ("fitted", False, 30, 2e-3),
+            ("fitted", True, 16, 2e-3))
 
 
 def _rel(x: float) -> str:
@@ -45,15 +49,11 @@ def sweep(positions, faces, quick: bool = False, only=None) -> list[Method]:
     runs += [SZ3(diag * r, label=_rel(r)) for r in tols]
     runs += [Zfp(diag * r, label=_rel(r)) for r in tols]
     runs += [QuantDeltaZstd(b) for b in ((12, 16) if quick else (10, 12, 14, 16))]
-    runs += [DracoFrames(b, "perm") for b in ((11, 14) if quick else (8, 10, 12, 14, 16))]
+    runs += [DracoFrames(b, "perm") for b in ((11, 14) if quick else (8, 11, 14, 16))]
     runs += [DracoFrames(b, "preserve") for b in ((14,) if quick else (10, 14))]
     ks = (2, 8) if quick else (1, 2, 4, 8, 16, 32, 64)
     runs += [PCA(k) for k in sorted({min(k, frames) for k in ks})]
-    if quick:
-        runs += [StretchSkin(s, 30, r, q, label=_rel(q)) for s, r, _b, q in QUICK_SS]
-    else:
-        runs += [StretchSkin(s, b, r, q, label=_rel(q))
-                 for s, r in SS_CURVES for b in SS_BONES for q in SS_QERR]
+    runs += [StretchSkin(s, b, r, q, label=_rel(q)) for s, r, b, q in (QUICK_SS if quick else SS_RUNS)]
     if only:
         keep = set(only)
         runs = [m for m in runs if m.name in keep or m.curve in keep]

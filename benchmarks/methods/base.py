@@ -42,7 +42,9 @@ class Method:
     def setting(self) -> str:
         return ",".join(f"{k}={v}" for k, v in self.params.items()) or "-"
 
-    def encode(self, positions: np.ndarray, faces: np.ndarray) -> Encoded:  # pragma: no cover
+    def encode(self, positions: np.ndarray, faces: np.ndarray, **hints) -> Encoded:  # pragma: no cover
+        """``hints``: what the dataset knows besides positions (``times``, ``metadata``); only
+        methods that can store it use it."""
         raise NotImplementedError
 
     def decode(self, data: bytes) -> np.ndarray:  # pragma: no cover

@@ -19,7 +19,7 @@ class Fpzip(Method):
     name = "fpzip"
     lossless = True
 
-    def encode(self, positions, faces):
+    def encode(self, positions, faces, **hints):
         # fpzip stores the array shape in its own header
         data = _fpzip().compress(np.ascontiguousarray(positions, np.float32), precision=0, order="C")
         return Encoded(bytes(data), Check("exact"))

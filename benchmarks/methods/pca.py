@@ -28,6 +28,24 @@ def reconstruct(mean: np.ndarray, basis: np.ndarray, coeff: np.ndarray, scale: n
     return x.astype(np.float32).reshape(-1, n, 3)
 
 
+_SVD_CACHE: dict = {}   # one entry: the sweep over k reuses the decomposition of one dataset
+
+
+def _principal_axes(positions: np.ndarray):
+    """(mean float32 [3N], centred float64 [F, 3N], V^T [r, 3N]) of ``positions``; cached."""
+    key = (id(positions), positions.shape, positions.ctypes.data)
+    hit = _SVD_CACHE.get("last")
+    if hit is not None and hit[0] == key and hit[1] is positions:
+        return hit[2]
+    f = positions.shape[0]
+    a = positions.reshape(f, -1).astype(np.float64)
+    mean = a.mean(0).astype(np.float32)
+    centred = a - mean.astype(np.float64)
+    _, _, vt = np.linalg.svd(centred, full_matrices=False)
+    _SVD_CACHE["last"] = (key, positions, (mean, centred, vt))
+    return mean, centred, vt
+
+
 class PCA(Method):
     name = "pca-f16"
 
@@ -35,12 +53,9 @@ class PCA(Method):
         super().__init__(k=k)
         self.k = int(k)
 
-    def encode(self, positions, faces):
+    def encode(self, positions, faces, **hints):
         f, n, _ = positions.shape
-        a = positions.reshape(f, -1).astype(np.float64)
-        mean = a.mean(0).astype(np.float32)
-        centred = a - mean.astype(np.float64)
-        _, _, vt = np.linalg.svd(centred, full_matrices=False)
+        mean, centred, vt = _principal_axes(positions)
         k = max(0, min(self.k, vt.shape[0]))
         basis = vt[:k].astype(np.float16)
         b64 = basis.astype(np.float64)

@@ -39,7 +39,7 @@ class QuantDeltaZstd(Method):
             raise ValueError(f"bits must be 2..24, got {bits}")
         self.bits, self.level = bits, level
 
-    def encode(self, positions, faces):
+    def encode(self, positions, faces, **hints):
         x = positions.astype(np.float64)
         lo = x.reshape(-1, 3).min(0)
         hi = x.reshape(-1, 3).max(0)

@@ -11,7 +11,7 @@ class RawFloat32(Method):
     name = "raw-f32"
     lossless = True
 
-    def encode(self, positions, faces):
+    def encode(self, positions, faces, **hints):
         return Encoded(pack_header(b"RAW0", positions.shape) + np.ascontiguousarray(positions, "<f4").tobytes(),
                        Check("exact"))
 

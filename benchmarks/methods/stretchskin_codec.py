@@ -21,13 +21,20 @@ from .base import Encoded, Method, MethodUnavailable
 
 def _stretchskin():
     import stretchskin
-    if not hasattr(stretchskin, "encode"):
-        raise MethodUnavailable("this stretchskin has no encode()")
-    try:
-        import stretchskin.encode.api  # noqa: F401 - the encoder is a separate piece of work
-    except ImportError as exc:
-        raise MethodUnavailable(f"stretchskin's encoder is not available yet ({exc})") from exc
     return stretchskin
+
+
+def _encode_fn():
+    """``stretchskin.encode.api.encode``, which ``stretchskin.encode`` forwards to.
+
+    Taken from its module: once the ``stretchskin.encode`` subpackage is imported, Python binds
+    the name ``stretchskin.encode`` to the subpackage, hiding the forwarding function.
+    """
+    try:
+        from stretchskin.encode.api import encode
+    except ImportError as exc:
+        raise MethodUnavailable(f"stretchskin's encoder is not available ({exc})") from exc
+    return encode
 
 
 def quat_matrix(q: np.ndarray) -> np.ndarray:
@@ -86,9 +93,10 @@ class StretchSkin(Method):
     def curve(self) -> str:
         return f"stretchskin-{self.options['stretch']}" + ("+refine" if self.options["refine_weights"] else "")
 
-    def encode(self, positions, faces):
+    def encode(self, positions, faces, **hints):
         ss = _stretchskin()
-        data = ss.encode(positions, faces, **self.options)
+        kw = {k: hints[k] for k in ("times", "metadata") if hints.get(k) is not None}
+        data = _encode_fn()(positions, faces, None, **kw, **self.options)
         if not isinstance(data, (bytes, bytearray)):
             raise TypeError(f"stretchskin.encode returned {type(data).__name__}, expected bytes")
         data = bytes(data)

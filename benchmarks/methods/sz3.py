@@ -27,7 +27,7 @@ class SZ3(Method):
         super().__init__(tol=label if label is not None else f"{tolerance:.3g}")
         self.tolerance = float(tolerance)
 
-    def encode(self, positions, faces):
+    def encode(self, positions, faces, **hints):
         pysz = _pysz()
         arr = np.ascontiguousarray(np.transpose(positions, (2, 1, 0)), dtype=np.float32)
         cfg = pysz.szConfig(arr.shape)

@@ -26,7 +26,7 @@ class Zfp(Method):
         super().__init__(tol=label if label is not None else f"{tolerance:.3g}")
         self.tolerance = float(tolerance)
 
-    def encode(self, positions, faces):
+    def encode(self, positions, faces, **hints):
         arr = np.ascontiguousarray(np.transpose(positions, (2, 1, 0)), dtype=np.float32)
         body = _zfpy().compress_numpy(arr, tolerance=self.tolerance)
         slack = float(np.spacing(np.float32(np.abs(positions).max())))

@@ -19,7 +19,7 @@ class ZstdFloat32(Method):
     def curve(self) -> str:
         return f"zstd{self.params['level']}-f32"
 
-    def encode(self, positions, faces):
+    def encode(self, positions, faces, **hints):
         raw = np.ascontiguousarray(positions, "<f4").tobytes()
         body = zstandard.ZstdCompressor(level=self.params["level"]).compress(raw)
         return Encoded(pack_header(b"ZSF0", positions.shape) + body, Check("exact"))

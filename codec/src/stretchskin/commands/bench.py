@@ -29,8 +29,7 @@ def _import_benchmarks():
             raise SystemExit("stretchskin bench: the benchmark code (benchmarks/ in the stretchskin "
                              "repository) was not found; run it from a checkout of the repository, "
                              f"looked in {root}")
-    import benchmarks.runner
-    return benchmarks
+    import benchmarks.runner  # noqa: F401 - fails here, with the path in the message, if broken
 
 
 def register(subparsers) -> None:
@@ -56,7 +55,7 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    bm = _import_benchmarks()
+    _import_benchmarks()
     from benchmarks import datasets, report, runner
 
     out = Path(args.out)
@@ -110,5 +109,4 @@ def run(args) -> int:
     if args.plot:
         files = report.write_reports(jsonl, out, Path(args.readme) if args.readme else None)
         print(f"plots: {', '.join(str(out / f) for f in files.values())}; table: {out / 'summary.md'}")
-    del bm
     return 1 if failed else 0

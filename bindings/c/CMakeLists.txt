@@ -1,0 +1,90 @@
+cmake_minimum_required(VERSION 3.16)
+project(stretchskin VERSION 0.1.0 LANGUAGES C CXX)
+
+# libstretchskin: C11 decoder for stretchskin (.ssk) archives. See README.md.
+option(SSK_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
+option(SSK_FUZZ "Build the libFuzzer target (needs clang)" OFF)
+option(SSK_TESTS "Build the conformance runner" ON)
+
+set(CMAKE_C_STANDARD 11)
+set(CMAKE_C_STANDARD_REQUIRED ON)
+set(CMAKE_C_EXTENSIONS OFF)
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE RelWithDebInfo)
+endif()
+
+include(GNUInstallDirs)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(ZSTD REQUIRED IMPORTED_TARGET libzstd)
+pkg_check_modules(MSGPACK REQUIRED IMPORTED_TARGET msgpack)
+pkg_check_modules(ZLIB REQUIRED IMPORTED_TARGET zlib)
+pkg_check_modules(DRACO REQUIRED IMPORTED_TARGET draco)
+
+set(SSK_WARN -Wall -Wextra -Wshadow -Wno-unused-parameter)
+if(SSK_SANITIZE OR SSK_FUZZ)
+  set(SSK_SAN_FLAGS -fsanitize=address,undefined,float-cast-overflow,float-divide-by-zero
+    -fno-sanitize-recover=undefined,float-cast-overflow,float-divide-by-zero -fno-omit-frame-pointer)
+  add_compile_options(${SSK_SAN_FLAGS})
+  add_link_options(${SSK_SAN_FLAGS})
+endif()
+
+add_library(stretchskin
+  src/reader.c src/zstd.c src/meta.c src/bindpose.cpp src/bones.c src/skin.c
+  src/stream.c src/motion.c src/skinning.c src/archive.c)
+target_include_directories(stretchskin PUBLIC
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+  $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+target_compile_options(stretchskin PRIVATE ${SSK_WARN})
+# -D_FILE_OFFSET_BITS=64: fseeko over 2 GiB on 32-bit hosts; _POSIX_C_SOURCE for fseeko/fileno
+target_compile_definitions(stretchskin PRIVATE _FILE_OFFSET_BITS=64 _POSIX_C_SOURCE=200809L)
+target_link_libraries(stretchskin PRIVATE PkgConfig::ZSTD PkgConfig::MSGPACK PkgConfig::ZLIB PkgConfig::DRACO m)
+set_target_properties(stretchskin PROPERTIES VERSION ${PROJECT_VERSION} SOVERSION 0
+  PUBLIC_HEADER include/stretchskin.h)
+if(BUILD_SHARED_LIBS AND CMAKE_SYSTEM_NAME STREQUAL "Linux")
+  target_link_options(stretchskin PRIVATE "-Wl,--version-script=${CMAKE_CURRENT_SOURCE_DIR}/cmake/stretchskin.map")
+endif()
+
+add_executable(ssk-decode tools/ssk-decode.c)
+target_link_libraries(ssk-decode PRIVATE stretchskin)
+target_compile_options(ssk-decode PRIVATE ${SSK_WARN})
+set_target_properties(ssk-decode PROPERTIES LINKER_LANGUAGE CXX)
+
+if(SSK_TESTS)
+  enable_testing()
+  add_executable(ssk-conformance tests/conformance.c)
+  target_link_libraries(ssk-conformance PRIVATE stretchskin m)
+  set_target_properties(ssk-conformance PROPERTIES LINKER_LANGUAGE CXX)
+  add_test(NAME conformance
+    COMMAND ssk-conformance ${CMAKE_CURRENT_SOURCE_DIR}/../../tests/vectors)
+endif()
+
+add_executable(ssk-bench bench/bench.c)
+target_link_libraries(ssk-bench PRIVATE stretchskin m)
+set_target_properties(ssk-bench PROPERTIES LINKER_LANGUAGE CXX)
+
+if(SSK_FUZZ)
+  add_executable(ssk-fuzz fuzz/fuzz_decode.c)
+  target_compile_options(ssk-fuzz PRIVATE -fsanitize=fuzzer)
+  target_link_options(ssk-fuzz PRIVATE -fsanitize=fuzzer)
+  target_link_libraries(ssk-fuzz PRIVATE stretchskin PkgConfig::ZLIB)
+  set_target_properties(ssk-fuzz PROPERTIES LINKER_LANGUAGE CXX)
+endif()
+
+# install: library, header, CLI, pkg-config file
+set(SSK_PC_LIBS_PRIVATE "-lstdc++ -lm")
+configure_file(cmake/stretchskin.pc.in ${CMAKE_CURRENT_BINARY_DIR}/stretchskin.pc @ONLY)
+install(TARGETS stretchskin ssk-decode
+  ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
+  LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}
+  RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR}
+  PUBLIC_HEADER DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+install(FILES ${CMAKE_CURRENT_BINARY_DIR}/stretchskin.pc DESTINATION ${CMAKE_INSTALL_LIBDIR}/pkgconfig)
+
+if(SSK_TESTS)
+  add_executable(ssk-codes tests/codes.c)
+  target_link_libraries(ssk-codes PRIVATE stretchskin)
+  set_target_properties(ssk-codes PROPERTIES LINKER_LANGUAGE CXX)
+endif()

@@ -1,0 +1,71 @@
+#!/usr/bin/env bash
+# bindings/c/ci.sh - build libstretchskin under AddressSanitizer + UBSan, run the conformance
+# vectors, and a short fixed-seed libFuzzer pass. Exits non-zero on any failure.
+# Installs its Debian packages itself (apt-get, as root or through sudo) when some are missing.
+set -euo pipefail
+here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
+vectors="$here/../../tests/vectors"
+build="${SSK_BUILD_DIR:-$here/build}"
+fuzz_runs="${SSK_FUZZ_RUNS:-20000}"
+jobs="$(nproc 2>/dev/null || echo 2)"
+
+pkgs=(build-essential cmake pkg-config libdraco-dev libzstd-dev libmsgpack-dev zlib1g-dev clang)
+missing=()
+for p in "${pkgs[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "ok installed" || missing+=("$p")
+done
+if ((${#missing[@]})); then
+  echo "ci.sh: installing ${missing[*]}"
+  sudo=""
+  [ "$(id -u)" = 0 ] || sudo="sudo -n"
+  export DEBIAN_FRONTEND=noninteractive
+  $sudo apt-get update -qq >/dev/null
+  $sudo apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+fi
+
+export ASAN_OPTIONS="detect_leaks=1:abort_on_error=1:strict_string_checks=1"
+export UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1"
+
+echo "ci.sh: building with gcc, -fsanitize=address,undefined"
+cmake -S "$here" -B "$build/asan" -DSSK_SANITIZE=ON -DCMAKE_BUILD_TYPE=Debug >/dev/null
+cmake --build "$build/asan" -j"$jobs" >/dev/null
+
+echo "ci.sh: conformance vectors (ASan + UBSan)"
+"$build/asan/ssk-conformance" "$vectors" > "$build/conformance.log" || { cat "$build/conformance.log"; echo "ci.sh: conformance FAILED"; exit 1; }
+grep -v '^PASS' "$build/conformance.log" || true
+
+echo "ci.sh: CLI round trip"
+"$build/asan/ssk-decode" "$vectors/valid/minimal.ssk" "$build/minimal.f32" --frames 0:1
+[ "$(stat -c %s "$build/minimal.f32")" = "$(stat -c %s "$vectors/valid/minimal.expected.f32")" ] \
+  || { echo "ci.sh: ssk-decode wrote the wrong number of bytes"; exit 1; }
+set +e
+"$build/asan/ssk-decode" "$vectors/invalid/crc-META.ssk" "$build/bad.f32" 2>/dev/null
+rc=$?
+set -e
+[ "$rc" = 5 ] || { echo "ci.sh: ssk-decode on crc-META.ssk exited $rc, expected 5 (CHECKSUM)"; exit 1; }
+[ ! -e "$build/bad.f32" ] || { echo "ci.sh: ssk-decode left a partial output"; exit 1; }
+
+py="$here/../../.venv/bin/python"
+if [ -x "$py" ] && "$py" -c "import stretchskin, DracoPy" 2>/dev/null; then
+  echo "ci.sh: differential test against the Python reference decoder (2000 mutations, seed 1)"
+  "$py" "$here/tests/differential.py" "$build/asan/ssk-codes" --count 2000 --seed 1 --out "$build/differential" \
+    > "$build/differential.log" || { cat "$build/differential.log"; echo "ci.sh: differential FAILED"; exit 1; }
+  tail -1 "$build/differential.log"
+else
+  echo "ci.sh: no .venv with stretchskin: differential test skipped"
+fi
+
+echo "ci.sh: building the libFuzzer target with clang"
+CC=clang CXX=clang++ cmake -S "$here" -B "$build/fuzz" -DSSK_FUZZ=ON -DSSK_TESTS=OFF -DCMAKE_BUILD_TYPE=RelWithDebInfo \
+  -DCMAKE_C_FLAGS="-fsanitize=fuzzer-no-link" -DCMAKE_CXX_FLAGS="-fsanitize=fuzzer-no-link" >/dev/null
+cmake --build "$build/fuzz" -j"$jobs" --target ssk-fuzz >/dev/null
+corpus="$build/fuzz-corpus"
+rm -rf "$corpus" && mkdir -p "$corpus"
+cp "$vectors"/valid/*.ssk "$vectors"/invalid/*.ssk "$corpus"/
+[ -d "$here/fuzz/crashers" ] && cp "$here"/fuzz/crashers/* "$corpus"/ 2>/dev/null || true
+echo "ci.sh: fuzzing, -runs=$fuzz_runs -seed=1"
+"$build/fuzz/ssk-fuzz" -runs="$fuzz_runs" -seed=1 -max_len=32768 -timeout=10 -rss_limit_mb=2048 \
+  -malloc_limit_mb=1024 -artifact_prefix="$build/" "$corpus" > "$build/fuzz.log" 2>&1 \
+  || { tail -40 "$build/fuzz.log"; echo "ci.sh: fuzzer FAILED"; exit 1; }
+grep -E '^Done|DONE' "$build/fuzz.log" | tail -2
+tail -1 "$build/conformance.log"

@@ -1,0 +1,178 @@
+/* bindpose.cpp - BIND chunk: the Draco bind pose and the storage order (spec section 5).
+ *
+ * Takes the CRC-checked BIND payload and N, M from META; gives the rest positions (float32
+ * [N][3], input order), the faces ([M][3]) and the storage order sigma. The only C++ of the
+ * library: a shim over Google's Draco decoder (draco::Decoder::DecodeMeshFromBuffer) that
+ * catches every exception; the rules of section 5 are applied on plain arrays.
+ */
+#include "internal.h"
+
+#include <cmath>
+#include <cstdlib>
+#include <cstring>
+#include <memory>
+#include <new>
+
+#include <draco/compression/decode.h>
+#include <draco/mesh/mesh.h>
+
+namespace {
+
+struct DracoMesh {
+    uint32_t points = 0;        /* P */
+    uint32_t triangles = 0;     /* T */
+    float *pos = nullptr;       /* [P][3] */
+    uint32_t *src = nullptr;    /* [P] */
+    uint32_t *tri = nullptr;    /* [T][3] point indices */
+    ~DracoMesh() {
+        std::free(pos);
+        std::free(src);
+        std::free(tri);
+    }
+};
+
+/* Decodes the bitstream; returns an error message or nullptr. */
+const char *draco_decode(const uint8_t *data, size_t size, DracoMesh *out) {
+    try {
+        draco::DecoderBuffer buffer;
+        buffer.Init(reinterpret_cast<const char *>(data), size);
+        draco::Decoder decoder;
+        auto result = decoder.DecodeMeshFromBuffer(&buffer);
+        if (!result.ok()) return "the Draco bitstream does not decode as a mesh";
+        std::unique_ptr<draco::Mesh> mesh = std::move(result).value();
+        if (!mesh) return "the Draco bitstream does not decode as a mesh";
+        /* "exactly one attribute of type POSITION ... and exactly one attribute of type
+         * GENERIC with 1 component of data type UINT32" */
+        const draco::PointAttribute *pos = nullptr, *gen = nullptr;
+        int npos = 0, ngen = 0;
+        for (int i = 0; i < mesh->num_attributes(); i++) {
+            const draco::PointAttribute *att = mesh->attribute(i);
+            if (!att) continue;
+            if (att->attribute_type() == draco::GeometryAttribute::POSITION) { pos = att; npos++; }
+            if (att->attribute_type() == draco::GeometryAttribute::GENERIC) { gen = att; ngen++; }
+        }
+        if (npos != 1 || ngen != 1) return "expected one POSITION and one GENERIC attribute";
+        if (pos->num_components() != 3) return "the POSITION attribute must have 3 components";
+        if (gen->num_components() != 1 || gen->data_type() != draco::DT_UINT32)
+            return "the GENERIC attribute must be 1 component of UINT32";
+        uint64_t points = mesh->num_points();
+        uint64_t tris = mesh->num_faces();
+        if (points > 0xffffffffu || tris > 0xffffffffu / 3) return "the Draco mesh is too large";
+        out->points = (uint32_t)points;
+        out->triangles = (uint32_t)tris;
+        out->pos = (float *)std::malloc(points ? points * 12 : 1);
+        out->src = (uint32_t *)std::malloc(points ? points * 4 : 1);
+        out->tri = (uint32_t *)std::malloc(tris ? tris * 12 : 1);
+        if (!out->pos || !out->src || !out->tri) throw std::bad_alloc();
+        for (uint32_t p = 0; p < points; p++) {
+            draco::AttributeValueIndex vp = pos->mapped_index(draco::PointIndex(p));
+            draco::AttributeValueIndex vg = gen->mapped_index(draco::PointIndex(p));
+            if (vp.value() >= pos->size() || vg.value() >= gen->size()) return "a Draco point has no attribute value";
+            float xyz[3];
+            uint32_t s;
+            if (!pos->ConvertValue<float>(vp, 3, xyz)) return "a Draco position does not convert to float32";
+            if (!gen->ConvertValue<uint32_t>(vg, 1, &s)) return "a Draco source index does not convert";
+            std::memcpy(out->pos + 3 * (size_t)p, xyz, sizeof xyz);
+            out->src[p] = s;
+        }
+        for (uint32_t t = 0; t < tris; t++) {
+            const draco::Mesh::Face &face = mesh->face(draco::FaceIndex(t));
+            for (int c = 0; c < 3; c++) {
+                uint32_t v = face[c].value();
+                if (v >= points) return "a Draco triangle names a point that does not exist";
+                out->tri[3 * (size_t)t + c] = v;
+            }
+        }
+        return nullptr;
+    } catch (const std::bad_alloc &) {
+        return "out of memory while decoding Draco";
+    } catch (...) {
+        return "the Draco library failed";
+    }
+}
+
+}  // namespace
+
+extern "C" int ssk__parse_bind(ssk_archive *a, const uint8_t *p, size_t n, uint64_t offset) {
+    const int64_t off = (int64_t)offset;
+    if (n < 8) return ssk__fail(a, SSK_ERR_CORRUPT, off, "BIND: expected at least 8 bytes, the payload has %zu", n);
+    /* Draco_Size: "D, at most Length - 8" */
+    uint32_t d = ssk__u32(p);
+    if (d > n - 8)
+        return ssk__fail(a, SSK_ERR_CORRUPT, off, "BIND: Draco_Size %u exceeds the %zu bytes available", d, n - 8);
+    /* "The payload length MUST be exactly 8 + D + 16 L" */
+    uint32_t loose = ssk__u32(p + 4 + d);
+    if (loose > (n - 8 - d) / 16 || n != 8 + (uint64_t)d + 16 * (uint64_t)loose)
+        return ssk__fail(a, SSK_ERR_CORRUPT, off + 4 + d, "BIND: expected a payload of 8 + %u + 16 x %u bytes, found %zu",
+                         d, loose, n);
+    const uint8_t *rec = p + 8 + d;
+    DracoMesh mesh;
+    const char *why = draco_decode(p + 4, d, &mesh);
+    if (why) return ssk__fail(a, SSK_ERR_BIND_POSE, off + 4, "BIND: %s", why);
+    const uint32_t nv = a->n;
+    /* 1. every src[d] MUST be < N */
+    for (uint32_t i = 0; i < mesh.points; i++)
+        if (mesh.src[i] >= nv)
+            return ssk__fail(a, SSK_ERR_BIND_POSE, off + 4, "BIND: Draco point %u has source index %u, expected < %u", i,
+                             mesh.src[i], nv);
+    /* 4. (early) every vertex needs a position: N <= P + L, checked before allocating by N */
+    if ((uint64_t)mesh.points + loose < nv)
+        return ssk__fail(a, SSK_ERR_BIND_POSE, off, "BIND: %u Draco points and %u loose records cannot give %u vertices",
+                         mesh.points, loose, nv);
+    /* 5. (early) the number of faces MUST equal M: checked before allocating by M */
+    int face_count_ok = mesh.triangles == a->m;
+    a->rest = (float *)calloc((size_t)nv * 3, sizeof(float));
+    a->sigma = (uint32_t *)malloc((size_t)nv * sizeof(uint32_t));
+    uint8_t *seen = (uint8_t *)calloc(nv, 1);
+    if (!a->rest || !a->sigma || !seen) {
+        free(seen);
+        return ssk__fail(a, SSK_ERR_NO_MEMORY, -1, "BIND: cannot allocate %u vertices", nv);
+    }
+    /* 2. the rest position of vertex src[d] is P[d] for the smallest d with that source index;
+     * sigma lists vertices in order of first appearance among src, then the loose indices */
+    uint32_t ns = 0;
+    for (uint32_t i = 0; i < mesh.points; i++) {
+        uint32_t v = mesh.src[i];
+        if (seen[v]) continue;
+        seen[v] = 1;
+        memcpy(a->rest + 3 * (size_t)v, mesh.pos + 3 * (size_t)i, 12);
+        a->sigma[ns++] = v;
+    }
+    /* 3. each loose record gives the rest position of vertex Index; Index MUST be < N and MUST NOT
+     * be the source index of a Draco point or of an earlier loose record */
+    for (uint32_t i = 0; i < loose; i++) {
+        uint32_t v = ssk__u32(rec + 16 * (size_t)i);
+        if (v >= nv || seen[v]) {
+            free(seen);
+            return ssk__fail(a, SSK_ERR_BIND_POSE, off + 8 + d + 16 * (int64_t)i,
+                             v >= nv ? "BIND: loose index %u is not < %u"
+                                     : "BIND: loose index %u repeats a vertex that already has a position",
+                             v, nv);
+        }
+        seen[v] = 1;
+        for (int c = 0; c < 3; c++) a->rest[3 * (size_t)v + c] = ssk__f32(rec + 16 * (size_t)i + 4 + 4 * c);
+        a->sigma[ns++] = v;
+    }
+    /* 4. every vertex 0 <= i < N MUST have received a position */
+    if (ns != nv) {
+        uint32_t missing = 0;
+        while (missing < nv && seen[missing]) missing++;
+        free(seen);
+        return ssk__fail(a, SSK_ERR_BIND_POSE, off, "BIND: vertex %u (of %u) receives no position; %u are missing",
+                         missing, nv, nv - ns);
+    }
+    free(seen);
+    /* "every coordinate MUST be finite and at most 2^48 in magnitude" (false for NaN too) */
+    for (size_t i = 0; i < (size_t)nv * 3; i++)
+        if (!(std::fabs(a->rest[i]) <= 281474976710656.0f))
+            return ssk__fail(a, SSK_ERR_BIND_POSE, off,
+                             "BIND: the rest position of vertex %zu is not finite or beyond 2^48 in magnitude", i / 3);
+    /* 5. the faces are (src[a], src[b], src[c]) for every Draco triangle, in Draco's order */
+    if (!face_count_ok)
+        return ssk__fail(a, SSK_ERR_BIND_POSE, off + 4, "BIND: expected %u faces (META), the Draco mesh has %u", a->m,
+                         mesh.triangles);
+    a->faces = (uint32_t *)malloc((size_t)a->m * 12);
+    if (!a->faces) return ssk__fail(a, SSK_ERR_NO_MEMORY, -1, "BIND: cannot allocate %u faces", a->m);
+    for (size_t i = 0; i < (size_t)a->m * 3; i++) a->faces[i] = mesh.src[mesh.tri[i]];
+    return SSK_OK;
+}

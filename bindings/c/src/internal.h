@@ -1,0 +1,160 @@
+/* internal.h - shared state of the decoder's modules (not installed). */
+#ifndef SSK_INTERNAL_H
+#define SSK_INTERNAL_H
+
+#include <stdint.h>
+#include <stddef.h>
+#include <stdio.h>
+#include "stretchskin.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/* Constants of the format: spec sections 2, 3, 9, 12. */
+#define SSK_HEADER_SIZE 12u
+#define SSK_CHUNK_HEAD 8u
+#define SSK_CHUNK_OVERHEAD 12u
+#define SSK_QMAX (1LL << 28)
+
+#define SSK_HARD_CHUNK_LENGTH (1u << 30)
+#define SSK_HARD_VERTICES (1u << 24)
+#define SSK_HARD_FACES (1u << 25)
+#define SSK_HARD_BONES 4096u
+#define SSK_HARD_FRAMES (1u << 28)
+#define SSK_HARD_BLOCK_FRAMES 65536u
+#define SSK_HARD_DECOMPRESSED (1ull << 30)
+#define SSK_HARD_DEPTH 32u
+
+/* Index into the critical order of spec section 3. */
+enum { SSK_C_META, SSK_C_BIND, SSK_C_BONE, SSK_C_SKIN, SSK_C_STRM, SSK_C_FBLK, SSK_C_SEND, SSK_C_COUNT };
+
+typedef struct ssk_chunk {
+    uint64_t offset;     /* file offset of Chunk_Type */
+    uint32_t length;     /* payload length */
+} ssk_chunk;
+
+struct ssk_archive {
+    ssk_limits limits;
+    /* source: memory (mem != NULL or size 0) or file */
+    const uint8_t *mem;
+    FILE *file;
+    uint64_t size;
+    uint32_t minor;
+
+    /* chunk table (section 3) */
+    ssk_chunk crit[SSK_C_COUNT];       /* META..STRM, SEND */
+    uint8_t *payload[SSK_C_FBLK];      /* file mode: owned copies of META..STRM payloads */
+    const uint8_t *pl[SSK_C_FBLK];     /* CRC-checked payloads of META..STRM */
+    ssk_chunk *blocks;                 /* FBLK chunks in file order */
+    uint32_t nblocks;
+    uint32_t cap_blocks;
+
+    /* META (section 4) */
+    uint32_t n, m, b, f;
+    int has_times;
+    double dt, t0, unit_m;
+    double *times;                     /* [F] when has_times */
+    char *unit, *producer;
+
+    /* BIND (section 5) */
+    float *rest;                       /* [N][3] */
+    uint32_t *faces;                   /* [M][3] */
+    uint32_t *sigma;                   /* [N] */
+
+    /* BONE (section 6) */
+    int32_t *parent;                   /* [B] */
+    float *pivot_f;                    /* [B][3] as stored */
+    float *orient_f;                   /* [B][4] as stored */
+    double *pivot;                     /* [B][3] */
+    double *orient_m;                  /* [B][9] O_j */
+
+    /* SKIN (section 7) */
+    uint32_t k, wmax;
+    uint16_t *joints;                  /* [N][K] */
+    uint16_t *wq;                      /* [N][K] */
+    float *w;                          /* [N][K] */
+
+    /* STRM (section 8) */
+    uint32_t block_count;
+    int scale_mode;
+    double rstep, tstep, sstep;
+    uint64_t *block_offset;            /* [Block_Count] */
+    uint32_t *first_frame;             /* [Block_Count] */
+    uint32_t *block_frames;            /* [Block_Count] */
+
+    /* FBLK cache (section 9): one block's decompressed planes and a predictor cursor */
+    int64_t cached;                    /* block index, -1 for none */
+    uint8_t *bdata;                    /* decompressed Data */
+    uint8_t width[9];
+    uint64_t plane_off[9];
+    int predictor;
+    uint32_t bn;                       /* Block_Frames of the cached block */
+    int64_t cursor;                    /* frame (in block) that q holds, -1 for none */
+    int64_t *q, *q1, *q2;              /* [9][B]: q[f], q[f-1], q[f-2] */
+    void *dctx;                        /* ZSTD_DCtx */
+
+    /* per-frame motion scratch (section 10), valid for frame motion_frame */
+    int64_t motion_frame;
+    double *g, *t, *s, *a;             /* [B][4], [B][3], [B][3], [B][9] */
+    float *mat;                        /* [B][12] */
+    double *mat64;                     /* [B][12] */
+
+    struct ssk_skin_plan *plan;        /* skinning.c */
+
+    /* last error */
+    int err;
+    int64_t err_offset;
+    char err_msg[320];
+};
+
+/* Records an error in the thread and in a (may be NULL); returns code. */
+int ssk__fail(ssk_archive *a, int code, int64_t offset, const char *fmt, ...)
+#if defined(__GNUC__)
+    __attribute__((format(printf, 4, 5)))
+#endif
+    ;
+
+/* little-endian readers */
+static inline uint16_t ssk__u16(const uint8_t *p) { return (uint16_t)(p[0] | (p[1] << 8)); }
+static inline uint32_t ssk__u32(const uint8_t *p) {
+    return (uint32_t)p[0] | ((uint32_t)p[1] << 8) | ((uint32_t)p[2] << 16) | ((uint32_t)p[3] << 24);
+}
+static inline uint64_t ssk__u64(const uint8_t *p) { return ssk__u32(p) | ((uint64_t)ssk__u32(p + 4) << 32); }
+float ssk__f32(const uint8_t *p);
+double ssk__f64(const uint8_t *p);
+
+/* reader.c: source access and the chunk scan (sections 2, 3) */
+int ssk__read(ssk_archive *a, uint64_t offset, size_t length, const uint8_t **data, uint8_t **owned);
+int ssk__scan(ssk_archive *a);
+int ssk__chunk_payload(ssk_archive *a, const ssk_chunk *c, const char *type, const uint8_t **data,
+                       uint8_t **owned);
+
+/* zstd.c: one zstd frame of exactly `expected` bytes (section 1). *out is malloc'ed. */
+int ssk__zstd_exact(ssk_archive *a, const uint8_t *src, size_t src_size, uint64_t expected,
+                    uint64_t offset, const char *where, uint8_t **out);
+
+/* meta.c (section 4) */
+int ssk__parse_meta(ssk_archive *a, const uint8_t *p, size_t n, uint64_t offset);
+/* bindpose.cpp (section 5) */
+int ssk__parse_bind(ssk_archive *a, const uint8_t *p, size_t n, uint64_t offset);
+/* bones.c (section 6) */
+int ssk__parse_bones(ssk_archive *a, const uint8_t *p, size_t n, uint64_t offset);
+/* skin.c (section 7) */
+int ssk__parse_skin(ssk_archive *a, const uint8_t *p, size_t n, uint64_t offset);
+/* stream.c (sections 8, 9) */
+int ssk__parse_strm(ssk_archive *a, const uint8_t *p, size_t n, uint64_t offset);
+int ssk__load_block(ssk_archive *a, uint32_t block);
+uint32_t ssk__block_of(const ssk_archive *a, uint32_t frame);
+void ssk__advance(ssk_archive *a, uint32_t f_in_block);
+/* motion.c (section 10 steps 1-5): motion of frame `frame` into a->g/t/s/a/mat */
+int ssk__motion(ssk_archive *a, uint32_t frame);
+/* skinning.c (section 10 step 6) */
+int ssk__skin_plan(ssk_archive *a);
+void ssk__skin_plan_free(struct ssk_skin_plan *p);
+void ssk__skin(const ssk_archive *a, const float *mat, float *out);
+
+#ifdef __cplusplus
+}
+#endif
+#endif

@@ -1,0 +1,290 @@
+/* reader.c - bounds-checked source access and the chunk scan (spec sections 2 and 3).
+ *
+ * Takes the archive's source (memory or a file); gives the chunk table: the offsets and
+ * lengths of META, BIND, BONE, SKIN, STRM, SEND and of every FBLK, with the CRC of every chunk
+ * but FBLK checked and the payloads of META..STRM available. Runs steps 1-6 of "Reading a
+ * chunk" over the whole file before any payload is interpreted, as the reference does.
+ */
+#include "internal.h"
+
+#include <stdarg.h>
+#include <stdlib.h>
+#include <string.h>
+#include <zlib.h>
+
+static const uint8_t SIGNATURE[8] = {0x89, 'S', 'S', 'K', '\r', '\n', 0x1a, '\n'};
+static const char *CRITICAL[SSK_C_COUNT] = {"META", "BIND", "BONE", "SKIN", "STRM", "FBLK", "SEND"};
+
+static _Thread_local int tl_code;
+static _Thread_local int64_t tl_offset = -1;
+static _Thread_local char tl_msg[320];
+
+int ssk__fail(ssk_archive *a, int code, int64_t offset, const char *fmt, ...) {
+    char body[256];
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(body, sizeof body, fmt, ap);
+    va_end(ap);
+    tl_code = code;
+    tl_offset = offset;
+    if (offset >= 0)
+        snprintf(tl_msg, sizeof tl_msg, "[%s] %s (at byte offset %lld)", ssk_error_name(code), body,
+                 (long long)offset);
+    else
+        snprintf(tl_msg, sizeof tl_msg, "[%s] %s", ssk_error_name(code), body);
+    if (a) {
+        a->err = code;
+        a->err_offset = offset;
+        memcpy(a->err_msg, tl_msg, sizeof a->err_msg);
+    }
+    return code;
+}
+
+const char *ssk_error_message(void) { return tl_msg; }
+int64_t ssk_error_offset(void) { return tl_code ? tl_offset : -1; }
+
+const char *ssk_error_name(int code) {
+    switch (code) {
+    case SSK_OK: return "OK";
+    case SSK_ERR_NOT_ARCHIVE: return "NOT_ARCHIVE";
+    case SSK_ERR_UNSUPPORTED_VERSION: return "UNSUPPORTED_VERSION";
+    case SSK_ERR_RESERVED: return "RESERVED";
+    case SSK_ERR_TRUNCATED: return "TRUNCATED";
+    case SSK_ERR_CHECKSUM: return "CHECKSUM";
+    case SSK_ERR_CORRUPT: return "CORRUPT";
+    case SSK_ERR_LIMIT: return "LIMIT";
+    case SSK_ERR_UNKNOWN_CRITICAL: return "UNKNOWN_CRITICAL";
+    case SSK_ERR_CHUNK_ORDER: return "CHUNK_ORDER";
+    case SSK_ERR_BIND_POSE: return "BIND_POSE";
+    case SSK_ERR_ARGUMENT: return "ARGUMENT";
+    case SSK_ERR_NO_MEMORY: return "NO_MEMORY";
+    case SSK_ERR_IO: return "IO";
+    default: return "UNKNOWN";
+    }
+}
+
+float ssk__f32(const uint8_t *p) {
+    uint32_t u = ssk__u32(p);
+    float f;
+    memcpy(&f, &u, 4);
+    return f;
+}
+
+double ssk__f64(const uint8_t *p) {
+    uint64_t u = ssk__u64(p);
+    double d;
+    memcpy(&d, &u, 8);
+    return d;
+}
+
+/* Exactly `length` bytes at `offset`; the caller has checked offset + length <= size. In
+ * memory mode *data points into the input and *owned is NULL; in file mode the bytes are read
+ * into *owned (malloc'ed, the caller frees it). */
+int ssk__read(ssk_archive *a, uint64_t offset, size_t length, const uint8_t **data, uint8_t **owned) {
+    *owned = NULL;
+    if (offset > a->size || length > a->size - offset)
+        return ssk__fail(a, SSK_ERR_TRUNCATED, (int64_t)offset, "read of %zu bytes past the end", length);
+    if (!a->file) {
+        *data = a->mem ? a->mem + offset : (const uint8_t *)"";
+        return SSK_OK;
+    }
+    uint8_t *buf = (uint8_t *)malloc(length ? length : 1);
+    if (!buf) return ssk__fail(a, SSK_ERR_NO_MEMORY, -1, "cannot allocate %zu bytes", length);
+    if (fseeko(a->file, (off_t)offset, SEEK_SET) != 0) {
+        free(buf);
+        return ssk__fail(a, SSK_ERR_IO, (int64_t)offset, "cannot seek");
+    }
+    size_t got = fread(buf, 1, length, a->file);
+    if (got != length) {
+        free(buf);
+        if (ferror(a->file)) return ssk__fail(a, SSK_ERR_IO, (int64_t)offset, "read error");
+        return ssk__fail(a, SSK_ERR_TRUNCATED, (int64_t)offset, "expected %zu bytes, the file gave %zu",
+                         length, got);
+    }
+    *owned = buf;
+    *data = buf;
+    return SSK_OK;
+}
+
+/* CRC-32 of `length` bytes at `offset`, read in pieces in file mode (no allocation sized by
+ * the chunk). */
+static int crc_range(ssk_archive *a, uint64_t offset, uint64_t length, uLong *crc) {
+    if (!a->file) {
+        const uint8_t *p = a->mem + offset;
+        while (length) {
+            uInt piece = length > (1u << 30) ? (1u << 30) : (uInt)length;
+            *crc = crc32(*crc, p, piece);
+            p += piece;
+            length -= piece;
+        }
+        return SSK_OK;
+    }
+    while (length) {
+        size_t piece = length > 65536 ? 65536 : (size_t)length;
+        const uint8_t *d;
+        uint8_t *own;
+        int rc = ssk__read(a, offset, piece, &d, &own);
+        if (rc) return rc;
+        *crc = crc32(*crc, d, (uInt)piece);
+        free(own);
+        offset += piece;
+        length -= piece;
+    }
+    return SSK_OK;
+}
+
+/* Step 5: the CRC of chunk c (type and payload). */
+static int check_crc(ssk_archive *a, const ssk_chunk *c, const uint8_t type[4], const uint8_t *payload) {
+    uLong crc = crc32(0L, Z_NULL, 0);
+    crc = crc32(crc, type, 4);
+    uint64_t at = c->offset + SSK_CHUNK_HEAD;
+    int rc;
+    if (payload) {
+        uint64_t left = c->length;
+        const uint8_t *p = payload;
+        crc = crc32(crc, p, (uInt)left); /* length <= 2^30 fits uInt */
+    } else if ((rc = crc_range(a, at, c->length, &crc)) != 0) {
+        return rc;
+    }
+    const uint8_t *d;
+    uint8_t *own;
+    if ((rc = ssk__read(a, at + c->length, 4, &d, &own)) != 0) return rc;
+    uint32_t stored = ssk__u32(d);
+    free(own);
+    if (stored != (uint32_t)crc)
+        return ssk__fail(a, SSK_ERR_CHECKSUM, (int64_t)(at + c->length),
+                         "chunk %.4s: CRC-32 stored 0x%08x, computed 0x%08x", (const char *)type, stored,
+                         (unsigned)crc);
+    return SSK_OK;
+}
+
+int ssk__chunk_payload(ssk_archive *a, const ssk_chunk *c, const char *type, const uint8_t **data,
+                       uint8_t **owned) {
+    int rc = ssk__read(a, c->offset + SSK_CHUNK_HEAD, c->length, data, owned);
+    if (rc) return rc;
+    rc = check_crc(a, c, (const uint8_t *)type, *data);
+    if (rc) {
+        free(*owned);
+        *owned = NULL;
+    }
+    return rc;
+}
+
+/* Section 2: signature and header. */
+static int read_header(ssk_archive *a) {
+    size_t n = a->size < 8 ? (size_t)a->size : 8;
+    const uint8_t *d;
+    uint8_t *own;
+    int rc = ssk__read(a, 0, n, &d, &own);
+    if (rc) return rc;
+    int same = memcmp(d, SIGNATURE, n) == 0;
+    free(own);
+    if (!same) return ssk__fail(a, SSK_ERR_NOT_ARCHIVE, 0, "expected the signature \\x89SSK\\r\\n\\x1a\\n");
+    if (a->size < SSK_HEADER_SIZE)
+        return ssk__fail(a, SSK_ERR_TRUNCATED, (int64_t)a->size,
+                         "expected a 12-byte signature and header, the input has %llu bytes",
+                         (unsigned long long)a->size);
+    if ((rc = ssk__read(a, 8, 4, &d, &own)) != 0) return rc;
+    uint32_t major = d[0], minor = d[1], flags = ssk__u16(d + 2);
+    free(own);
+    if (major != SSK_VERSION_MAJOR)
+        return ssk__fail(a, SSK_ERR_UNSUPPORTED_VERSION, 8, "expected format version 1.x, found %u.%u", major,
+                         minor);
+    if (flags != 0) return ssk__fail(a, SSK_ERR_RESERVED, 10, "expected Flags = 0, found 0x%04x", flags);
+    a->minor = minor;
+    return SSK_OK;
+}
+
+static int is_letter(uint8_t c) { return (c >= 'A' && c <= 'Z') || (c >= 'a' && c <= 'z'); }
+
+static int add_block(ssk_archive *a, const ssk_chunk *c) {
+    if (a->nblocks == a->cap_blocks) {
+        /* at most size / 12 chunks exist, so this grows with the input, not with a header */
+        uint32_t cap = a->cap_blocks ? a->cap_blocks * 2 : 16;
+        if (cap < a->cap_blocks) return ssk__fail(a, SSK_ERR_NO_MEMORY, -1, "too many blocks");
+        ssk_chunk *nb = (ssk_chunk *)realloc(a->blocks, (size_t)cap * sizeof *nb);
+        if (!nb) return ssk__fail(a, SSK_ERR_NO_MEMORY, -1, "cannot grow the block table");
+        a->blocks = nb;
+        a->cap_blocks = cap;
+    }
+    a->blocks[a->nblocks++] = *c;
+    return SSK_OK;
+}
+
+int ssk__scan(ssk_archive *a) {
+    int rc = read_header(a);
+    if (rc) return rc;
+    uint64_t offset = SSK_HEADER_SIZE;
+    int position = SSK_C_META;     /* index in the critical order of the next expected chunk */
+    int first = 1;
+    for (;;) {
+        /* 1. fewer than 8 bytes left: TRUNCATED */
+        uint64_t left = a->size - offset;
+        if (left < SSK_CHUNK_HEAD)
+            return ssk__fail(a, SSK_ERR_TRUNCATED, (int64_t)offset,
+                             "expected a chunk header of 8 bytes, %llu bytes left (the archive ends before SEND)",
+                             (unsigned long long)left);
+        const uint8_t *d;
+        uint8_t *own;
+        if ((rc = ssk__read(a, offset, SSK_CHUNK_HEAD, &d, &own)) != 0) return rc;
+        uint8_t type[4];
+        memcpy(type, d, 4);
+        uint32_t length = ssk__u32(d + 4);
+        free(own);
+        /* 2. a type byte that is not an ASCII letter: CORRUPT */
+        for (int i = 0; i < 4; i++)
+            if (!is_letter(type[i]))
+                return ssk__fail(a, SSK_ERR_CORRUPT, (int64_t)offset,
+                                 "expected a chunk type of four ASCII letters, found byte 0x%02x", type[i]);
+        /* 3. Length greater than 2^30 or than the caller's limit: LIMIT */
+        if (length > a->limits.max_chunk_length)
+            return ssk__fail(a, SSK_ERR_LIMIT, (int64_t)offset + 4,
+                             "chunk %.4s declares %u payload bytes, the limit is %u", (const char *)type, length,
+                             a->limits.max_chunk_length);
+        /* 4. fewer than Length + 4 bytes left: TRUNCATED */
+        if ((uint64_t)length + 4 > left - SSK_CHUNK_HEAD)
+            return ssk__fail(a, SSK_ERR_TRUNCATED, (int64_t)offset + 4,
+                             "chunk %.4s declares %u payload bytes + 4 CRC bytes, %llu bytes left",
+                             (const char *)type, length, (unsigned long long)(left - SSK_CHUNK_HEAD));
+        ssk_chunk c = {offset, length};
+        int kind = -1;
+        for (int i = 0; i < SSK_C_COUNT; i++)
+            if (memcmp(type, CRITICAL[i], 4) == 0) kind = i;
+        /* 5. CRC, before the next chunk header is read (FBLK: when its block is decoded) */
+        if (kind != SSK_C_FBLK && (rc = check_crc(a, &c, type, NULL)) != 0) return rc;
+        /* 6. order */
+        int critical = !(type[0] & 0x20);
+        if (critical) {
+            if (kind < 0)
+                return ssk__fail(a, SSK_ERR_UNKNOWN_CRITICAL, (int64_t)offset,
+                                 "critical chunk %.4s is not defined by format 1.%u", (const char *)type, a->minor);
+            if (kind == SSK_C_FBLK && position == SSK_C_FBLK) {
+                if ((rc = add_block(a, &c)) != 0) return rc;
+            } else if (kind == SSK_C_SEND && position == SSK_C_FBLK && a->nblocks > 0) {
+                a->crit[SSK_C_SEND] = c;
+            } else if (kind == position && kind != SSK_C_FBLK) {
+                a->crit[kind] = c;
+                position++;
+            } else {
+                return ssk__fail(a, SSK_ERR_CHUNK_ORDER, (int64_t)offset, "expected chunk %s, found %.4s",
+                                 position == SSK_C_FBLK ? "at least one FBLK" : CRITICAL[position],
+                                 (const char *)type);
+            }
+        } else if (first) {
+            return ssk__fail(a, SSK_ERR_CHUNK_ORDER, (int64_t)offset,
+                             "expected chunk META first, found ancillary %.4s", (const char *)type);
+        }
+        first = 0;
+        offset += SSK_CHUNK_OVERHEAD + (uint64_t)length;
+        if (kind == SSK_C_SEND) {
+            if (length != 0)
+                return ssk__fail(a, SSK_ERR_CORRUPT, (int64_t)c.offset + 4,
+                                 "chunk SEND must be empty, it declares %u bytes", length);
+            if (offset != a->size)
+                return ssk__fail(a, SSK_ERR_CORRUPT, (int64_t)offset,
+                                 "expected the end of the file after SEND, found %llu more bytes",
+                                 (unsigned long long)(a->size - offset));
+            return SSK_OK;
+        }
+    }
+}

@@ -1,0 +1,423 @@
+/* conformance.c - runs tests/vectors/manifest.tsv against libstretchskin.
+ *
+ *   conformance VECTORS_DIR
+ *
+ * Valid vectors: open (from memory and from the file), decode ALL frames, compare the frames
+ * listed in the manifest with NAME.expected.f32 within the spec's tolerance
+ * tau_f = 1e-5 D + 1e-6 X_f (section 10); every proper prefix gives TRUNCATED (each prefix is
+ * copied into a buffer of exactly its size, so a sanitizer sees any read past it).
+ * Invalid vectors: open + decode all frames gives exactly the manifest's code.
+ * Every vector's sha256 is checked against the manifest first. The valid vectors of released
+ * versions (archive/MAJOR.MINOR/manifest.tsv) are decoded and compared too.
+ * Ends with the line "N passed, M failed"; exit status 1 if any failed.
+ */
+#define _POSIX_C_SOURCE 200809L
+#include <math.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <dirent.h>
+
+#include "stretchskin.h"
+
+static int passed, failed;
+static const char *label = "";   /* "archive/1.0/" while an archived manifest runs */
+
+static int cmp_str(const void *a, const void *b) { return strcmp(*(char *const *)a, *(char *const *)b); }
+
+/* SHA-256 (FIPS 180-4), to check each vector against the manifest's sha256 column. */
+static uint32_t ror(uint32_t x, int n) { return (x >> n) | (x << (32 - n)); }
+static void sha256(const unsigned char *data, size_t len, char hex[65]) {
+    static const uint32_t K[64] = {
+        0x428a2f98, 0x71374491, 0xb5c0fbcf, 0xe9b5dba5, 0x3956c25b, 0x59f111f1, 0x923f82a4, 0xab1c5ed5,
+        0xd807aa98, 0x12835b01, 0x243185be, 0x550c7dc3, 0x72be5d74, 0x80deb1fe, 0x9bdc06a7, 0xc19bf174,
+        0xe49b69c1, 0xefbe4786, 0x0fc19dc6, 0x240ca1cc, 0x2de92c6f, 0x4a7484aa, 0x5cb0a9dc, 0x76f988da,
+        0x983e5152, 0xa831c66d, 0xb00327c8, 0xbf597fc7, 0xc6e00bf3, 0xd5a79147, 0x06ca6351, 0x14292967,
+        0x27b70a85, 0x2e1b2138, 0x4d2c6dfc, 0x53380d13, 0x650a7354, 0x766a0abb, 0x81c2c92e, 0x92722c85,
+        0xa2bfe8a1, 0xa81a664b, 0xc24b8b70, 0xc76c51a3, 0xd192e819, 0xd6990624, 0xf40e3585, 0x106aa070,
+        0x19a4c116, 0x1e376c08, 0x2748774c, 0x34b0bcb5, 0x391c0cb3, 0x4ed8aa4a, 0x5b9cca4f, 0x682e6ff3,
+        0x748f82ee, 0x78a5636f, 0x84c87814, 0x8cc70208, 0x90befffa, 0xa4506ceb, 0xbef9a3f7, 0xc67178f2};
+    uint32_t h[8] = {0x6a09e667, 0xbb67ae85, 0x3c6ef372, 0xa54ff53a, 0x510e527f, 0x9b05688c, 0x1f83d9ab, 0x5be0cd19};
+    size_t total = ((len + 9 + 63) / 64) * 64;
+    for (size_t off = 0; off < total; off += 64) {
+        unsigned char blk[64];
+        for (int i = 0; i < 64; i++) {
+            size_t at = off + i;
+            blk[i] = at < len ? data[at] : at == len ? 0x80 : 0;
+        }
+        if (off + 64 == total)
+            for (int i = 0; i < 8; i++) blk[56 + i] = (unsigned char)(((uint64_t)len * 8) >> (56 - 8 * i));
+        uint32_t w[64];
+        for (int i = 0; i < 16; i++)
+            w[i] = (uint32_t)blk[4 * i] << 24 | (uint32_t)blk[4 * i + 1] << 16 | (uint32_t)blk[4 * i + 2] << 8 | blk[4 * i + 3];
+        for (int i = 16; i < 64; i++) {
+            uint32_t s0 = ror(w[i - 15], 7) ^ ror(w[i - 15], 18) ^ (w[i - 15] >> 3);
+            uint32_t s1 = ror(w[i - 2], 17) ^ ror(w[i - 2], 19) ^ (w[i - 2] >> 10);
+            w[i] = w[i - 16] + s0 + w[i - 7] + s1;
+        }
+        uint32_t a = h[0], b = h[1], c = h[2], d = h[3], e = h[4], f = h[5], g = h[6], hh = h[7];
+        for (int i = 0; i < 64; i++) {
+            uint32_t t1 = hh + (ror(e, 6) ^ ror(e, 11) ^ ror(e, 25)) + ((e & f) ^ (~e & g)) + K[i] + w[i];
+            uint32_t t2 = (ror(a, 2) ^ ror(a, 13) ^ ror(a, 22)) + ((a & b) ^ (a & c) ^ (b & c));
+            hh = g, g = f, f = e, e = d + t1, d = c, c = b, b = a, a = t1 + t2;
+        }
+        h[0] += a, h[1] += b, h[2] += c, h[3] += d, h[4] += e, h[5] += f, h[6] += g, h[7] += hh;
+    }
+    for (int i = 0; i < 8; i++) snprintf(hex + 8 * i, 9, "%08x", h[i]);
+}
+
+static void result(int ok, const char *fmt, const char *name, const char *detail) {
+    if (ok) passed++;
+    else failed++;
+    printf("%s %s %s%s%s%s\n", ok ? "PASS" : "FAIL", fmt, label, name, detail && *detail ? ": " : "", detail ? detail : "");
+}
+
+static unsigned char *read_all(const char *path, size_t *size) {
+    FILE *f = fopen(path, "rb");
+    if (!f) return NULL;
+    size_t cap = 1 << 16, n = 0;
+    unsigned char *buf = malloc(cap);
+    for (;;) {
+        if (n == cap) buf = realloc(buf, cap *= 2);
+        size_t got = fread(buf + n, 1, cap - n, f);
+        n += got;
+        if (got == 0) break;
+    }
+    fclose(f);
+    *size = n;
+    return buf;
+}
+
+/* Opens from memory and decodes all frames; returns the first failure code or 0. *frames
+ * receives the malloc'ed positions [F][N][3] on success if non-NULL. */
+static int decode_all(const unsigned char *data, size_t size, const ssk_limits *lim, ssk_archive **keep,
+                      float **frames) {
+    ssk_archive *a;
+    int rc = ssk_open_memory(data, size, lim, &a);
+    if (rc) return rc;
+    size_t per = (size_t)ssk_vertex_count(a) * 3;
+    uint32_t nf = ssk_frame_count(a);
+    float *out = malloc(per * sizeof(float) * (frames ? nf : 1));
+    for (uint32_t f = 0; f < nf && rc == 0; f++) rc = ssk_decode_frames(a, f, 1, out + (frames ? per * f : 0));
+    if (rc == 0 && frames) *frames = out;
+    else free(out);
+    if (keep && rc == 0) *keep = a;
+    else ssk_close(a);
+    return rc;
+}
+
+static int file_code(const char *path) {
+    ssk_archive *a;
+    int rc = ssk_open_file(path, NULL, &a);
+    if (rc) return rc;
+    size_t per = (size_t)ssk_vertex_count(a) * 3;
+    float *out = malloc(per * sizeof(float));
+    uint32_t nf = ssk_frame_count(a);
+    for (uint32_t f = 0; f < nf && rc == 0; f++) rc = ssk_decode_frames(a, f, 1, out);
+    free(out);
+    ssk_close(a);
+    return rc;
+}
+
+static void check_valid(const char *dir, const char *rel, const char *frames_list, const char *sha, int prefixes) {
+    char path[1024], exp[1024], detail[512] = "";
+    snprintf(path, sizeof path, "%s/%s", dir, rel);
+    size_t size;
+    unsigned char *data = read_all(path, &size);
+    if (!data) {
+        result(0, "valid", rel, "cannot read the vector");
+        return;
+    }
+    char hex[65];
+    sha256(data, size, hex);
+    if (sha && strcmp(hex, sha) != 0) {
+        snprintf(detail, sizeof detail, "sha256 %s, the manifest says %s", hex, sha);
+        result(0, "valid", rel, detail);
+        free(data);
+        return;
+    }
+    ssk_archive *a = NULL;
+    float *frames = NULL;
+    int rc = decode_all(data, size, NULL, &a, &frames);
+    if (rc) {
+        snprintf(detail, sizeof detail, "decode failed: %s", ssk_error_message());
+        result(0, "valid", rel, detail);
+        free(data);
+        return;
+    }
+    uint32_t n = ssk_vertex_count(a), nf = ssk_frame_count(a);
+    size_t per = (size_t)n * 3;
+    /* D: diagonal of the bounding box of the rest positions */
+    const float *rest = ssk_rest_positions(a);
+    double lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
+    for (size_t i = 0; i < n; i++)
+        for (int c = 0; c < 3; c++) {
+            if (rest[3 * i + c] < lo[c]) lo[c] = rest[3 * i + c];
+            if (rest[3 * i + c] > hi[c]) hi[c] = rest[3 * i + c];
+        }
+    double diag = sqrt((hi[0] - lo[0]) * (hi[0] - lo[0]) + (hi[1] - lo[1]) * (hi[1] - lo[1]) +
+                       (hi[2] - lo[2]) * (hi[2] - lo[2]));
+    /* expected frames */
+    strcpy(exp, path);
+    char *dot = strrchr(exp, '.');
+    strcpy(dot, ".expected.f32");
+    size_t esize;
+    unsigned char *ebytes = read_all(exp, &esize);
+    int ok = ebytes != NULL;
+    if (!ok) snprintf(detail, sizeof detail, "cannot read %s", exp);
+    int count = 0;
+    for (const char *s = frames_list; ok && *s; count++) {
+        char *end;
+        unsigned long f = strtoul(s, &end, 10);
+        s = *end == ',' ? end + 1 : end;
+        if (f >= nf || (size_t)(count + 1) * per * 4 > esize) {
+            ok = 0;
+            snprintf(detail, sizeof detail, "frame %lu / expected file size %zu do not fit", f, esize);
+            break;
+        }
+        const float *e = (const float *)ebytes + (size_t)count * per, *g = frames + f * per;
+        double xf = 0, worst = 0;
+        for (size_t i = 0; i < per; i++)
+            if (fabs(e[i]) > xf) xf = fabs(e[i]);
+        double tau = 1e-5 * diag + 1e-6 * xf;
+        size_t at = 0;
+        for (size_t i = 0; i < per; i++) {
+            double d = fabs((double)g[i] - (double)e[i]);
+            if (!(d <= worst) || isnan(d)) {
+                worst = isnan(d) ? INFINITY : d;
+                at = i;
+            }
+        }
+        if (!(worst <= tau)) {
+            ok = 0;
+            snprintf(detail, sizeof detail, "frame %lu vertex %zu: error %.3g > tau %.3g", f, at / 3, worst, tau);
+        } else if (worst / tau > 0) {
+            char more[96];
+            snprintf(more, sizeof more, "%sf%lu %.2g", count ? ", " : "max err/tau: ", f, worst / tau);
+            if (strlen(detail) + strlen(more) < sizeof detail) strcat(detail, more);
+        }
+    }
+    if (ok && (size_t)count * per * 4 != esize) {
+        ok = 0;
+        snprintf(detail, sizeof detail, "expected file holds %zu bytes, %d frames listed", esize, count);
+    }
+    /* the file path gives the same frames */
+    if (ok) {
+        ssk_archive *b;
+        rc = ssk_open_file(path, NULL, &b);
+        float *one = malloc(per * sizeof(float));
+        for (uint32_t f = 0; rc == 0 && f < nf; f++) {
+            rc = ssk_decode_frames(b, f, 1, one);
+            if (rc == 0 && memcmp(one, frames + f * per, per * sizeof(float)) != 0) rc = 1;
+        }
+        /* random access: last frame first, then frame 0 */
+        if (rc == 0 && (rc = ssk_decode_frames(b, nf - 1, 1, one)) == 0)
+            rc = memcmp(one, frames + (size_t)(nf - 1) * per, per * 4) ? 1 : 0;
+        if (rc == 0 && (rc = ssk_decode_frames(b, 0, 1, one)) == 0) rc = memcmp(one, frames, per * 4) ? 1 : 0;
+        free(one);
+        if (rc) {
+            ok = 0;
+            snprintf(detail, sizeof detail, "file mode differs from memory mode (%d)", rc);
+        }
+        if (b) ssk_close(b);
+    }
+    result(ok, "valid", rel, detail);
+    free(ebytes);
+    free(frames);
+    ssk_close(a);
+
+    /* every proper prefix is TRUNCATED */
+    if (!prefixes) {
+        free(data);
+        return;
+    }
+    size_t bad = 0, first_bad = 0;
+    int bad_code = 0;
+    for (size_t len = 0; len < size; len++) {
+        unsigned char *copy = malloc(len ? len : 1);
+        memcpy(copy, data, len);
+        int code = decode_all(len ? copy : NULL, len, NULL, NULL, NULL);
+        free(copy);
+        if (code != SSK_ERR_TRUNCATED) {
+            if (!bad++) {
+                first_bad = len;
+                bad_code = code;
+            }
+        }
+    }
+    if (bad)
+        snprintf(detail, sizeof detail, "%zu of %zu prefixes not TRUNCATED, first of length %zu gave %s", bad, size,
+                 first_bad, ssk_error_name(bad_code));
+    else
+        snprintf(detail, sizeof detail, "%zu prefixes", size);
+    result(bad == 0, "prefixes", rel, detail);
+    free(data);
+}
+
+static void check_invalid(const char *dir, const char *rel, int code, const char *name, const char *sha) {
+    char path[1024], detail[512];
+    snprintf(path, sizeof path, "%s/%s", dir, rel);
+    size_t size;
+    unsigned char *data = read_all(path, &size);
+    if (!data) {
+        result(0, "invalid", rel, "cannot read the vector");
+        return;
+    }
+    char hex[65];
+    sha256(data, size, hex);
+    if (sha && strcmp(hex, sha) != 0) {
+        snprintf(detail, sizeof detail, "sha256 %s, the manifest says %s", hex, sha);
+        result(0, "invalid", rel, detail);
+        free(data);
+        return;
+    }
+    unsigned char *copy = malloc(size ? size : 1);
+    memcpy(copy, data, size);
+    int got = decode_all(size ? copy : NULL, size, NULL, NULL, NULL);
+    const char *msg = ssk_error_message();
+    char msgcopy[400];
+    snprintf(msgcopy, sizeof msgcopy, "%s", msg);
+    int got_file = file_code(path);
+    int ok = got == -code && got_file == -code;
+    if (ok) snprintf(detail, sizeof detail, "%s", msgcopy);
+    else
+        snprintf(detail, sizeof detail, "expected %s, got %s (file: %s) %s", name, ssk_error_name(got),
+                 ssk_error_name(got_file), msgcopy);
+    result(ok, "invalid", rel, detail);
+    free(copy);
+    free(data);
+}
+
+/* A few API checks on one valid vector: caller limits, argument errors, matrices vs frames. */
+static void check_api(const char *dir) {
+    char path[1024], detail[256] = "";
+    snprintf(path, sizeof path, "%s/valid/worm-100.ssk", dir);
+    size_t size;
+    unsigned char *data = read_all(path, &size);
+    if (!data) {
+        result(0, "api", "worm-100", "cannot read");
+        return;
+    }
+    int ok = 1;
+    ssk_limits lim;
+    ssk_limits_default(&lim);
+    lim.max_vertices = 1000;
+    ssk_archive *a;
+    if (ssk_open_memory(data, size, &lim, &a) != SSK_ERR_LIMIT) ok = 0, strcat(detail, "max_vertices ");
+    ssk_limits_default(&lim);
+    lim.max_block_frames = 8;
+    if (ssk_open_memory(data, size, &lim, &a) != SSK_ERR_LIMIT) ok = 0, strcat(detail, "max_block_frames ");
+    ssk_limits_default(&lim);
+    lim.max_chunk_length = 100;
+    if (ssk_open_memory(data, size, &lim, &a) != SSK_ERR_LIMIT) ok = 0, strcat(detail, "max_chunk_length ");
+    ssk_limits_default(&lim);
+    lim.max_decompressed = 100;
+    if (ssk_open_memory(data, size, &lim, &a) != SSK_ERR_LIMIT) ok = 0, strcat(detail, "max_decompressed ");
+    ssk_limits_default(&lim);
+    lim.max_vertices = 0xffffffffu;     /* above the hard limit: clamped, still opens */
+    if (ssk_open_memory(data, size, &lim, &a) != SSK_OK) {
+        ok = 0, strcat(detail, "clamp ");
+    } else {
+        uint32_t n = ssk_vertex_count(a), b = ssk_bone_count(a), k = ssk_influence_count(a);
+        uint32_t nf = ssk_frame_count(a);
+        float *pos = malloc((size_t)n * 3 * sizeof(float)), *mat = malloc((size_t)b * 12 * sizeof(float));
+        if (ssk_decode_frames(a, nf, 1, pos) != SSK_ERR_ARGUMENT) ok = 0, strcat(detail, "range ");
+        if (ssk_bone_matrices(a, nf, mat) != SSK_ERR_ARGUMENT) ok = 0, strcat(detail, "range2 ");
+        /* GPU-style skinning with the matrices equals ssk_decode_frames */
+        uint32_t f = nf / 2;
+        if (ssk_bone_matrices(a, f, mat) || ssk_decode_frames(a, f, 1, pos)) ok = 0, strcat(detail, "decode ");
+        const float *rest = ssk_rest_positions(a), *w = ssk_skin_weights(a);
+        const uint16_t *j = ssk_skin_joints(a);
+        double worst = 0;
+        for (uint32_t i = 0; i < n; i++)
+            for (int c = 0; c < 3; c++) {
+                double v = 0;
+                for (uint32_t e = 0; e < k; e++) {
+                    const float *m = mat + 12 * j[i * k + e] + 4 * c;
+                    v += w[i * k + e] * (m[0] * rest[3 * i] + m[1] * rest[3 * i + 1] + m[2] * rest[3 * i + 2] + m[3]);
+                }
+                if (fabs(v - pos[3 * i + c]) > worst) worst = fabs(v - pos[3 * i + c]);
+            }
+        if (worst > 1e-4) ok = 0, strcat(detail, "matrices ");
+        double t[2];
+        if (ssk_frame_times(a, 0, 2, t) || !(t[1] > t[0])) ok = 0, strcat(detail, "times ");
+        free(pos);
+        free(mat);
+        ssk_close(a);
+    }
+    if (ssk_open_memory(NULL, 5, NULL, &a) != SSK_ERR_ARGUMENT) ok = 0, strcat(detail, "null ");
+    if (ssk_open_file("/nonexistent/x.ssk", NULL, &a) != SSK_ERR_IO) ok = 0, strcat(detail, "io ");
+    result(ok, "api", "limits, arguments, matrices", detail);
+    free(data);
+}
+
+/* Runs one manifest; archive copies (archived = 1) skip the prefix test (same bytes as when
+ * they were current). Returns 0, or -1 if the manifest cannot be read. */
+static int run_manifest(const char *dir, int archived) {
+    char mpath[1024];
+    snprintf(mpath, sizeof mpath, "%s/manifest.tsv", dir);
+    FILE *m = fopen(mpath, "r");
+    if (!m) return -1;
+    char line[4096];
+    int row = 0;
+    while (fgets(line, sizeof line, m)) {
+        if (row++ == 0) continue;                         /* header */
+        line[strcspn(line, "\r\n")] = 0;
+        if (!*line) continue;
+        char *col[7] = {0};
+        char *s = line;
+        for (int i = 0; i < 7 && s; i++) {
+            col[i] = s;
+            s = strchr(s, '\t');
+            if (s) *s++ = 0;
+        }
+        if (!col[5]) {
+            result(0, "manifest", line, "malformed row");
+            continue;
+        }
+        if (strcmp(col[1], "ok") == 0) check_valid(dir, col[0], col[4], col[5], !archived);
+        else check_invalid(dir, col[0], atoi(col[2]), col[3], col[5]);
+    }
+    fclose(m);
+    return 0;
+}
+
+int main(int argc, char **argv) {
+    if (argc != 2) {
+        fprintf(stderr, "usage: conformance VECTORS_DIR\n");
+        return 2;
+    }
+    const char *dir = argv[1];
+    if (run_manifest(dir, 0) != 0) {
+        fprintf(stderr, "cannot read %s/manifest.tsv\n", dir);
+        printf("0 passed, 1 failed\n");
+        return 1;
+    }
+    /* archive/MAJOR.MINOR/: valid vectors of released versions, which must keep decoding */
+    char apath[1024];
+    snprintf(apath, sizeof apath, "%s/archive", dir);
+    DIR *d = opendir(apath);
+    if (d) {
+        char *names[64];
+        int count = 0;
+        struct dirent *e;
+        while ((e = readdir(d)) && count < 64)
+            if (e->d_name[0] != '.') names[count++] = strdup(e->d_name);
+        closedir(d);
+        qsort(names, (size_t)count, sizeof names[0], cmp_str);
+        for (int i = 0; i < count; i++) {
+            char sub[1200];
+            char lab[300];
+            snprintf(sub, sizeof sub, "%s/%s", apath, names[i]);
+            snprintf(lab, sizeof lab, "archive/%s/", names[i]);
+            label = lab;
+            if (run_manifest(sub, 1) != 0) result(0, "manifest", sub, "cannot read its manifest.tsv");
+            label = "";
+            free(names[i]);
+        }
+    }
+    check_api(dir);
+    printf("%d passed, %d failed\n", passed, failed);
+    return failed ? 1 : 0;
+}

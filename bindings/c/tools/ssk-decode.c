@@ -1,0 +1,123 @@
+/* ssk-decode - decode a stretchskin archive to raw little-endian float32 frames.
+ *
+ *   ssk-decode IN.ssk OUT.f32 [--frames A:B]
+ *
+ * Writes frames A..B-1 (default: all) frame-major as [B - A][N][3] float32 little-endian.
+ * A:B is a half-open range; either end may be left out (":10", "5:"). Exit status: 0 on
+ * success, the spec's positive error code (1..10) when the archive fails to decode (the
+ * message on stderr; no output file is left), 64 for a usage error, 74 when the input cannot
+ * be read or the output cannot be written. OUT.f32 may be "-" for standard output.
+ */
+#include <errno.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "stretchskin.h"
+
+static int usage(const char *why) {
+    if (why) fprintf(stderr, "ssk-decode: %s\n", why);
+    fprintf(stderr, "usage: ssk-decode IN.ssk OUT.f32 [--frames A:B]\n");
+    return 64;
+}
+
+static int parse_u32(const char *s, size_t len, uint32_t *out) {
+    if (len == 0 || len > 10) return 0;
+    uint64_t v = 0;
+    for (size_t i = 0; i < len; i++) {
+        if (s[i] < '0' || s[i] > '9') return 0;
+        v = v * 10 + (uint64_t)(s[i] - '0');
+    }
+    if (v > 0xffffffffu) return 0;
+    *out = (uint32_t)v;
+    return 1;
+}
+
+static int host_is_le(void) {
+    const uint16_t one = 1;
+    return *(const uint8_t *)&one == 1;
+}
+
+int main(int argc, char **argv) {
+    const char *in = NULL, *outp = NULL, *range = NULL;
+    for (int i = 1; i < argc; i++) {
+        if (strcmp(argv[i], "--frames") == 0) {
+            if (++i >= argc) return usage("--frames needs A:B");
+            range = argv[i];
+        } else if (strncmp(argv[i], "--frames=", 9) == 0) {
+            range = argv[i] + 9;
+        } else if (strcmp(argv[i], "-h") == 0 || strcmp(argv[i], "--help") == 0) {
+            printf("usage: ssk-decode IN.ssk OUT.f32 [--frames A:B]\n");
+            return 0;
+        } else if (!in) {
+            in = argv[i];
+        } else if (!outp) {
+            outp = argv[i];
+        } else {
+            return usage("too many arguments");
+        }
+    }
+    if (!in || !outp) return usage("expected IN.ssk and OUT.f32");
+    ssk_archive *a;
+    int rc = ssk_open_file(in, NULL, &a);
+    if (rc) {
+        fprintf(stderr, "ssk-decode: %s: %s\n", in, ssk_error_message());
+        return rc >= -10 ? -rc : 74;
+    }
+    uint32_t nf = ssk_frame_count(a), first = 0, stop = nf;
+    if (range) {
+        const char *colon = strchr(range, ':');
+        if (!colon) {
+            ssk_close(a);
+            return usage("--frames expects A:B");
+        }
+        size_t la = (size_t)(colon - range), lb = strlen(colon + 1);
+        if ((la && !parse_u32(range, la, &first)) || (lb && !parse_u32(colon + 1, lb, &stop)) || first > stop ||
+            stop > nf) {
+            fprintf(stderr, "ssk-decode: --frames %s is not a range within 0:%u\n", range, nf);
+            ssk_close(a);
+            return 64;
+        }
+    }
+    FILE *out = strcmp(outp, "-") == 0 ? stdout : fopen(outp, "wb");
+    if (!out) {
+        fprintf(stderr, "ssk-decode: cannot write %s: %s\n", outp, strerror(errno));
+        ssk_close(a);
+        return 74;
+    }
+    size_t per = (size_t)ssk_vertex_count(a) * 3;
+    float *buf = (float *)malloc(per * sizeof(float));
+    int status = 0;
+    if (!buf) {
+        fprintf(stderr, "ssk-decode: out of memory\n");
+        status = 74;
+    }
+    for (uint32_t f = first; status == 0 && f < stop; f++) {
+        rc = ssk_decode_frames(a, f, 1, buf);
+        if (rc) {
+            fprintf(stderr, "ssk-decode: %s: %s\n", in, ssk_archive_error_message(a));
+            status = rc >= -10 ? -rc : 74;
+            break;
+        }
+        if (!host_is_le()) {
+            uint8_t *b = (uint8_t *)buf;
+            for (size_t i = 0; i < per; i++) {
+                uint8_t t0 = b[4 * i], t1 = b[4 * i + 1];
+                b[4 * i] = b[4 * i + 3];
+                b[4 * i + 1] = b[4 * i + 2];
+                b[4 * i + 2] = t1;
+                b[4 * i + 3] = t0;
+            }
+        }
+        if (fwrite(buf, sizeof(float), per, out) != per) {
+            fprintf(stderr, "ssk-decode: cannot write %s: %s\n", outp, strerror(errno));
+            status = 74;
+        }
+    }
+    free(buf);
+    int to_stdout = out == stdout;
+    if ((to_stdout ? fflush(out) : fclose(out)) != 0 && status == 0) status = 74;
+    if (status != 0 && !to_stdout) remove(outp);        /* no partial output file */
+    ssk_close(a);
+    return status;
+}

@@ -1,0 +1,242 @@
+/**
+ * Opening an archive: the decoder's public object (spec sections 2-10).
+ *
+ * `openArchive(bytes)` scans the whole chunk table first (spec section 3, steps 1-6; so a
+ * cut-off file is TRUNCATED before anything else), decodes and checks everything before the
+ * first block (META, BIND, BONE, SKIN, STRM), and decodes a frame block, after checking its
+ * CRC, only when a frame in it is asked for; the block index in STRM gives random access.
+ */
+import { CorruptError } from "./errors.js";
+import { BIND, BONE, CHUNK_OVERHEAD, Limits, META, SKIN, STRM, resolveLimits } from "./layout.js";
+import { ChunkRef, ChunkScanner, payloadOffset, readPayload } from "./reader.js";
+import { Metadata, parseMeta } from "./meta.js";
+import { DracoDecoderModule, DracoOptions, decodeBindPose, loadDraco } from "./bindpose.js";
+import { parseBones } from "./bones.js";
+import { parseSkin } from "./skin.js";
+import { StreamHeader, blockOf, parseBlock, parseStrm } from "./stream.js";
+import { BlockMotion, orientationMatrices, reconstruct } from "./motion.js";
+import { Skinner } from "./skinning.js";
+import { loadZstd } from "./zstd.js";
+
+export interface OpenOptions extends DracoOptions {
+  /** Lower limits than the format's hard ones (spec section 12). */
+  limits?: Partial<Limits>;
+  /** Also read and check every frame block now (otherwise blocks are checked when used). */
+  verify?: boolean;
+}
+
+/** The rest state, stored once: bind pose, faces, bones, skinning weights. */
+export interface Rig {
+  vertexCount: number;
+  faceCount: number;
+  boneCount: number;
+  /** Rest positions float32 [N * 3], the input's vertex order. */
+  vertices: Float32Array;
+  /** Triangles [M * 3]. */
+  faces: Uint32Array;
+  /** Parent of each bone, -1 for a root; parents come first. */
+  parents: Int32Array;
+  /** Rest pivots p_j, [B * 3]. */
+  pivots: Float64Array;
+  /** Rest orientations o_j normalised, [B * 4] (w, x, y, z). */
+  orientations: Float64Array;
+  /** K, influences per vertex (1..8). */
+  influences: number;
+  /** Bone of influence k of vertex i at [i * K + k]. */
+  weightIndices: Uint16Array;
+  /** Quantized weight of influence k of vertex i at [i * K + k] (sum: weightMax). */
+  quantizedWeights: Uint16Array;
+  /** 255 or 65535. */
+  weightMax: number;
+  /** Storage order sigma of spec section 5. */
+  storageOrder: Uint32Array;
+  /** Bone names from META, when present. */
+  boneNames?: string[];
+}
+
+/** The motion of all bones in one frame (spec section 10). */
+export interface FrameMotion {
+  frame: number;
+  time: number;
+  /** g_j, rotation relative to rest, [B * 4] (w, x, y, z). */
+  rotations: Float64Array;
+  /** t_j, world position of each pivot, [B * 3]. */
+  translations: Float64Array;
+  /** s_j, scale factors along the rest axes, [B * 3], or null without scale. */
+  scales: Float64Array | null;
+  /** Bone matrices [B * 12], row-major 3x4 `[A_j | t_j - A_j p_j]`: v' = sum_k w_k M_j [v; 1]. */
+  matrices: Float64Array;
+}
+
+/** A decoded stretchskin archive; see {@link openArchive}. */
+export class Archive {
+  readonly metadata: Metadata;
+  readonly rig: Rig;
+  readonly stream: StreamHeader;
+  readonly frameCount: number;
+  readonly version: [number, number];
+  readonly limits: Limits;
+  private readonly orient: Float64Array;
+  private readonly skinner: Skinner;
+  private cache: { block: number; motion: BlockMotion } | undefined;
+  private checkedBlocks = 0;
+
+  /** Built from a scanner that has passed STRM; `bytes()` gives the bytes received so far. */
+  constructor(draco: DracoDecoderModule, protected readonly scanner: ChunkScanner,
+              protected readonly bytes: () => Uint8Array, limits: Limits) {
+    this.limits = limits;
+    const c = scanner.critical, p = scanner.payloads;
+    const at = (t: string) => payloadOffset(c.get(t)!);
+    this.version = [1, scanner.minor];
+    const meta = parseMeta(p.get(META)!, at(META), limits);
+    this.metadata = meta;
+    const n = meta.vertex_count, m = meta.face_count, b = meta.bone_count, f = meta.frame_count;
+    const bp = decodeBindPose(draco, p.get(BIND)!, at(BIND), n, m);
+    const bones = parseBones(p.get(BONE)!, at(BONE), b);
+    const skin = parseSkin(p.get(SKIN)!, at(SKIN), n, b, bp.storageOrder, limits);
+    this.stream = parseStrm(p.get(STRM)!, at(STRM), f, limits);
+    this.frameCount = f;
+    this.rig = {
+      vertexCount: n, faceCount: m, boneCount: b, vertices: bp.vertices, faces: bp.faces,
+      parents: bones.parents, pivots: bones.pivots, orientations: bones.orientations,
+      influences: skin.influences, weightIndices: skin.indices, quantizedWeights: skin.quantizedWeights,
+      weightMax: skin.weightMax, storageOrder: bp.storageOrder, boneNames: meta.bone_names,
+    };
+    this.orient = orientationMatrices(bones.orientations);
+    this.skinner = new Skinner(bp.vertices, skin.indices, skin.quantizedWeights, skin.weightMax, skin.influences);
+    this.checkBlocks(scanner.done);
+  }
+
+  /** "the b-th FBLK chunk of the file starts at Block_Offset of block b"; all blocks present when `complete`. */
+  protected checkBlocks(complete: boolean): void {
+    const h = this.stream, blocks = this.scanner.blocks;
+    const strmAt = payloadOffset(this.scanner.critical.get(STRM)!);
+    if (blocks.length > h.blockCount || (complete && blocks.length !== h.blockCount)) {
+      throw new CorruptError(`STRM lists ${h.blockCount} blocks, the file has ${complete ? "" : "at least "}${blocks.length} FBLK chunks`,
+        { offset: strmAt + 4 });
+    }
+    for (let i = this.checkedBlocks; i < blocks.length; i++) {
+      if (blocks[i].offset !== h.blockOffsets[i]) {
+        throw new CorruptError(`STRM: Block_Offset of block ${i} is ${h.blockOffsets[i]}, the FBLK chunk is at ${blocks[i].offset}`,
+          { offset: strmAt + 36 + 16 * i });
+      }
+    }
+    this.checkedBlocks = blocks.length;
+  }
+
+  /** Frames whose block has arrived (all of them once the archive is complete). */
+  get framesAvailable(): number {
+    const k = Math.min(this.checkedBlocks, this.stream.blockCount);
+    return k === 0 ? 0 : this.stream.firstFrames[k - 1] + this.stream.blockFrames[k - 1];
+  }
+
+  /** Time of frame `f` in seconds (`t0 + f dt` or `times[f]`). */
+  time(f: number): number {
+    const m = this.metadata;
+    return m.times ? m.times[f] : m.t0! + f * m.dt!;
+  }
+
+  /** The block that holds frame `f`. */
+  blockOf(f: number): number {
+    return blockOf(this.stream, this.frameIndex(f));
+  }
+
+  /** Stored bytes of the block holding frame `f` (its whole FBLK chunk) over its frame count. */
+  bytesPerFrame(f: number): number {
+    const b = this.blockOf(f);
+    const ref = this.scanner.blocks[b];
+    const size = ref ? ref.length + CHUNK_OVERHEAD : NaN;
+    return size / this.stream.blockFrames[b];
+  }
+
+  /** File offsets and sizes of all chunks scanned so far. */
+  get chunks(): readonly ChunkRef[] {
+    return this.scanner.chunks;
+  }
+
+  private frameIndex(f: number): number {
+    if (!Number.isInteger(f)) throw new TypeError(`frame index must be an integer, got ${f}`);
+    if (f < 0 || f >= this.frameCount) throw new RangeError(`frame ${f} is outside 0..${this.frameCount - 1}`);
+    return f;
+  }
+
+  /** Decoded motion of a block (the last one is cached). */
+  blockMotion(block: number): BlockMotion {
+    if (this.cache?.block === block) return this.cache.motion;
+    const ref = this.scanner.blocks[block];
+    if (!ref || block >= this.checkedBlocks) {
+      throw new RangeError(`block ${block} has not arrived yet (${this.checkedBlocks} of ${this.stream.blockCount})`);
+    }
+    // "MUST make it [the CRC check] before it uses any byte of that payload"
+    const payload = readPayload(this.bytes(), ref);
+    const q = parseBlock(payload, payloadOffset(ref), this.stream, block, this.rig.boneCount, this.limits);
+    const motion = reconstruct(q, this.stream.blockFrames[block], this.rig.parents, this.rig.pivots, this.orient,
+      this.stream, this.stream.firstFrames[block]);
+    this.cache = { block, motion };
+    return motion;
+  }
+
+  /** Bone motion of frame `f`: rotations, pivot positions, scales and 3x4 bone matrices. */
+  motion(f: number): FrameMotion {
+    const b = this.blockOf(f);
+    const bm = this.blockMotion(b);
+    const i = f - this.stream.firstFrames[b], nb = this.rig.boneCount;
+    return {
+      frame: f,
+      time: this.time(f),
+      rotations: bm.rotations.slice(4 * nb * i, 4 * nb * (i + 1)),
+      translations: bm.translations.slice(3 * nb * i, 3 * nb * (i + 1)),
+      scales: bm.scales ? bm.scales.slice(3 * nb * i, 3 * nb * (i + 1)) : null,
+      matrices: bm.matrices.slice(12 * nb * i, 12 * nb * (i + 1)),
+    };
+  }
+
+  /** Bone matrices of frame `f`, [B * 12] row-major 3x4, into `out` when given. */
+  boneMatrices(f: number, out?: Float64Array): Float64Array {
+    const b = this.blockOf(f);
+    const nb = this.rig.boneCount, i = f - this.stream.firstFrames[b];
+    const m = this.blockMotion(b).matrices.subarray(12 * nb * i, 12 * nb * (i + 1));
+    if (!out) return m.slice();
+    out.set(m);
+    return out;
+  }
+
+  /** Vertex positions of frame `f` by CPU skinning, float32 [N * 3], input vertex order. */
+  positions(f: number, out?: Float32Array): Float32Array {
+    const b = this.blockOf(f);
+    const nb = this.rig.boneCount, i = f - this.stream.firstFrames[b];
+    return this.skinner.positions(this.blockMotion(b).matrices.subarray(12 * nb * i, 12 * nb * (i + 1)), out);
+  }
+
+  /** Frames `start..stop-1`, float32 [(stop - start) * N * 3], frame-major. */
+  frames(start = 0, stop = this.frameCount): Float32Array {
+    if (!(Number.isInteger(start) && Number.isInteger(stop) && 0 <= start && start <= stop && stop <= this.frameCount)) {
+      throw new RangeError(`frame range ${start}:${stop} is outside 0:${this.frameCount}`);
+    }
+    const per = this.rig.vertexCount * 3;
+    const out = new Float32Array((stop - start) * per);
+    for (let f = start; f < stop; f++) this.positions(f, out.subarray((f - start) * per, (f - start + 1) * per));
+    return out;
+  }
+
+  /** Decode every block now (checks every FBLK: CRC, header, zstd, |q|). */
+  verifyBlocks(): void {
+    for (let b = 0; b < this.stream.blockCount; b++) this.blockMotion(b);
+  }
+}
+
+/**
+ * Open an archive held in memory.
+ *
+ * @throws StretchSkinError with the stable code of spec section 13.
+ */
+export async function openArchive(bytes: Uint8Array | ArrayBuffer, opts: OpenOptions = {}): Promise<Archive> {
+  const buf = bytes instanceof Uint8Array ? bytes : new Uint8Array(bytes);
+  const limits = resolveLimits(opts.limits);
+  const scanner = new ChunkScanner(limits);
+  scanner.advance(buf, true);                 // steps 1-6 over the whole file first
+  const [draco] = await Promise.all([loadDraco(opts), loadZstd()]);
+  const a = new Archive(draco, scanner, () => buf, limits);
+  if (opts.verify) a.verifyBlocks();
+  return a;
+}

@@ -1,0 +1,193 @@
+/**
+ * BIND chunk: the Draco bind pose and the storage order (spec section 5).
+ *
+ * Takes the CRC-checked payload, N and M from META; gives the rest positions (float32 [N, 3],
+ * in the input's vertex order), the faces (uint32 [M, 3]) and the storage order sigma. The
+ * Draco bitstream is decoded with the official wasm decoder (the `draco3d` package).
+ */
+import { BindPoseError, CorruptError } from "./errors.js";
+import { LOOSE_RECORD_SIZE, view } from "./layout.js";
+
+/* Minimal typing of the parts of the draco3d decoder module used here. */
+/* eslint-disable @typescript-eslint/no-explicit-any */
+export type DracoDecoderModule = any;
+
+export interface DracoOptions {
+  /** An already created draco3d decoder module. */
+  dracoModule?: DracoDecoderModule;
+  /** The bytes of `draco_decoder.wasm` (browsers: fetch it and pass it here). */
+  dracoWasm?: ArrayBuffer | Uint8Array;
+}
+
+let defaultModule: Promise<DracoDecoderModule> | undefined;
+
+/** The draco3d decoder module: the caller's, or one created once per process / page. */
+export async function loadDraco(opts: DracoOptions = {}): Promise<DracoDecoderModule> {
+  if (opts.dracoModule) return opts.dracoModule;
+  if (opts.dracoWasm) {
+    const mod: any = await import("draco3d");
+    const create = mod.createDecoderModule ?? mod.default.createDecoderModule;
+    return create({ wasmBinary: opts.dracoWasm });
+  }
+  if (!defaultModule) {
+    defaultModule = (async () => {
+      const mod: any = await import("draco3d");
+      const create = mod.createDecoderModule ?? mod.default.createDecoderModule;
+      return create({});
+    })();
+  }
+  return defaultModule;
+}
+
+export interface BindPose {
+  /** Rest positions, float32 [N * 3], input order. */
+  vertices: Float32Array;
+  /** Faces, [M * 3] vertex indices, Draco's order. */
+  faces: Uint32Array;
+  /** sigma: vertex index of each storage position. */
+  storageOrder: Uint32Array;
+  /** Loose vertex indices, record order. */
+  loose: Uint32Array;
+  /** Draco points P (before splitting vertices are merged). */
+  pointCount: number;
+}
+
+/** (Draco bytes, loose records) after checking the sizes ("exactly 8 + D + 16 L"). */
+function splitPayload(payload: Uint8Array, offset: number) {
+  const n = payload.length;
+  if (n < 8) throw new CorruptError(`BIND: expected at least 8 bytes, the payload has ${n}`, { offset });
+  const dv = view(payload);
+  const d = dv.getUint32(0, true);
+  if (d > n - 8) throw new CorruptError(`BIND: Draco_Size ${d} exceeds the ${n - 8} bytes available`, { offset });
+  const loose = dv.getUint32(4 + d, true);
+  if (loose > Math.floor((n - 8 - d) / LOOSE_RECORD_SIZE) || n !== 8 + d + LOOSE_RECORD_SIZE * loose) {
+    throw new CorruptError(`BIND: expected a payload of 8 + ${d} + 16 x ${loose} bytes, found ${n}`,
+      { offset: offset + 4 + d });
+  }
+  return { draco: payload.subarray(4, 4 + d), looseCount: loose, looseAt: 8 + d, dv };
+}
+
+interface DracoMesh { points: Float32Array; src: Uint32Array; tri: Uint32Array; }
+
+function dracoDecode(M: DracoDecoderModule, bytes: Uint8Array, offset: number): DracoMesh {
+  const fail = (m: string): never => { throw new BindPoseError(`BIND: ${m}`, { offset }); };
+  const decoder = new M.Decoder();
+  const mesh = new M.Mesh();
+  const ptrs: number[] = [];
+  try {
+    const i8 = new Int8Array(bytes.buffer, bytes.byteOffset, bytes.byteLength);
+    const buffer = new M.DecoderBuffer();
+    let type: number;
+    try {
+      buffer.Init(i8, i8.length);
+      type = decoder.GetEncodedGeometryType(buffer);
+    } finally {
+      M.destroy(buffer);
+    }
+    if (type !== M.TRIANGULAR_MESH) fail("the Draco bitstream does not hold a triangle mesh");
+    const status = decoder.DecodeArrayToMesh(i8, i8.length, mesh);
+    if (!status.ok() || mesh.ptr === 0) fail(`the Draco bitstream does not decode (${status.error_msg()})`);
+    // "exactly one attribute of type POSITION (3 components) and exactly one attribute of type
+    // GENERIC with 1 component of data type UINT32".
+    const pos: any[] = [], gen: any[] = [];
+    for (let i = 0; i < mesh.num_attributes(); i++) {
+      const a = decoder.GetAttribute(mesh, i);
+      if (a.attribute_type() === M.POSITION) pos.push(a);
+      else if (a.attribute_type() === M.GENERIC) gen.push(a);
+    }
+    if (pos.length !== 1 || gen.length !== 1) {
+      fail(`expected one POSITION and one GENERIC attribute, found ${pos.length} and ${gen.length}`);
+    }
+    if (gen[0].num_components() !== 1 || gen[0].data_type() !== M.DT_UINT32) {
+      fail("the GENERIC attribute must be 1 component of UINT32");
+    }
+    if (pos[0].num_components() !== 3) fail("the POSITION attribute must have 3 components");
+    const p = mesh.num_points(), f = mesh.num_faces();
+    const take = (bytesLen: number) => { const ptr = M._malloc(Math.max(bytesLen, 4)); ptrs.push(ptr); return ptr; };
+    const pp = take(p * 12);
+    if (!decoder.GetAttributeDataArrayForAllPoints(mesh, pos[0], M.DT_FLOAT32, p * 12, pp)) fail("POSITION data");
+    const sp = take(p * 4);
+    if (!decoder.GetAttributeDataArrayForAllPoints(mesh, gen[0], M.DT_UINT32, p * 4, sp)) fail("GENERIC data");
+    const tp = take(f * 12);
+    if (!decoder.GetTrianglesUInt32Array(mesh, f * 12, tp)) fail("triangle data");
+    const heap: ArrayBuffer = M.HEAPU8.buffer;
+    return {
+      points: new Float32Array(heap, pp, p * 3).slice(),
+      src: new Uint32Array(heap, sp, p).slice(),
+      tri: new Uint32Array(heap, tp, f * 3).slice(),
+    };
+  } finally {
+    for (const ptr of ptrs) M._free(ptr);
+    M.destroy(mesh);
+    M.destroy(decoder);
+  }
+}
+
+/** Apply the five rules of spec section 5. */
+export function decodeBindPose(M: DracoDecoderModule, payload: Uint8Array, offset: number,
+                               vertexCount: number, faceCount: number): BindPose {
+  const { draco, looseCount, looseAt, dv } = splitPayload(payload, offset);
+  const { points, src, tri } = dracoDecode(M, draco, offset + 4);
+  const n = vertexCount;
+  const np = src.length;
+  const vertices = new Float32Array(n * 3);
+  const seen = new Uint8Array(n);
+  const sigma = new Uint32Array(n);
+  let e = 0;
+  for (let d = 0; d < np; d++) {
+    const s = src[d];
+    // 1. "every src[d] MUST be < N"
+    if (s >= n) {
+      throw new BindPoseError(`BIND: Draco point ${d} has source index ${s}, expected < ${n}`, { offset: offset + 4 });
+    }
+    // 2. "the rest position of vertex src[d] is P[d] for the smallest d with that source index"
+    if (!seen[s]) {
+      seen[s] = 1;
+      sigma[e++] = s;
+      vertices[3 * s] = points[3 * d];
+      vertices[3 * s + 1] = points[3 * d + 1];
+      vertices[3 * s + 2] = points[3 * d + 2];
+    }
+  }
+  for (let t = 0; t < tri.length; t++) {
+    if (tri[t] >= np) throw new BindPoseError("BIND: a Draco triangle names a point that does not exist", { offset: offset + 4 });
+  }
+  // 3. "each loose record gives the rest position of vertex Index; Index MUST be < N and MUST NOT
+  // be the source index of a Draco point or of an earlier loose record"
+  const loose = new Uint32Array(looseCount);
+  for (let r = 0; r < looseCount; r++) {
+    const at = looseAt + LOOSE_RECORD_SIZE * r;
+    const i = dv.getUint32(at, true);
+    if (i >= n) throw new BindPoseError(`BIND: loose record ${r} has index ${i}, expected < ${n}`, { offset: offset + at });
+    if (seen[i]) {
+      throw new BindPoseError(`BIND: loose record ${r} names vertex ${i}, which already has a position`,
+        { offset: offset + at });
+    }
+    seen[i] = 1;
+    loose[r] = i;
+    sigma[e++] = i;
+    vertices[3 * i] = dv.getFloat32(at + 4, true);
+    vertices[3 * i + 1] = dv.getFloat32(at + 8, true);
+    vertices[3 * i + 2] = dv.getFloat32(at + 12, true);
+  }
+  // 4. "every vertex 0 <= i < N MUST have received a position"
+  if (e !== n) {
+    const missing = seen.indexOf(0);
+    throw new BindPoseError(`BIND: vertex ${missing} (of ${n}) receives no position; ${n - e} are missing`, { offset });
+  }
+  for (let i = 0; i < vertices.length; i++) {
+    // "every coordinate MUST be finite and at most 2^48 in magnitude"
+    if (!(Math.abs(vertices[i]) <= 2 ** 48)) {
+      throw new BindPoseError(`BIND: vertex ${Math.floor(i / 3)} has a coordinate ${vertices[i]}, expected finite and ` +
+        "at most 2^48 in magnitude", { offset });
+    }
+  }
+  // 5. "the faces are (src[a], src[b], src[c]) for every Draco triangle ...; their number MUST equal M"
+  if (tri.length / 3 !== faceCount) {
+    throw new BindPoseError(`BIND: expected ${faceCount} faces (META), the Draco mesh has ${tri.length / 3}`,
+      { offset: offset + 4 });
+  }
+  const faces = new Uint32Array(tri.length);
+  for (let t = 0; t < tri.length; t++) faces[t] = src[tri[t]];
+  return { vertices, faces, storageOrder: sigma, loose, pointCount: np };
+}

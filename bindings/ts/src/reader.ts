@@ -1,0 +1,205 @@
+/**
+ * Bounds-checked chunk scanner (spec sections 2 and 3).
+ *
+ * Takes the bytes of an archive, or the bytes of one received so far; runs the signature and
+ * header checks and steps 1-6 of "Reading a chunk" for every chunk, in file order, checking the
+ * CRC of every chunk but FBLK before it reads the next header (FBLK payloads are CRC-checked
+ * when their block is decoded: spec section 3, step 5 allows it). It gives a table of chunk
+ * references; it copies and allocates nothing sized by the file.
+ *
+ * The scanner is incremental: `advance(bytes, final)` goes as far as the bytes allow and says
+ * whether it reached SEND. With `final` false a structure cut off by the end of the bytes
+ * means "wait for more"; with `final` true it is TRUNCATED.
+ */
+import {
+  ChecksumError, ChunkOrderError, CorruptError, LimitError, NotAnArchiveError, ReservedValueError,
+  TruncatedError, UnknownCriticalChunkError, UnsupportedVersionError,
+} from "./errors.js";
+import {
+  CHUNK_HEAD_SIZE, CHUNK_OVERHEAD, CRITICAL_ORDER, FBLK, HEADER_SIZE, Limits, SEND, SIGNATURE,
+  VERSION_MAJOR, crc32, isCritical, view,
+} from "./layout.js";
+
+/** Where one chunk lies in the file. */
+export interface ChunkRef {
+  type: string;
+  /** File offset of Chunk_Type. */
+  offset: number;
+  /** Payload length. */
+  length: number;
+}
+
+export const payloadOffset = (r: ChunkRef) => r.offset + CHUNK_HEAD_SIZE;
+export const chunkEnd = (r: ChunkRef) => r.offset + CHUNK_OVERHEAD + r.length;
+
+function isLetter(c: number): boolean {
+  return (c >= 65 && c <= 90) || (c >= 97 && c <= 122);
+}
+
+/** The payload of `ref` after checking its CRC (step 5). */
+export function readPayload(bytes: Uint8Array, ref: ChunkRef): Uint8Array {
+  const at = payloadOffset(ref);
+  const payload = bytes.subarray(at, at + ref.length);
+  const stored = view(bytes).getUint32(at + ref.length, true);
+  const typeBytes = bytes.subarray(ref.offset, ref.offset + 4);
+  const actual = crc32(payload, crc32(typeBytes));
+  if (stored !== actual) {
+    throw new ChecksumError(
+      `chunk ${ref.type}: CRC-32 stored 0x${hex8(stored)}, computed 0x${hex8(actual)}`,
+      { offset: at + ref.length });
+  }
+  return payload;
+}
+
+const hex8 = (x: number) => x.toString(16).padStart(8, "0");
+
+/** Incremental scan of the chunk table. */
+export class ChunkScanner {
+  /** All chunks so far, in file order. */
+  readonly chunks: ChunkRef[] = [];
+  /** The critical chunks other than FBLK, by type. */
+  readonly critical = new Map<string, ChunkRef>();
+  /** CRC-checked payloads of the critical chunks other than FBLK. */
+  readonly payloads = new Map<string, Uint8Array>();
+  /** FBLK chunks in file order. */
+  readonly blocks: ChunkRef[] = [];
+  /** Ancillary chunks (their CRC checked). */
+  readonly ancillary: ChunkRef[] = [];
+  minor = -1;
+  done = false;
+  private offset = HEADER_SIZE;
+  private position = 0;          // index into CRITICAL_ORDER of the next expected chunk
+
+  constructor(private readonly limits: Limits) {}
+
+  /** Scan as far as `bytes` (the file's first bytes, or all of it when `final`) allows. */
+  advance(bytes: Uint8Array, final: boolean): boolean {
+    if (this.done) {
+      if (bytes.length > this.offset) this.trailing(bytes.length);
+      return true;
+    }
+    if (this.minor < 0 && !this.header(bytes, final)) return false;
+    const dv = view(bytes);
+    for (;;) {
+      const offset = this.offset;
+      const left = bytes.length - offset;
+      // Step 1: fewer than 8 bytes left.
+      if (left < CHUNK_HEAD_SIZE) {
+        if (!final) return false;
+        throw new TruncatedError(
+          `expected a chunk header of 8 bytes, ${left} bytes left (the archive ends before SEND)`, { offset });
+      }
+      // Step 2: "a type byte that is not an ASCII letter: CORRUPT".
+      const t = bytes.subarray(offset, offset + 4);
+      if (!t.every(isLetter)) {
+        throw new CorruptError(
+          `expected a chunk type of four ASCII letters, found bytes ${Array.from(t, (c) => c.toString(16).padStart(2, "0")).join(" ")}`,
+          { offset });
+      }
+      const type = String.fromCharCode(t[0], t[1], t[2], t[3]);
+      const length = dv.getUint32(offset + 4, true);
+      // Step 3: "Length greater than 2^30 or than the caller's limit: LIMIT".
+      if (length > this.limits.maxChunkLength) {
+        throw new LimitError(
+          `chunk ${type} declares ${length} payload bytes, the limit is ${this.limits.maxChunkLength}`,
+          { offset: offset + 4 });
+      }
+      // Step 4: "fewer than Length + 4 bytes left: TRUNCATED".
+      if (length + 4 > left - CHUNK_HEAD_SIZE) {
+        if (!final) return false;
+        throw new TruncatedError(
+          `chunk ${type} declares ${length} payload bytes + 4 CRC bytes, ${left - CHUNK_HEAD_SIZE} bytes left`,
+          { offset: offset + 4 });
+      }
+      const ref: ChunkRef = { type, offset, length };
+      // Step 5: the CRC "MUST be made before the next chunk header is read, except for FBLK".
+      const payload = type === FBLK ? undefined : readPayload(bytes, ref);
+      // Step 6: order.
+      this.order(ref, payload);
+      this.chunks.push(ref);
+      this.offset = chunkEnd(ref);
+      if (type === SEND) {
+        // "SEND ... Length MUST be 0"; "any byte after SEND is CORRUPT".
+        if (length !== 0) {
+          throw new CorruptError(`chunk SEND must be empty, it declares ${length} bytes`, { offset: offset + 4 });
+        }
+        this.done = true;
+        if (bytes.length > this.offset) this.trailing(bytes.length);
+        return true;
+      }
+    }
+  }
+
+  private trailing(size: number): never {
+    throw new CorruptError(`expected the end of the file after SEND, found ${size - this.offset} more bytes`,
+      { offset: this.offset });
+  }
+
+  /** Signature and header (spec section 2); false when more bytes are needed. */
+  private header(bytes: Uint8Array, final: boolean): boolean {
+    const n = Math.min(bytes.length, SIGNATURE.length);
+    for (let i = 0; i < n; i++) {
+      if (bytes[i] !== SIGNATURE[i]) {
+        const found = Array.from(bytes.subarray(0, n), (c) => c.toString(16).padStart(2, "0")).join(" ");
+        throw new NotAnArchiveError(`expected the signature 89 53 53 4b 0d 0a 1a 0a, found ${found}`, { offset: 0 });
+      }
+    }
+    if (bytes.length < HEADER_SIZE) {
+      if (!final) return false;
+      throw new TruncatedError(
+        `expected a ${HEADER_SIZE}-byte signature and header, the input has ${bytes.length} bytes`,
+        { offset: bytes.length });
+    }
+    const major = bytes[8], minor = bytes[9];
+    const flags = bytes[10] | (bytes[11] << 8);
+    if (major !== VERSION_MAJOR) {
+      throw new UnsupportedVersionError(`expected format version 1.x, found ${major}.${minor}`, { offset: 8 });
+    }
+    if (flags !== 0) {
+      throw new ReservedValueError(`expected Flags = 0, found 0x${flags.toString(16).padStart(4, "0")}`, { offset: 10 });
+    }
+    this.minor = minor;
+    return true;
+  }
+
+  private order(ref: ChunkRef, payload: Uint8Array | undefined): void {
+    const type = ref.type;
+    if (!isCritical(type)) {
+      // "Ancillary chunks MAY appear between any two chunks after META and before SEND."
+      if (this.chunks.length === 0) {
+        throw new ChunkOrderError(`expected chunk META first, found ancillary ${type}`, { offset: ref.offset });
+      }
+      this.ancillary.push(ref);
+      return;
+    }
+    if (!(CRITICAL_ORDER as readonly string[]).includes(type)) {
+      throw new UnknownCriticalChunkError(`critical chunk ${type} is not defined by format 1.${this.minor}`,
+        { offset: ref.offset });
+    }
+    const expected = CRITICAL_ORDER[this.position];
+    if (type === FBLK && expected === FBLK) {
+      this.blocks.push(ref);
+    } else if (type === SEND && expected === FBLK && this.blocks.length > 0) {
+      this.critical.set(type, ref);
+    } else if (type === expected && type !== FBLK) {
+      this.critical.set(type, ref);
+      this.payloads.set(type, payload!);
+      this.position++;
+    } else {
+      const what = expected === FBLK ? "at least one FBLK" : expected;
+      throw new ChunkOrderError(`expected chunk ${what}, found ${type}`, { offset: ref.offset });
+    }
+  }
+
+  /** True once every chunk before the first FBLK has been scanned (META..STRM). */
+  get headComplete(): boolean {
+    return this.position >= CRITICAL_ORDER.indexOf(FBLK);
+  }
+}
+
+/** Steps 1-6 over the whole buffer (the reference decoder's order). */
+export function scan(bytes: Uint8Array, limits: Limits): ChunkScanner {
+  const s = new ChunkScanner(limits);
+  s.advance(bytes, true);
+  return s;
+}

@@ -1,0 +1,154 @@
+// The viewer in a real browser: Debian's headless Chromium through playwright-core, software
+// WebGL (SwiftShader). Opens the viewer on tests/vectors/valid/worm-100.ssk, checks that frames
+// advance with no console error, that the skinned positions match the expected (Python
+// decoder) positions within tau_f, and saves test-results/viewer.png.
+//
+// Which positions are checked: the GPU's output is not read back (that would need transform
+// feedback). Checked instead are (a) the positions three.js's skinning formula gives with the
+// bone matrices the page uploads to the GPU (SkinnedMesh.applyBoneTransform over
+// skeleton.boneMatrices, bindMatrix and bindMatrixInverse: the vertex shader's formula on the
+// CPU) and (b) the decoder's CPU path (archive.positions), both computed inside the page.
+import { test, before, after } from "node:test";
+import assert from "node:assert/strict";
+import { mkdirSync, mkdtempSync, rmSync, writeFileSync } from "node:fs";
+import { tmpdir } from "node:os";
+import { zipSync } from "fflate";
+import { join, dirname } from "node:path";
+import { fileURLToPath } from "node:url";
+import { launch, webglRenderer } from "./chromium.mjs";
+import { build, serve } from "../../viewer/serve.mjs";
+import { bboxDiagonal, frameError, manifest, readExpected } from "../vectors.mjs";
+
+const here = dirname(fileURLToPath(import.meta.url));
+const results = join(here, "..", "..", "test-results");
+const row = manifest().find((r) => r.path === "valid/worm-100.ssk");
+
+let server, browser, page, base;
+let consoleErrors = [];
+
+before(async () => {
+  await build();
+  server = await serve(0);
+  base = `http://127.0.0.1:${server.address().port}/`;
+  browser = await launch();
+  page = browser.page;
+  consoleErrors = browser.errors;
+});
+
+after(async () => {
+  await browser?.close();
+  server?.close();
+});
+
+test("the viewer plays worm-100 with GPU skinning", async () => {
+  await page.goto(`${base}?src=/vectors/${row.path}`);
+  await page.waitForFunction(() => window.__ssk.state === "ready" || window.__ssk.state === "error", null, { timeout: 60000 });
+  assert.equal(await page.evaluate(() => window.__ssk.state), "ready", consoleErrors.join("\n"));
+  const webgl = await webglRenderer(page);
+  console.log(`# WebGL renderer: ${webgl}`);
+  // frames advance while playing
+  const a = await page.evaluate(() => ({ frame: window.__ssk.frame, shown: window.__ssk.framesShown }));
+  await page.waitForFunction((n) => window.__ssk.framesShown >= n + 10, a.shown, { timeout: 30000 });
+  const b = await page.evaluate(() => ({ frame: window.__ssk.frame, shown: window.__ssk.framesShown }));
+  assert.notEqual(b.frame, a.frame, "the frame number changes");
+  // measured playback rate of the page (requestAnimationFrame, vsync-bound)
+  await page.waitForTimeout(3000);
+  const rafFps = await page.evaluate(() => window.__ssk.fps);
+  await page.evaluate(() => window.__ssk.setPlaying(false));
+  await page.waitForTimeout(100);
+  // back-to-back rendering, each frame synchronised by a 1-pixel read-back
+  const bench = await page.evaluate(() => window.__ssk.bench(120));
+  console.log(`# viewer fps: rAF ${rafFps.toFixed(1)}, back-to-back ${bench.fps.toFixed(1)} (${bench.frames} frames in ${bench.ms.toFixed(0)} ms), ${webgl}`);
+  mkdirSync(results, { recursive: true });
+  writeFileSync(join(results, "fps.json"), JSON.stringify({ webgl, rafFps, bench }, null, 1) + "\n");
+
+  // skinned positions vs the Python decoder's expected ones
+  const expected = readExpected(row);
+  const { n, rest } = await page.evaluate(() => ({
+    n: window.__ssk.archive.rig.vertexCount,
+    rest: Array.from(window.__ssk.archive.rig.vertices),
+  }));
+  const D = bboxDiagonal(rest);
+  const per = 3 * n;
+  for (const [k, f] of row.frames.entries()) {
+    const { gpu, cpu } = await page.evaluate((f) => {
+      window.__ssk.showFrame(f);
+      const p = window.__ssk.player;
+      return { gpu: Array.from(p.gpuPositions()), cpu: Array.from(window.__ssk.archive.positions(f)) };
+    }, f);
+    const want = expected.subarray(k * per, (k + 1) * per);
+    const g = frameError(gpu, want, D), c = frameError(cpu, want, D);
+    assert.ok(g.err <= g.tau, `frame ${f}: three.js skinning error ${g.err} > tau ${g.tau}`);
+    assert.ok(c.err <= c.tau, `frame ${f}: CPU path error ${c.err} > tau ${c.tau}`);
+  }
+
+  assert.deepEqual(consoleErrors, [], "no console error");
+});
+
+test("the viewer starts playing before the archive has fully arrived", async () => {
+  await page.goto(`${base}?src=/slow/vectors/${row.path}`);
+  await page.waitForFunction(() => window.__ssk.state === "ready" || window.__ssk.state === "error", null, { timeout: 60000 });
+  const early = await page.evaluate(() => ({
+    available: window.__ssk.archive.framesAvailable, count: window.__ssk.archive.frameCount,
+    received: window.__ssk.archive.received,
+  }));
+  assert.ok(early.available < early.count, `opened with ${early.available} of ${early.count} frames in`);
+  // a frame is shown before the download ends
+  await page.waitForFunction(() => window.__ssk.archive.framesAvailable > 0 && window.__ssk.frame >= 0);
+  const mid = await page.evaluate(() => ({ available: window.__ssk.archive.framesAvailable, frame: window.__ssk.frame }));
+  await page.waitForFunction(() => window.__ssk.archive.framesAvailable === window.__ssk.archive.frameCount, null, { timeout: 30000 });
+  await page.evaluate(() => window.__ssk.archive.complete);
+  console.log(`# streaming: opened with ${early.received} bytes and ${early.available} of ${early.count} frames; showed frame ${mid.frame} with ${mid.available} in`);
+  assert.deepEqual(consoleErrors, [], "no console error");
+});
+
+test("screenshots and the ground-truth overlay", async () => {
+  const expected = readExpected(row);
+  await page.goto(`${base}?src=/vectors/${row.path}&autoplay=0`);
+  await page.waitForFunction(() => window.__ssk.state === "ready" || window.__ssk.state === "error", null, { timeout: 60000 });
+  const rest = await page.evaluate(() => Array.from(window.__ssk.archive.rig.vertices));
+  const D = bboxDiagonal(rest);
+  // screenshot mid-animation
+  await page.evaluate(() => window.__ssk.showFrame(50));
+  await page.waitForTimeout(300);
+  await page.screenshot({ path: join(results, "viewer.png") });
+
+  // ground-truth overlay: the expected frames as raw .f32 with their frame list
+  const maxErr = await page.evaluate(async ({ path, frames }) => {
+    const bytes = new Uint8Array(await (await fetch(`/vectors/${path.replace(/\.ssk$/, ".expected.f32")}`)).arrayBuffer());
+    document.getElementById("gtframes").value = frames.join(",");
+    window.__ssk.loadGroundTruth("expected.f32", bytes);
+    window.__ssk.showFrame(frames[3]);
+    return window.__ssk.gtMaxError;
+  }, { path: row.path, frames: row.frames });
+  assert.ok(maxErr !== undefined && maxErr <= 1e-5 * D * 2, `overlay max error ${maxErr}`);
+
+  // an .npz ground truth through the file input: the expected frames with a known error
+  // added (x + 0.5 (i mod 100) / 99 for vertex i), so the error map has a known maximum
+  const per = expected.length / row.frames.length, n = per / 3;
+  const truth = Float32Array.from(expected);
+  for (let k = 0; k < row.frames.length; k++) {
+    for (let i = 0; i < n; i++) truth[k * per + 3 * i] += 0.5 * (i % 100) / 99;
+  }
+  const npz = join(mkdtempSync(join(tmpdir(), "ssk-gt-")), "truth.npz");
+  writeFileSync(npz, zipSync({ "positions.npy": npy(truth, [row.frames.length, n, 3]) }));
+  await page.setInputFiles("#gt", npz);
+  await page.waitForFunction(() => window.__ssk.gtMaxError > 0.1);
+  const shifted = await page.evaluate(() => window.__ssk.gtMaxError);
+  assert.ok(Math.abs(shifted - 0.5) <= 1e-3, `npz overlay max error ${shifted}, expected 0.5`);
+  await page.waitForTimeout(300);
+  await page.screenshot({ path: join(results, "viewer-overlay.png") });
+  rmSync(dirname(npz), { recursive: true, force: true });
+  assert.deepEqual(consoleErrors, [], "no console error");
+});
+
+/** A .npy file (format 1.0) of little-endian float32 values. */
+function npy(data, shape) {
+  let header = `{'descr': '<f4', 'fortran_order': False, 'shape': (${shape.join(", ")}), }`;
+  header += " ".repeat(63 - ((10 + header.length) % 64)) + "\n";
+  const out = new Uint8Array(10 + header.length + data.byteLength);
+  out.set([0x93, ...Buffer.from("NUMPY"), 1, 0, header.length & 0xff, header.length >> 8]);
+  out.set(Buffer.from(header, "latin1"), 10);
+  out.set(new Uint8Array(data.buffer, data.byteOffset, data.byteLength), 10 + header.length);
+  return out;
+}

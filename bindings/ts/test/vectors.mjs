@@ -1,0 +1,61 @@
+// Shared helpers: the conformance manifest (tests/vectors/manifest.tsv) and the tolerance of
+// spec section 10.
+import { readFileSync } from "node:fs";
+import { createHash } from "node:crypto";
+import { dirname, join } from "node:path";
+import { fileURLToPath } from "node:url";
+
+export const VECTORS = join(dirname(fileURLToPath(import.meta.url)), "..", "..", "..", "tests", "vectors");
+
+/** Rows of manifest.tsv: {path, expect, code, error, frames: number[] | null, sha256, description}. */
+export function manifest() {
+  const lines = readFileSync(join(VECTORS, "manifest.tsv"), "utf8").split("\n").filter((l) => l.trim());
+  const head = lines[0].split("\t");
+  for (const col of ["path", "expect", "code", "error", "frames", "sha256", "description"]) {
+    if (!head.includes(col)) throw new Error(`manifest.tsv: no column ${col}`);
+  }
+  return lines.slice(1).map((l) => {
+    const cells = l.split("\t");
+    const r = Object.fromEntries(head.map((h, i) => [h, cells[i]]));
+    return {
+      ...r,
+      code: Number(r.code),
+      frames: r.frames === "-" ? null : r.frames.split(",").map(Number),
+    };
+  });
+}
+
+export function readVector(row) {
+  const bytes = new Uint8Array(readFileSync(join(VECTORS, row.path)));
+  const sha = createHash("sha256").update(bytes).digest("hex");
+  if (sha !== row.sha256) throw new Error(`${row.path}: sha256 ${sha}, the manifest says ${row.sha256}`);
+  return bytes;
+}
+
+export function readExpected(row) {
+  const p = join(VECTORS, row.path.replace(/\.ssk$/, ".expected.f32"));
+  const b = readFileSync(p);
+  return new Float32Array(b.buffer.slice(b.byteOffset, b.byteOffset + b.byteLength));
+}
+
+/** D: diagonal of the bounding box of the rest positions. */
+export function bboxDiagonal(v) {
+  const lo = [Infinity, Infinity, Infinity], hi = [-Infinity, -Infinity, -Infinity];
+  for (let i = 0; i < v.length; i += 3) {
+    for (let c = 0; c < 3; c++) {
+      lo[c] = Math.min(lo[c], v[i + c]);
+      hi[c] = Math.max(hi[c], v[i + c]);
+    }
+  }
+  return Math.hypot(hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]);
+}
+
+/** Largest |got - want| and tau_f = 1e-5 D + 1e-6 X_f for one frame. */
+export function frameError(got, want, D) {
+  let err = 0, xf = 0;
+  for (let i = 0; i < want.length; i++) {
+    err = Math.max(err, Math.abs(got[i] - want[i]));
+    xf = Math.max(xf, Math.abs(want[i]));
+  }
+  return { err, tau: 1e-5 * D + 1e-6 * xf };
+}

@@ -1,0 +1,422 @@
+/**
+ * The stretchskin viewer: opens a .ssk (file picker, drag and drop, URL or ?src=), plays it
+ * with GPU skinning (three/index.ts), shows frame, bytes per frame, the stretching-model
+ * parameters, and overlays a ground truth (.npz or raw .f32 frames) with the per-vertex error
+ * as a colour map. Test hooks live on `window.__ssk`.
+ */
+import * as THREE from "three";
+import { OrbitControls } from "three/examples/jsm/controls/OrbitControls.js";
+import { unzipSync } from "fflate";
+import { Archive, loadDraco, openArchive, openArchiveStream, StreamingArchive } from "../src/index.js";
+import { SkinnedArchive } from "../three/index.js";
+
+const $ = <T extends HTMLElement = HTMLElement>(id: string) => document.getElementById(id) as T;
+
+interface Hooks {
+  state: "idle" | "loading" | "ready" | "error";
+  frame: number;
+  framesShown: number;
+  renderedFrames: number;
+  fps: number;
+  errors: string[];
+  archive?: Archive;
+  player?: SkinnedArchive;
+  gtMaxError?: number;
+  THREE: typeof THREE;
+  bench: (n: number, opts?: { render?: boolean; pose?: boolean }) => { frames: number; ms: number; fps: number };
+  setPlaying: (p: boolean) => void;
+  showFrame: (f: number) => void;
+}
+const hooks: Hooks = {
+  state: "idle", frame: -1, framesShown: 0, renderedFrames: 0, fps: 0, errors: [], THREE,
+  bench: () => ({ frames: 0, ms: 0, fps: 0 }), setPlaying: () => undefined, showFrame: () => undefined,
+};
+(window as unknown as { __ssk: Hooks }).__ssk = hooks;
+
+function fail(e: unknown) {
+  const msg = e instanceof Error ? e.message : String(e);
+  hooks.errors.push(msg);
+  hooks.state = hooks.archive ? hooks.state : "error";
+  $("error").textContent = msg;
+  console.error(msg);
+}
+window.addEventListener("error", (ev) => fail(ev.error ?? ev.message));
+window.addEventListener("unhandledrejection", (ev) => fail(ev.reason));
+
+// --- scene ----------------------------------------------------------------------------------
+const params = new URLSearchParams(location.search);
+const view = $("view");
+// ?aa=0 turns antialiasing off (software renderers are much faster without MSAA)
+const renderer = new THREE.WebGLRenderer({ antialias: params.get("aa") !== "0" });
+renderer.setPixelRatio(window.devicePixelRatio);
+view.appendChild(renderer.domElement);
+const scene = new THREE.Scene();
+scene.background = new THREE.Color(0x1d2026);
+scene.add(new THREE.HemisphereLight(0xffffff, 0x404050, 1.6));
+const sun = new THREE.DirectionalLight(0xffffff, 1.8);
+sun.position.set(1, 2, 1.5);
+scene.add(sun);
+const camera = new THREE.PerspectiveCamera(40, 1, 0.01, 1e6);
+const controls = new OrbitControls(camera, renderer.domElement);
+const world = new THREE.Group();          // archive axes -> three.js axes (up = +y)
+scene.add(world);
+
+function resize() {
+  const w = view.clientWidth, h = view.clientHeight;
+  renderer.setSize(w, h, false);
+  camera.aspect = w / Math.max(h, 1);
+  camera.updateProjectionMatrix();
+}
+window.addEventListener("resize", resize);
+resize();
+
+// --- state ----------------------------------------------------------------------------------
+let archive: Archive | undefined;
+let player: SkinnedArchive | undefined;
+let playing = false;
+let playTime = 0;             // archive time of the playhead, seconds
+let shown = -1;
+let gt: { frames: Float32Array[]; map: Map<number, number> } | undefined;
+let gtPoints: THREE.Points | undefined;
+let cpu = new Float32Array(0);
+let dracoModule: unknown;
+
+async function draco() {
+  if (!dracoModule) {
+    const wasm = await (await fetch("./draco_decoder.wasm")).arrayBuffer();
+    dracoModule = await loadDraco({ dracoWasm: wasm });
+  }
+  return dracoModule;
+}
+
+function available(): number {
+  return archive ? archive.framesAvailable : 0;
+}
+
+function describe(a: Archive, size: number | undefined) {
+  const r = a.rig, m = a.metadata, h = a.stream;
+  const rows: [string, string][] = [
+    ["vertices / faces", `${r.vertexCount} / ${r.faceCount}`],
+    ["bones / influences", `${r.boneCount} / ${r.influences}${r.influences > 4 ? " (GPU: 4 largest)" : ""}`],
+    ["frames / blocks", `${a.frameCount} / ${h.blockCount}`],
+    ["scale", h.scaleMode ? `per-axis, step ${h.scaleStep.toExponential(3)}` : "none"],
+    ["steps (rot, trans)", `${h.rotationStep.toExponential(3)} rad, ${h.translationStep.toExponential(3)}`],
+    ["unit", `${m.unit}${m.unit_m ? ` (${m.unit_m} m)` : ""}`],
+    ["file size", size ? `${size} bytes` : "(streaming)"],
+    ["producer", String(m.producer ?? "-")],
+    ["format", `${a.version[0]}.${a.version[1]}`],
+  ];
+  $("info").innerHTML = rows.map(([k, v]) => `<tr><td>${k}</td><td>${escapeHtml(v)}</td></tr>`).join("");
+  $("stretch").textContent = m.stretch
+    ? Object.entries(m.stretch).map(([k, v]) => `${k}: ${formatValue(v)}`).join("\n")
+    : "(none in this archive)";
+}
+
+/** Short text of a metadata value: numbers to 4 digits, long arrays summarised, bytes counted. */
+function formatValue(v: unknown, depth = 0): string {
+  if (typeof v === "number") return Number.isInteger(v) ? String(v) : Number.isFinite(v) ? v.toPrecision(4) : String(v);
+  if (v instanceof Uint8Array) return `<${v.length} bytes>`;
+  if (Array.isArray(v)) {
+    if (v.length > 6 && v.every((x) => typeof x === "number")) {
+      const lo = Math.min(...v), hi = Math.max(...v);
+      return `[${v.length} numbers, ${formatValue(lo)} .. ${formatValue(hi)}]`;
+    }
+    return `[${v.map((x) => formatValue(x, depth + 1)).join(", ")}]`;
+  }
+  if (v && typeof v === "object") {
+    if (depth > 2) return "{...}";
+    return `{${Object.entries(v).map(([k, x]) => `${k}: ${formatValue(x, depth + 1)}`).join(", ")}}`;
+  }
+  return String(v);
+}
+
+function escapeHtml(s: string) {
+  return s.replace(/[&<>"]/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;" }[c]!));
+}
+
+function install(a: Archive, size?: number) {
+  if (player) {
+    world.remove(player.mesh);
+    player.dispose();
+  }
+  if (gtPoints) { world.remove(gtPoints); gtPoints.geometry.dispose(); gtPoints = undefined; }
+  gt = undefined;
+  archive = a;
+  hooks.archive = a;
+  player = new SkinnedArchive(a);
+  hooks.player = player;
+  cpu = new Float32Array(a.rig.vertexCount * 3);
+  // up axis: META up, else minus gravity, else +y
+  const up = a.metadata.up ?? (a.metadata.gravity ? a.metadata.gravity.map((x) => -x) : [0, 1, 0]);
+  world.quaternion.setFromUnitVectors(new THREE.Vector3(...(up as [number, number, number])).normalize(),
+    new THREE.Vector3(0, 1, 0));
+  world.add(player.mesh);
+  // frame the rest pose
+  const box = new THREE.Box3().setFromBufferAttribute(player.mesh.geometry.getAttribute("position") as THREE.BufferAttribute);
+  box.applyMatrix4(new THREE.Matrix4().makeRotationFromQuaternion(world.quaternion));
+  const center = box.getCenter(new THREE.Vector3()), sizeV = box.getSize(new THREE.Vector3());
+  const radius = sizeV.length() / 2;
+  controls.target.copy(center);
+  camera.position.copy(center).add(new THREE.Vector3(0.9, 0.6, 1.1).normalize().multiplyScalar(radius * 2.4));
+  camera.near = radius / 100; camera.far = radius * 100;
+  camera.updateProjectionMatrix();
+  controls.update();
+  describe(a, size);
+  playTime = a.time(0);
+  shown = -1;
+  hooks.framesShown = 0;
+  $<HTMLInputElement>("scrub").max = String(a.frameCount - 1);
+  showFrame(0);
+  hooks.state = "ready";
+  $("drop").classList.add("hidden");
+  $("error").textContent = "";
+}
+
+async function openBytes(bytes: Uint8Array) {
+  hooks.state = "loading";
+  const a = await openArchive(bytes, { dracoModule: await draco() });
+  install(a, bytes.length);
+}
+
+async function openUrl(url: string) {
+  hooks.state = "loading";
+  const res = await fetch(url);
+  if (!res.ok) throw new Error(`GET ${url}: HTTP ${res.status}`);
+  const a: StreamingArchive = await openArchiveStream(res, {
+    dracoModule: await draco(),
+    onProgress: (n, total) => { $("s-arrived").textContent = `${n}${total ? ` / ${total}` : ""} bytes`; },
+  });
+  install(a);
+  a.complete.then(() => describe(a, a.received), fail);
+}
+
+// --- frames ---------------------------------------------------------------------------------
+function frameAt(t: number): number {
+  const a = archive!;
+  const m = a.metadata;
+  let f: number;
+  if (m.dt) f = Math.floor((t - m.t0!) / m.dt + 1e-9);
+  else {
+    const ts = m.times!;
+    let lo = 0, hi = ts.length - 1;
+    while (lo < hi) { const mid = (lo + hi + 1) >> 1; if (ts[mid] <= t) lo = mid; else hi = mid - 1; }
+    f = lo;
+  }
+  return Math.max(0, Math.min(a.frameCount - 1, f));
+}
+
+function showFrame(f: number) {
+  if (!archive || !player) return;
+  const avail = available();
+  if (avail === 0) return;                  // no block has arrived yet
+  f = Math.max(0, Math.min(f, avail - 1));
+  if (f === shown) return;
+  player.setFrame(f);
+  shown = f;
+  hooks.frame = f;
+  hooks.framesShown++;
+  $("s-frame").textContent = `${f} / ${archive.frameCount - 1}`;
+  $("s-time").textContent = `${archive.time(f).toFixed(4)} s`;
+  $("s-bpf").textContent = `${archive.bytesPerFrame(f).toFixed(1)} (block ${archive.blockOf(f)})`;
+  $<HTMLInputElement>("scrub").value = String(f);
+  updateOverlay();
+}
+hooks.showFrame = (f) => { playTime = archive ? archive.time(f) : 0; showFrame(f); };
+
+// --- ground truth overlay -------------------------------------------------------------------
+/** Turbo-like colour map, t in [0, 1]. */
+function colour(t: number, out: number[], at: number) {
+  const stops = [[0x30, 0x12, 0x3b], [0x46, 0x86, 0xfb], [0x1a, 0xe4, 0xb6], [0xa2, 0xfc, 0x3c],
+    [0xfa, 0xbb, 0x39], [0xe4, 0x46, 0x0a], [0x7a, 0x04, 0x03]];
+  const x = Math.max(0, Math.min(1, t)) * (stops.length - 1);
+  const i = Math.min(Math.floor(x), stops.length - 2), u = x - i;
+  for (let c = 0; c < 3; c++) out[at + c] = (stops[i][c] * (1 - u) + stops[i + 1][c] * u) / 255;
+}
+
+function updateOverlay() {
+  if (!archive || !player) return;
+  const mat = player.mesh.material as THREE.MeshStandardMaterial;
+  const k = gt?.map.get(shown);
+  if (!gt || k === undefined) {
+    if (gtPoints) gtPoints.visible = false;
+    if (mat.vertexColors) { mat.vertexColors = false; mat.color.set(0xd9c6a5); mat.needsUpdate = true; }
+    $("s-err").textContent = gt ? `(no ground truth for frame ${shown})` : "-";
+    return;
+  }
+  const truth = gt.frames[k];
+  archive.positions(shown, cpu);
+  const n = archive.rig.vertexCount;
+  const err = new Float32Array(n);
+  let max = 0;
+  for (let i = 0; i < n; i++) {
+    const dx = cpu[3 * i] - truth[3 * i], dy = cpu[3 * i + 1] - truth[3 * i + 1], dz = cpu[3 * i + 2] - truth[3 * i + 2];
+    err[i] = Math.sqrt(dx * dx + dy * dy + dz * dz);
+    if (err[i] > max) max = err[i];
+  }
+  hooks.gtMaxError = max;
+  const geom = player.mesh.geometry;
+  let col = geom.getAttribute("color") as THREE.BufferAttribute | undefined;
+  if (!col) { col = new THREE.BufferAttribute(new Float32Array(3 * n), 3); geom.setAttribute("color", col); }
+  const arr = col.array as unknown as number[];
+  for (let i = 0; i < n; i++) colour(max > 0 ? err[i] / max : 0, arr, 3 * i);
+  col.needsUpdate = true;
+  if (!mat.vertexColors) { mat.vertexColors = true; mat.color.set(0xffffff); mat.needsUpdate = true; }
+  if (!gtPoints) {
+    const g = new THREE.BufferGeometry();
+    g.setAttribute("position", new THREE.BufferAttribute(new Float32Array(3 * n), 3));
+    const box = new THREE.Box3().setFromBufferAttribute(geom.getAttribute("position") as THREE.BufferAttribute);
+    gtPoints = new THREE.Points(g, new THREE.PointsMaterial({ color: 0xff5fd2, size: box.getSize(new THREE.Vector3()).length() / 400 }));
+    gtPoints.frustumCulled = false;
+    world.add(gtPoints);
+  }
+  const gp = gtPoints.geometry.getAttribute("position") as THREE.BufferAttribute;
+  (gp.array as Float32Array).set(truth);
+  gp.needsUpdate = true;
+  gtPoints.visible = $<HTMLInputElement>("showgt").checked;
+  $("s-err").textContent = `${max.toExponential(3)} ${archive.metadata.unit}`;
+  $("s-scale").textContent = `0 .. ${max.toExponential(2)}`;
+}
+
+/** Arrays of a .npy file: float32 / float64, little-endian, C order. */
+function parseNpy(b: Uint8Array): { shape: number[]; data: Float32Array } {
+  if (b[0] !== 0x93 || String.fromCharCode(...b.subarray(1, 6)) !== "NUMPY") throw new Error("not a .npy array");
+  const major = b[6];
+  const dv = new DataView(b.buffer, b.byteOffset, b.byteLength);
+  const hlen = major === 1 ? dv.getUint16(8, true) : dv.getUint32(8, true);
+  const start = major === 1 ? 10 : 12;
+  const header = new TextDecoder().decode(b.subarray(start, start + hlen));
+  const descr = /'descr':\s*'([^']+)'/.exec(header)?.[1];
+  const fortran = /'fortran_order':\s*True/.test(header);
+  const shape = (/'shape':\s*\(([^)]*)\)/.exec(header)?.[1] ?? "").split(",").filter((s) => s.trim()).map(Number);
+  if (fortran) throw new Error("Fortran-order arrays are not supported");
+  const count = shape.reduce((a, x) => a * x, 1);
+  const at = start + hlen;
+  const data = new Float32Array(count);
+  if (descr === "<f4") for (let i = 0; i < count; i++) data[i] = dv.getFloat32(at + 4 * i, true);
+  else if (descr === "<f8") for (let i = 0; i < count; i++) data[i] = dv.getFloat64(at + 8 * i, true);
+  else throw new Error(`array dtype ${descr}: expected <f4 or <f8`);
+  return { shape, data };
+}
+
+function loadGroundTruth(name: string, bytes: Uint8Array) {
+  if (!archive) throw new Error("open an archive first");
+  const n = archive.rig.vertexCount, per = 3 * n;
+  let all: Float32Array;
+  let count: number;
+  if (name.endsWith(".npz")) {
+    const files = unzipSync(bytes);
+    const names = Object.keys(files).filter((k) => k.endsWith(".npy"));
+    const prefer = ["positions.npy", "frames.npy", "vertices.npy", "x.npy"];
+    names.sort((a, b) => (prefer.indexOf(b) + 1 || 0) - (prefer.indexOf(a) + 1 || 0));
+    const pick = names.map((k) => ({ k, ...parseNpy(files[k]) }))
+      .find((x) => x.shape[x.shape.length - 1] === 3 && x.shape[x.shape.length - 2] === n);
+    if (!pick) throw new Error(`no [F, ${n}, 3] array in ${name} (arrays: ${names.join(", ")})`);
+    all = pick.data;
+    count = pick.shape.length === 3 ? pick.shape[0] : 1;
+  } else {
+    if (bytes.length % (4 * per) !== 0) throw new Error(`${name}: ${bytes.length} bytes is not a whole number of [${n}, 3] float32 frames`);
+    all = new Float32Array(bytes.buffer.slice(bytes.byteOffset, bytes.byteOffset + bytes.byteLength));
+    count = bytes.length / (4 * per);
+  }
+  const list = $<HTMLInputElement>("gtframes").value.split(",").map((s) => s.trim()).filter(Boolean).map(Number);
+  const idx = list.length ? list : Array.from({ length: count }, (_, i) => i);
+  if (idx.length !== count) throw new Error(`${name} holds ${count} frames, the frame list names ${idx.length}`);
+  gt = { frames: idx.map((_, k) => all.subarray(k * per, (k + 1) * per)), map: new Map(idx.map((f, k) => [f, k])) };
+  const f = shown; shown = -1; showFrame(f);
+}
+(hooks as unknown as { loadGroundTruth: typeof loadGroundTruth }).loadGroundTruth = loadGroundTruth;
+
+// --- UI -------------------------------------------------------------------------------------
+function setPlaying(p: boolean) {
+  playing = p;
+  $("play").textContent = p ? "Pause" : "Play";
+}
+hooks.setPlaying = setPlaying;
+$("play").addEventListener("click", () => setPlaying(!playing));
+$("scrub").addEventListener("input", () => hooks.showFrame(Number($<HTMLInputElement>("scrub").value)));
+$("showgt").addEventListener("change", () => updateOverlay());
+$("file").addEventListener("change", async () => {
+  const f = $<HTMLInputElement>("file").files?.[0];
+  if (f) openBytes(new Uint8Array(await f.arrayBuffer())).catch(fail);
+});
+$("gt").addEventListener("change", async () => {
+  const f = $<HTMLInputElement>("gt").files?.[0];
+  if (f) try { loadGroundTruth(f.name, new Uint8Array(await f.arrayBuffer())); } catch (e) { fail(e); }
+});
+$("load").addEventListener("click", () => openUrl($<HTMLInputElement>("url").value).catch(fail));
+view.addEventListener("dragover", (e) => { e.preventDefault(); view.classList.add("dragging"); });
+view.addEventListener("dragleave", () => view.classList.remove("dragging"));
+view.addEventListener("drop", async (e) => {
+  e.preventDefault();
+  view.classList.remove("dragging");
+  const f = e.dataTransfer?.files?.[0];
+  if (!f) return;
+  const bytes = new Uint8Array(await f.arrayBuffer());
+  try {
+    if (/\.(npz|f32|bin)$/.test(f.name)) loadGroundTruth(f.name, bytes);
+    else await openBytes(bytes);
+  } catch (err) { fail(err); }
+});
+window.addEventListener("keydown", (e) => {
+  if (e.target instanceof HTMLInputElement && e.target.type === "text") return;
+  if (e.key === " ") { setPlaying(!playing); e.preventDefault(); }
+  if (e.key === "ArrowRight") hooks.showFrame(shown + 1);
+  if (e.key === "ArrowLeft") hooks.showFrame(shown - 1);
+});
+
+// --- loop -----------------------------------------------------------------------------------
+let last = performance.now(), fpsCount = 0, fpsStart = last;
+function tick(now: number) {
+  const dt = Math.min((now - last) / 1000, 0.25);
+  last = now;
+  if (archive && playing && available() > 0) {
+    playTime += dt * Number($<HTMLSelectElement>("speed").value);
+    const endTime = archive.time(archive.frameCount - 1);
+    const t0 = archive.time(0);
+    if (playTime > endTime + (archive.metadata.dt ?? 0)) {
+      if ($<HTMLInputElement>("loop").checked) playTime = t0; else { playTime = endTime; setPlaying(false); }
+    }
+    let f = frameAt(playTime);
+    if (f >= available()) { f = available() - 1; playTime = archive.time(f); }   // wait for the download
+    try { showFrame(f); } catch (e) { fail(e); setPlaying(false); }
+  } else if (archive && shown < 0 && available() > 0) {
+    showFrame(frameAt(playTime));           // the first block of a download has arrived
+  }
+  controls.update();
+  renderer.render(scene, camera);
+  hooks.renderedFrames++;
+  fpsCount++;
+  if (now - fpsStart >= 1000) {
+    hooks.fps = (fpsCount * 1000) / (now - fpsStart);
+    $("s-fps").textContent = hooks.fps.toFixed(1);
+    fpsCount = 0; fpsStart = now;
+  }
+  requestAnimationFrame(tick);
+}
+requestAnimationFrame(tick);
+
+/** Render `n` frames back to back, each synchronised with the GPU (a 1-pixel read-back). */
+hooks.bench = (n: number, opts: { render?: boolean; pose?: boolean } = {}) => {
+  if (!archive || !player) throw new Error("no archive");
+  const gl = renderer.getContext();
+  const px = new Uint8Array(4);
+  const render = opts.render ?? true, pose = opts.pose ?? true;
+  const t0 = performance.now();
+  for (let i = 0; i < n; i++) {
+    if (pose) player.setFrame(i % available());
+    if (render) {
+      renderer.render(scene, camera);
+      gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, px);
+    }
+  }
+  const ms = performance.now() - t0;
+  shown = -1;
+  return { frames: n, ms, fps: (n * 1000) / ms };
+};
+
+// --- start ----------------------------------------------------------------------------------
+const src = params.get("src");
+if (src) {
+  $<HTMLInputElement>("url").value = src;
+  openUrl(src).then(() => { if (params.get("autoplay") !== "0") setPlaying(true); }).catch(fail);
+}
