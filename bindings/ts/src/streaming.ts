@@ -82,18 +82,31 @@ export async function openArchiveStream(src: ByteSource, opts: StreamOptions = {
     len += c.length;
   };
   // Read until META..STRM are in (or the stream ends).
-  for (;;) {
-    const { done, value } = await it.next();
-    if (done) {
-      scanner.advance(bytes(), true);
-      break;
-    }
-    append(value);
-    scanner.advance(bytes(), false);
-    if (scanner.headComplete) break;
-    opts.onProgress?.(len, total, undefined);
+  try {
+    await readHead();
+  } catch (e) {
+    await it.return(undefined).catch(() => undefined);     // stop the download
+    throw e;
   }
-  archive = new StreamingArchive(draco, scanner, bytes, limits);
+  async function readHead() {
+    for (;;) {
+      const { done, value } = await it.next();
+      if (done) {
+        scanner.advance(bytes(), true);
+        break;
+      }
+      append(value);
+      scanner.advance(bytes(), false);
+      if (scanner.headComplete) break;
+      opts.onProgress?.(len, total, undefined);
+    }
+  }
+  try {
+    archive = new StreamingArchive(draco, scanner, bytes, limits);
+  } catch (e) {
+    await it.return(undefined).catch(() => undefined);
+    throw e;
+  }
   archive.received = len;
   const a = archive;
   opts.onProgress?.(len, total, a);
@@ -119,6 +132,7 @@ export async function openArchiveStream(src: ByteSource, opts: StreamOptions = {
       opts.onProgress?.(len, total, a);
     } catch (e) {
       a.error = e;
+      await it.return(undefined).catch(() => undefined);
       throw e;
     }
   })();

@@ -127,3 +127,5 @@ export class SkinnedArchive {
     this.skeleton.dispose();
   }
 }
+
+export { readBackSkinnedPositions } from "./readback.js";

@@ -9,6 +9,7 @@ import { OrbitControls } from "three/examples/jsm/controls/OrbitControls.js";
 import { unzipSync } from "fflate";
 import { Archive, loadDraco, openArchive, openArchiveStream, StreamingArchive } from "../src/index.js";
 import { SkinnedArchive } from "../three/index.js";
+import { readBackSkinnedPositions } from "../three/readback.js";
 
 const $ = <T extends HTMLElement = HTMLElement>(id: string) => document.getElementById(id) as T;
 
@@ -32,6 +33,14 @@ const hooks: Hooks = {
   bench: () => ({ frames: 0, ms: 0, fps: 0 }), setPlaying: () => undefined, showFrame: () => undefined,
 };
 (window as unknown as { __ssk: Hooks }).__ssk = hooks;
+/** Skinned positions of the shown frame read back from the GPU (three/readback.ts). */
+(hooks as unknown as { gpuReadback: () => Float32Array }).gpuReadback = () => {
+  if (!player) throw new Error("no archive");
+  const bg = scene.background;
+  const out = readBackSkinnedPositions(renderer, player);
+  scene.background = bg;
+  return out;
+};
 
 function fail(e: unknown) {
   const msg = e instanceof Error ? e.message : String(e);

@@ -3,11 +3,12 @@
 // advance with no console error, that the skinned positions match the expected (Python
 // decoder) positions within tau_f, and saves test-results/viewer.png.
 //
-// Which positions are checked: the GPU's output is not read back (that would need transform
-// feedback). Checked instead are (a) the positions three.js's skinning formula gives with the
-// bone matrices the page uploads to the GPU (SkinnedMesh.applyBoneTransform over
-// skeleton.boneMatrices, bindMatrix and bindMatrixInverse: the vertex shader's formula on the
-// CPU) and (b) the decoder's CPU path (archive.positions), both computed inside the page.
+// Which positions are checked, each against the expected (Python decoder) positions:
+// (a) read back from the GPU: three/readback.ts draws the vertices as points with three.js's
+//     own skinning shader chunks and the mesh's bone texture into a float render target;
+// (b) three.js's skinning formula on the CPU with the bone matrices the page uploads
+//     (SkinnedMesh.applyBoneTransform over skeleton.boneMatrices, bindMatrix, bindMatrixInverse);
+// (c) the decoder's CPU path (archive.positions).
 import { test, before, after } from "node:test";
 import assert from "node:assert/strict";
 import { mkdirSync, mkdtempSync, rmSync, writeFileSync } from "node:fs";
@@ -70,18 +71,45 @@ test("the viewer plays worm-100 with GPU skinning", async () => {
   }));
   const D = bboxDiagonal(rest);
   const per = 3 * n;
+  let worst = 0, moved = 0;
   for (const [k, f] of row.frames.entries()) {
-    const { gpu, cpu } = await page.evaluate((f) => {
+    const { gpu, cpu, readback } = await page.evaluate((f) => {
       window.__ssk.showFrame(f);
       const p = window.__ssk.player;
-      return { gpu: Array.from(p.gpuPositions()), cpu: Array.from(window.__ssk.archive.positions(f)) };
+      return {
+        gpu: Array.from(p.gpuPositions()), cpu: Array.from(window.__ssk.archive.positions(f)),
+        readback: Array.from(window.__ssk.gpuReadback()),
+      };
     }, f);
     const want = expected.subarray(k * per, (k + 1) * per);
-    const g = frameError(gpu, want, D), c = frameError(cpu, want, D);
+    const g = frameError(gpu, want, D), c = frameError(cpu, want, D), r = frameError(readback, want, D);
+    worst = Math.max(worst, r.err / r.tau);
+    moved = Math.max(moved, frameError(readback, rest, D).err / r.tau);
+    assert.ok(r.err <= r.tau, `frame ${f}: GPU read-back error ${r.err} > tau ${r.tau}`);
     assert.ok(g.err <= g.tau, `frame ${f}: three.js skinning error ${g.err} > tau ${g.tau}`);
     assert.ok(c.err <= c.tau, `frame ${f}: CPU path error ${c.err} > tau ${c.tau}`);
   }
+  assert.ok(moved > 100, "the read-back positions are skinned, not the rest pose");
+  console.log(`# GPU read-back vs expected: worst max error / tau = ${worst.toExponential(2)} over frames ${row.frames}`);
 
+  assert.deepEqual(consoleErrors, [], "no console error");
+});
+
+test("GPU skinning with per-bone scale (worm-scaled) reads back the expected positions", async () => {
+  const scaled = manifest().find((r) => r.path === "valid/worm-scaled.ssk");
+  const expected = readExpected(scaled);
+  await page.goto(`${base}?src=/vectors/${scaled.path}&autoplay=0`);
+  await page.waitForFunction(() => window.__ssk.state === "ready" || window.__ssk.state === "error", null, { timeout: 60000 });
+  const rest = await page.evaluate(() => Array.from(window.__ssk.archive.rig.vertices));
+  const D = bboxDiagonal(rest), per = rest.length;
+  let worst = 0;
+  for (const [k, f] of scaled.frames.entries()) {
+    const got = await page.evaluate((f) => { window.__ssk.showFrame(f); return Array.from(window.__ssk.gpuReadback()); }, f);
+    const { err, tau } = frameError(got, expected.subarray(k * per, (k + 1) * per), D);
+    worst = Math.max(worst, err / tau);
+    assert.ok(err <= tau, `frame ${f}: GPU read-back error ${err} > tau ${tau}`);
+  }
+  console.log(`# worm-scaled GPU read-back: worst max error / tau = ${worst.toExponential(2)}`);
   assert.deepEqual(consoleErrors, [], "no console error");
 });
 
