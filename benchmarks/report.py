@@ -127,7 +127,12 @@ def read_jsonl(path) -> tuple[list[dict], list[dict]]:
                 rec = json.loads(line)
             except json.JSONDecodeError as exc:
                 raise ValueError(f"{path}:{n}: not JSON ({exc})") from None
-            (envs if rec.get("type") == "env" else runs).append(rec)
+            if rec.get("type") == "env":
+                envs.append(rec)
+            elif rec.get("type", "run") == "run":
+                runs.append(rec)
+            elif rec.get("type") == "done" and envs:
+                envs[-1] = {**envs[-1], "done": rec}
     return envs, runs
 
 
@@ -222,7 +227,8 @@ def markdown(runs, envs=(), plots: dict | None = None) -> str:
         load = f", load average {load[0]:.1f} at the start" if load else ""
         out += [f"Run {e.get('time_utc')} on {e.get('cpu')} ({e.get('cpu_count')} CPUs{load}), commit "
                 f"`{(e.get('git_commit') or '?')[:12]}`{' (+ uncommitted changes)' if e.get('git_dirty') else ''}"
-                f"{', quick mode' if e.get('quick') else ''}; {libs}.", ""]
+                f"{', quick mode' if e.get('quick') else ''}"
+                f"{'; the whole run took %.0f s' % e['done']['wall_s'] if e.get('done') else ''}; {libs}.", ""]
     for ds in datasets_of(runs):
         rs = ok_runs(runs, ds)
         if not rs:

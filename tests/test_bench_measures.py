@@ -192,7 +192,13 @@ def test_every_method_round_trips_and_a_corrupted_decode_is_caught(method, monke
 
 def test_corrupted_bytes_fail_cleanly_or_are_caught():
     ds = _small_slice()
-    for method in (ZstdFloat32(3), QuantDeltaZstd(12), PCA(2)):
+    methods = [ZstdFloat32(3), QuantDeltaZstd(12), PCA(2), DracoFrames(12, "perm")]
+    try:
+        from stretchskin.encode.api import encode  # noqa: F401
+        methods.append(StretchSkin("none", 8))      # the archive's checksums must say so
+    except ImportError:
+        pass
+    for method in methods:
         enc = method.encode(ds.positions, ds.faces)
         data = bytearray(enc.data)
         data[len(data) // 2] ^= 0xFF
@@ -235,3 +241,15 @@ def test_cli_bench_runs_and_replots(tmp_path, capsys):
     assert main(["bench", "--plot", "--out", str(out)]) == 0
     assert (out / "rd-worm-alone-halfres.png").is_file() and (out / "summary.md").is_file()
     assert main(["bench", "--out", str(out)]) == 2      # neither inputs nor --plot
+
+
+def test_draco_keeps_the_order_when_it_merges_coincident_vertices():
+    ds = _small_slice(4)
+    pos = ds.positions.copy()
+    a, b = ds.faces[100][0], ds.faces[100][1]
+    pos[2, a] = pos[2, b]     # an edge collapsed to a point in frame 2: Draco's order changes there
+    method = DracoFrames(12, "perm")
+    enc = method.encode(pos, ds.faces)
+    out = method.decode(enc.data)
+    check_round_trip(pos, out, enc.check)
+    assert enc.info["own_permutation_frames"] + enc.info["preserve_order_frames"] >= 1

@@ -6,10 +6,10 @@ Two ways to keep the vertex order, both all-inclusive:
 * ``order="perm"``: Draco's Edgebreaker mesh coder, which reorders (and, on non-manifold
   meshes, splits) vertices. Its order depends on the connectivity only, so it is found once,
   by matching a near-lossless (20-bit) encode of frame 0 to the input, and stored with the
-  stream: for every input vertex, the index of a decoded point. Draco also merges vertices
-  that share a position (the chicken has such pairs in some frames), which changes the order:
-  the encoder decodes every frame it wrote and, where the connectivity or the error bound
-  differs from frame 0's, stores that frame's own permutation (as its difference from frame 0's,
+  stream: for every input vertex, the index of a decoded point. In some frames Draco's order
+  is not frame 0's (167 of the chicken's 400 frames, a mesh with coincident vertices; a
+  collapsed edge does it too): the encoder decodes every frame it wrote and, where the
+  connectivity or the error bound differs from frame 0's, stores that frame's own permutation (as its difference from frame 0's,
   zstd-compressed), or, if none can be found, the frame with ``preserve_order=True`` (one flag
   byte per frame says which).
 

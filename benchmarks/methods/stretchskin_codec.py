@@ -25,10 +25,10 @@ def _stretchskin():
 
 
 def _encode_fn():
-    """``stretchskin.encode.api.encode``, which ``stretchskin.encode`` forwards to.
+    """``stretchskin.encode.api.encode``, which ``stretchskin.encode(...)`` forwards to.
 
-    Taken from its module: once the ``stretchskin.encode`` subpackage is imported, Python binds
-    the name ``stretchskin.encode`` to the subpackage, hiding the forwarding function.
+    Taken from its module, so that the benchmark does not depend on how the package makes the
+    name ``stretchskin.encode`` (also the encoder subpackage) callable.
     """
     try:
         from stretchskin.encode.api import encode

@@ -12,7 +12,9 @@ next to the package when run from a checkout, or on ``sys.path``.
 """
 from __future__ import annotations
 
+import os
 import sys
+import time
 from pathlib import Path
 
 QUICK_FRAMES = 24
@@ -96,8 +98,11 @@ def run(args) -> int:
         sys.stdout.flush()
 
     pairs = runner.plan(loaded, quick=args.quick, only=args.only)
+    t0 = time.perf_counter()
     try:
         records = runner.run(pairs, on_record, progress=not args.no_progress, keep_going=args.keep_going)
+        writer.write({"type": "done", "wall_s": time.perf_counter() - t0, "runs": len(records),
+                      "load_average_end": list(os.getloadavg()) if hasattr(os, "getloadavg") else None})
     finally:
         writer.close()
     failed = [r for r in records if r["status"] == "failed"]
