@@ -76,6 +76,16 @@ def main(argv=None) -> int:
 
     t_ss, frames = best_time(decode, args.repeat)
     n, nv = frames.shape[:2]
+    opened = stretchskin.open(data)           # a player opens once, then reconstructs frames
+
+    def reconstruct():
+        opened._cache = (None, None)
+        return opened.frames(0, opened.frame_count)
+
+    t_frames, again = best_time(reconstruct, args.repeat)
+    if not np.array_equal(again, frames):
+        print("decode_speed: frames of the open archive differ from a fresh decode", file=sys.stderr)
+        return 1
     with stretchskin.open(data) as arc:
         ref = reskin(arc.rig, arc.motion(0, arc.frame_count))
         rest = np.asarray(arc.rig.vertices, np.float64)
@@ -96,6 +106,8 @@ def main(argv=None) -> int:
           f"(ratio {len(raw) / len(data):.1f})")
     print(f"{'decoder':<28} {'bytes':>10} {'best s':>10} {'frames/s':>12} {'time / stretchskin':>20}")
     print(f"{'stretchskin open+frames':<28} {len(data):>10} {t_ss:>10.5f} {n / t_ss:>12.0f} {1.0:>20.2f}")
+    print(f"{'stretchskin frames (opened)':<28} {len(data):>10} {t_frames:>10.5f} {n / t_frames:>12.0f} "
+          f"{t_frames / t_ss:>20.2f}")
     for level in (3, 19):
         blob = zstandard.ZstdCompressor(level=level).compress(raw)
         dctx = zstandard.ZstdDecompressor()
@@ -105,8 +117,8 @@ def main(argv=None) -> int:
             return 1
         print(f"{f'zstd -{level} decompress (raw f32)':<28} {len(blob):>10} {t_z:>10.5f} {n / t_z:>12.0f} "
               f"{t_z / t_ss:>20.2f}")
-    print(f"stretchskin decode takes {t_ss / t_z:.2f}x the time of zstd -19 decompression of the raw frames "
-          f"({len(blob) / len(data):.0f}x more bytes)")
+    print(f"stretchskin open+frames takes {t_ss / t_z:.2f}x, frames of an opened archive {t_frames / t_z:.2f}x the "
+          f"time of zstd -19 decompression of the raw frames ({len(blob) / len(data):.0f}x more bytes)")
     return 0
 
 
