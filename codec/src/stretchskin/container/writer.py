@@ -43,6 +43,8 @@ SPLIT_RIGID = {"bind": 0.25, "rotation": 0.45, "translation": 0.30, "scale": 0.0
 
 
 def _zstd():
+    # Level 19 never uses a window beyond 2^23 bytes (and single-segment frames only up to that),
+    # inside the 2^27 bound of spec section 1.
     return zstandard.ZstdCompressor(level=ZSTD_LEVEL, write_content_size=True, write_checksum=False,
                                     write_dict_id=False, threads=0)
 
