@@ -90,7 +90,8 @@ def test_missing_output_directory_is_bad_input(tmp_path, rig_motion):
 
 
 SLOW_ENCODE = textwrap.dedent("""
-    import sys, time
+    import signal, sys, time
+    signal.signal(signal.SIGINT, signal.default_int_handler)   # even when started with SIGINT ignored
     sys.path.insert(0, {tools!r})
     import numpy as np, stretchskin
     from stretchskin.container import writer
