@@ -34,6 +34,14 @@ echo "ci.sh: conformance vectors (ASan + UBSan)"
 "$build/asan/ssk-conformance" "$vectors" > "$build/conformance.log" || { cat "$build/conformance.log"; echo "ci.sh: conformance FAILED"; exit 1; }
 grep -v '^PASS' "$build/conformance.log" || true
 
+echo "ci.sh: conformance again with every vertex on the grouped skinning path (no runs)"
+cmake -S "$here" -B "$build/asan-groups" -DSSK_SANITIZE=ON -DCMAKE_BUILD_TYPE=Debug \
+  -DCMAKE_C_FLAGS="-DSSK_RUN_MIN=1000000000" >/dev/null
+cmake --build "$build/asan-groups" -j"$jobs" --target ssk-conformance >/dev/null
+"$build/asan-groups/ssk-conformance" "$vectors" > "$build/conformance-groups.log" \
+  || { grep -v '^PASS' "$build/conformance-groups.log"; echo "ci.sh: conformance (groups) FAILED"; exit 1; }
+tail -1 "$build/conformance-groups.log"
+
 echo "ci.sh: CLI round trip"
 "$build/asan/ssk-decode" "$vectors/valid/minimal.ssk" "$build/minimal.f32" --frames 0:1
 [ "$(stat -c %s "$build/minimal.f32")" = "$(stat -c %s "$vectors/valid/minimal.expected.f32")" ] \

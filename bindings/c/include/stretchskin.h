@@ -8,9 +8,12 @@
  * ssk_verify) is SAFE ON UNTRUSTED INPUT: any byte sequence gives either success or one of
  * the negative codes below, never a crash, an out-of-bounds access, or an allocation whose
  * size comes from a header before that size was checked against the bytes present and the
- * limits (spec section 12). The only allocations that can exceed the input's own size are the
- * decompressed zstd payloads, each bounded by ssk_limits.max_decompressed, and the Draco
- * library's own, which it bounds by the bitstream it is given.
+ * limits (spec section 12). Memory grows with what the input actually holds, within the
+ * limits: the decompressed zstd payloads (each at most ssk_limits.max_decompressed), the Draco
+ * library's own allocations (which it bounds by the bitstream it is given), arrays sized by N,
+ * M, K and B once those are confirmed by the decoded Draco mesh and the chunk sizes (roughly
+ * 60 + 12 K bytes per vertex with the skinning plan, plus 80 bytes per vertex while opening),
+ * and msgpack-c's object tree (at most about 48 bytes per META payload byte, freed at open).
  *
  * Preconditions on the CALLER (violating them is undefined behaviour, not a decode error):
  *  - pointer arguments documented as "must not be NULL" are valid;

@@ -4,13 +4,17 @@
  * ssk_bone_matrices returns) and the rig; gives v'_i = sum_k (W_k / W_max) M_{J_k} [v_i; 1]
  * ("MAY compute step 6 in float32 with the products and sums in any order").
  *
- * Layout for speed (built once at open, ssk__skin_plan): each vertex's nonzero influences are
- * merged per bone and sorted by bone; vertices with the same set of bones form a group, stored
- * structure-of-arrays (x, y, z, one weight plane per influence) padded to 8 entries, so that
- * the frame loop runs over 8 vertices at once with the bones' matrices held in registers.
- * Groups of fewer than 8 vertices go to a per-vertex loop. The vector code uses GCC/Clang
- * vector extensions; on x86-64 an AVX2 clone is picked at run time (no FMA contraction, so
- * both clones give the same bits).
+ * Layout for speed (built once at open, ssk__skin_plan). Each vertex's nonzero influences are
+ * merged per bone and sorted by bone: its key. Vertices are then split into
+ *  - runs: at least RUN_MIN consecutive vertices (in vertex order) with the same key; simulation
+ *    meshes are mostly made of these (the OpenWorm rig: 31 runs for 5,695 vertices);
+ *  - groups: the other vertices, sorted by key; keys shared by at least GROUP_MIN of them;
+ *  - the rest, one vertex at a time.
+ * Runs and groups are stored structure-of-arrays (x, y, z, one weight plane per influence)
+ * padded to LANES entries, so the frame loop handles LANES vertices at once with the bones'
+ * matrices in registers; runs write their output in place, groups through a scratch buffer.
+ * The vector code uses GCC/Clang vector extensions; on x86-64 an AVX2 clone is picked at run
+ * time (no FMA contraction, so both clones give the same bits).
  */
 #include "internal.h"
 
@@ -18,26 +22,32 @@
 #include <string.h>
 
 #define LANES 8
-#define SMALL_GROUP 8
+#ifndef SSK_RUN_MIN           /* overridable to test the group and single-vertex paths */
+#define SSK_RUN_MIN 16
+#endif
+#ifndef SSK_GROUP_MIN
+#define SSK_GROUP_MIN 8
+#endif
+#define RUN_MIN SSK_RUN_MIN
+#define GROUP_MIN SSK_GROUP_MIN
 
-typedef struct group {
+typedef struct block {
     uint32_t start;      /* first entry (multiple of LANES) */
     uint32_t count;      /* vertices */
     uint32_t padded;     /* count rounded up to LANES */
     uint32_t woff;       /* weights: c planes of `padded` floats at w + woff */
     uint32_t c;          /* influences (bones) */
+    uint32_t first;      /* runs: first vertex; groups: unused */
     uint16_t joints[8];
-} group;
+} block;
 
 struct ssk_skin_plan {
-    uint32_t ngroups;
-    group *groups;
-    float *x, *y, *z, *w;      /* entries; weights per group */
-    uint32_t *idx;             /* vertex of each entry */
-    float *ox, *oy, *oz;       /* per-frame scratch: group entries, then small-group vertices */
-    uint32_t *pos;             /* [N]: scratch index of each vertex */
-    uint32_t small_base;       /* scratch index of the first small-group vertex */
-    /* vertices of small groups: CSR over merged influences */
+    uint32_t nruns, ngroups;
+    block *blocks;             /* runs, then groups */
+    float *x, *y, *z, *w;      /* entries; weights per block */
+    uint32_t *idx;             /* groups: vertex of each entry */
+    float *ox, *oy, *oz;       /* groups: per-frame scratch, one per entry */
+    /* single vertices: CSR over merged influences */
     uint32_t nsmall;
     uint32_t *small_v, *small_start;
     uint16_t *small_j;
@@ -51,6 +61,10 @@ typedef struct vkey {     /* 40 bytes per vertex while the plan is built */
     uint16_t q[8];       /* merged quantized weights (their sum is W_max <= 65535) */
 } vkey;
 
+static int same_key(const vkey *a, const vkey *b) {
+    return a->c == b->c && memcmp(a->j, b->j, a->c * sizeof a->j[0]) == 0;
+}
+
 static int cmp_key(const void *pa, const void *pb) {
     const vkey *a = (const vkey *)pa, *b = (const vkey *)pb;
     if (a->c != b->c) return a->c < b->c ? -1 : 1;
@@ -61,7 +75,7 @@ static int cmp_key(const void *pa, const void *pb) {
 
 void ssk__skin_plan_free(struct ssk_skin_plan *p) {
     if (!p) return;
-    free(p->groups);
+    free(p->blocks);
     free(p->x);
     free(p->y);
     free(p->z);
@@ -70,7 +84,6 @@ void ssk__skin_plan_free(struct ssk_skin_plan *p) {
     free(p->ox);
     free(p->oy);
     free(p->oz);
-    free(p->pos);
     free(p->small_v);
     free(p->small_start);
     free(p->small_j);
@@ -78,15 +91,37 @@ void ssk__skin_plan_free(struct ssk_skin_plan *p) {
     free(p);
 }
 
+static uint32_t pad(uint32_t n) { return (n + LANES - 1) / LANES * LANES; }
+
+/* Copies `count` vertices (keys[0..count)) into block b at entry `at`, weights at `wat`. */
+static void fill(struct ssk_skin_plan *p, const ssk_archive *a, block *b, const vkey *keys, uint32_t count,
+                 uint32_t at, uint32_t wat) {
+    const double wmax = a->wmax;
+    b->start = at;
+    b->count = count;
+    b->padded = pad(count);
+    b->woff = wat;
+    b->c = keys[0].c;
+    memcpy(b->joints, keys[0].j, sizeof b->joints);
+    for (uint32_t i = 0; i < count; i++) {
+        uint32_t v = keys[i].v;
+        p->x[at + i] = a->rest[3 * (size_t)v];
+        p->y[at + i] = a->rest[3 * (size_t)v + 1];
+        p->z[at + i] = a->rest[3 * (size_t)v + 2];
+        for (uint32_t q = 0; q < b->c; q++) p->w[wat + q * b->padded + i] = (float)(keys[i].q[q] / wmax);
+    }
+}
+
 int ssk__skin_plan(ssk_archive *a) {
     const uint32_t n = a->n, k = a->k;
-    vkey *keys = (vkey *)malloc((size_t)n * sizeof *keys);
+    vkey *keys = (vkey *)malloc((size_t)n * sizeof *keys), *others = NULL;
+    uint8_t *in_run = (uint8_t *)calloc(n ? n : 1, 1);
     struct ssk_skin_plan *p = (struct ssk_skin_plan *)calloc(1, sizeof *p);
-    if (!keys || !p) goto oom;
+    if (!keys || !in_run || !p) goto oom;
     for (uint32_t i = 0; i < n; i++) {
         vkey *key = &keys[i];
+        memset(key, 0, sizeof *key);
         key->v = i;
-        key->c = 0;
         for (uint32_t e = 0; e < k; e++) {
             uint32_t q = a->wq[(size_t)i * k + e];
             uint16_t j = a->joints[(size_t)i * k + e];
@@ -104,95 +139,120 @@ int ssk__skin_plan(ssk_archive *a) {
             key->c++;
         }
     }
-    qsort(keys, n, sizeof *keys, cmp_key);
-    /* count groups and entries */
+    /* runs, in vertex order */
     size_t entries = 0, weights = 0, small = 0, small_inf = 0;
-    uint32_t ngroups = 0;
+    uint32_t nruns = 0, ngroups = 0;
     for (uint32_t s = 0, e; s < n; s = e) {
-        for (e = s + 1; e < n && keys[e].c == keys[s].c && memcmp(keys[e].j, keys[s].j, keys[s].c * 2) == 0; e++) {
+        for (e = s + 1; e < n && same_key(&keys[e], &keys[s]); e++) {
         }
-        uint32_t cnt = e - s;
-        if (cnt < SMALL_GROUP) {
-            small += cnt;
-            small_inf += (size_t)cnt * keys[s].c;
-        } else {
-            size_t padded = (cnt + LANES - 1) / LANES * LANES;
-            entries += padded;
-            weights += padded * keys[s].c;
+        if (e - s >= RUN_MIN) {
+            nruns++;
+            entries += pad(e - s);
+            weights += (size_t)pad(e - s) * keys[s].c;
+            memset(in_run + s, 1, e - s);
+        }
+    }
+    /* the other vertices, by key (a copy, then the runs' keys compacted to the front) */
+    uint32_t rest = 0;
+    for (uint32_t i = 0; i < n; i++) rest += !in_run[i];
+    others = (vkey *)malloc((size_t)(rest ? rest : 1) * sizeof *others);
+    if (!others) goto oom;
+    uint32_t nr = 0, no = 0;
+    for (uint32_t i = 0; i < n; i++) {
+        if (in_run[i]) keys[nr++] = keys[i];          /* nr <= i: reads ahead of writes */
+        else others[no++] = keys[i];
+    }
+    qsort(others, rest, sizeof *others, cmp_key);
+    for (uint32_t s = 0, e; s < rest; s = e) {
+        for (e = s + 1; e < rest && same_key(&others[e], &others[s]); e++) {
+        }
+        if (e - s >= GROUP_MIN) {
             ngroups++;
+            entries += pad(e - s);
+            weights += (size_t)pad(e - s) * others[s].c;
+        } else {
+            small += e - s;
+            for (uint32_t i = s; i < e; i++) small_inf += others[i].c;
         }
     }
     if (entries > 0xffffffffu || weights > 0xffffffffu) goto oom;
+    p->nruns = nruns;
     p->ngroups = ngroups;
-    p->groups = (group *)malloc((ngroups ? ngroups : 1) * sizeof(group));
+    p->blocks = (block *)malloc(((size_t)nruns + ngroups + 1) * sizeof(block));
     p->x = (float *)calloc(entries + 1, sizeof(float));
     p->y = (float *)calloc(entries + 1, sizeof(float));
     p->z = (float *)calloc(entries + 1, sizeof(float));
     p->w = (float *)calloc(weights + 1, sizeof(float));
     p->idx = (uint32_t *)malloc((entries + 1) * sizeof(uint32_t));
-    p->ox = (float *)malloc((entries + small + 1) * sizeof(float));
-    p->oy = (float *)malloc((entries + small + 1) * sizeof(float));
-    p->oz = (float *)malloc((entries + small + 1) * sizeof(float));
-    p->pos = (uint32_t *)malloc(((size_t)n + 1) * sizeof(uint32_t));
-    p->small_base = (uint32_t)entries;
+    p->ox = (float *)malloc((entries + 1) * sizeof(float));
+    p->oy = (float *)malloc((entries + 1) * sizeof(float));
+    p->oz = (float *)malloc((entries + 1) * sizeof(float));
     p->small_v = (uint32_t *)malloc((small + 1) * sizeof(uint32_t));
     p->small_start = (uint32_t *)malloc((small + 1) * sizeof(uint32_t));
     p->small_j = (uint16_t *)malloc((small_inf + 1) * sizeof(uint16_t));
     p->small_w = (float *)malloc((small_inf + 1) * sizeof(float));
-    if (!p->groups || !p->x || !p->ox || !p->oy || !p->oz || !p->pos || !p->y || !p->z || !p->w || !p->idx || !p->small_v || !p->small_start ||
-        !p->small_j || !p->small_w)
+    if (!p->blocks || !p->x || !p->y || !p->z || !p->w || !p->idx || !p->ox || !p->oy || !p->oz || !p->small_v ||
+        !p->small_start || !p->small_j || !p->small_w)
         goto oom;
-    const double wmax = a->wmax;
-    uint32_t g = 0, at = 0, wat = 0, sv = 0, si = 0;
-    for (uint32_t s = 0, e; s < n; s = e) {
-        for (e = s + 1; e < n && keys[e].c == keys[s].c && memcmp(keys[e].j, keys[s].j, keys[s].c * 2) == 0; e++) {
+    uint32_t nb = 0, at = 0, wat = 0, sv = 0, si = 0;
+    for (uint32_t s = 0, e; s < nr; s = e) {      /* runs: consecutive vertices, same key */
+        for (e = s + 1; e < nr && keys[e].v == keys[e - 1].v + 1 && same_key(&keys[e], &keys[s]); e++) {
         }
-        uint32_t cnt = e - s, c = keys[s].c;
-        if (cnt < SMALL_GROUP) {
+        block *b = &p->blocks[nb++];
+        fill(p, a, b, keys + s, e - s, at, wat);
+        b->first = keys[s].v;
+        for (uint32_t i = 0; i < b->padded; i++) p->idx[at + i] = 0xffffffffu;
+        at += b->padded;
+        wat += b->c * b->padded;
+    }
+    p->nruns = nb;   /* two adjacent runs of different keys were counted as one split above */
+    const double wmax = a->wmax;
+    for (uint32_t s = 0, e; s < rest; s = e) {
+        for (e = s + 1; e < rest && same_key(&others[e], &others[s]); e++) {
+        }
+        if (e - s < GROUP_MIN) {
             for (uint32_t i = s; i < e; i++) {
-                p->pos[keys[i].v] = (uint32_t)entries + sv;
-                p->small_v[sv] = keys[i].v;
+                p->small_v[sv] = others[i].v;
                 p->small_start[sv++] = si;
-                for (uint32_t q = 0; q < c; q++) {
-                    p->small_j[si] = keys[i].j[q];
-                    p->small_w[si++] = (float)(keys[i].q[q] / wmax);
+                for (uint32_t q = 0; q < others[i].c; q++) {
+                    p->small_j[si] = others[i].j[q];
+                    p->small_w[si++] = (float)(others[i].q[q] / wmax);
                 }
             }
             continue;
         }
-        group *gr = &p->groups[g++];
-        gr->start = at;
-        gr->count = cnt;
-        gr->padded = (cnt + LANES - 1) / LANES * LANES;
-        gr->woff = wat;
-        gr->c = c;
-        memcpy(gr->joints, keys[s].j, sizeof gr->joints);
-        for (uint32_t i = 0; i < gr->padded; i++) {
-            uint32_t v = i < cnt ? keys[s + i].v : 0xffffffffu;
-            p->idx[at + i] = v;
-            if (i < cnt) {
-                p->pos[v] = at + i;
-                p->x[at + i] = a->rest[3 * (size_t)v];
-                p->y[at + i] = a->rest[3 * (size_t)v + 1];
-                p->z[at + i] = a->rest[3 * (size_t)v + 2];
-                for (uint32_t q = 0; q < c; q++) p->w[wat + q * gr->padded + i] = (float)(keys[s + i].q[q] / wmax);
-            }
-        }
-        at += gr->padded;
-        wat += c * gr->padded;
+        block *b = &p->blocks[nb++];
+        fill(p, a, b, others + s, e - s, at, wat);
+        b->first = 0;
+        for (uint32_t i = 0; i < b->padded; i++) p->idx[at + i] = i < e - s ? others[s + i].v : 0xffffffffu;
+        at += b->padded;
+        wat += b->c * b->padded;
     }
+    p->ngroups = nb - p->nruns;
     p->nsmall = sv;
     p->small_start[sv] = si;
     free(keys);
+    free(others);
+    free(in_run);
     a->plan = p;
     return SSK_OK;
 oom:
     free(keys);
+    free(others);
+    free(in_run);
     ssk__skin_plan_free(p);
     return ssk__fail(a, SSK_ERR_NO_MEMORY, -1, "cannot allocate the skinning plan");
 }
 
 typedef float v8 __attribute__((vector_size(32)));
+typedef int32_t v8i __attribute__((vector_size(32)));
+
+/* Two-input shuffle of 8 floats: lane i of the result is lane m_i of the concatenation a:b. */
+#if defined(__clang__)
+#define SHUF(a, b, m0, m1, m2, m3, m4, m5, m6, m7) __builtin_shufflevector(a, b, m0, m1, m2, m3, m4, m5, m6, m7)
+#else
+#define SHUF(a, b, m0, m1, m2, m3, m4, m5, m6, m7) __builtin_shuffle(a, b, (v8i){m0, m1, m2, m3, m4, m5, m6, m7})
+#endif
 
 #if defined(__x86_64__) && defined(__has_attribute)
 #if __has_attribute(target_clones) && !defined(__SANITIZE_ADDRESS__) && !defined(SSK_NO_CLONES)
@@ -203,38 +263,71 @@ typedef float v8 __attribute__((vector_size(32)));
 #define SSK_CLONES
 #endif
 
+/* Runs write interleaved xyz straight into out; groups write the scratch ox/oy/oz. */
 SSK_CLONES
-static void skin_groups(const struct ssk_skin_plan *p, const float *mat, float *ox, float *oy, float *oz) {
-    for (uint32_t g = 0; g < p->ngroups; g++) {
-        const group *gr = &p->groups[g];
-        const uint32_t at = gr->start;
-        const float *ws = p->w + gr->woff;
-        for (uint32_t e = 0; e < gr->padded; e += LANES) {
+static void skin_blocks(const struct ssk_skin_plan *p, const float *mat, float *out) {
+    const uint32_t nb = p->nruns + p->ngroups;
+    for (uint32_t bi = 0; bi < nb; bi++) {
+        const block *b = &p->blocks[bi];
+        const uint32_t at = b->start;
+        const float *ws = p->w + b->woff;
+        const int run = bi < p->nruns;
+        for (uint32_t e = 0; e < b->padded; e += LANES) {
             v8 X, Y, Z, OX = {0}, OY = {0}, OZ = {0};
             memcpy(&X, p->x + at + e, sizeof X);
             memcpy(&Y, p->y + at + e, sizeof Y);
             memcpy(&Z, p->z + at + e, sizeof Z);
-            for (uint32_t q = 0; q < gr->c; q++) {
-                const float *m = mat + 12 * (size_t)gr->joints[q];
+            for (uint32_t q = 0; q < b->c; q++) {
+                const float *m = mat + 12 * (size_t)b->joints[q];
                 v8 W;
-                memcpy(&W, ws + (size_t)q * gr->padded + e, sizeof W);
+                memcpy(&W, ws + (size_t)q * b->padded + e, sizeof W);
                 OX += W * (m[0] * X + m[1] * Y + m[2] * Z + m[3]);
                 OY += W * (m[4] * X + m[5] * Y + m[6] * Z + m[7]);
                 OZ += W * (m[8] * X + m[9] * Y + m[10] * Z + m[11]);
             }
-            memcpy(ox + at + e, &OX, sizeof OX);
-            memcpy(oy + at + e, &OY, sizeof OY);
-            memcpy(oz + at + e, &OZ, sizeof OZ);
+            if (!run) {
+                memcpy(p->ox + at + e, &OX, sizeof OX);
+                memcpy(p->oy + at + e, &OY, sizeof OY);
+                memcpy(p->oz + at + e, &OZ, sizeof OZ);
+                continue;
+            }
+            float *o = out + 3 * ((size_t)b->first + e);
+            if (b->count - e >= LANES) {
+                /* interleave x, y, z of 8 vertices into 24 floats (3 x 8 transpose) */
+                v8 t0 = SHUF(OX, OY, 0, 8, 0, 1, 9, 1, 2, 10);
+                v8 t1 = SHUF(OX, OY, 2, 3, 11, 3, 4, 12, 4, 5);
+                v8 t2 = SHUF(OX, OY, 13, 5, 6, 14, 6, 7, 15, 7);
+                v8 r0 = SHUF(t0, OZ, 0, 1, 8, 3, 4, 9, 6, 7);
+                v8 r1 = SHUF(t1, OZ, 10, 1, 2, 11, 4, 5, 12, 7);
+                v8 r2 = SHUF(t2, OZ, 0, 13, 2, 3, 14, 5, 6, 15);
+                memcpy(o, &r0, sizeof r0);
+                memcpy(o + 8, &r1, sizeof r1);
+                memcpy(o + 16, &r2, sizeof r2);
+            } else {
+                for (uint32_t l = 0; l < b->count - e; l++) {
+                    o[3 * l] = OX[l];
+                    o[3 * l + 1] = OY[l];
+                    o[3 * l + 2] = OZ[l];
+                }
+            }
         }
     }
 }
 
 void ssk__skin(const ssk_archive *a, const float *mat, float *out) {
     const struct ssk_skin_plan *p = a->plan;
-    float *ox = p->ox, *oy = p->oy, *oz = p->oz;
-    /* pass 1: groups, 8 vertices at a time, into the structure-of-arrays scratch */
-    skin_groups(p, mat, ox, oy, oz);
-    /* vertices of small groups, one at a time */
+    skin_blocks(p, mat, out);
+    /* groups: scratch to vertex positions */
+    for (uint32_t g = p->nruns; g < p->nruns + p->ngroups; g++) {
+        const block *b = &p->blocks[g];
+        for (uint32_t e = b->start; e < b->start + b->count; e++) {
+            float *o = out + 3 * (size_t)p->idx[e];
+            o[0] = p->ox[e];
+            o[1] = p->oy[e];
+            o[2] = p->oz[e];
+        }
+    }
+    /* single vertices */
     for (uint32_t s = 0; s < p->nsmall; s++) {
         const uint32_t v = p->small_v[s];
         const float x = a->rest[3 * (size_t)v], y = a->rest[3 * (size_t)v + 1], z = a->rest[3 * (size_t)v + 2];
@@ -245,17 +338,9 @@ void ssk__skin(const ssk_archive *a, const float *mat, float *out) {
             sy += w * (m[4] * x + m[5] * y + m[6] * z + m[7]);
             sz += w * (m[8] * x + m[9] * y + m[10] * z + m[11]);
         }
-        ox[p->small_base + s] = sx;
-        oy[p->small_base + s] = sy;
-        oz[p->small_base + s] = sz;
-    }
-    /* pass 2: to vertex order, interleaved, writing the output sequentially */
-    const uint32_t n = a->n;
-    const uint32_t *pos = p->pos;
-    for (uint32_t v = 0; v < n; v++) {
-        const uint32_t e = pos[v];
-        out[3 * (size_t)v] = ox[e];
-        out[3 * (size_t)v + 1] = oy[e];
-        out[3 * (size_t)v + 2] = oz[e];
+        float *o = out + 3 * (size_t)v;
+        o[0] = sx;
+        o[1] = sy;
+        o[2] = sz;
     }
 }
