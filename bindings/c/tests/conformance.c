@@ -120,23 +120,32 @@ static int file_code(const char *path) {
     return rc;
 }
 
-static void check_valid(const char *dir, const char *rel, const char *frames_list, const char *sha, int prefixes) {
-    char path[1024], exp[1024], detail[512] = "";
-    snprintf(path, sizeof path, "%s/%s", dir, rel);
-    size_t size;
-    unsigned char *data = read_all(path, &size);
+/* Read a vector and check its sha256 against the manifest; on failure report it and return NULL. */
+static unsigned char *load_vector(const char *dir, const char *rel, const char *sha, const char *kind,
+                                  char *path, size_t path_size, size_t *size) {
+    char detail[512];
+    snprintf(path, path_size, "%s/%s", dir, rel);
+    unsigned char *data = read_all(path, size);
     if (!data) {
-        result(0, "valid", rel, "cannot read the vector");
-        return;
+        result(0, kind, rel, "cannot read the vector");
+        return NULL;
     }
     char hex[65];
-    sha256(data, size, hex);
+    sha256(data, *size, hex);
     if (sha && strcmp(hex, sha) != 0) {
         snprintf(detail, sizeof detail, "sha256 %s, the manifest says %s", hex, sha);
-        result(0, "valid", rel, detail);
+        result(0, kind, rel, detail);
         free(data);
-        return;
+        return NULL;
     }
+    return data;
+}
+
+static void check_valid(const char *dir, const char *rel, const char *frames_list, const char *sha, int prefixes) {
+    char path[1024], exp[1024], detail[512] = "";
+    size_t size;
+    unsigned char *data = load_vector(dir, rel, sha, "valid", path, sizeof path, &size);
+    if (!data) return;
     ssk_archive *a = NULL;
     float *frames = NULL;
     int rc = decode_all(data, size, NULL, &a, &frames);
@@ -257,21 +266,9 @@ static void check_valid(const char *dir, const char *rel, const char *frames_lis
 
 static void check_invalid(const char *dir, const char *rel, int code, const char *name, const char *sha) {
     char path[1024], detail[512];
-    snprintf(path, sizeof path, "%s/%s", dir, rel);
     size_t size;
-    unsigned char *data = read_all(path, &size);
-    if (!data) {
-        result(0, "invalid", rel, "cannot read the vector");
-        return;
-    }
-    char hex[65];
-    sha256(data, size, hex);
-    if (sha && strcmp(hex, sha) != 0) {
-        snprintf(detail, sizeof detail, "sha256 %s, the manifest says %s", hex, sha);
-        result(0, "invalid", rel, detail);
-        free(data);
-        return;
-    }
+    unsigned char *data = load_vector(dir, rel, sha, "invalid", path, sizeof path, &size);
+    if (!data) return;
     unsigned char *copy = malloc(size ? size : 1);
     memcpy(copy, data, size);
     int got = decode_all(size ? copy : NULL, size, NULL, NULL, NULL);
