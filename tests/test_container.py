@@ -1,7 +1,6 @@
 """Writer and reader: round trip, error bound, determinism, atomicity, limits (spec 2-12)."""
 from __future__ import annotations
 
-import hashlib
 import os
 
 import numpy as np
@@ -9,8 +8,7 @@ import pytest
 
 import stretchskin
 from stretchskin.container import layout
-from stretchskin.container.writer import (encode_archive, error_bound, quantize_motion, quantize_weights,
-                                          steps_for_error, Steps)
+from stretchskin.container.writer import encode_archive, error_bound, quantize_motion, quantize_weights, Steps
 from stretchskin.decode.skinning import positions_exact
 from stretchskin.model import bone_matrices
 from openworm_rig import load_motion, load_rig

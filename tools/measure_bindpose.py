@@ -50,7 +50,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--bits", type=int, default=14)
     bits = ap.parse_args().bits
-    print(f"| mesh (vertices) | edgebreaker alone | eb + perm | pc + perm + faces | sequential | eb + source (chosen) |")
+    print("| mesh (vertices) | edgebreaker alone | eb + perm | pc + perm + faces | sequential | eb + source (chosen) |")
     print("|---|---|---|---|---|---|")
     for name, v, f in meshes():
         v = np.ascontiguousarray(v, dtype=np.float32)

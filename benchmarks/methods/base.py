@@ -7,6 +7,7 @@ stream) except where the method stores them itself (Draco per frame, stretchskin
 """
 from __future__ import annotations
 
+import importlib
 import struct
 from dataclasses import dataclass, field
 
@@ -56,6 +57,14 @@ class Method:
 
 class MethodUnavailable(RuntimeError):
     """The library a method needs is not installed; the runner skips it and says so."""
+
+
+def optional_import(module: str, what: str | None = None):
+    """Import a benchmark extra's library, or raise :class:`MethodUnavailable` saying how to get it."""
+    try:
+        return importlib.import_module(module)
+    except ImportError as exc:  # pragma: no cover - depends on the environment
+        raise MethodUnavailable(f"{what or module} is not installed (pip install 'stretchskin[bench]')") from exc
 
 
 def pack_header(tag: bytes, shape) -> bytes:

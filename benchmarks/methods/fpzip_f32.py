@@ -4,15 +4,11 @@ from __future__ import annotations
 import numpy as np
 
 from ..measures import Check
-from .base import Encoded, Method, MethodUnavailable
+from .base import Encoded, Method, optional_import
 
 
 def _fpzip():
-    try:
-        import fpzip
-    except ImportError as exc:  # pragma: no cover - depends on the environment
-        raise MethodUnavailable("fpzip is not installed (pip install 'stretchskin[bench]')") from exc
-    return fpzip
+    return optional_import("fpzip")
 
 
 class Fpzip(Method):

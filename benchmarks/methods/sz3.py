@@ -9,15 +9,11 @@ from __future__ import annotations
 import numpy as np
 
 from ..measures import Check
-from .base import Encoded, Method, MethodUnavailable, pack_header, unpack_header
+from .base import Encoded, Method, optional_import, pack_header, unpack_header
 
 
 def _pysz():
-    try:
-        import pysz
-    except ImportError as exc:  # pragma: no cover - depends on the environment
-        raise MethodUnavailable("pysz (SZ3) is not installed (pip install 'stretchskin[bench]')") from exc
-    return pysz
+    return optional_import("pysz", "pysz (SZ3)")
 
 
 class SZ3(Method):

@@ -8,15 +8,11 @@ from __future__ import annotations
 import numpy as np
 
 from ..measures import Check
-from .base import Encoded, Method, MethodUnavailable
+from .base import Encoded, Method, optional_import
 
 
 def _zfpy():
-    try:
-        import zfpy
-    except ImportError as exc:  # pragma: no cover - depends on the environment
-        raise MethodUnavailable("zfpy is not installed (pip install 'stretchskin[bench]')") from exc
-    return zfpy
+    return optional_import("zfpy")
 
 
 class Zfp(Method):

@@ -8,7 +8,6 @@ import numpy as np
 
 from ..decode.bindpose import decode_bind_pose
 from ..errors import InputError
-from . import layout
 
 DRACO_COMPRESSION_LEVEL = 10      # Draco's slowest, smallest setting (encoder speed 0)
 

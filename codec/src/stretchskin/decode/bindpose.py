@@ -5,7 +5,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..container import layout
 from ..errors import BindPoseError, CorruptError
 
 # Draco's attribute type and data type codes (draco/attributes/geometry_attribute.h, draco_types.h)

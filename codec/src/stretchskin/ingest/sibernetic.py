@@ -49,7 +49,6 @@ def _read_header(path: Path):
 
 def _frame_offsets(path: Path, frame0_lines: int, frame_lines: int):
     """Byte offset of the start of every complete frame and of the end of the last one."""
-    boundaries = []                    # line numbers (0-based) at which a frame starts
     lines_seen = 0
     offsets = []
     next_start = HEADER_LINES
