@@ -7,14 +7,18 @@ set -euo pipefail
 cd "$(dirname "$0")"
 export DEBIAN_FRONTEND=noninteractive
 
-# 1. Debian packages for the C decoder, the browser test and the builds (root on CI machines)
-APT_PACKAGES="build-essential cmake pkg-config clang libdraco-dev libzstd-dev libmsgpack-dev zlib1g-dev chromium"
-missing=$(for p in $APT_PACKAGES; do dpkg -s "$p" >/dev/null 2>&1 || echo "$p"; done)
-if [ -n "$missing" ]; then
-  SUDO=""; [ "$(id -u)" = 0 ] || SUDO="sudo"
-  echo "setup: installing Debian packages:" $missing
+# 1. Debian packages for the C decoder and the builds, and Chromium for the browser test
+#    (root on CI machines; Chromium with its recommended packages, fonts included)
+BUILD_PACKAGES="build-essential cmake pkg-config clang libdraco-dev libzstd-dev libmsgpack-dev zlib1g-dev"
+missing() { for p in "$@"; do dpkg -s "$p" >/dev/null 2>&1 || echo "$p"; done; }
+SUDO=""; [ "$(id -u)" = 0 ] || SUDO="sudo"
+build_missing=$(missing $BUILD_PACKAGES)
+browser_missing=$(missing chromium)
+if [ -n "$build_missing$browser_missing" ]; then
+  echo "setup: installing Debian packages:" $build_missing $browser_missing
   $SUDO apt-get update -qq
-  $SUDO apt-get install -y -qq --no-install-recommends $missing >/dev/null
+  [ -z "$build_missing" ] || $SUDO apt-get install -y -qq --no-install-recommends $build_missing >/dev/null
+  [ -z "$browser_missing" ] || $SUDO apt-get install -y -qq $browser_missing >/dev/null
 fi
 
 # 2. Python: a virtual environment with the package and its test, glTF and benchmark extras
