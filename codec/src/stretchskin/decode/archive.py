@@ -126,6 +126,8 @@ class Archive:
     def motion(self, start: int = 0, stop: int | None = None) -> Motion:
         """Decoded (dequantized) bone transforms of frames ``start:stop``."""
         start, stop = self._range(start, stop)
+        if start == stop:
+            raise IndexError("an empty frame range has no motion")
         parts = [[], [], []]
         for i, lo, hi, first in self._blocks_in(start, stop):
             g, t, s, a = self._block_motion(i)
@@ -133,13 +135,8 @@ class Archive:
             parts[0].append(g[lo:hi])
             parts[1].append(t[lo:hi])
             parts[2].append(None if s is None else s[lo:hi])
-        b = self.rig.bone_count
-        cat = (lambda xs, w: np.concatenate(xs) if xs else np.zeros((0, b, w)))
-        has_s = self.header.scale_mode == layout.SCALE_AXIS
-        if start == stop:
-            raise IndexError("an empty frame range has no motion")
-        return Motion(cat(parts[0], 4), cat(parts[1], 3), cat(parts[2], 3) if has_s else None,
-                      self.times[start:stop])
+        scales = np.concatenate(parts[2]) if self.header.scale_mode == layout.SCALE_AXIS else None
+        return Motion(np.concatenate(parts[0]), np.concatenate(parts[1]), scales, self.times[start:stop])
 
     def bone_matrices(self, start: int = 0, stop: int | None = None) -> np.ndarray:
         """Affine bone matrices float64 [n, B, 3, 4] (``v' = sum_k w_k M_j [v; 1]``)."""
@@ -159,7 +156,7 @@ class Archive:
         for i, lo, hi, first in self._blocks_in(start, stop):
             batch.append(self._block_ints(i)[lo:hi])
             # reconstruction is per frame, so blocks are batched into one product of <= 256 frames
-            if sum(len(b) for b in batch) >= 256 or hi + first - lo >= stop:
+            if sum(len(b) for b in batch) >= 256 or first + (hi - lo) == stop:
                 q = np.concatenate(batch)
                 _, t, _, a = reconstruct(q, self.rig.parents, self._pivots, self._orient, h.rotation_step,
                                          h.translation_step, h.scale_step, h.scale_mode == layout.SCALE_AXIS)
