@@ -14,14 +14,11 @@
 #include <zlib.h>
 
 #include "stretchskin.h"
+#include "../tests/fuzz_limits.h"
 
 static int decode(const uint8_t *data, size_t size) {
     ssk_limits lim;
-    ssk_limits_default(&lim);
-    lim.max_vertices = 1u << 16;
-    lim.max_faces = 1u << 17;
-    lim.max_frames = 1u << 12;
-    lim.max_decompressed = 1u << 24;
+    ssk_fuzz_limits(&lim);
     ssk_archive *a;
     int rc = ssk_open_memory(data, size, &lim, &a);
     if (rc != SSK_OK) return rc;

@@ -7,15 +7,11 @@
 #include <stdlib.h>
 
 #include "stretchskin.h"
+#include "fuzz_limits.h"
 
 int main(int argc, char **argv) {
     ssk_limits lim;
-    ssk_limits_default(&lim);
-    lim.max_vertices = 1u << 16;
-    lim.max_faces = 1u << 17;
-    lim.max_frames = 1u << 12;
-    lim.max_block_frames = 1u << 10;
-    lim.max_decompressed = 1u << 24;
+    ssk_fuzz_limits(&lim);
     for (int i = 1; i < argc; i++) {
         ssk_archive *a;
         int rc = ssk_open_file(argv[i], &lim, &a);
