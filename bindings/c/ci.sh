@@ -9,19 +9,36 @@ build="${SSK_BUILD_DIR:-$here/build}"
 fuzz_runs="${SSK_FUZZ_RUNS:-20000}"
 jobs="$(nproc 2>/dev/null || echo 2)"
 
-pkgs=(build-essential cmake pkg-config libdraco-dev libzstd-dev libmsgpack-dev zlib1g-dev clang)
-missing=()
-for p in "${pkgs[@]}"; do
-  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "ok installed" || missing+=("$p")
-done
-if ((${#missing[@]})); then
+# install_missing PKG...: apt-get install those of PKG that dpkg does not list as installed.
+install_missing() {
+  local missing=() p sudo=""
+  for p in "$@"; do
+    dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "ok installed" || missing+=("$p")
+  done
+  ((${#missing[@]})) || return 0
   echo "ci.sh: installing ${missing[*]}"
-  sudo=""
   [ "$(id -u)" = 0 ] || sudo="sudo -n"
   export DEBIAN_FRONTEND=noninteractive
   $sudo apt-get update -qq >/dev/null
   $sudo apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+}
+install_missing build-essential cmake pkg-config libdraco-dev libzstd-dev libmsgpack-dev zlib1g-dev clang
+
+# The libFuzzer target needs clang's sanitizer runtime (libclang_rt.fuzzer, .asan, .ubsan_standalone),
+# which Debian ships apart from clang, in libclang-rt-<clang major>-dev (a recommendation that
+# --no-install-recommends leaves out).
+clang_major="$(clang --version 2>/dev/null | sed -n 's/.*clang version \([0-9][0-9]*\).*/\1/p' | head -1)"
+clang_rt="libclang-rt-${clang_major:-14}-dev"
+install_missing "$clang_rt" || echo "ci.sh: could not install $clang_rt"
+probe="$(mktemp -d)"
+printf '#include <stddef.h>\n#include <stdint.h>\nint LLVMFuzzerTestOneInput(const uint8_t *d, size_t n) { (void)d; (void)n; return 0; }\n' \
+  > "$probe/probe.c"
+if ! clang -fsanitize=fuzzer,address,undefined "$probe/probe.c" -o "$probe/probe" 2> "$probe/log"; then
+  rm -rf "$probe"
+  echo "ci.sh: clang cannot link a -fsanitize=fuzzer,address,undefined program: install the sanitizer runtime, Debian package $clang_rt"
+  exit 1
 fi
+rm -rf "$probe"
 
 export ASAN_OPTIONS="detect_leaks=1:abort_on_error=1:strict_string_checks=1"
 export UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1"
