@@ -9,7 +9,11 @@ export DEBIAN_FRONTEND=noninteractive
 
 # 1. Debian packages for the C decoder and the builds, and Chromium for the browser test
 #    (root on CI machines; Chromium with its recommended packages, fonts included)
-BUILD_PACKAGES="build-essential cmake pkg-config clang libdraco-dev libzstd-dev libmsgpack-dev zlib1g-dev"
+#    libclang-rt-*-dev is clang's sanitizer and libFuzzer runtime, which --no-install-recommends
+#    leaves out; it must match the clang version (Debian 12: clang 14).
+CLANG_MAJOR=$( (clang --version 2>/dev/null || true) | sed -nE 's/.*clang version ([0-9]+).*/\1/p' | head -n 1)
+CLANG_MAJOR=${CLANG_MAJOR:-14}
+BUILD_PACKAGES="build-essential cmake pkg-config clang libclang-rt-$CLANG_MAJOR-dev libdraco-dev libzstd-dev libmsgpack-dev zlib1g-dev"
 missing() { for p in "$@"; do dpkg -s "$p" >/dev/null 2>&1 || echo "$p"; done; }
 SUDO=""; [ "$(id -u)" = 0 ] || SUDO="sudo"
 build_missing=$(missing $BUILD_PACKAGES)
@@ -20,6 +24,22 @@ if [ -n "$build_missing$browser_missing" ]; then
   [ -z "$build_missing" ] || $SUDO apt-get install -y -qq --no-install-recommends $build_missing >/dev/null
   [ -z "$browser_missing" ] || $SUDO apt-get install -y -qq $browser_missing >/dev/null
 fi
+
+# Node.js 20 or later (the TypeScript package), which this script does not install
+node_major=$( (node --version 2>/dev/null || echo v0) | sed -E 's/^v([0-9]+).*/\1/')
+if [ "$node_major" -lt 20 ]; then
+  echo "setup: Node.js 20 or later is required for bindings/ts (found: $(node --version 2>/dev/null || echo none))" >&2
+  exit 1
+fi
+# check that clang links a libFuzzer + sanitizer program (the runtime package above)
+probe=$(mktemp -d)
+printf 'int LLVMFuzzerTestOneInput(const unsigned char *d, unsigned long n) { (void)d; (void)n; return 0; }\n' > "$probe/f.c"
+if ! clang -fsanitize=fuzzer,address,undefined "$probe/f.c" -o "$probe/f" 2>"$probe/err"; then
+  cat "$probe/err" >&2
+  echo "setup: clang cannot link a -fsanitize=fuzzer program: install libclang-rt-$CLANG_MAJOR-dev" >&2
+  rm -rf "$probe"; exit 1
+fi
+rm -rf "$probe"
 
 # 2. Python: a virtual environment with the package and its test, glTF and benchmark extras
 PY=${PYTHON:-python3}

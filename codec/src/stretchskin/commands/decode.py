@@ -38,7 +38,7 @@ def run(args) -> int:
     import numpy as np
 
     import stretchskin
-    from ..container.writer import atomic_output
+    from ..container.atomic import atomic_output
     archive = stretchskin.open(args.input)
     try:
         start, stop = parse_range(args.frames, archive.frame_count)

@@ -11,12 +11,7 @@ stores decodes to exactly the float64 motion returned by :func:`quantize_motion`
 from __future__ import annotations
 
 import math
-import os
-import signal
 import struct
-import tempfile
-import threading
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -31,6 +26,7 @@ from ..errors import InputError
 from ..geometry import quat_conj, quat_mul, quat_to_matrix, quat_to_rotvec
 from ..model import Motion, Rig
 from . import layout
+from .atomic import atomic_output
 from .bindpose import EncodedBindPose, bits_for_error, encode_bind_pose
 
 ZSTD_LEVEL = 19
@@ -418,44 +414,6 @@ def quantize_motion(rig: Rig, motion: Motion, **quantization) -> Motion:
     bone = bone_payload(rig)
     parents, pivots, ori = parse_bones(memoryview(bone), 0, rig.bone_count)
     return _ChainQuantizer(parents, pivots, quat_to_matrix(ori), steps, has_scale)(motion, 0)[1]
-
-
-# ---------------------------------------------------------------------------------------------
-# atomic output
-
-
-@contextmanager
-def atomic_output(path):
-    """Yield a binary file; on success it replaces ``path``, on any failure it disappears.
-
-    SIGTERM is turned into an exception while the block runs (main thread only), so that a
-    terminated encode cleans up like an interrupted one.
-    """
-    path = Path(path)
-    directory = path.parent if str(path.parent) else Path(".")
-    if not directory.is_dir():
-        raise InputError(f"output directory {directory} does not exist")
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix=f".{path.name}.", suffix=".part")
-    previous = None
-    if threading.current_thread() is threading.main_thread():
-        def _term(signum, frame):
-            raise KeyboardInterrupt(f"signal {signum}")
-        previous = signal.signal(signal.SIGTERM, _term)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            yield f
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-    finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
 
 
 def write_archive(path, rig: Rig, motion: Motion, metadata: dict | None = None, **quantization) -> Path:

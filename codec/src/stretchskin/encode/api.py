@@ -338,7 +338,8 @@ def _metadata(source: Source, opts: EncodeOptions, rb: RigBuild, plan: StretchPl
 def encode_source(source: Source, path=None, options: EncodeOptions | None = None, *, progress: bool = False,
                   metadata: dict | None = None, times=None, measure: bool = True) -> EncodeResult:
     """Encode every frame of ``source``; write ``path`` atomically if given, else return bytes."""
-    from ..container.writer import ArchiveWriter, atomic_output, steps_for_error
+    from ..container.atomic import atomic_output
+    from ..container.writer import ArchiveWriter, steps_for_error
     opts = (options or EncodeOptions()).check()
     t_start = time.perf_counter()
     if path is not None:

@@ -201,7 +201,7 @@ def export_gltf(archive_or_path, out_path, frames=None, draco: bool = False, fps
     """
     import pygltflib as pg
 
-    from ..container.writer import atomic_output
+    from ..container.atomic import atomic_output
 
     if draco_bits is not None and not (isinstance(draco_bits, int) and 1 <= draco_bits <= 30):
         raise InputError(f"draco_bits: expected an integer from 1 to 30, got {draco_bits!r}")
