@@ -18,10 +18,12 @@ endif()
 
 include(GNUInstallDirs)
 find_package(PkgConfig REQUIRED)
-pkg_check_modules(ZSTD REQUIRED IMPORTED_TARGET libzstd)
-pkg_check_modules(MSGPACK REQUIRED IMPORTED_TARGET msgpack)
-pkg_check_modules(ZLIB REQUIRED IMPORTED_TARGET zlib)
-pkg_check_modules(DRACO REQUIRED IMPORTED_TARGET draco)
+# The dependencies, found with pkg-config; cmake/stretchskinConfig.cmake.in finds the same four
+# for users of the static library (their target names appear in the exported link interface).
+pkg_check_modules(SSK_ZSTD REQUIRED IMPORTED_TARGET libzstd)
+pkg_check_modules(SSK_MSGPACK REQUIRED IMPORTED_TARGET msgpack)
+pkg_check_modules(SSK_ZLIB REQUIRED IMPORTED_TARGET zlib)
+pkg_check_modules(SSK_DRACO REQUIRED IMPORTED_TARGET draco)
 
 set(SSK_WARN -Wall -Wextra -Wshadow -Wno-unused-parameter)
 if(SSK_SANITIZE OR SSK_FUZZ)
@@ -40,7 +42,12 @@ target_include_directories(stretchskin PUBLIC
 target_compile_options(stretchskin PRIVATE ${SSK_WARN})
 # -D_FILE_OFFSET_BITS=64: fseeko over 2 GiB on 32-bit hosts; _POSIX_C_SOURCE for fseeko/fileno
 target_compile_definitions(stretchskin PRIVATE _FILE_OFFSET_BITS=64 _POSIX_C_SOURCE=200809L)
-target_link_libraries(stretchskin PRIVATE PkgConfig::ZSTD PkgConfig::MSGPACK PkgConfig::ZLIB PkgConfig::DRACO m)
+target_link_libraries(stretchskin PRIVATE PkgConfig::SSK_ZSTD PkgConfig::SSK_MSGPACK PkgConfig::SSK_ZLIB
+  PkgConfig::SSK_DRACO m)
+if(NOT BUILD_SHARED_LIBS)
+  # the static library holds the C++ Draco shim: C programs linking it need the C++ runtime
+  target_link_libraries(stretchskin INTERFACE stdc++)
+endif()
 set_target_properties(stretchskin PROPERTIES VERSION ${PROJECT_VERSION} SOVERSION 0
   PUBLIC_HEADER include/stretchskin.h)
 if(BUILD_SHARED_LIBS AND CMAKE_SYSTEM_NAME STREQUAL "Linux")
@@ -69,19 +76,55 @@ if(SSK_FUZZ)
   add_executable(ssk-fuzz fuzz/fuzz_decode.c)
   target_compile_options(ssk-fuzz PRIVATE -fsanitize=fuzzer)
   target_link_options(ssk-fuzz PRIVATE -fsanitize=fuzzer)
-  target_link_libraries(ssk-fuzz PRIVATE stretchskin PkgConfig::ZLIB)
+  target_link_libraries(ssk-fuzz PRIVATE stretchskin PkgConfig::SSK_ZLIB)
   set_target_properties(ssk-fuzz PROPERTIES LINKER_LANGUAGE CXX)
 endif()
 
-# install: library, header, CLI, pkg-config file
-set(SSK_PC_LIBS_PRIVATE "-lstdc++ -lm")
-configure_file(cmake/stretchskin.pc.in ${CMAKE_CURRENT_BINARY_DIR}/stretchskin.pc @ONLY)
-install(TARGETS stretchskin ssk-decode
+# install: library, header, CLI, pkg-config file, CMake package (find_package(stretchskin))
+install(TARGETS stretchskin EXPORT stretchskinTargets
   ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
   LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}
   RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR}
   PUBLIC_HEADER DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
-install(FILES ${CMAKE_CURRENT_BINARY_DIR}/stretchskin.pc DESTINATION ${CMAKE_INSTALL_LIBDIR}/pkgconfig)
+install(TARGETS ssk-decode RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+
+# stretchskin.pc, relocatable: prefix is found from the .pc file's own place (${pcfiledir})
+# unless an install directory was given as an absolute path.
+set(SSK_PC_DIR ${CMAKE_INSTALL_LIBDIR}/pkgconfig)
+if(IS_ABSOLUTE "${CMAKE_INSTALL_LIBDIR}" OR IS_ABSOLUTE "${CMAKE_INSTALL_INCLUDEDIR}")
+  set(SSK_PC_PREFIX "${CMAKE_INSTALL_PREFIX}")
+  set(SSK_PC_LIBDIR "${CMAKE_INSTALL_FULL_LIBDIR}")
+  set(SSK_PC_INCLUDEDIR "${CMAKE_INSTALL_FULL_INCLUDEDIR}")
+else()
+  file(RELATIVE_PATH SSK_PC_UP "/root/${SSK_PC_DIR}" "/root")
+  string(REGEX REPLACE "/$" "" SSK_PC_UP "${SSK_PC_UP}")
+  set(SSK_PC_PREFIX "\${pcfiledir}/${SSK_PC_UP}")
+  set(SSK_PC_LIBDIR "\${prefix}/${CMAKE_INSTALL_LIBDIR}")
+  set(SSK_PC_INCLUDEDIR "\${prefix}/${CMAKE_INSTALL_INCLUDEDIR}")
+endif()
+if(BUILD_SHARED_LIBS)
+  set(SSK_PC_REQUIRES "Requires.private: libzstd msgpack zlib draco")
+  set(SSK_PC_LIBS "-L\${libdir} -lstretchskin")
+  set(SSK_PC_LIBS_PRIVATE "Libs.private: -lstdc++ -lm")
+else()
+  # only a static library is installed: plain `pkg-config --libs` must give everything it needs
+  set(SSK_PC_REQUIRES "Requires: libzstd msgpack zlib draco")
+  set(SSK_PC_LIBS "-L\${libdir} -lstretchskin -lstdc++ -lm")
+  set(SSK_PC_LIBS_PRIVATE "")
+endif()
+configure_file(cmake/stretchskin.pc.in ${CMAKE_CURRENT_BINARY_DIR}/stretchskin.pc @ONLY)
+install(FILES ${CMAKE_CURRENT_BINARY_DIR}/stretchskin.pc DESTINATION ${SSK_PC_DIR})
+
+include(CMakePackageConfigHelpers)
+set(SSK_CMAKE_DIR ${CMAKE_INSTALL_LIBDIR}/cmake/stretchskin)
+install(EXPORT stretchskinTargets NAMESPACE stretchskin:: DESTINATION ${SSK_CMAKE_DIR})
+configure_package_config_file(cmake/stretchskinConfig.cmake.in
+  ${CMAKE_CURRENT_BINARY_DIR}/stretchskinConfig.cmake INSTALL_DESTINATION ${SSK_CMAKE_DIR})
+# 0.x: a minor version may change the API, so only the same major.minor is compatible
+write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/stretchskinConfigVersion.cmake
+  COMPATIBILITY SameMinorVersion)
+install(FILES ${CMAKE_CURRENT_BINARY_DIR}/stretchskinConfig.cmake
+  ${CMAKE_CURRENT_BINARY_DIR}/stretchskinConfigVersion.cmake DESTINATION ${SSK_CMAKE_DIR})
 
 if(SSK_TESTS)
   add_executable(ssk-codes tests/codes.c)

@@ -70,6 +70,11 @@ set -e
 [ "$rc" = 5 ] || { echo "ci.sh: ssk-decode on crc-META.ssk exited $rc, expected 5 (CHECKSUM)"; exit 1; }
 [ ! -e "$build/bad.f32" ] || { echo "ci.sh: ssk-decode left a partial output"; exit 1; }
 
+echo "ci.sh: install test (static and shared: cmake --install, then pkg-config and find_package consumers)"
+"$here/tests/install/install_test.sh" "$build/install-test" > "$build/install-test.log" 2>&1 \
+  || { tail -20 "$build/install-test.log"; echo "ci.sh: install test FAILED"; exit 1; }
+tail -1 "$build/install-test.log"
+
 py="$here/../../.venv/bin/python"
 if [ -x "$py" ] && "$py" -c "import stretchskin, DracoPy" 2>/dev/null; then
   echo "ci.sh: differential test against the Python reference decoder (2000 mutations, seed 1)"
