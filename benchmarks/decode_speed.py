@@ -18,9 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+ROOT = Path(__file__).resolve().parents[1]   # the checkout: its data and test vectors
 
 DEFAULT = ROOT / "tests" / "vectors" / "valid" / "worm-100.ssk"
 
@@ -56,8 +54,8 @@ def main(argv=None) -> int:
     import stretchskin
     import zstandard
 
-    from benchmarks.measures import Check, check_round_trip
-    from benchmarks.methods.stretchskin_codec import reskin
+    from stretchskin.bench.measures import Check, check_round_trip
+    from stretchskin.bench.methods.stretchskin_codec import reskin
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("archive", nargs="?", default=str(DEFAULT))

@@ -25,9 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+ROOT = Path(__file__).resolve().parents[1]   # the checkout: its data and test vectors
 
 DATA = ROOT.parent / "shared" / "data"
 WORM = DATA / "sibernetic" / "worm-alone-halfres.npz"
@@ -41,9 +39,9 @@ PAPER_RIGID = ("paper-rigid", "(a) rigid: rotation-based LBS, rest bone lengths 
 
 def measure_models(ds, bones: int, models=MODELS, **options) -> dict:
     """Encode ``ds`` with each stretch model, decode, check, measure; {model: (record, frames)}."""
-    from benchmarks import measures
-    from benchmarks.methods import StretchSkin
-    from benchmarks.runner import DatasetContext, run_one
+    from stretchskin.bench import measures
+    from stretchskin.bench.methods import StretchSkin
+    from stretchskin.bench.runner import DatasetContext, run_one
 
     ctx = DatasetContext(ds)
     out = {}
@@ -73,7 +71,7 @@ def chain_rigid(data: bytes) -> np.ndarray:
     """
     import stretchskin
 
-    from benchmarks.methods.stretchskin_codec import quat_matrix, reskin
+    from stretchskin.bench.methods.stretchskin_codec import quat_matrix, reskin
 
     with stretchskin.open(data) as arc:
         rig, motion = arc.rig, arc.motion(0, arc.frame_count)
@@ -133,7 +131,7 @@ ALL = (PAPER_RIGID,) + MODELS
 
 
 def main(argv=None) -> int:
-    from benchmarks import datasets
+    from stretchskin.bench import datasets
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--input", default=str(WORM))

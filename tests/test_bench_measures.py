@@ -1,25 +1,20 @@
-"""The benchmark's measures against hand-computed cases, its round-trip check, and a smoke run.
-
-Imports ``benchmarks`` from the repository root (it is not part of the installed codec).
-"""
+"""The benchmark's measures against hand-computed cases, its round-trip check, and a smoke run."""
 from __future__ import annotations
 
 import json
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from stretchskin.bench import measures, report, runner
+from stretchskin.bench.datasets import Dataset
+from stretchskin.bench.measures import Check, RoundTripError, check_round_trip
+from stretchskin.bench.methods import (PCA, SZ3, DracoFrames, Fpzip, QuantDeltaZstd, RawFloat32,
+                                       StretchSkin, ZstdFloat32, Zfp)
 
-from benchmarks import measures, report, runner  # noqa: E402
-from benchmarks.datasets import Dataset  # noqa: E402
-from benchmarks.measures import Check, RoundTripError, check_round_trip  # noqa: E402
-from benchmarks.methods import (PCA, SZ3, DracoFrames, Fpzip, QuantDeltaZstd, RawFloat32,  # noqa: E402
-                                StretchSkin, ZstdFloat32, Zfp)
+ROOT = Path(__file__).resolve().parents[1]
 
 SIBERNETIC = ROOT.parent / "shared" / "data" / "sibernetic" / "worm-alone-halfres.npz"
 

@@ -1,8 +1,8 @@
 """``stretchskin bench INPUT... [--out DIR] [--quick] [--plot]``: the rate-distortion benchmark.
 
-The benchmark's code lives in the repository's ``benchmarks/`` package, not in the installed
-codec (its libraries are the ``bench`` extra, not runtime dependencies): this command finds it
-next to the package when run from a checkout, or on ``sys.path``.
+The benchmark is :mod:`stretchskin.bench`, part of the installed package. stretchskin and the
+baselines on the base dependencies run with the plain install; fpzip, zfp, SZ3 and the plots
+need the ``bench`` extra (``pip install 'stretchskin[bench]'``), and a missing one is named.
 
 * ``stretchskin bench ../shared/data --out benchmarks/results --plot`` runs every method on every
   dataset, prints one line per run, writes ``results.jsonl``, the plots and ``summary.md``;
@@ -18,20 +18,6 @@ import time
 from pathlib import Path
 
 QUICK_FRAMES = 24
-
-
-def _import_benchmarks():
-    try:
-        import benchmarks.runner  # noqa: F401 - already importable
-    except ImportError:
-        root = Path(__file__).resolve().parents[4]       # codec/src/stretchskin/commands -> repo root
-        if (root / "benchmarks" / "runner.py").is_file():
-            sys.path.insert(0, str(root))
-        else:
-            raise SystemExit("stretchskin bench: the benchmark code (benchmarks/ in the stretchskin "
-                             "repository) was not found; run it from a checkout of the repository, "
-                             f"looked in {root}")
-    import benchmarks.runner  # noqa: F401 - fails here, with the path in the message, if broken
 
 
 def register(subparsers) -> None:
@@ -57,8 +43,7 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    _import_benchmarks()
-    from benchmarks import datasets, report, runner
+    from ..bench import datasets, report, runner
 
     out = Path(args.out)
     jsonl_inputs = [Path(i) for i in args.inputs if str(i).endswith(".jsonl")]

@@ -21,7 +21,7 @@ import time
 from importlib import metadata
 from pathlib import Path
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
+HERE = Path(__file__).resolve().parent
 LIBRARIES = ("stretchskin", "numpy", "scipy", "zstandard", "DracoPy", "fpzip", "zfpy", "pysz",
              "msgpack", "trimesh", "matplotlib", "tqdm")
 
@@ -53,11 +53,21 @@ def format_line(rec: dict) -> str:
 # --- environment and JSON Lines ---------------------------------------------------------------
 
 def _git(*args) -> str:
+    """``git args`` in this package's folder, or "" where that fails."""
     try:
-        return subprocess.run(["git", *args], cwd=REPO_ROOT, capture_output=True, text=True,
+        return subprocess.run(["git", *args], cwd=HERE, capture_output=True, text=True,
                               timeout=10, check=True).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return ""
+
+
+def _source_commit() -> tuple[str | None, bool | None]:
+    """(commit, uncommitted changes) of the checkout this code runs from, or (None, None) when
+    it is an installed copy: a wheel inside some other git work tree (a venv in a checkout)
+    must not report that tree's commit, so the commit counts only if git tracks this file."""
+    if not _git("ls-files", "--error-unmatch", Path(__file__).name):
+        return None, None
+    return _git("rev-parse", "HEAD") or None, bool(_git("status", "--porcelain"))
 
 
 def _cpu() -> str:
@@ -77,9 +87,9 @@ def environment(argv=None, quick: bool = False) -> dict:
             versions[lib] = metadata.version(lib)
         except metadata.PackageNotFoundError:
             versions[lib] = None
+    commit, dirty = _source_commit()
     return {"type": "env", "time_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-            "git_commit": _git("rev-parse", "HEAD") or None,
-            "git_dirty": bool(_git("status", "--porcelain")),
+            "git_commit": commit, "git_dirty": dirty,
             "python": sys.version.split()[0], "platform": platform.platform(), "cpu": _cpu(),
             "cpu_count": os.cpu_count(), "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
             "libraries": versions, "argv": list(argv or sys.argv),

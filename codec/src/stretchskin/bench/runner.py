@@ -1,10 +1,10 @@
 """Run a benchmark plan: for every (dataset, method) encode, decode for real, check, measure.
 
-Takes datasets (:class:`benchmarks.datasets.Dataset`) and a sweep function; gives one record
+Takes datasets (:class:`stretchskin.bench.datasets.Dataset`) and a sweep function; gives one record
 (a dict, see :func:`run_one`) per run, in order, to a callback as each finishes. A method whose
 library is missing gives a ``skipped`` record with the reason; one that raises gives a
 ``failed`` record with the error; a decode that breaks its method's promise raises
-:class:`~benchmarks.measures.RoundTripError` unless ``keep_going`` is set, in which case it too
+:class:`~stretchskin.bench.measures.RoundTripError` unless ``keep_going`` is set, in which case it too
 is recorded as ``failed``.
 """
 from __future__ import annotations

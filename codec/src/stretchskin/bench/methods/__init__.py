@@ -1,6 +1,6 @@
 """The methods under test, one module each, and the sweeps that make each one a curve.
 
-:func:`sweep` gives, for one dataset, the list of :class:`~benchmarks.methods.base.Method`
+:func:`sweep` gives, for one dataset, the list of :class:`~stretchskin.bench.methods.base.Method`
 instances to run (``quick=True``: a few settings each, for CI). Tolerances of the error-bounded
 methods are fractions of the first frame's bounding-box diagonal, so every dataset gets the
 same relative sweep.
