@@ -59,16 +59,10 @@ cmake --build "$build/asan-groups" -j"$jobs" --target ssk-conformance >/dev/null
   || { grep -v '^PASS' "$build/conformance-groups.log"; echo "ci.sh: conformance (groups) FAILED"; exit 1; }
 tail -1 "$build/conformance-groups.log"
 
-echo "ci.sh: CLI round trip"
-"$build/asan/ssk-decode" "$vectors/valid/minimal.ssk" "$build/minimal.f32" --frames 0:1
-[ "$(stat -c %s "$build/minimal.f32")" = "$(stat -c %s "$vectors/valid/minimal.expected.f32")" ] \
-  || { echo "ci.sh: ssk-decode wrote the wrong number of bytes"; exit 1; }
-set +e
-"$build/asan/ssk-decode" "$vectors/invalid/crc-META.ssk" "$build/bad.f32" 2>/dev/null
-rc=$?
-set -e
-[ "$rc" = 5 ] || { echo "ci.sh: ssk-decode on crc-META.ssk exited $rc, expected 5 (CHECKSUM)"; exit 1; }
-[ ! -e "$build/bad.f32" ] || { echo "ci.sh: ssk-decode left a partial output"; exit 1; }
+echo "ci.sh: ssk-decode CLI (output, exit codes, an existing output kept on failure)"
+"$here/tests/cli_test.sh" "$build/asan/ssk-decode" > "$build/cli.log" 2>&1 \
+  || { cat "$build/cli.log"; echo "ci.sh: CLI test FAILED"; exit 1; }
+tail -1 "$build/cli.log"
 
 echo "ci.sh: install test (static and shared: cmake --install, then pkg-config and find_package consumers)"
 "$here/tests/install/install_test.sh" "$build/install-test" > "$build/install-test.log" 2>&1 \

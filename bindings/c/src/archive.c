@@ -7,6 +7,7 @@
  */
 #include "internal.h"
 
+#include <errno.h>
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -162,7 +163,11 @@ int ssk_open_file(const char *path, const ssk_limits *limits, ssk_archive **out)
     *out = NULL;
     if (!path) return ssk__fail(NULL, SSK_ERR_ARGUMENT, -1, "path is NULL");
     FILE *f = fopen(path, "rb");
-    if (!f) return ssk__fail(NULL, SSK_ERR_IO, -1, "cannot open %s", path);
+    if (!f) {
+        char why[128] = "unknown error";
+        strerror_r(errno, why, sizeof why);      /* the XSI strerror_r (_POSIX_C_SOURCE) */
+        return ssk__fail(NULL, SSK_ERR_IO, -1, "cannot open %s: %s", path, why);
+    }
     struct stat st;
     if (fstat(fileno(f), &st) != 0 || !S_ISREG(st.st_mode) || st.st_size < 0) {
         fclose(f);

@@ -5,13 +5,23 @@
  * Writes frames A..B-1 (default: all) frame-major as [B - A][N][3] float32 little-endian.
  * A:B is a half-open range; either end may be left out (":10", "5:"). Exit status: 0 on
  * success, the spec's positive error code (1..10) when the archive fails to decode (the
- * message on stderr; no output file is left), 64 for a usage error, 74 when the input cannot
- * be read or the output cannot be written. OUT.f32 may be "-" for standard output.
+ * message on stderr), 64 for a usage error, 74 when the input cannot be read or the output
+ * cannot be written. OUT.f32 may be "-" for standard output.
+ *
+ * The frames go to a temporary file in OUT's folder, renamed over OUT only when every frame
+ * is written: on any failure (or SIGINT, SIGTERM, SIGHUP) the temporary is removed and an
+ * existing OUT keeps its bytes. A new OUT gets the mode fopen would give (0666 less the
+ * umask), a replaced one keeps its mode.
  */
+#define _POSIX_C_SOURCE 200809L
+
 #include <errno.h>
+#include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
+#include <unistd.h>
 
 #include "stretchskin.h"
 
@@ -38,62 +48,59 @@ static int host_is_le(void) {
     return *(const uint8_t *)&one == 1;
 }
 
-int main(int argc, char **argv) {
-    const char *in = NULL, *outp = NULL, *range = NULL;
-    for (int i = 1; i < argc; i++) {
-        if (strcmp(argv[i], "--frames") == 0) {
-            if (++i >= argc) return usage("--frames needs A:B");
-            range = argv[i];
-        } else if (strncmp(argv[i], "--frames=", 9) == 0) {
-            range = argv[i] + 9;
-        } else if (strcmp(argv[i], "-h") == 0 || strcmp(argv[i], "--help") == 0) {
-            printf("usage: ssk-decode IN.ssk OUT.f32 [--frames A:B]\n");
-            return 0;
-        } else if (!in) {
-            in = argv[i];
-        } else if (!outp) {
-            outp = argv[i];
-        } else {
-            return usage("too many arguments");
-        }
+/* The temporary output, removed by the signal handler too (unlink is async-signal-safe). */
+static char *tmp_path;
+static volatile sig_atomic_t tmp_live;
+
+static void on_signal(int sig) {
+    if (tmp_live) unlink(tmp_path);
+    signal(sig, SIG_DFL);
+    raise(sig);
+}
+
+/* Creates the temporary file next to `path` ("DIR/.NAME.part.XXXXXX"), with the mode OUT will
+ * have. Returns the open stream, or NULL with errno set. */
+static FILE *open_temporary(const char *path) {
+    const char *slash = strrchr(path, '/');
+    size_t dir = slash ? (size_t)(slash - path) + 1 : 0;
+    tmp_path = (char *)malloc(strlen(path) + 16);
+    if (!tmp_path) return NULL;
+    sprintf(tmp_path, "%.*s.%s.part.XXXXXX", (int)dir, path, path + dir);
+    struct stat st;
+    mode_t mode;
+    if (stat(path, &st) == 0) {
+        mode = st.st_mode & 07777;
+    } else {
+        mode_t mask = umask(0);
+        umask(mask);
+        mode = 0666 & ~mask;
     }
-    if (!in || !outp) return usage("expected IN.ssk and OUT.f32");
-    ssk_archive *a;
-    int rc = ssk_open_file(in, NULL, &a);
-    if (rc) {
-        fprintf(stderr, "ssk-decode: %s: %s\n", in, ssk_error_message());
-        return rc >= -10 ? -rc : 74;
+    int fd = mkstemp(tmp_path);
+    if (fd < 0) return NULL;
+    tmp_live = 1;
+    FILE *f = NULL;
+    if (fchmod(fd, mode) != 0 || !(f = fdopen(fd, "wb"))) {
+        int e = errno;
+        close(fd);
+        unlink(tmp_path);
+        tmp_live = 0;
+        errno = e;
     }
-    uint32_t nf = ssk_frame_count(a), first = 0, stop = nf;
-    if (range) {
-        const char *colon = strchr(range, ':');
-        if (!colon) {
-            ssk_close(a);
-            return usage("--frames expects A:B");
-        }
-        size_t la = (size_t)(colon - range), lb = strlen(colon + 1);
-        if ((la && !parse_u32(range, la, &first)) || (lb && !parse_u32(colon + 1, lb, &stop)) || first > stop ||
-            stop > nf) {
-            fprintf(stderr, "ssk-decode: --frames %s is not a range within 0:%u\n", range, nf);
-            ssk_close(a);
-            return 64;
-        }
-    }
-    FILE *out = strcmp(outp, "-") == 0 ? stdout : fopen(outp, "wb");
-    if (!out) {
-        fprintf(stderr, "ssk-decode: cannot write %s: %s\n", outp, strerror(errno));
-        ssk_close(a);
-        return 74;
-    }
+    return f;
+}
+
+/* Writes frames first..stop-1 to out; returns the exit status. */
+static int write_frames(ssk_archive *a, const char *in, const char *outp, FILE *out, uint32_t first,
+                        uint32_t stop) {
     size_t per = (size_t)ssk_vertex_count(a) * 3;
     float *buf = (float *)malloc(per * sizeof(float));
-    int status = 0;
     if (!buf) {
         fprintf(stderr, "ssk-decode: out of memory\n");
-        status = 74;
+        return 74;
     }
+    int status = 0;
     for (uint32_t f = first; status == 0 && f < stop; f++) {
-        rc = ssk_decode_frames(a, f, 1, buf);
+        int rc = ssk_decode_frames(a, f, 1, buf);
         if (rc) {
             fprintf(stderr, "ssk-decode: %s: %s\n", in, ssk_archive_error_message(a));
             status = rc >= -10 ? -rc : 74;
@@ -115,9 +122,89 @@ int main(int argc, char **argv) {
         }
     }
     free(buf);
-    int to_stdout = out == stdout;
-    if ((to_stdout ? fflush(out) : fclose(out)) != 0 && status == 0) status = 74;
-    if (status != 0 && !to_stdout) remove(outp);        /* no partial output file */
+    return status;
+}
+
+int main(int argc, char **argv) {
+    const char *in = NULL, *outp = NULL, *range = NULL;
+    for (int i = 1; i < argc; i++) {
+        if (strcmp(argv[i], "--frames") == 0) {
+            if (++i >= argc) return usage("--frames needs A:B");
+            range = argv[i];
+        } else if (strncmp(argv[i], "--frames=", 9) == 0) {
+            range = argv[i] + 9;
+        } else if (strcmp(argv[i], "-h") == 0 || strcmp(argv[i], "--help") == 0) {
+            printf("usage: ssk-decode IN.ssk OUT.f32 [--frames A:B]\n");
+            return 0;
+        } else if (!in) {
+            in = argv[i];
+        } else if (!outp) {
+            outp = argv[i];
+        } else {
+            return usage("too many arguments");
+        }
+    }
+    if (!in || !outp) return usage("expected IN.ssk and OUT.f32");
+    const int to_stdout = strcmp(outp, "-") == 0;
+    struct stat st;
+    if (!to_stdout && stat(outp, &st) == 0 && S_ISDIR(st.st_mode)) {
+        fprintf(stderr, "ssk-decode: cannot write %s: it is a directory\n", outp);
+        return 74;
+    }
+    ssk_archive *a;
+    int rc = ssk_open_file(in, NULL, &a);
+    if (rc) {
+        /* an IO message names the file and the reason itself */
+        if (rc == SSK_ERR_IO) fprintf(stderr, "ssk-decode: %s\n", ssk_error_message());
+        else fprintf(stderr, "ssk-decode: %s: %s\n", in, ssk_error_message());
+        return rc >= -10 ? -rc : 74;
+    }
+    uint32_t nf = ssk_frame_count(a), first = 0, stop = nf;
+    if (range) {
+        const char *colon = strchr(range, ':');
+        if (!colon) {
+            ssk_close(a);
+            return usage("--frames expects A:B");
+        }
+        size_t la = (size_t)(colon - range), lb = strlen(colon + 1);
+        if ((la && !parse_u32(range, la, &first)) || (lb && !parse_u32(colon + 1, lb, &stop)) || first > stop ||
+            stop > nf) {
+            fprintf(stderr, "ssk-decode: --frames %s is not a range within 0:%u\n", range, nf);
+            ssk_close(a);
+            return 64;
+        }
+    }
+    if (!to_stdout) {
+        signal(SIGINT, on_signal);
+        signal(SIGTERM, on_signal);
+        signal(SIGHUP, on_signal);
+    }
+    FILE *out = to_stdout ? stdout : open_temporary(outp);
+    if (!out) {
+        fprintf(stderr, "ssk-decode: cannot write %s: %s\n", outp, strerror(errno));
+        ssk_close(a);
+        free(tmp_path);
+        return 74;
+    }
+    int status = write_frames(a, in, outp, out, first, stop);
     ssk_close(a);
+    if (to_stdout) {
+        if (fflush(out) != 0 && status == 0) {
+            fprintf(stderr, "ssk-decode: cannot write to standard output: %s\n", strerror(errno));
+            status = 74;
+        }
+        return status;
+    }
+    if (fclose(out) != 0 && status == 0) {
+        fprintf(stderr, "ssk-decode: cannot write %s: %s\n", outp, strerror(errno));
+        status = 74;
+    }
+    if (status == 0 && rename(tmp_path, outp) != 0) {
+        fprintf(stderr, "ssk-decode: cannot write %s: %s\n", outp, strerror(errno));
+        status = 74;
+    }
+    if (status != 0) unlink(tmp_path);    /* an existing OUT is left as it was */
+    tmp_live = 0;
+    free(tmp_path);
     return status;
 }
