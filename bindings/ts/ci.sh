@@ -16,8 +16,7 @@ if [ ! -x /usr/bin/chromium ]; then
   apt-get install -y -qq chromium >/dev/null
 fi
 
-npm ci --no-audit --no-fund --loglevel=error
-npm run --silent build
-npm test
+npm ci --no-audit --no-fund --loglevel=error     # its prepare script builds dist/
+npm test                                          # pretest builds again
 npm run --silent test:browser
 echo "ci.sh: bindings/ts passed"
