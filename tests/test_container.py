@@ -8,7 +8,8 @@ import pytest
 
 import stretchskin
 from stretchskin.container import layout
-from stretchskin.container.writer import encode_archive, error_bound, quantize_motion, quantize_weights, Steps
+from stretchskin.encode.quantize import Steps, error_bound, quantize_weights
+from stretchskin.encode.writer import encode_archive, quantize_motion
 from stretchskin.decode.skinning import positions_exact
 from stretchskin.model import bone_matrices
 from openworm_rig import load_motion, load_rig

@@ -196,7 +196,7 @@ def test_interrupted_write_leaves_no_file(tmp_path, slice12, monkeypatch):
     pos, faces, times = slice12
     out_dir = tmp_path / "out"
     out_dir.mkdir()
-    from stretchskin.container import writer
+    from stretchskin.encode import writer
 
     def boom(self):
         raise KeyboardInterrupt

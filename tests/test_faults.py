@@ -14,7 +14,8 @@ import time
 import pytest
 
 import stretchskin
-from stretchskin.container import writer
+from stretchskin.container import atomic
+from stretchskin.encode import payloads
 from openworm_rig import load_motion, load_rig
 
 OLD = b"an earlier archive that must survive"
@@ -35,7 +36,7 @@ def test_exception_in_a_stage(tmp_path, monkeypatch, rig_motion):
 
     def broken(*args, **kwargs):
         raise RuntimeError("stage failed")
-    monkeypatch.setattr(writer, "block_payload", broken)
+    monkeypatch.setattr(payloads, "block_payload", broken)
     with pytest.raises(RuntimeError, match="stage failed"):
         stretchskin.write(target, *rig_motion, max_error=0.05)
     assert target.read_bytes() == OLD
@@ -74,7 +75,7 @@ def test_disk_full(tmp_path, monkeypatch, rig_motion, room):
     target = tmp_path / "out.ssk"
     target.write_bytes(OLD)
     real_fdopen = os.fdopen
-    monkeypatch.setattr(writer.os, "fdopen", lambda fd, mode: FullDisk(real_fdopen(fd, mode), room))
+    monkeypatch.setattr(atomic.os, "fdopen", lambda fd, mode: FullDisk(real_fdopen(fd, mode), room))
     with pytest.raises(OSError) as info:
         stretchskin.write(target, *rig_motion, max_error=0.05)
     assert info.value.errno == errno.ENOSPC
@@ -93,15 +94,15 @@ SLOW_ENCODE = textwrap.dedent("""
     signal.signal(signal.SIGINT, signal.default_int_handler)   # even when started with SIGINT ignored
     sys.path.insert(0, {tools!r})
     import numpy as np, stretchskin
-    from stretchskin.container import writer
+    from stretchskin.encode import payloads
     from openworm_rig import load_motion, load_rig
     rig = load_rig()
     motion = load_motion(slice(0, 4000))
-    slow = writer.block_payload
+    slow = payloads.block_payload
     def block_payload(q, first):           # a slow stage, so the signal lands mid-encode
         time.sleep(0.05)
         return slow(q, first)
-    writer.block_payload = block_payload
+    payloads.block_payload = block_payload
     print("started", flush=True)
     stretchskin.write(sys.argv[1], rig, motion, max_error=0.05, block_frames=8)
     print("finished", flush=True)

@@ -15,7 +15,7 @@ from .errors import (StretchSkinError, NotAnArchiveError, UnsupportedVersionErro
                      UnknownCriticalChunkError, ChunkOrderError, BindPoseError, InputError)
 from .model import Rig, Motion
 
-__version__ = "0.1.0"
+from ._version import __version__
 
 
 def open(source, **kwargs):  # noqa: A001 - mirrors the builtin on purpose
@@ -25,8 +25,8 @@ def open(source, **kwargs):  # noqa: A001 - mirrors the builtin on purpose
 
 
 def write(path, rig, motion, metadata=None, **quantization):
-    """Write ``rig`` and ``motion`` to ``path`` atomically. See :mod:`stretchskin.container.writer`."""
-    from .container.writer import write_archive
+    """Write ``rig`` and ``motion`` to ``path`` atomically. See :mod:`stretchskin.encode.writer`."""
+    from .encode.writer import write_archive
     return write_archive(path, rig, motion, metadata=metadata, **quantization)
 
 

@@ -18,9 +18,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .container.layout import MAX_INFLUENCES
 from .errors import InputError
-
-MAX_INFLUENCES = 8
 
 
 def _array(name, value, dtype, shape, *, finite=True):

@@ -1,7 +1,8 @@
-"""Container layout: the single source of the format's constants (spec sections 2, 3, 12).
+"""Container layout: the single source of the format's constants (spec sections 2-12).
 
 Everything that names a byte of the format (signature, version, chunk types, field sizes,
-limits) is defined here and nowhere else.
+enumerated values, value bounds, limits) is defined here and nowhere else in the Python package;
+``bindings/ts/src/layout.ts`` and ``bindings/c/src/layout.h`` are its counterparts.
 """
 from __future__ import annotations
 
@@ -36,13 +37,24 @@ STRM_HEAD = struct.Struct("<IIB3sddd")         # Frame_Count, Block_Count, Scale
 STRM_ENTRY = struct.Struct("<QII")             # Block_Offset, First_Frame, Block_Frames
 FBLK_HEAD = struct.Struct("<IIBB")             # First_Frame, Block_Frames, Predictor, Plane_Count
 
-SCALE_NONE = 0
+SCALE_NONE = 0                                 # Scale_Mode (spec 8)
 SCALE_AXIS = 1
-PREDICTORS = (0, 1, 2)
+PLANES = {SCALE_NONE: 6, SCALE_AXIS: 9}         # Plane_Count for each Scale_Mode (spec 9)
+PREDICTOR_NONE, PREDICTOR_PREVIOUS, PREDICTOR_LINEAR = 0, 1, 2
+PREDICTORS = (PREDICTOR_NONE, PREDICTOR_PREVIOUS, PREDICTOR_LINEAR)   # the assigned Predictor values
 PLANE_WIDTHS = (0, 1, 2, 4)
 QMAX = 1 << 28                                 # |q| bound of every quantized value (spec 9)
-MAX_INFLUENCES = 8
-WEIGHT_MAX = {1: 255, 2: 65535}
+MAX_LOG_SCALE = 64.0                           # |Scale_Step q| bound of planes 6-8 (spec 9)
+MAX_MAGNITUDE = 2.0 ** 48                      # bone-matrix entries and rest coordinates (spec 5, 10)
+MAX_INFLUENCES = 8                             # K (spec 7)
+INDEX_SIZES = (1, 2)
+WEIGHT_MAX = {1: 255, 2: 65535}                # by Weight_Size (spec 7)
+MAX_U8_BONES = 256                             # Index_Size 1 only when B <= 256 (spec 7)
+
+
+def strm_entry_offset(block: int) -> int:
+    """Offset in the STRM payload of block ``block``'s index entry (spec 8: ``36 + 16 b``)."""
+    return STRM_HEAD.size + STRM_ENTRY.size * block
 
 
 def is_critical(chunk_type: bytes) -> bool:

@@ -71,7 +71,7 @@ class Archive:
         for i, ref in enumerate(blocks):
             if ref.offset != self.header.block_offsets[i]:
                 raise CorruptError(f"STRM: Block_Offset of block {i} is {self.header.block_offsets[i]}, "
-                                   f"the FBLK chunk is at {ref.offset}", offset=c[layout.STRM].payload_offset + 36 + 16 * i)
+                                   f"the FBLK chunk is at {ref.offset}", offset=c[layout.STRM].payload_offset + layout.strm_entry_offset(i))
         self.bind_pose = bp
         self.quantized_weights = wq
         self.weight_max = wmax

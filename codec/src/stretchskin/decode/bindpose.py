@@ -5,12 +5,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..common.draco import DRACO_GENERIC, DRACO_POSITION, DRACO_UINT32
+from ..container import layout
 from ..errors import BindPoseError, CorruptError
-
-# Draco's attribute type and data type codes (draco/attributes/geometry_attribute.h, draco_types.h)
-DRACO_POSITION = 0
-DRACO_GENERIC = 4
-DRACO_UINT32 = 6
 
 
 @dataclass(frozen=True)
@@ -94,7 +91,7 @@ def decode_bind_pose(payload, offset: int, vertex_count: int, face_count: int) -
         missing = int(np.argmin(seen))
         raise BindPoseError(f"BIND: vertex {missing} (of {n}) receives no position; {int((~seen).sum())} are missing",
                             offset=offset)
-    if not (np.abs(vertices) <= 2.0 ** 48).all():                 # False for NaN and inf too
+    if not (np.abs(vertices) <= layout.MAX_MAGNITUDE).all():                 # False for NaN and inf too
         raise BindPoseError("BIND: a rest position is not finite or beyond 2^48 in magnitude", offset=offset)
     faces = src[tri]
     if len(faces) != face_count:

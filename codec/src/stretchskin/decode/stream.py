@@ -6,12 +6,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..common.predict import unpredict, unzigzag
 from ..container import layout
 from ..errors import CorruptError, LimitError, ReservedValueError
 from .zstd import decompress_exact
-
-
-MAX_LOG_SCALE = 64.0      # |Scale_Step q| bound of spec section 9
 
 
 @dataclass(frozen=True)
@@ -27,7 +25,7 @@ class StreamHeader:
 
     @property
     def plane_count(self) -> int:
-        return 9 if self.scale_mode == layout.SCALE_AXIS else 6
+        return layout.PLANES[self.scale_mode]
 
     @property
     def block_count(self) -> int:
@@ -47,8 +45,9 @@ def parse_strm(payload, offset: int, frame_count: int, limits: layout.Limits) ->
         raise CorruptError(f"STRM: Frame_Count {fcount} differs from META frame_count {frame_count}", offset=offset)
     if not 1 <= bcount <= fcount:
         raise CorruptError(f"STRM: Block_Count must be 1..{fcount}, found {bcount}", offset=offset + 4)
-    if n != head.size + layout.STRM_ENTRY.size * bcount:
-        raise CorruptError(f"STRM: expected {head.size + 16 * bcount} bytes for {bcount} blocks, found {n}", offset=offset)
+    if n != layout.strm_entry_offset(bcount):
+        raise CorruptError(f"STRM: expected {layout.strm_entry_offset(bcount)} bytes for {bcount} blocks, found {n}",
+                           offset=offset)
     if mode not in (layout.SCALE_NONE, layout.SCALE_AXIS):
         raise ReservedValueError(f"STRM: Scale_Mode {mode} is not assigned", offset=offset + 8)
     if reserved != b"\0\0\0":
@@ -67,26 +66,23 @@ def parse_strm(payload, offset: int, frame_count: int, limits: layout.Limits) ->
         raise CorruptError("STRM: a Block_Offset is beyond any file", offset=offset + head.size)
     first = ent["first"].astype(np.int64)
     count = ent["n"].astype(np.int64)
-    if (count < 1).any() or (count > layout.HARD_LIMITS.max_block_frames).any():
-        b = int(np.argmax((count < 1) | (count > 65536)))
-        raise CorruptError(f"STRM: block {b} has {count[b]} frames, expected 1..65536", offset=offset + head.size + 16 * b + 12)
+    hard = layout.HARD_LIMITS.max_block_frames
+    if (count < 1).any() or (count > hard).any():
+        b = int(np.argmax((count < 1) | (count > hard)))
+        raise CorruptError(f"STRM: block {b} has {count[b]} frames, expected 1..{hard}",
+                           offset=offset + layout.strm_entry_offset(b) + 12)
     if (count > limits.max_block_frames).any():
         b = int(np.argmax(count > limits.max_block_frames))
         raise LimitError(f"STRM: block {b} has {count[b]} frames, the limit is {limits.max_block_frames}",
-                         offset=offset + head.size + 16 * b + 12)
+                         offset=offset + layout.strm_entry_offset(b) + 12)
     expect_first = np.concatenate([[0], np.cumsum(count)[:-1]])
     if (first != expect_first).any() or int(count.sum()) != fcount:
         b = int(np.argmax(first != expect_first)) if (first != expect_first).any() else bcount - 1
         raise CorruptError(f"STRM: blocks must tile frames 0..{fcount - 1} in order; block {b} starts at {first[b]}",
-                           offset=offset + head.size + 16 * b + 8)
+                           offset=offset + layout.strm_entry_offset(b) + 8)
     if bcount > 1 and (np.diff(offs) <= 0).any():
         raise CorruptError("STRM: Block_Offset values must strictly increase", offset=offset + head.size)
     return StreamHeader(fcount, mode, rstep, tstep, sstep, offs, first, count)
-
-
-def unzigzag(u: np.ndarray) -> np.ndarray:
-    u = u.astype(np.int64)
-    return (u >> 1) ^ -(u & 1)
 
 
 def parse_block(payload, offset: int, header: StreamHeader, block: int, bone_count: int,
@@ -120,31 +116,12 @@ def parse_block(payload, offset: int, header: StreamHeader, block: int, bone_cou
             u = np.frombuffer(data, dtype=f"<u{w}", count=per_plane, offset=at).reshape(bone_count, n)
             q[c] = unzigzag(u)
             at += w * per_plane
-    q = _unpredict(q, predictor, offset, first)
-    if planes == 9:
+    q = unpredict(q, predictor, offset, first)
+    if header.scale_mode == layout.SCALE_AXIS:
+        # "every value of planes 6-8 MUST satisfy |Scale_Step q| <= 64"
         top = np.abs(q[6:9]).max(initial=0)
-        if top * header.scale_step > MAX_LOG_SCALE:
+        if top * header.scale_step > layout.MAX_LOG_SCALE:
             c, j, f = np.unravel_index(int(np.argmax(np.abs(q[6:9]))), q[6:9].shape)
-            raise CorruptError(f"FBLK: log-scale {top * header.scale_step:g} is beyond +-{MAX_LOG_SCALE:g}",
+            raise CorruptError(f"FBLK: log-scale {top * header.scale_step:g} is beyond +-{layout.MAX_LOG_SCALE:g}",
                                offset=offset, frame=first + int(f), bone=int(j))
     return np.ascontiguousarray(q.transpose(2, 1, 0))
-
-
-def _unpredict(x: np.ndarray, predictor: int, offset: int, first: int) -> np.ndarray:
-    qmax = layout.QMAX
-    if predictor == 0:
-        q = x
-    elif predictor == 1:
-        q = np.cumsum(x, axis=-1)             # |x| < 2^32 and n <= 65536: no overflow
-    else:
-        q = x.copy()
-        if q.shape[-1] > 1:
-            d = np.cumsum(x[..., 1:], axis=-1)
-            if np.abs(d).max(initial=0) > 2 * qmax:
-                raise CorruptError("FBLK: a decoded value exceeds 2^28 in magnitude", offset=offset, frame=first)
-            q[..., 1:] = x[..., :1] + np.cumsum(d, axis=-1)
-    if np.abs(q).max(initial=0) > qmax:
-        c, j, f = np.unravel_index(int(np.argmax(np.abs(q) > qmax)), q.shape)
-        raise CorruptError(f"FBLK: plane {c} value {int(q[c, j, f])} exceeds 2^28 in magnitude",
-                           offset=offset, frame=first + int(f), bone=int(j))
-    return q

@@ -13,7 +13,7 @@ same stages, each a pure function of the previous stage's frozen result:
    cheap pass over all frames (joints only: length and curvature of the skeleton);
 4. :func:`fit_chunk` - per chunk of frames: weighted Kabsch per bone (:mod:`.transforms`),
    then least-squares sweeps of the blended skin;
-5. the archive writer (:class:`stretchskin.container.writer.ArchiveWriter`) quantizes the motion
+5. the archive writer (:class:`stretchskin.encode.writer.ArchiveWriter`) quantizes the motion
    in closed loop; rate control turns ``max_error`` (scene units) or ``max_error_rel`` (fraction of
    the first frame's bbox diagonal) into quantization steps (spec section 11).
 
@@ -30,17 +30,23 @@ from pathlib import Path
 import numpy as np
 
 from .. import metrics
+from ..container import layout
+from ..container.atomic import atomic_output
 from ..errors import InputError
 from ..geometry import quat_to_matrix
 from ..ingest import Source, from_arrays
 from ..model import Motion, Rig
+from . import quantize as qz
 from . import skeleton as sk
 from . import stretch as st
 from . import transforms as tf
 from . import weights as wt
+from .bindpose import encode_bind_pose
+from .writer import ArchiveWriter
 
-DEFAULT_MAX_ERROR_REL = 2e-3
-BIND_SHARE = 0.25
+
+
+SCALE_SCAN_FRAMES = 4096          # frames per pass when the largest physical scale is looked for
 
 
 @dataclass(frozen=True)
@@ -88,8 +94,9 @@ class EncodeOptions:
             v = getattr(self, name)
             if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 bad(f"{name} (expected a number > 0)", v)
-        if not isinstance(self.block_frames, (int, np.integer)) or not 1 <= self.block_frames <= 65536:
-            bad("block_frames (expected an integer 1..65536)", self.block_frames)
+        max_block = layout.HARD_LIMITS.max_block_frames
+        if not isinstance(self.block_frames, (int, np.integer)) or not 1 <= self.block_frames <= max_block:
+            bad(f"block_frames (expected an integer 1..{max_block})", self.block_frames)
         if self.up is not None and (np.shape(self.up) != (3,) or np.linalg.norm(self.up) == 0):
             bad("up (expected 3 numbers, not all zero)", self.up)
         return self
@@ -100,7 +107,7 @@ class RestPose:
     """Stage 1: the bind pose as the archive stores it."""
     vertices: np.ndarray          # float32 [N, 3] decoded Draco positions, input order
     faces: np.ndarray             # input faces [M, 3]
-    bind: object                  # container.bindpose.EncodedBindPose
+    bind: object                  # encode.bindpose.EncodedBindPose
     max_error: float
     bbox_diagonal: float
 
@@ -144,35 +151,26 @@ class EncodeResult:
 
 # --------------------------------------------------------------------------------------------- stages
 def resolve_max_error(opts: EncodeOptions, first_frame) -> tuple[float, float]:
-    diag = metrics.bbox_diagonal(first_frame)
-    if opts.max_error is not None:
-        return float(opts.max_error), diag
-    rel = DEFAULT_MAX_ERROR_REL if opts.max_error_rel is None else opts.max_error_rel
-    return float(rel * diag) if diag > 0 else float(rel), diag
+    """The maximum error (scene units) and the bbox diagonal of the first frame."""
+    return qz.max_error_for(first_frame, opts.max_error, opts.max_error_rel), metrics.bbox_diagonal(first_frame)
 
 
 def prepare_rest(first_frame, faces, opts: EncodeOptions) -> RestPose:
     """Draco-encode the rest pose; bits from the bind share of ``max_error`` unless given."""
-    from ..container.bindpose import bits_for_error, encode_bind_pose
     max_error, diag = resolve_max_error(opts, first_frame)
-    bits = opts.bind_bits
-    if bits is None:
-        # the bind pose's share of max_error, as the writer splits it (spec 11): its rounding
-        # error reaches the decoded frames as it is
-        bits = min(max(bits_for_error(first_frame, BIND_SHARE * max_error), 8), 20)
+    bits = opts.bind_bits if opts.bind_bits is not None else qz.bind_bits(first_frame, max_error)
     bind = encode_bind_pose(first_frame, faces, int(bits))
     return RestPose(np.asarray(bind.vertices, dtype=np.float32), np.asarray(faces), bind, max_error, diag)
 
 
 def _quantized(w: wt.Weights, min_weight: float, weight_bits: int) -> wt.Weights:
     """Drop influences below ``min_weight``, then round as the archive does (sums exactly 1)."""
-    from ..container.writer import quantize_weights
     val = np.where(w.values >= min_weight, w.values, 0.0)
     val[:, 0] = np.where(val.sum(1) > 0, val[:, 0], 1.0)
     val = val / val.sum(1, keepdims=True)
     size = weight_bits // 8
-    idx, q = quantize_weights(w.indices, val, size)
-    wmax = 255 if size == 1 else 65535
+    idx, q = qz.quantize_weights(w.indices, val, size)
+    wmax = layout.WEIGHT_MAX[size]
     return wt.Weights(idx.astype(np.int32), q / wmax, w.bone_count, w.distances)
 
 
@@ -264,8 +262,8 @@ def plan_stretch(source: Source, rb: RigBuild, opts: EncodeOptions, scene_unit: 
                               calibration_frames=0 if measured_up is None else len(measured_up))
     plan = StretchPlan("physical", model, kappa, length)
     smax = 1.0
-    for s0 in range(0, source.frame_count, 4096):
-        s = plan.scales(s0, min(4096, source.frame_count - s0))
+    for s0 in range(0, source.frame_count, SCALE_SCAN_FRAMES):
+        s = plan.scales(s0, min(SCALE_SCAN_FRAMES, source.frame_count - s0))
         smax = max(smax, float(np.max(np.maximum(s, 1.0 / s))))
     return replace(plan, max_scale=smax)
 
@@ -338,8 +336,6 @@ def _metadata(source: Source, opts: EncodeOptions, rb: RigBuild, plan: StretchPl
 def encode_source(source: Source, path=None, options: EncodeOptions | None = None, *, progress: bool = False,
                   metadata: dict | None = None, times=None, measure: bool = True) -> EncodeResult:
     """Encode every frame of ``source``; write ``path`` atomically if given, else return bytes."""
-    from ..container.atomic import atomic_output
-    from ..container.writer import ArchiveWriter, steps_for_error
     opts = (options or EncodeOptions()).check()
     t_start = time.perf_counter()
     if path is not None:
@@ -374,7 +370,7 @@ def encode_source(source: Source, path=None, options: EncodeOptions | None = Non
             bar.total = source.frame_count                 # no curvature pass
             bar.refresh()
         plan = plan_stretch(source, rb, opts, scene_unit, sample, bar)
-        steps, _ = steps_for_error(rb.rig, rest.max_error, None if plan.mode == "none" else plan.max_scale)
+        steps = qz.steps_for_error(rb.rig, rest.max_error, None if plan.mode == "none" else plan.max_scale)
         meta = _metadata(source, opts, rb, plan, rest, scene_unit, metadata)
         writer = ArchiveWriter(rb.rig, steps, has_scale=plan.mode != "none", metadata=meta,
                                block_frames=int(opts.block_frames), weight_bits=opts.weight_bits, bind_pose=rest.bind)

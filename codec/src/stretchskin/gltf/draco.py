@@ -16,8 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-DRACO_POSITION = 0
-DRACO_NORMAL = 1
+from ..common.draco import DRACO_NORMAL, DRACO_POSITION, extent as position_extent, grid_step
 _JOINT_ID = 10          # unique ids we give the generic attributes: 10 + set, 20 + set
 _WEIGHT_ID = 20
 _PROBE_ID = 30
@@ -43,7 +42,7 @@ def draco_position_bits(vertices: np.ndarray, faces: np.ndarray, *, lo: int = 8,
     v = np.ascontiguousarray(vertices, dtype=np.float32)
     f = np.ascontiguousarray(faces, dtype=np.uint32)
     probe = np.arange(len(v), dtype=np.uint32)[:, None]
-    extent = float((v.max(0) - v.min(0)).max())
+    extent = position_extent(v)
     if not extent > 0:
         return fallback
     draco = _dracopy()
@@ -52,7 +51,7 @@ def draco_position_bits(vertices: np.ndarray, faces: np.ndarray, *, lo: int = 8,
                                       generic_attributes={_PROBE_ID: probe}))
         src = m.get_attribute_by_unique_id(_PROBE_ID)["data"][:, 0].astype(np.int64)
         err = float(np.abs(np.asarray(m.points, dtype=np.float64) - v[src]).max())
-        if err <= extent / (2 ** bits - 1) / 64:
+        if err <= grid_step(extent, bits) / 64:
             return bits
     return fallback
 

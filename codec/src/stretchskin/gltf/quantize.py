@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..common.draco import grid_step
+
 
 def position_grid(vertices: np.ndarray, *, lo: int = 8, hi: int = 16, ulps: float = 4.0):
     """The Draco grid the archive's bind pose lies on (spec section 5), if any.
@@ -27,7 +29,7 @@ def position_grid(vertices: np.ndarray, *, lo: int = 8, hi: int = 16, ulps: floa
         return None
     slack = ulps * float(np.spacing(np.float32(np.abs(v).max())))
     for bits in range(lo, hi + 1):
-        step = extent / (2 ** bits - 1)
+        step = grid_step(extent, bits)
         q = (v - origin) / step
         off = float(np.abs(q - np.round(q)).max())
         if off <= 0.05 and off * step <= slack:

@@ -1,4 +1,9 @@
-"""Encoding the bind pose into a BIND payload (spec section 5)."""
+"""Encoding the bind pose into a BIND payload (spec section 5).
+
+Takes the rest positions and faces; gives the payload and what a decoder makes of it (the
+payload is decoded by :func:`stretchskin.decode.bindpose.decode_bind_pose` before it is used, so
+every later stage fits against the decoded positions).
+"""
 from __future__ import annotations
 
 import struct
@@ -6,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..common.draco import extent as position_extent, grid_step
 from ..decode.bindpose import decode_bind_pose
 from ..errors import InputError
 
@@ -29,17 +35,16 @@ class EncodedBindPose:
 
 def bits_for_error(vertices: np.ndarray, max_error: float) -> int:
     """Fewest Draco position bits whose rounding error is at most ``max_error`` (spec 11)."""
-    v = np.asarray(vertices, dtype=np.float64)
-    extent = float((v.max(0) - v.min(0)).max())
+    extent = position_extent(vertices)
     if extent == 0:
         return 8
     for bits in range(4, 31):
-        if 0.5 * np.sqrt(3) * extent / ((1 << bits) - 1) <= max_error:
+        if 0.5 * np.sqrt(3) * grid_step(extent, bits) <= max_error:
             return bits
     raise InputError(f"max_error {max_error:g} is below what 30-bit Draco positions give for an extent of {extent:g}")
 
 
-def encode_bind_pose(vertices, faces, quantization_bits: int = 14) -> EncodedBindPose:
+def encode_bind_pose(vertices, faces, quantization_bits: int) -> EncodedBindPose:
     """Draco-encode rest positions and faces with a source-index attribute; decode to check."""
     import DracoPy
     v = np.ascontiguousarray(vertices, dtype=np.float32)

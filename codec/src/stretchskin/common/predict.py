@@ -1,0 +1,74 @@
+"""Prediction in time and zigzag coding of quantized integers (spec section 9).
+
+The encoder turns quantized values ``q`` into residuals ``x`` (:func:`residuals`), the decoder
+turns them back (:func:`unpredict`); both act along the last (frame) axis of an int64 array and
+are exact in integer arithmetic. Adding a predictor means: a value in
+:data:`stretchskin.container.layout.PREDICTORS`, a branch in each of these two functions, the
+same in ``bindings/ts/src/stream.ts`` and ``bindings/c/src/stream.c``, spec section 9, and a
+vector from ``tools/make_vectors.py``.
+
+>>> import numpy as np
+>>> q = np.array([[5, 7, 9, 12]])
+>>> x = residuals(q, PREDICTOR_LINEAR)
+>>> x.tolist()
+[[5, 2, 0, 1]]
+>>> unpredict(x, PREDICTOR_LINEAR).tolist()
+[[5, 7, 9, 12]]
+>>> unzigzag(zigzag(np.array([0, -1, 1, -2, 2]))).tolist()
+[0, -1, 1, -2, 2]
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..container.layout import PREDICTOR_LINEAR, PREDICTOR_NONE, PREDICTOR_PREVIOUS, QMAX
+from ..errors import CorruptError
+
+__all__ = ["PREDICTOR_NONE", "PREDICTOR_PREVIOUS", "PREDICTOR_LINEAR", "residuals", "unpredict",
+           "zigzag", "unzigzag"]
+
+
+def zigzag(x: np.ndarray) -> np.ndarray:
+    """Signed int64 to unsigned: 0, -1, 1, -2, 2 -> 0, 1, 2, 3, 4."""
+    x = np.asarray(x, dtype=np.int64)
+    return ((x << 1) ^ (x >> 63)).astype(np.uint64)
+
+
+def unzigzag(u: np.ndarray) -> np.ndarray:
+    """Spec 9: "x = (u >> 1) XOR -(u AND 1)"."""
+    u = u.astype(np.int64)
+    return (u >> 1) ^ -(u & 1)
+
+
+def residuals(q: np.ndarray, predictor: int) -> np.ndarray:
+    """Prediction residuals ``x`` of the values ``q`` along the last axis."""
+    x = q.copy()
+    if predictor >= PREDICTOR_PREVIOUS and q.shape[-1] > 1:
+        x[..., 1:] = q[..., 1:] - q[..., :-1]
+    if predictor == PREDICTOR_LINEAR and q.shape[-1] > 2:
+        x[..., 2:] = q[..., 2:] - 2 * q[..., 1:-1] + q[..., :-2]
+    return x
+
+
+def unpredict(x: np.ndarray, predictor: int, offset: int = 0, first: int = 0) -> np.ndarray:
+    """Values ``q`` from residuals ``x`` [..., n], checked: "Every q MUST satisfy |q| <= 2^28"
+    (``CORRUPT``, reported at byte ``offset``; ``first`` is the block's first frame)."""
+    if predictor == PREDICTOR_NONE:
+        q = x
+    elif predictor == PREDICTOR_PREVIOUS:
+        q = np.cumsum(x, axis=-1)             # |x| < 2^32 and n <= 65536: no overflow
+    else:
+        # "for Predictor 2, d[f] = q[f] - q[f-1] is a running sum of x[1..f] and |d| <= 2^29
+        # holds whenever the constraint holds, so a decoder can check d before summing it"
+        q = x.copy()
+        if q.shape[-1] > 1:
+            d = np.cumsum(x[..., 1:], axis=-1)
+            if np.abs(d).max(initial=0) > 2 * QMAX:
+                raise CorruptError("FBLK: a decoded value exceeds 2^28 in magnitude", offset=offset, frame=first)
+            q[..., 1:] = x[..., :1] + np.cumsum(d, axis=-1)
+    if np.abs(q).max(initial=0) > QMAX:
+        idx = np.unravel_index(int(np.argmax(np.abs(q) > QMAX)), q.shape)
+        c, j, f = (0,) * (3 - len(idx)) + tuple(int(i) for i in idx)
+        raise CorruptError(f"FBLK: plane {c} value {int(q[idx])} exceeds 2^28 in magnitude",
+                           offset=offset, frame=first + f, bone=j)
+    return q

@@ -1,0 +1,45 @@
+"""Writing the container: the file header, chunks with their CRCs, and the archive's assembly
+from payloads (spec sections 2, 3 and 8). Framing only: what the payloads hold is the
+encoder's business (:mod:`stretchskin.encode.payloads`).
+"""
+from __future__ import annotations
+
+import zstandard
+
+from . import layout
+
+ZSTD_LEVEL = 19
+
+
+def zstd_compressor() -> zstandard.ZstdCompressor:
+    """The writer's zstd settings: content size always in the frame header (spec section 1).
+    Level 19 never uses a window beyond 2^23 bytes, inside the 2^27 bound of spec section 1."""
+    return zstandard.ZstdCompressor(level=ZSTD_LEVEL, write_content_size=True, write_checksum=False,
+                                    write_dict_id=False, threads=0)
+
+
+def header(minor: int = layout.VERSION_MINOR) -> bytes:
+    """Signature, version and flags (spec section 2)."""
+    return layout.SIGNATURE + layout.HEADER.pack(layout.VERSION_MAJOR, minor, 0)
+
+
+def chunk(ctype: bytes, payload: bytes) -> bytes:
+    """One chunk: type, length, payload, CRC (spec section 3)."""
+    return layout.CHUNK_HEAD.pack(ctype, len(payload)) + payload + layout.CHUNK_CRC.pack(layout.crc32(ctype, payload))
+
+
+def assemble(fixed: list[tuple[bytes, bytes]], strm_head: bytes, blocks: list[tuple[int, int, bytes]]) -> bytes:
+    """The whole archive from the payloads before STRM (``[(type, payload)]`` in order), the STRM
+    payload's fixed part and the blocks ``[(first_frame, frame_count, FBLK payload)]``: the
+    block index gets each FBLK chunk's file offset (spec section 8)."""
+    head = header()
+    before = b"".join(chunk(t, p) for t, p in fixed)
+    offset = len(head) + len(before) + layout.CHUNK_OVERHEAD + layout.strm_entry_offset(len(blocks))
+    entries = []
+    for first, count, payload in blocks:
+        entries.append(layout.STRM_ENTRY.pack(offset, first, count))
+        offset += layout.CHUNK_OVERHEAD + len(payload)
+    parts = [head, before, chunk(layout.STRM, strm_head + b"".join(entries))]
+    parts += [chunk(layout.FBLK, p) for _, _, p in blocks]
+    parts.append(chunk(layout.SEND, b""))
+    return b"".join(parts)

@@ -1,0 +1,156 @@
+"""Writing archives of a :class:`Rig` and a :class:`Motion` (spec sections 2-11).
+
+``encode_archive(rig, motion, ...)`` returns the bytes, ``write_archive(path, ...)`` writes them
+atomically (:mod:`stretchskin.container.atomic`). ``ArchiveWriter`` takes the motion in chunks of
+frames so that memory does not grow with the archive's length (only compressed blocks are kept).
+Rate control is :func:`stretchskin.encode.quantize.plan`; the payloads are
+:mod:`stretchskin.encode.payloads`; the framing is :mod:`stretchskin.container.chunks`.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..container import layout
+from ..container.atomic import atomic_output
+from ..container.chunks import assemble
+from ..decode.bones import parse_bones
+from ..errors import InputError
+from ..geometry import quat_to_matrix
+from ..model import Motion, Rig
+from . import payloads
+from .bindpose import EncodedBindPose, encode_bind_pose
+from .quantize import DEFAULT_BIND_BITS, ChainQuantizer, Steps, plan
+
+DEFAULT_BLOCK_FRAMES = 32
+
+
+def _quantizer(bone: bytes, bone_count: int, steps: Steps, has_scale: bool) -> ChainQuantizer:
+    parents, pivots, ori = parse_bones(memoryview(bone), 0, bone_count)      # as a decoder sees them
+    return ChainQuantizer(parents, pivots, quat_to_matrix(ori), steps, has_scale)
+
+
+class ArchiveWriter:
+    """Incremental writer: ``add(motion_chunk)`` as many times as needed, then ``finish()``.
+
+    Only the compressed blocks are kept in memory. ``decoded`` motions are returned by ``add``
+    so a caller can measure the quantized result without decoding the file.
+    """
+
+    def __init__(self, rig: Rig, steps: Steps, *, has_scale: bool, metadata: dict | None = None,
+                 block_frames: int = DEFAULT_BLOCK_FRAMES, weight_bits: int = 8,
+                 bind_pose: EncodedBindPose | None = None, bind_bits: int = DEFAULT_BIND_BITS):
+        max_block = layout.HARD_LIMITS.max_block_frames
+        if not isinstance(block_frames, int) or not 1 <= block_frames <= max_block:
+            raise InputError(f"block_frames must be an integer in 1..{max_block}, got {block_frames!r}")
+        if weight_bits not in (8, 16):
+            raise InputError(f"weight_bits must be 8 or 16, got {weight_bits!r}")
+        if has_scale and steps.scale <= 0:
+            raise InputError("scale_step must be > 0 for a motion with scales")
+        if bind_pose is None:
+            bind_pose = encode_bind_pose(rig.vertices, rig.faces, bind_bits)
+        vertices = bind_pose.vertices if not np.array_equal(bind_pose.vertices, rig.vertices) else rig.vertices
+        rig = Rig(vertices, bind_pose.faces, rig.parents, rig.pivots, rig.orientations,
+                  rig.weight_indices, rig.weight_values)
+        self.rig, self.steps, self.has_scale = rig, steps, has_scale
+        self.metadata, self.block_frames = metadata, block_frames
+        self._bind = bind_pose
+        self._bone = payloads.bone_payload(rig)
+        self._skin = payloads.skin_payload(rig, bind_pose.storage_order, weight_bits // 8)
+        self._quantize = _quantizer(self._bone, rig.bone_count, steps, has_scale)
+        self._blocks: list[tuple[int, int, bytes]] = []
+        self._pending = None
+        self._times = []
+        self.frame_count = 0
+
+    def add(self, motion: Motion) -> Motion:
+        """Quantize and store frames; returns their decoded motion."""
+        if motion.bone_count != self.rig.bone_count:
+            raise InputError(f"motion has {motion.bone_count} bones, the rig {self.rig.bone_count}")
+        if (motion.scales is not None) != self.has_scale:
+            raise InputError("every motion chunk must have scales, or none may")
+        if self._times and motion.times[0] <= self._times[-1][-1]:
+            raise InputError(f"times must increase across chunks: {motion.times[0]} after {self._times[-1][-1]}",
+                             frame=self.frame_count)
+        q, decoded = self._quantize(motion, self.frame_count)
+        self._times.append(np.asarray(motion.times))
+        if self._pending is not None:
+            q = np.concatenate([self._pending, q])
+        start = 0
+        while len(q) - start >= self.block_frames:
+            self._emit(q[start:start + self.block_frames])
+            start += self.block_frames
+        self._pending = q[start:] if start < len(q) else None
+        self.frame_count += motion.frame_count
+        if self.frame_count > layout.HARD_LIMITS.max_frames:
+            raise InputError(f"more than {layout.HARD_LIMITS.max_frames} frames")
+        return decoded
+
+    def _emit(self, q):
+        first = sum(count for _, count, _ in self._blocks)
+        self._blocks.append((first, len(q), payloads.block_payload(q, first)))
+
+    def finish(self) -> bytes:
+        """The whole archive."""
+        if self._pending is not None:
+            self._emit(self._pending)
+            self._pending = None
+        if not self._blocks:
+            raise InputError("an archive needs at least 1 frame")
+        times = np.concatenate(self._times)
+        fixed = [(layout.META, payloads.meta_payload(self.rig, self.frame_count, times, self.metadata)),
+                 (layout.BIND, self._bind.payload), (layout.BONE, self._bone), (layout.SKIN, self._skin)]
+        head = payloads.strm_head(self.frame_count, len(self._blocks), self.steps, self.has_scale)
+        return assemble(fixed, head, self._blocks)
+
+
+def _plan(rig: Rig, motion: Motion, quantization: dict) -> tuple[Steps, int, bool]:
+    has_scale = motion.scales is not None
+    smax = float(motion.scales.max()) if has_scale else None
+    steps, bits = plan(rig, smax, max_error=quantization.get("max_error"),
+                       rotation_step=quantization.get("rotation_step"),
+                       translation_step=quantization.get("translation_step"),
+                       scale_step=quantization.get("scale_step"), bind_bits_given=quantization.get("bind_bits"),
+                       bind_pose_given=quantization.get("bind_pose") is not None)
+    return steps, bits, has_scale
+
+
+def encode_archive(rig: Rig, motion: Motion, metadata: dict | None = None, *, max_error: float | None = None,
+                   rotation_step: float | None = None, translation_step: float | None = None,
+                   scale_step: float | None = None, block_frames: int = DEFAULT_BLOCK_FRAMES,
+                   weight_bits: int = 8, bind_pose: EncodedBindPose | None = None,
+                   bind_bits: int | None = None) -> bytes:
+    """Quantize ``motion`` for ``rig`` and return the archive's bytes.
+
+    Quantization: either ``max_error`` (scene units; the most that quantization may add to any
+    vertex, split as in spec section 11; default 2e-3 of the rest pose's bbox diagonal), or
+    explicit ``rotation_step`` (rad), ``translation_step`` (scene units) and ``scale_step`` (log).
+    """
+    if not isinstance(rig, Rig) or not isinstance(motion, Motion):
+        raise InputError("expected a Rig and a Motion")
+    if motion.bone_count != rig.bone_count:
+        raise InputError(f"motion has {motion.bone_count} bones, the rig {rig.bone_count}")
+    steps, bits, has_scale = _plan(rig, motion, dict(max_error=max_error, rotation_step=rotation_step,
+                                                      translation_step=translation_step, scale_step=scale_step,
+                                                      bind_bits=bind_bits, bind_pose=bind_pose))
+    w = ArchiveWriter(rig, steps, has_scale=has_scale, metadata=metadata, block_frames=block_frames,
+                      weight_bits=weight_bits, bind_pose=bind_pose, bind_bits=bits)
+    w.add(motion)
+    return w.finish()
+
+
+def quantize_motion(rig: Rig, motion: Motion, **quantization) -> Motion:
+    """The motion exactly as an archive written with these options decodes it."""
+    steps, _, has_scale = _plan(rig, motion, quantization)
+    return _quantizer(payloads.bone_payload(rig), rig.bone_count, steps, has_scale)(motion, 0)[1]
+
+
+def write_archive(path, rig: Rig, motion: Motion, metadata: dict | None = None, **quantization) -> Path:
+    """Encode and write atomically; returns the path. Options as :func:`encode_archive`.
+
+    The temporary file exists from the start of the encode, so that an interruption at any point
+    (an exception in a stage, a full disk, Ctrl-C, SIGTERM) is cleaned up the same way."""
+    with atomic_output(path) as f:
+        f.write(encode_archive(rig, motion, metadata, **quantization))
+    return Path(path)
