@@ -1,6 +1,8 @@
 """The benchmark's measures against hand-computed cases, its round-trip check, and a smoke run."""
 from __future__ import annotations
 
+import dataclasses
+import sys
 import json
 import math
 from pathlib import Path
@@ -8,8 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from stretchskin.bench import measures, report, runner
-from stretchskin.bench.datasets import Dataset
+from stretchskin.bench import datasets, measures, report, runner
 from stretchskin.bench.measures import Check, RoundTripError, check_round_trip
 from stretchskin.bench.methods import (PCA, SZ3, DracoFrames, Fpzip, QuantDeltaZstd, RawFloat32,
                                        StretchSkin, ZstdFloat32, Zfp)
@@ -142,25 +143,14 @@ def test_check_bound_and_digest_and_shape():
 def _small_slice(frames=6):
     if not SIBERNETIC.is_file():
         pytest.skip(f"shared data not found: {SIBERNETIC}")
-    with np.load(SIBERNETIC) as z:
-        return Dataset("worm-slice", np.ascontiguousarray(z["positions"][:frames]), z["faces"], str(SIBERNETIC))
+    return dataclasses.replace(datasets.load(SIBERNETIC, frames=frames), name="worm-slice")
 
 
 def _methods():
-    out = [RawFloat32(), ZstdFloat32(3), QuantDeltaZstd(12), DracoFrames(12, "perm"), DracoFrames(10, "preserve"),
-           PCA(2)]
-    for cls, mod in ((Fpzip, "fpzip"), (SZ3, "pysz"), (Zfp, "zfpy")):
-        try:
-            __import__(mod)
-        except ImportError:
-            continue
-        out.append(cls() if cls is Fpzip else cls(0.05))
-    try:
-        from stretchskin.encode.api import encode  # noqa: F401
-        out.append(StretchSkin("fitted", 8))
-    except ImportError:
-        pass
-    return out
+    """One setting of every method: those of the bench extra too (the set-up installs it; a
+    missing library fails here, with the message that names it)."""
+    return [RawFloat32(), ZstdFloat32(3), QuantDeltaZstd(12), DracoFrames(12, "perm"), DracoFrames(10, "preserve"),
+            PCA(2), Fpzip(), SZ3(0.05), Zfp(0.05), StretchSkin("fitted", 8)]
 
 
 @pytest.mark.parametrize("method", _methods(), ids=repr)
@@ -187,12 +177,8 @@ def test_every_method_round_trips_and_a_corrupted_decode_is_caught(method, monke
 
 def test_corrupted_bytes_fail_cleanly_or_are_caught():
     ds = _small_slice()
-    methods = [ZstdFloat32(3), QuantDeltaZstd(12), PCA(2), DracoFrames(12, "perm")]
-    try:
-        from stretchskin.encode.api import encode  # noqa: F401
-        methods.append(StretchSkin("none", 8))      # the archive's checksums must say so
-    except ImportError:
-        pass
+    methods = [ZstdFloat32(3), QuantDeltaZstd(12), PCA(2), DracoFrames(12, "perm"),
+               StretchSkin("none", 8)]                  # the archive's checksums must say so
     for method in methods:
         enc = method.encode(ds.positions, ds.faces)
         data = bytearray(enc.data)
@@ -248,3 +234,76 @@ def test_draco_keeps_the_order_when_it_merges_coincident_vertices():
     out = method.decode(enc.data)
     check_round_trip(pos, out, enc.check)
     assert enc.info["own_permutation_frames"] + enc.info["preserve_order_frames"] >= 1
+
+
+# --- the bench extra, filters and inputs --------------------------------------------------------
+
+def _without(monkeypatch, *modules):
+    """Make ``import m`` fail for each of ``modules``, as on a plain install without the extra."""
+    from stretchskin.bench.methods import base
+    monkeypatch.setattr(base, "_IMPORTABLE", {})
+    for m in modules:
+        monkeypatch.setitem(sys.modules, m, None)
+
+
+def test_a_missing_extra_is_named_once_per_method_and_the_run_goes_on(tmp_path, capsys, monkeypatch):
+    if not SIBERNETIC.is_file():
+        pytest.skip(f"shared data not found: {SIBERNETIC}")
+    from stretchskin.cli import main
+
+    _without(monkeypatch, "pysz", "zfpy")
+    out = tmp_path / "out"
+    rc = main(["bench", str(SIBERNETIC), "--frames", "3", "--only", "sz3", "--only", "zfp", "--only", "raw-f32",
+               "--out", str(out), "--no-progress"])
+    text = capsys.readouterr().out
+    assert rc == 0, text
+    assert text.count("sz3: skipped, needs `pip install stretchskin[bench]` (pysz)") == 1, text
+    assert text.count("zfp: skipped, needs `pip install stretchskin[bench]` (zfpy)") == 1, text
+    assert "13 runs: 1 ok" in text and "12 skipped (sz3, zfp)" in text, text
+    _, runs = report.read_jsonl(out / "results.jsonl")
+    skipped = [r for r in runs if r["status"] == "skipped"]
+    assert len(skipped) == 12 and {r["method"] for r in skipped} == {"sz3", "zfp"}
+    assert [r["method"] for r in runs if r["status"] == "ok"] == ["raw-f32"]
+
+
+def test_plot_without_matplotlib_fails_before_running_and_names_the_extra(tmp_path, capsys, monkeypatch):
+    from stretchskin.cli import main
+
+    _without(monkeypatch, "matplotlib")
+    out = tmp_path / "out"
+    assert main(["bench", str(SIBERNETIC), "--frames", "3", "--only", "raw-f32", "--plot", "--out", str(out),
+                 "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "matplotlib" in err and "pip install stretchskin[bench]" in err, err
+    assert not (out / "results.jsonl").exists()
+
+
+def test_only_an_unknown_method_is_an_error(tmp_path, capsys):
+    from stretchskin.cli import main
+
+    assert main(["bench", str(SIBERNETIC), "--frames", "3", "--only", "sz4", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "--only sz4: no such method" in err and "stretchskin-fitted" in err and "sz3" in err, err
+
+
+def test_datasets_read_npz_through_ingest_with_its_checks(tmp_path):
+    from stretchskin.errors import InputError
+    from stretchskin.ingest.npz import open_npz
+
+    ds = datasets.load(SIBERNETIC, frames=5)
+    src = open_npz(SIBERNETIC)
+    assert np.array_equal(ds.positions, src.frames(0, 5)) and np.array_equal(ds.faces, src.faces)
+    assert np.array_equal(ds.extra["times"], src.times[:5])
+    assert ds.extra["metadata"] == {"unit_m": src.metadata["unit_m"]}     # not the solver's dt
+    with pytest.raises(InputError, match="no such file"):
+        datasets.discover([tmp_path / "missing.npz"])
+    bad = tmp_path / "bad.npz"
+    pos = np.zeros((3, 4, 3), np.float32)
+    pos[2, 1, 0] = np.nan
+    np.savez(bad, positions=pos, faces=np.array([[0, 1, 2], [0, 2, 3]], np.int32))
+    with pytest.raises(InputError, match="frame 2, vertex 1"):
+        datasets.load(bad)
+    rig = SIBERNETIC.parents[1] / "openworm-reference" / "worm_quaternions.npz"
+    with pytest.raises(InputError, match="expected a member 'positions'"):
+        datasets.load(rig)
+    assert rig not in datasets.discover([rig.parent.parent])

@@ -24,3 +24,6 @@ are in the repository's ``benchmarks/`` folder and import this package.
 
 Entry point: ``stretchskin bench INPUT... [--out DIR] [--quick] [--plot]``.
 """
+
+BENCH_EXTRA = "pip install stretchskin[bench]"
+"""How to get the optional libraries (fpzip, zfpy, pysz, matplotlib); said wherever one is missing."""

@@ -3,9 +3,11 @@
 Takes paths (``.npz`` sequence files, folders holding them, or the ``openworm-reference`` folder);
 gives :class:`Dataset` objects with ``positions`` float32 [F, N, 3] and ``faces`` int32 [M, 3].
 
-A sequence file holds ``positions`` and ``faces`` (see ``shared/data/README.md``). The
-OpenWorm reference folder holds a rig, not a sequence: from it we take the only two real frames
-of the same particles, the bind pose and simulation frame 2616 (a 2-frame sequence).
+A sequence file holds ``positions`` and ``faces`` (see ``shared/data/README.md``) and is read by
+:func:`stretchskin.ingest.npz.open_npz`, the reader ``stretchskin encode`` uses, with its checks.
+The OpenWorm reference folder holds a rig, not a sequence: from it we take the only two real
+frames of the same particles, the bind pose and simulation frame 2616 (a 2-frame sequence).
+Every bad input is an :class:`~stretchskin.errors.InputError` naming the file.
 """
 from __future__ import annotations
 
@@ -13,6 +15,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from ..errors import InputError
+from ..ingest import check_faces, check_frames
+from ..ingest.npz import is_npz_sequence, open_npz, read_members
+
+# what the benchmark passes to stretchskin besides positions and faces: the scene's facts (unit,
+# gravity, up) and the frame times. Not the solver's step or the particle ids: no baseline
+# stores them either.
+SCENE_METADATA = ("unit_m", "gravity", "up")
 
 
 @dataclass(frozen=True)
@@ -22,7 +33,7 @@ class Dataset:
     faces: np.ndarray              # int32 [M, 3]
     source: str
     extra: dict = field(default_factory=dict)  # what the file says besides positions: times
-    # [F] (seconds), metadata {"unit_m", "gravity", "up"}, as ``stretchskin encode`` reads them
+    # [F] (seconds), metadata with the keys of SCENE_METADATA, as ``stretchskin encode`` reads them
 
     @property
     def frame_count(self) -> int:
@@ -41,60 +52,43 @@ class Dataset:
                        self.source, extra)
 
 
-def _check(name: str, positions: np.ndarray, faces: np.ndarray) -> None:
-    if positions.ndim != 3 or positions.shape[2] != 3:
-        raise ValueError(f"{name}: positions must be [F, N, 3], found {positions.shape}")
-    if faces.ndim != 2 or faces.shape[1] != 3:
-        raise ValueError(f"{name}: faces must be [M, 3], found {faces.shape}")
-    if faces.size and (faces.min() < 0 or faces.max() >= positions.shape[1]):
-        raise ValueError(f"{name}: face index out of range 0..{positions.shape[1] - 1}")
-    if not np.isfinite(positions).all():
-        raise ValueError(f"{name}: positions hold NaN or infinity")
+def load_npz(path, frames: int | None = None) -> Dataset:
+    """An ``.npz`` sequence, its first ``frames`` frames only when given."""
+    path = Path(path)
+    src = open_npz(path)
+    stop = src.frame_count if frames is None else max(1, min(int(frames), src.frame_count))
+    positions = src.frames(0, stop)
+    if not positions.flags.writeable:       # read from a deflated member: some baselines (fpzip) write
+        positions = positions.copy()
+    extra = {}
+    if src.times is not None:
+        extra["times"] = src.times[:stop]
+    meta = {k: src.metadata[k] for k in SCENE_METADATA if k in src.metadata}
+    if meta:
+        extra["metadata"] = meta
+    return Dataset(path.stem, positions, src.faces, str(path), extra)
 
 
-def load_npz(path: Path) -> Dataset:
-    with np.load(path) as z:
-        if "positions" not in z.files or "faces" not in z.files:
-            raise ValueError(f"{path}: expected members 'positions' and 'faces', found {z.files}")
-        positions = np.ascontiguousarray(z["positions"], dtype=np.float32)
-        faces = np.ascontiguousarray(z["faces"], dtype=np.int32)
-        extra = {}
-        for key in ("time_s", "times"):
-            if key in z.files:
-                extra["times"] = np.asarray(z[key], dtype=np.float64)
-                break
-        meta = {}
-        for key, name in (("simulation_scale_m", "unit_m"), ("unit_m", "unit_m")):
-            if key in z.files and np.ndim(z[key]) == 0:
-                meta[name] = float(z[key])
-        for key in ("gravity", "up"):
-            if key in z.files:
-                meta[key] = [float(v) for v in np.asarray(z[key]).ravel()]
-        if meta:
-            extra["metadata"] = meta
-    name = path.stem
-    _check(name, positions, faces)
-    return Dataset(name, positions, faces, str(path), extra)
+REFERENCE_FILES = ("worm_bindpose.npz", "worm_extra_frames.npz")
 
 
 def load_openworm_reference(folder: Path) -> Dataset:
-    with np.load(folder / "worm_bindpose.npz") as bind, np.load(folder / "worm_extra_frames.npz") as extra:
-        frames = np.stack([bind["vertices"], extra["frame2616_31S_vertices"]]).astype(np.float32)
-        faces = np.ascontiguousarray(bind["faces"], dtype=np.int32)
-    _check("openworm-reference", frames, faces)
-    return Dataset("openworm-ref-2616", frames, faces, str(folder), {})
+    folder = Path(folder)
+    bind = read_members(folder / REFERENCE_FILES[0], ("vertices", "faces"))
+    snap = read_members(folder / REFERENCE_FILES[1], ("frame2616_31S_vertices",))
+    name = str(folder)
+    rest = np.asarray(bind["vertices"])
+    other = np.asarray(snap["frame2616_31S_vertices"])
+    if rest.shape != other.shape:
+        raise InputError(f"{name}: frame 2616 holds {list(other.shape)} coordinates, the bind pose "
+                         f"{list(rest.shape)}; expected the same particles")
+    frames = check_frames(np.stack([rest, other]), name, 0, rest.shape[0] if rest.ndim else 0)
+    faces = check_faces(bind["faces"], frames.shape[1], name)
+    return Dataset("openworm-ref-2616", np.ascontiguousarray(frames), faces, name, {})
 
 
 def _is_reference(folder: Path) -> bool:
-    return (folder / "worm_bindpose.npz").is_file() and (folder / "worm_extra_frames.npz").is_file()
-
-
-def _has_sequence(path: Path) -> bool:
-    try:
-        with np.load(path) as z:
-            return "positions" in z.files and "faces" in z.files
-    except Exception:  # noqa: BLE001 - not an npz we can read: not a sequence
-        return False
+    return all((folder / f).is_file() for f in REFERENCE_FILES)
 
 
 def discover(paths) -> list[Path]:
@@ -108,19 +102,22 @@ def discover(paths) -> list[Path]:
             for sub in sorted(p.rglob("*")):
                 if sub.is_dir() and _is_reference(sub):
                     found.append(sub)
-                elif sub.suffix == ".npz" and sub.parent.name != "openworm-reference" and _has_sequence(sub):
+                elif sub.suffix == ".npz" and sub.parent.name != "openworm-reference" and is_npz_sequence(sub):
                     found.append(sub)
         elif p.is_file():
             found.append(p)
         else:
-            raise FileNotFoundError(f"no such input: {p}")
+            raise InputError(f"{p}: no such file or folder")
     return found
 
 
-def load(path) -> Dataset:
+def load(path, frames: int | None = None) -> Dataset:
+    """The dataset at ``path`` (a sequence file or the reference folder), its first ``frames``
+    frames only when given."""
     path = Path(path)
     if path.is_dir():
         if _is_reference(path):
-            return load_openworm_reference(path)
-        raise ValueError(f"{path}: a folder that is not the openworm-reference set; pass its files")
-    return load_npz(path)
+            ds = load_openworm_reference(path)
+            return ds.head(frames) if frames else ds
+        raise InputError(f"{path}: a folder that is not the openworm-reference set; pass its files")
+    return load_npz(path, frames)

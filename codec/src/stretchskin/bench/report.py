@@ -21,6 +21,8 @@ import time
 from importlib import metadata
 from pathlib import Path
 
+from . import BENCH_EXTRA
+
 HERE = Path(__file__).resolve().parent
 LIBRARIES = ("stretchskin", "numpy", "scipy", "zstandard", "DracoPy", "fpzip", "zfpy", "pysz",
              "msgpack", "trimesh", "matplotlib", "tqdm")
@@ -270,10 +272,23 @@ def _style(curve: str, index: int):
             "markersize": 4, "alpha": 0.9}
 
 
+class PlottingUnavailable(RuntimeError):
+    """matplotlib, of the ``bench`` extra, is not installed."""
+
+
+def require_plotting():
+    """matplotlib set to draw files (Agg), or :class:`PlottingUnavailable` naming the extra."""
+    try:
+        import matplotlib
+    except ImportError as exc:
+        raise PlottingUnavailable(f"plots need matplotlib: `{BENCH_EXTRA}`") from exc
+    matplotlib.use("Agg")
+    return matplotlib
+
+
 def plot(runs, out_dir, errors=("rmse_rel", "max_rel", "kg", "sted")) -> dict:
     """One PNG per dataset (a panel per error measure); gives {dataset: file name}."""
-    import matplotlib
-    matplotlib.use("Agg")
+    require_plotting()
     import matplotlib.pyplot as plt
 
     out_dir = Path(out_dir)

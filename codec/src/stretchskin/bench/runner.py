@@ -2,7 +2,8 @@
 
 Takes datasets (:class:`stretchskin.bench.datasets.Dataset`) and a sweep function; gives one record
 (a dict, see :func:`run_one`) per run, in order, to a callback as each finishes. A method whose
-library is missing gives a ``skipped`` record with the reason; one that raises gives a
+library (of the ``bench`` extra) is missing gives a ``skipped`` record saying which and how to
+install it, without trying to run; one that raises gives a
 ``failed`` record with the error; a decode that breaks its method's promise raises
 :class:`~stretchskin.bench.measures.RoundTripError` unless ``keep_going`` is set, in which case it too
 is recorded as ``failed``.
@@ -18,6 +19,7 @@ import numpy as np
 from . import measures
 from .datasets import Dataset
 from .methods import Method, MethodUnavailable, sweep
+from .methods.base import missing_requirement
 
 MIN_DECODE_SECONDS = 0.25
 MAX_DECODE_REPEATS = 5
@@ -67,6 +69,10 @@ def run_one(ctx: DatasetContext, method: Method, keep_going: bool = False, decod
     rec = _base_record(ctx, method)
     ds = ctx.ds
     where = f"{ds.name} {method!r}"
+    missing = missing_requirement(method)
+    if missing is not None:
+        rec.update(status="skipped", error=missing)
+        return rec
     try:
         t0 = time.perf_counter()
         enc = method.encode(ds.positions, ds.faces, **ds.extra)

@@ -12,12 +12,23 @@ need the ``bench`` extra (``pip install 'stretchskin[bench]'``), and a missing o
 """
 from __future__ import annotations
 
+import argparse
 import os
 import sys
 import time
 from pathlib import Path
 
 QUICK_FRAMES = 24
+
+
+def _frame_count(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 2:
+        raise argparse.ArgumentTypeError(f"expected a whole number of frames >= 2, found {text!r}")
+    return n
 
 
 def register(subparsers) -> None:
@@ -35,16 +46,28 @@ def register(subparsers) -> None:
     p.add_argument("--readme", default=None, help="also write the summary between the result markers of this file")
     p.add_argument("--only", action="append", default=None, metavar="METHOD",
                    help="run only this method or curve (repeatable), e.g. --only sz3 --only stretchskin-fitted")
-    p.add_argument("--frames", type=int, default=None, help="use only the first N frames of each input")
+    p.add_argument("--frames", type=_frame_count, default=None, metavar="N",
+                   help="use only the first N frames of each input (N >= 2)")
     p.add_argument("--keep-going", action="store_true",
                    help="record a broken round trip as a failed run instead of stopping")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
 
+def _plot_reports(report, jsonl: Path, out: Path, readme) -> None:
+    files = report.write_reports(jsonl, out, Path(readme) if readme else None)
+    print(f"plots: {', '.join(str(out / f) for f in files.values())}; table: {out / 'summary.md'}")
+
+
 def run(args) -> int:
     from ..bench import datasets, report, runner
 
+    if args.plot:
+        try:
+            report.require_plotting()           # before the runs, not after them
+        except report.PlottingUnavailable as exc:
+            print(f"stretchskin bench: --plot: {exc}", file=sys.stderr)
+            return 2
     out = Path(args.out)
     jsonl_inputs = [Path(i) for i in args.inputs if str(i).endswith(".jsonl")]
     data_inputs = [i for i in args.inputs if not str(i).endswith(".jsonl")]
@@ -57,8 +80,7 @@ def run(args) -> int:
             if not src.is_file():
                 print(f"stretchskin bench: no results to plot: {src} not found", file=sys.stderr)
                 return 2
-            files = report.write_reports(src, out, Path(args.readme) if args.readme else None)
-            print(f"plots: {', '.join(str(out / f) for f in files.values())}; table: {out / 'summary.md'}")
+            _plot_reports(report, src, out, args.readme)
         return 0
 
     paths = datasets.discover(data_inputs)
@@ -66,23 +88,34 @@ def run(args) -> int:
         print(f"stretchskin bench: no datasets found in {' '.join(data_inputs)}", file=sys.stderr)
         return 2
     frames = args.frames or (QUICK_FRAMES if args.quick else None)
-    loaded = []
-    for p in paths:
-        ds = datasets.load(p)
-        loaded.append(ds.head(frames) if frames else ds)
+    loaded = [datasets.load(p, frames=frames) for p in paths]
+    pairs = runner.plan(loaded, quick=args.quick, only=args.only)
+    if args.only:
+        known = runner.plan(loaded[:1], quick=args.quick)
+        names = {m.name for _, m in known} | {m.curve for _, m in known}
+        unknown = [o for o in args.only if o not in names]
+        if unknown:
+            print(f"stretchskin bench: --only {' '.join(unknown)}: no such method or curve; "
+                  f"expected one of {', '.join(sorted(names))}", file=sys.stderr)
+            return 2
     out.mkdir(parents=True, exist_ok=True)
     jsonl = out / "results.jsonl"
     writer = report.JsonlWriter(jsonl, report.environment(sys.argv, args.quick))
     from tqdm import tqdm
 
     print(report.header_line(), flush=True)
+    told: set[str] = set()
 
     def on_record(rec):
         writer.write(rec)
-        tqdm.write(report.format_line(rec))
+        if rec["status"] == "skipped":          # a missing library: said once per method
+            if rec["method"] not in told:
+                told.add(rec["method"])
+                tqdm.write(f"{rec['method']}: skipped, {rec['error']}")
+        else:
+            tqdm.write(report.format_line(rec))
         sys.stdout.flush()
 
-    pairs = runner.plan(loaded, quick=args.quick, only=args.only)
     t0 = time.perf_counter()
     try:
         records = runner.run(pairs, on_record, progress=not args.no_progress, keep_going=args.keep_going)
@@ -90,13 +123,11 @@ def run(args) -> int:
                       "load_average_end": list(os.getloadavg()) if hasattr(os, "getloadavg") else None})
     finally:
         writer.close()
-    failed = [r for r in records if r["status"] == "failed"]
-    skipped = sorted({r["error"] for r in records if r["status"] == "skipped"})
-    print(f"{len(records)} runs: {len(records) - len(failed) - sum(r['status'] == 'skipped' for r in records)} ok, "
-          f"{len(failed)} failed, {sum(r['status'] == 'skipped' for r in records)} skipped; records in {jsonl}")
-    for reason in skipped:
-        print(f"skipped: {reason}")
+    counts = {k: sum(r["status"] == k for r in records) for k in ("ok", "failed", "skipped")}
+    checks = sorted({r["check"].split("<=")[0] for r in records if r["status"] == "ok"})
+    skipped = f" ({', '.join(sorted(told))})" if told else ""
+    print(f"{len(records)} runs: {counts['ok']} ok (round trip checked: {', '.join(checks) or 'none'}), "
+          f"{counts['failed']} failed, {counts['skipped']} skipped{skipped}; records in {jsonl}")
     if args.plot:
-        files = report.write_reports(jsonl, out, Path(args.readme) if args.readme else None)
-        print(f"plots: {', '.join(str(out / f) for f in files.values())}; table: {out / 'summary.md'}")
-    return 1 if failed else 0
+        _plot_reports(report, jsonl, out, args.readme)
+    return 1 if counts["failed"] else 0

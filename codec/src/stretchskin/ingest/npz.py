@@ -83,6 +83,32 @@ class NpyMember:
                 yield s, np.frombuffer(data, dtype=self.dtype).reshape((e - s,) + self.shape[1:])
 
 
+def is_npz_sequence(path) -> bool:
+    """Whether ``path`` is a zip holding ``positions.npy`` and ``faces.npy``, what
+    :func:`open_npz` reads (only the zip's directory is read)."""
+    try:
+        with zipfile.ZipFile(os.fspath(path)) as z:
+            names = set(z.namelist())
+    except (OSError, zipfile.BadZipFile):
+        return False
+    return {"positions.npy", "faces.npy"} <= names
+
+
+def read_members(path, names) -> dict[str, np.ndarray]:
+    """Whole members ``names`` of an ``.npz`` that is not a sequence (a rig, a snapshot), as
+    arrays; an :class:`InputError` names the file and the member missing."""
+    name = os.fspath(path)
+    try:
+        z = np.load(name, allow_pickle=False)
+    except (OSError, ValueError, zipfile.BadZipFile) as exc:
+        raise InputError(f"{name}: cannot read as .npz: {exc}") from None
+    with z:
+        missing = [n for n in names if n not in z.files]
+        if missing:
+            raise InputError(f"{name}: expected members {', '.join(missing)}, found {sorted(z.files)}")
+        return {n: z[n] for n in names}
+
+
 def _small(z: np.lib.npyio.NpzFile, *names):
     for n in names:
         if n in z.files:

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .. import BENCH_EXTRA
 from ..measures import Check
 
 _HEADER = struct.Struct("<4sII")   # tag, frame_count, vertex_count
@@ -26,10 +27,15 @@ class Encoded:
 
 
 class Method:
-    """One method at one setting. Subclasses set ``name`` and implement the two calls."""
+    """One method at one setting. Subclasses set ``name`` and implement the two calls.
+
+    ``requires``: the modules of the ``bench`` extra the method imports; a method without any
+    runs with the plain install (numpy, zstandard, DracoPy, scipy and stretchskin itself).
+    """
 
     name = "method"
     lossless = False
+    requires: tuple[str, ...] = ()
 
     def __init__(self, **params):
         self.params = params
@@ -59,12 +65,35 @@ class MethodUnavailable(RuntimeError):
     """The library a method needs is not installed; the runner skips it and says so."""
 
 
-def optional_import(module: str, what: str | None = None):
+def needs_extra(module: str) -> str:
+    """The reason a method is skipped when ``module`` cannot be imported."""
+    return f"needs `{BENCH_EXTRA}` ({module})"
+
+
+_IMPORTABLE: dict[str, bool] = {}
+
+
+def missing_requirement(method: Method) -> str | None:
+    """The reason ``method`` cannot run here (the first of its ``requires`` that does not
+    import), or None; each module is tried once per process."""
+    for module in method.requires:
+        if module not in _IMPORTABLE:
+            try:
+                importlib.import_module(module)
+                _IMPORTABLE[module] = True
+            except ImportError:
+                _IMPORTABLE[module] = False
+        if not _IMPORTABLE[module]:
+            return needs_extra(module)
+    return None
+
+
+def optional_import(module: str):
     """Import a benchmark extra's library, or raise :class:`MethodUnavailable` saying how to get it."""
     try:
         return importlib.import_module(module)
-    except ImportError as exc:  # pragma: no cover - depends on the environment
-        raise MethodUnavailable(f"{what or module} is not installed (pip install 'stretchskin[bench]')") from exc
+    except ImportError as exc:
+        raise MethodUnavailable(needs_extra(module)) from exc
 
 
 def pack_header(tag: bytes, shape) -> bytes:

@@ -13,6 +13,7 @@ def _fpzip():
 
 class Fpzip(Method):
     name = "fpzip"
+    requires = ("fpzip",)
     lossless = True
 
     def encode(self, positions, faces, **hints):

@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..measures import Check
-from .base import Encoded, Method, MethodUnavailable
+from .base import Encoded, Method
 
 
 def _stretchskin():
@@ -28,12 +28,10 @@ def _encode_fn():
     """``stretchskin.encode.api.encode``, which ``stretchskin.encode(...)`` forwards to.
 
     Taken from its module, so that the benchmark does not depend on how the package makes the
-    name ``stretchskin.encode`` (also the encoder subpackage) callable.
+    name ``stretchskin.encode`` (also the encoder subpackage) callable. The encoder is part of
+    the plain install: an import error here is a failed run, never a skipped one.
     """
-    try:
-        from stretchskin.encode.api import encode
-    except ImportError as exc:
-        raise MethodUnavailable(f"stretchskin's encoder is not available ({exc})") from exc
+    from stretchskin.encode.api import encode
     return encode
 
 

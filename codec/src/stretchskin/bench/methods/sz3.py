@@ -13,11 +13,12 @@ from .base import Encoded, Method, optional_import, pack_header, unpack_header
 
 
 def _pysz():
-    return optional_import("pysz", "pysz (SZ3)")
+    return optional_import("pysz")
 
 
 class SZ3(Method):
     name = "sz3"
+    requires = ("pysz",)
 
     def __init__(self, tolerance: float, label: str | None = None):
         super().__init__(tol=label if label is not None else f"{tolerance:.3g}")

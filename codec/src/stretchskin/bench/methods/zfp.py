@@ -17,6 +17,7 @@ def _zfpy():
 
 class Zfp(Method):
     name = "zfp"
+    requires = ("zfpy",)
 
     def __init__(self, tolerance: float, label: str | None = None):
         super().__init__(tol=label if label is not None else f"{tolerance:.3g}")
