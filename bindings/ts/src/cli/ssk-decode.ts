@@ -1,86 +1,177 @@
 #!/usr/bin/env node
 /**
- * ssk-decode IN.ssk OUT.f32 [--frames A:B]
+ * ssk-decode IN.ssk OUT.f32 [--frames A:B]: the command-line decoder, with the arguments and
+ * exit status of the C `ssk-decode` (bindings/c/tools/ssk-decode.c); see {@link HELP}.
  *
- * Writes the decoded vertex positions of frames A..B-1 (all frames by default) as raw
- * little-endian float32, [frames, N, 3] frame-major, input vertex order. A:B is half-open
- * (A and B optional: "A:", ":B"). The output is written to a temporary file renamed into place at
- * the end, so a failure leaves no partial OUT. Exit status: 0; the error's stable code (spec
- * section 13) when the archive does not decode, with the message (it names the code) on stderr;
- * 64 for bad usage.
+ * Takes an archive file; gives the decoded vertex positions of frames A..B-1 as raw
+ * little-endian float32 [frames][N][3]. Every failure is one line on stderr and an exit status,
+ * never a stack trace.
  */
 import { closeSync, openSync, readFileSync, renameSync, unlinkSync, writeSync } from "node:fs";
-import { openArchive } from "../archive.js";
+import { basename, dirname, join } from "node:path";
+import { Archive, openArchive } from "../archive.js";
 import { StretchSkinError } from "../errors.js";
 
-const USAGE = "usage: ssk-decode IN.ssk OUT.f32 [--frames A:B]";
+/** Exit status of a failure that is not a decoding error (BSD sysexits, as the C CLI). */
+const EXIT_USAGE = 64;
+const EXIT_IO = 74;
+const EXIT_SOFTWARE = 70;
 
-function parseRange(s: string, count: number): [number, number] {
-  const m = /^(\d*):(\d*)$/.exec(s);
-  if (!m) throw new Error(`--frames expects A:B, got ${s}`);
-  const a = m[1] ? Number(m[1]) : 0, b = m[2] ? Number(m[2]) : count;
-  if (!(a <= b && b <= count)) throw new Error(`--frames ${s} is outside 0:${count}`);
-  return [a, b];
+const USAGE = "usage: ssk-decode IN.ssk OUT.f32 [--frames A:B]";
+const HELP = `${USAGE}
+
+Decodes a stretchskin archive (.ssk) to raw little-endian float32 vertex positions,
+[frames][N][3], frame-major, in the input's vertex order. OUT.f32 may be "-" for
+standard output.
+
+  --frames A:B   frames A..B-1, a half-open range; either end may be left out
+                 ("5:", ":10"); default: all frames
+  -h, --help     this text
+
+OUT is written to a temporary file beside it and renamed at the end: when decoding
+fails, no partial output is left and an existing OUT is untouched.
+
+Exit status: 0 on success; 1-10, the stretchskin error code (format spec section 13:
+1 NOT_ARCHIVE ... 10 BIND_POSE), when the archive does not decode, the message on
+stderr naming the code; ${EXIT_USAGE} for a usage error; ${EXIT_IO} when IN cannot be read or OUT
+cannot be written; ${EXIT_SOFTWARE} for an internal error.`;
+
+/** A failure with its exit status and one-line message. */
+class Failure extends Error {
+  constructor(readonly status: number, message: string) { super(message); }
+}
+const usage = (why: string) => new Failure(EXIT_USAGE, `${why}\n${USAGE}`);
+
+const REASONS: Record<string, string> = {
+  ENOENT: "no such file or directory", EISDIR: "is a directory", ENOTDIR: "not a directory",
+  EACCES: "permission denied", EPERM: "operation not permitted", ENOSPC: "no space left on device",
+  EROFS: "read-only file system", EEXIST: "a temporary file of that name exists", EPIPE: "broken pipe",
+};
+
+/** "cannot read X: no such file or directory" from a Node system error. */
+function ioFailure(what: string, path: string, e: unknown): Failure {
+  const code = (e as NodeJS.ErrnoException)?.code ?? "";
+  const m = e instanceof Error ? e.message : String(e);
+  // Node's message is "ENOENT: no such file or directory, open '...'"
+  const reason = REASONS[code] ?? /^[A-Z]+: ([^,]+)/.exec(m)?.[1] ?? m;
+  return new Failure(EXIT_IO, `cannot ${what} ${path}: ${reason}`);
 }
 
-async function main(argv: string[]): Promise<number> {
+interface Args { input: string; output: string; frames?: string; help?: boolean }
+
+function parseArgs(argv: string[]): Args {
   const pos: string[] = [];
   let frames: string | undefined;
   for (let i = 0; i < argv.length; i++) {
-    if (argv[i] === "--frames") frames = argv[++i];
-    else if (argv[i].startsWith("--frames=")) frames = argv[i].slice(9);
-    else if (argv[i] === "-h" || argv[i] === "--help") { process.stdout.write(USAGE + "\n"); return 0; }
-    else pos.push(argv[i]);
-  }
-  if (pos.length !== 2 || (frames !== undefined && !frames)) {
-    process.stderr.write(USAGE + "\n");
-    return 64;
-  }
-  let a;
-  try {
-    a = await openArchive(readFileSync(pos[0]));
-  } catch (e) {
-    if (e instanceof StretchSkinError) {
-      process.stderr.write(`ssk-decode: ${pos[0]}: ${e.message}\n`);
-      return e.code;
+    const arg = argv[i];
+    if (arg === "-h" || arg === "--help") return { input: "", output: "", help: true };
+    if (arg === "--frames") {
+      if (i + 1 >= argv.length) throw usage("--frames needs A:B");
+      frames = argv[++i];
+    } else if (arg.startsWith("--frames=")) {
+      frames = arg.slice("--frames=".length);
+    } else if (arg.startsWith("-") && arg !== "-") {
+      throw usage(`unknown option ${arg}`);
+    } else {
+      pos.push(arg);
     }
-    throw e;
   }
-  let range: [number, number];
-  try {
-    range = frames ? parseRange(frames, a.frameCount) : [0, a.frameCount];
-  } catch (e) {
-    process.stderr.write(`ssk-decode: ${(e as Error).message}\n${USAGE}\n`);
-    return 64;
+  if (pos.length > 2) throw usage("too many arguments");
+  if (pos.length < 2) throw usage("expected IN.ssk and OUT.f32");
+  return { input: pos[0], output: pos[1], frames };
+}
+
+/** A:B (either end optional) within 0:count. */
+function parseRange(s: string, count: number): [number, number] {
+  const m = /^(\d*):(\d*)$/.exec(s);
+  if (!m) throw usage(`--frames expects A:B, got '${s}'`);
+  const a = m[1] ? Number(m[1]) : 0, b = m[2] ? Number(m[2]) : count;
+  if (!(a <= b && b <= count)) throw usage(`--frames ${s} is not a range within 0:${count}`);
+  return [a, b];
+}
+
+/** Frames a..b-1 to the open file `fd`, little-endian whatever the host. */
+function writeFrames(a: Archive, [start, stop]: [number, number], fd: number, path: string): void {
+  const frame = new Float32Array(a.rig.vertexCount * 3);
+  const bytes = new Uint8Array(frame.buffer);
+  const bigEndian = new Uint8Array(new Uint16Array([1]).buffer)[0] === 0;
+  for (let f = start; f < stop; f++) {
+    a.positions(f, frame);
+    if (bigEndian) {
+      const dv = new DataView(frame.buffer);
+      for (let i = 0; i < frame.length; i++) dv.setFloat32(4 * i, frame[i], true);
+    }
+    try {
+      for (let at = 0; at < bytes.length;) at += writeSync(fd, bytes, at);
+    } catch (e) {
+      throw ioFailure("write", path, e);
+    }
   }
-  const tmp = `${pos[1]}.tmp-${process.pid}`;
-  const fd = openSync(tmp, "w");
-  let ok = false;
+}
+
+/** Write to a temporary file beside `path`, renamed onto it only when everything succeeded. */
+function writeAtomically(path: string, write: (fd: number) => void): void {
+  const tmp = join(dirname(path), `.${basename(path)}.${process.pid}.tmp`);
+  let fd: number;
   try {
-    const frame = new Float32Array(a.rig.vertexCount * 3);
-    const le = new Uint8Array(frame.buffer);
-    const bigEndian = new Uint8Array(new Uint16Array([1]).buffer)[0] === 0;
-    for (let f = range[0]; f < range[1]; f++) {
-      a.positions(f, frame);
-      if (bigEndian) {
-        const dv = new DataView(frame.buffer);
-        for (let i = 0; i < frame.length; i++) dv.setFloat32(4 * i, frame[i], true);
-      }
-      writeSync(fd, le);
-    }
-    ok = true;
+    fd = openSync(tmp, "wx");
   } catch (e) {
-    if (e instanceof StretchSkinError) {
-      process.stderr.write(`ssk-decode: ${pos[0]}: ${e.message}\n`);
-      return e.code;
+    throw ioFailure("write", path, e);
+  }
+  let done = false;
+  try {
+    try {
+      write(fd);
+    } finally {
+      closeSync(fd);
     }
-    throw e;
+    try {
+      renameSync(tmp, path);
+    } catch (e) {
+      throw ioFailure("write", path, e);
+    }
+    done = true;
   } finally {
-    closeSync(fd);
-    if (ok) renameSync(tmp, pos[1]);
-    else unlinkSync(tmp);
+    if (!done) unlinkSync(tmp);
   }
-  return 0;
+}
+
+async function run(args: Args): Promise<void> {
+  if (args.help) {
+    process.stdout.write(HELP + "\n");
+    return;
+  }
+  let bytes: Uint8Array;
+  try {
+    bytes = readFileSync(args.input);
+  } catch (e) {
+    throw ioFailure("read", args.input, e);
+  }
+  const a = await openArchive(bytes);
+  const range = args.frames !== undefined ? parseRange(args.frames, a.frameCount) : [0, a.frameCount] as [number, number];
+  if (args.output === "-") writeFrames(a, range, process.stdout.fd, "standard output");
+  else writeAtomically(args.output, (fd) => writeFrames(a, range, fd, args.output));
+}
+
+/** Run the command; resolves to its exit status. */
+async function main(argv: string[]): Promise<number> {
+  let args: Args | undefined;
+  try {
+    args = parseArgs(argv);
+    await run(args);
+    return 0;
+  } catch (e) {
+    if (e instanceof StretchSkinError) {
+      process.stderr.write(`ssk-decode: ${args?.input}: ${e.message}\n`);
+      return e.code;
+    }
+    if (e instanceof Failure) {
+      process.stderr.write(`ssk-decode: ${e.message}\n`);
+      return e.status;
+    }
+    process.stderr.write(`ssk-decode: internal error: ${e instanceof Error ? e.message : String(e)}\n`);
+    return EXIT_SOFTWARE;
+  }
 }
 
 main(process.argv.slice(2)).then((code) => { process.exitCode = code; });
