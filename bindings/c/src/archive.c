@@ -82,13 +82,12 @@ void ssk_close(ssk_archive *a) {
 static int open_common(ssk_archive *a) {
     int rc = ssk__scan(a);
     if (rc) return rc;
-    static const char *types[SSK_C_FBLK] = {"META", "BIND", "BONE", "SKIN", "STRM"};
     /* payloads of META..STRM: in memory mode the scan has checked their CRCs; in file mode
      * they are read again and re-checked (the file may have changed) */
     for (int i = 0; i < SSK_C_FBLK; i++) {
         const ssk_chunk *c = &a->crit[i];
         if (a->file) {
-            if ((rc = ssk__chunk_payload(a, c, types[i], &a->pl[i], &a->payload[i])) != 0) return rc;
+            if ((rc = ssk__chunk_payload(a, c, ssk__chunk_name(i), &a->pl[i], &a->payload[i])) != 0) return rc;
         } else {
             a->pl[i] = a->mem + c->offset + SSK_CHUNK_HEAD;
         }
@@ -107,18 +106,19 @@ static int open_common(ssk_archive *a) {
     }
     const int64_t strm = (int64_t)a->crit[SSK_C_STRM].offset + SSK_CHUNK_HEAD;
     if (a->nblocks != a->block_count)
-        return ssk__fail(a, SSK_ERR_CORRUPT, strm + 4, "STRM lists %u blocks, the file has %u FBLK chunks",
+        return ssk__fail(a, SSK_ERR_CORRUPT, strm + SSK_STRM_BLOCK_COUNT_AT,
+                         "STRM lists %u blocks, the file has %u FBLK chunks",
                          a->block_count, a->nblocks);
     for (uint32_t b = 0; b < a->block_count; b++)
         if (a->blocks[b].offset != a->block_offset[b])
-            return ssk__fail(a, SSK_ERR_CORRUPT, strm + 36 + 16 * (int64_t)b,
+            return ssk__fail(a, SSK_ERR_CORRUPT, strm + SSK_STRM_ENTRY_AT((int64_t)b),
                              "STRM: Block_Offset of block %u is %llu, the FBLK chunk is at %llu", b,
                              (unsigned long long)a->block_offset[b], (unsigned long long)a->blocks[b].offset);
     /* per-frame scratch, sized by B (checked against BONE's payload) */
     const size_t nb = a->b;
-    a->q = (int64_t *)calloc(9 * nb, sizeof(int64_t));
-    a->q1 = (int64_t *)calloc(9 * nb, sizeof(int64_t));
-    a->q2 = (int64_t *)calloc(9 * nb, sizeof(int64_t));
+    a->q = (int64_t *)calloc(SSK_MAX_PLANES * nb, sizeof(int64_t));
+    a->q1 = (int64_t *)calloc(SSK_MAX_PLANES * nb, sizeof(int64_t));
+    a->q2 = (int64_t *)calloc(SSK_MAX_PLANES * nb, sizeof(int64_t));
     a->g = (double *)malloc(4 * nb * sizeof(double));
     a->t = (double *)malloc(3 * nb * sizeof(double));
     a->s = (double *)malloc(3 * nb * sizeof(double));

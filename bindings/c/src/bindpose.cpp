@@ -95,29 +95,37 @@ const char *draco_decode(const uint8_t *data, size_t size, DracoMesh *out) {
 
 extern "C" int ssk__parse_bind(ssk_archive *a, const uint8_t *p, size_t n, uint64_t offset) {
     const int64_t off = (int64_t)offset;
-    if (n < 8) return ssk__fail(a, SSK_ERR_CORRUPT, off, "BIND: expected at least 8 bytes, the payload has %zu", n);
+    if (n < SSK_BIND_HEAD)
+        return ssk__fail(a, SSK_ERR_CORRUPT, off, "BIND: expected at least %u bytes, the payload has %zu",
+                         SSK_BIND_HEAD, n);
     /* Draco_Size: "D, at most Length - 8" */
     uint32_t d = ssk__u32(p);
-    if (d > n - 8)
-        return ssk__fail(a, SSK_ERR_CORRUPT, off, "BIND: Draco_Size %u exceeds the %zu bytes available", d, n - 8);
+    if (d > n - SSK_BIND_HEAD)
+        return ssk__fail(a, SSK_ERR_CORRUPT, off, "BIND: Draco_Size %u exceeds the %zu bytes available", d,
+                         n - SSK_BIND_HEAD);
     /* "The payload length MUST be exactly 8 + D + 16 L" */
-    uint32_t loose = ssk__u32(p + 4 + d);
-    if (loose > (n - 8 - d) / 16 || n != 8 + (uint64_t)d + 16 * (uint64_t)loose)
-        return ssk__fail(a, SSK_ERR_CORRUPT, off + 4 + d, "BIND: expected a payload of 8 + %u + 16 x %u bytes, found %zu",
-                         d, loose, n);
-    const uint8_t *rec = p + 8 + d;
+    const int64_t loose_at = SSK_BIND_DRACO_AT + (int64_t)d;      /* Loose_Count follows the bitstream */
+    uint32_t loose = ssk__u32(p + loose_at);
+    if (loose > (n - SSK_BIND_HEAD - d) / SSK_LOOSE_RECORD ||
+        n != SSK_BIND_HEAD + (uint64_t)d + SSK_LOOSE_RECORD * (uint64_t)loose)
+        return ssk__fail(a, SSK_ERR_CORRUPT, off + loose_at,
+                         "BIND: expected a payload of %u + %u + %u x %u bytes, found %zu", SSK_BIND_HEAD, d,
+                         SSK_LOOSE_RECORD, loose, n);
+    const uint8_t *rec = p + SSK_BIND_HEAD + d;
     DracoMesh mesh;
-    const char *why = draco_decode(p + 4, d, &mesh);
-    if (why) return ssk__fail(a, SSK_ERR_BIND_POSE, off + 4, "BIND: %s", why);
+    const char *why = draco_decode(p + SSK_BIND_DRACO_AT, d, &mesh);
+    if (why) return ssk__fail(a, SSK_ERR_BIND_POSE, off + SSK_BIND_DRACO_AT, "BIND: %s", why);
     const uint32_t nv = a->n;
     /* 1. every src[d] MUST be < N */
     for (uint32_t i = 0; i < mesh.points; i++)
         if (mesh.src[i] >= nv)
-            return ssk__fail(a, SSK_ERR_BIND_POSE, off + 4, "BIND: Draco point %u has source index %u, expected < %u", i,
+            return ssk__fail(a, SSK_ERR_BIND_POSE, off + SSK_BIND_DRACO_AT,
+                             "BIND: Draco point %u has source index %u, expected < %u", i,
                              mesh.src[i], nv);
     /* 4. (early) every vertex needs a position: N <= P + L, checked before allocating by N */
     if ((uint64_t)mesh.points + loose < nv)
-        return ssk__fail(a, SSK_ERR_BIND_POSE, off, "BIND: %u Draco points and %u loose records cannot give %u vertices",
+        return ssk__fail(a, SSK_ERR_BIND_POSE, off,
+                         "BIND: %u Draco points and %u loose records cannot give %u vertices",
                          mesh.points, loose, nv);
     /* 5. (early) the number of faces MUST equal M: checked before allocating by M */
     int face_count_ok = mesh.triangles == a->m;
@@ -141,16 +149,17 @@ extern "C" int ssk__parse_bind(ssk_archive *a, const uint8_t *p, size_t n, uint6
     /* 3. each loose record gives the rest position of vertex Index; Index MUST be < N and MUST NOT
      * be the source index of a Draco point or of an earlier loose record */
     for (uint32_t i = 0; i < loose; i++) {
-        uint32_t v = ssk__u32(rec + 16 * (size_t)i);
+        const uint8_t *r = rec + SSK_LOOSE_RECORD * (size_t)i;
+        uint32_t v = ssk__u32(r);
         if (v >= nv || seen[v]) {
             free(seen);
-            return ssk__fail(a, SSK_ERR_BIND_POSE, off + 8 + d + 16 * (int64_t)i,
+            return ssk__fail(a, SSK_ERR_BIND_POSE, off + SSK_BIND_HEAD + d + SSK_LOOSE_RECORD * (int64_t)i,
                              v >= nv ? "BIND: loose index %u is not < %u"
                                      : "BIND: loose index %u repeats a vertex that already has a position",
                              v, nv);
         }
         seen[v] = 1;
-        for (int c = 0; c < 3; c++) a->rest[3 * (size_t)v + c] = ssk__f32(rec + 16 * (size_t)i + 4 + 4 * c);
+        for (int c = 0; c < 3; c++) a->rest[3 * (size_t)v + c] = ssk__f32(r + SSK_LOOSE_XYZ_AT + 4 * c);
         a->sigma[ns++] = v;
     }
     /* 4. every vertex 0 <= i < N MUST have received a position */
@@ -164,12 +173,13 @@ extern "C" int ssk__parse_bind(ssk_archive *a, const uint8_t *p, size_t n, uint6
     free(seen);
     /* "every coordinate MUST be finite and at most 2^48 in magnitude" (false for NaN too) */
     for (size_t i = 0; i < (size_t)nv * 3; i++)
-        if (!(std::fabs(a->rest[i]) <= 281474976710656.0f))
+        if (!(std::fabs(a->rest[i]) <= (float)SSK_COORD_BOUND))
             return ssk__fail(a, SSK_ERR_BIND_POSE, off,
                              "BIND: the rest position of vertex %zu is not finite or beyond 2^48 in magnitude", i / 3);
     /* 5. the faces are (src[a], src[b], src[c]) for every Draco triangle, in Draco's order */
     if (!face_count_ok)
-        return ssk__fail(a, SSK_ERR_BIND_POSE, off + 4, "BIND: expected %u faces (META), the Draco mesh has %u", a->m,
+        return ssk__fail(a, SSK_ERR_BIND_POSE, off + SSK_BIND_DRACO_AT,
+                         "BIND: expected %u faces (META), the Draco mesh has %u", a->m,
                          mesh.triangles);
     a->faces = (uint32_t *)malloc((size_t)a->m * 12);
     if (!a->faces) return ssk__fail(a, SSK_ERR_NO_MEMORY, -1, "BIND: cannot allocate %u faces", a->m);

@@ -6,28 +6,11 @@
 #include <stddef.h>
 #include <stdio.h>
 #include "stretchskin.h"
+#include "layout.h"
 
 #ifdef __cplusplus
 extern "C" {
 #endif
-
-/* Constants of the format: spec sections 2, 3, 9, 12. */
-#define SSK_HEADER_SIZE 12u
-#define SSK_CHUNK_HEAD 8u
-#define SSK_CHUNK_OVERHEAD 12u
-#define SSK_QMAX (1LL << 28)
-
-#define SSK_HARD_CHUNK_LENGTH (1u << 30)
-#define SSK_HARD_VERTICES (1u << 24)
-#define SSK_HARD_FACES (1u << 25)
-#define SSK_HARD_BONES 4096u
-#define SSK_HARD_FRAMES (1u << 28)
-#define SSK_HARD_BLOCK_FRAMES 65536u
-#define SSK_HARD_DECOMPRESSED (1ull << 30)
-#define SSK_HARD_DEPTH 32u
-
-/* Index into the critical order of spec section 3. */
-enum { SSK_C_META, SSK_C_BIND, SSK_C_BONE, SSK_C_SKIN, SSK_C_STRM, SSK_C_FBLK, SSK_C_SEND, SSK_C_COUNT };
 
 typedef struct ssk_chunk {
     uint64_t offset;     /* file offset of Chunk_Type */
@@ -86,12 +69,12 @@ struct ssk_archive {
     /* FBLK cache (section 9): one block's decompressed planes and a predictor cursor */
     int64_t cached;                    /* block index, -1 for none */
     uint8_t *bdata;                    /* decompressed Data */
-    uint8_t width[9];
-    uint64_t plane_off[9];
+    uint8_t width[SSK_MAX_PLANES];
+    uint64_t plane_off[SSK_MAX_PLANES];
     int predictor;
     uint32_t bn;                       /* Block_Frames of the cached block */
     int64_t cursor;                    /* frame (in block) that q holds, -1 for none */
-    int64_t *q, *q1, *q2;              /* [9][B]: q[f], q[f-1], q[f-2] */
+    int64_t *q, *q1, *q2;              /* [SSK_MAX_PLANES][B]: q[f], q[f-1], q[f-2] */
     void *dctx;                        /* ZSTD_DCtx */
 
     /* per-frame motion scratch (section 10), valid for frame motion_frame */

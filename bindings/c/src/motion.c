@@ -38,7 +38,7 @@ int ssk__motion(ssk_archive *a, uint32_t frame) {
         /* 1. r_j = Rotation_Step * qr_j, theta = |r_j|; l_j = (cos(theta/2), sin(theta/2) r_j / theta),
          * l_j = (1, 0, 0, 0) when r_j = 0 (the reference uses (1, r/2) below theta 1e-12) */
         double r[3], l[4];
-        for (int c = 0; c < 3; c++) r[c] = a->rstep * (double)q[(size_t)c * nb + j];
+        for (int c = 0; c < 3; c++) r[c] = a->rstep * (double)q[(size_t)(SSK_PLANE_ROTATION + c) * nb + j];
         double theta = sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]);
         double kf = theta < 1e-12 ? 0.5 : sin(0.5 * theta) / theta;
         l[0] = cos(0.5 * theta);
@@ -61,7 +61,7 @@ int ssk__motion(ssk_archive *a, uint32_t frame) {
         if (a->scale_mode) {
             const double *O = a->orient_m + 9 * j;
             double S[9];
-            for (int c = 0; c < 3; c++) s[c] = exp(a->sstep * (double)q[(size_t)(6 + c) * nb + j]);
+            for (int c = 0; c < 3; c++) s[c] = exp(a->sstep * (double)q[(size_t)(SSK_PLANE_SCALE + c) * nb + j]);
             for (int x = 0; x < 3; x++)
                 for (int y = 0; y < 3; y++)
                     S[3 * x + y] = O[3 * x] * s[0] * O[3 * y] + O[3 * x + 1] * s[1] * O[3 * y + 1] +
@@ -82,7 +82,7 @@ int ssk__motion(ssk_archive *a, uint32_t frame) {
             double d[3] = {p[0] - pp[0], p[1] - pp[1], p[2] - pp[2]};
             for (int c = 0; c < 3; c++) cj[c] = Ap[3 * c] * d[0] + Ap[3 * c + 1] * d[1] + Ap[3 * c + 2] * d[2] + tp[c];
         }
-        for (int c = 0; c < 3; c++) t[c] = cj[c] + a->tstep * (double)q[(size_t)(3 + c) * nb + j];
+        for (int c = 0; c < 3; c++) t[c] = cj[c] + a->tstep * (double)q[(size_t)(SSK_PLANE_TRANSLATION + c) * nb + j];
         /* affine [A_j | t_j - A_j p_j] */
         double *m = a->mat64 + 12 * j;
         float *mf = a->mat + 12 * j;
@@ -95,7 +95,7 @@ int ssk__motion(ssk_archive *a, uint32_t frame) {
         /* "Every entry of every bone matrix [A_j | t_j - A_j p_j], computed in float64, MUST be
          * finite and at most 2^48 in magnitude" (checked before the float32 conversion) */
         for (int c = 0; c < 12; c++) {
-            if (!(fabs(m[c]) <= 281474976710656.0))
+            if (!(fabs(m[c]) <= SSK_COORD_BOUND))
                 return ssk__fail(a, SSK_ERR_CORRUPT, (int64_t)a->blocks[block].offset,
                                  "bone matrix entry %g is beyond 2^48 or not finite (frame %u, bone %u)", m[c], frame,
                                  j);

@@ -12,8 +12,8 @@
 #include <string.h>
 #include <zlib.h>
 
-static const uint8_t SIGNATURE[8] = {0x89, 'S', 'S', 'K', '\r', '\n', 0x1a, '\n'};
-static const char *CRITICAL[SSK_C_COUNT] = {"META", "BIND", "BONE", "SKIN", "STRM", "FBLK", "SEND"};
+static const uint8_t SIGNATURE[SSK_SIGNATURE_SIZE] = SSK_SIGNATURE_BYTES;
+#define CRC_PIECE 65536u            /* file mode: bytes read at a time for a CRC */
 
 static _Thread_local int tl_code;
 static _Thread_local int64_t tl_offset = -1;
@@ -112,7 +112,7 @@ static int crc_range(ssk_archive *a, uint64_t offset, uint64_t length, uLong *cr
     if (!a->file) {
         const uint8_t *p = a->mem + offset;
         while (length) {
-            uInt piece = length > (1u << 30) ? (1u << 30) : (uInt)length;
+            uInt piece = length > (1u << 30) ? (1u << 30) : (uInt)length;   /* zlib takes uInt lengths */
             *crc = crc32(*crc, p, piece);
             p += piece;
             length -= piece;
@@ -120,7 +120,7 @@ static int crc_range(ssk_archive *a, uint64_t offset, uint64_t length, uLong *cr
         return SSK_OK;
     }
     while (length) {
-        size_t piece = length > 65536 ? 65536 : (size_t)length;
+        size_t piece = length > CRC_PIECE ? CRC_PIECE : (size_t)length;
         const uint8_t *d;
         uint8_t *own;
         int rc = ssk__read(a, offset, piece, &d, &own);
@@ -134,9 +134,10 @@ static int crc_range(ssk_archive *a, uint64_t offset, uint64_t length, uLong *cr
 }
 
 /* Step 5: the CRC of chunk c (type and payload). */
-static int check_crc(ssk_archive *a, const ssk_chunk *c, const uint8_t type[4], const uint8_t *payload) {
+static int check_crc(ssk_archive *a, const ssk_chunk *c, const uint8_t type[SSK_CHUNK_TYPE_SIZE],
+                     const uint8_t *payload) {
     uLong crc = crc32(0L, Z_NULL, 0);
-    crc = crc32(crc, type, 4);
+    crc = crc32(crc, type, SSK_CHUNK_TYPE_SIZE);
     uint64_t at = c->offset + SSK_CHUNK_HEAD;
     int rc;
     if (payload) {
@@ -148,7 +149,7 @@ static int check_crc(ssk_archive *a, const ssk_chunk *c, const uint8_t type[4], 
     }
     const uint8_t *d;
     uint8_t *own;
-    if ((rc = ssk__read(a, at + c->length, 4, &d, &own)) != 0) return rc;
+    if ((rc = ssk__read(a, at + c->length, SSK_CHUNK_CRC, &d, &own)) != 0) return rc;
     uint32_t stored = ssk__u32(d);
     free(own);
     if (stored != (uint32_t)crc)
@@ -172,7 +173,7 @@ int ssk__chunk_payload(ssk_archive *a, const ssk_chunk *c, const char *type, con
 
 /* Section 2: signature and header. */
 static int read_header(ssk_archive *a) {
-    size_t n = a->size < 8 ? (size_t)a->size : 8;
+    size_t n = a->size < SSK_SIGNATURE_SIZE ? (size_t)a->size : SSK_SIGNATURE_SIZE;
     const uint8_t *d;
     uint8_t *own;
     int rc = ssk__read(a, 0, n, &d, &own);
@@ -182,15 +183,19 @@ static int read_header(ssk_archive *a) {
     if (!same) return ssk__fail(a, SSK_ERR_NOT_ARCHIVE, 0, "expected the signature \\x89SSK\\r\\n\\x1a\\n");
     if (a->size < SSK_HEADER_SIZE)
         return ssk__fail(a, SSK_ERR_TRUNCATED, (int64_t)a->size,
-                         "expected a 12-byte signature and header, the input has %llu bytes",
+                         "expected a %u-byte signature and header, the input has %llu bytes", SSK_HEADER_SIZE,
                          (unsigned long long)a->size);
-    if ((rc = ssk__read(a, 8, 4, &d, &own)) != 0) return rc;
-    uint32_t major = d[0], minor = d[1], flags = ssk__u16(d + 2);
+    if ((rc = ssk__read(a, SSK_SIGNATURE_SIZE, SSK_HEADER_SIZE - SSK_SIGNATURE_SIZE, &d, &own)) != 0) return rc;
+    /* d holds bytes SSK_SIGNATURE_SIZE.. of the file */
+    uint32_t major = d[SSK_HEADER_MAJOR_AT - SSK_SIGNATURE_SIZE], minor = d[SSK_HEADER_MINOR_AT - SSK_SIGNATURE_SIZE],
+             flags = ssk__u16(d + SSK_HEADER_FLAGS_AT - SSK_SIGNATURE_SIZE);
     free(own);
     if (major != SSK_VERSION_MAJOR)
-        return ssk__fail(a, SSK_ERR_UNSUPPORTED_VERSION, 8, "expected format version 1.x, found %u.%u", major,
-                         minor);
-    if (flags != 0) return ssk__fail(a, SSK_ERR_RESERVED, 10, "expected Flags = 0, found 0x%04x", flags);
+        return ssk__fail(a, SSK_ERR_UNSUPPORTED_VERSION, SSK_HEADER_MAJOR_AT,
+                         "expected format version %u.x, found %u.%u",
+                         SSK_VERSION_MAJOR, major, minor);
+    if (flags != 0)
+        return ssk__fail(a, SSK_ERR_RESERVED, SSK_HEADER_FLAGS_AT, "expected Flags = 0, found 0x%04x", flags);
     a->minor = minor;
     return SSK_OK;
 }
@@ -199,7 +204,7 @@ static int is_letter(uint8_t c) { return (c >= 'A' && c <= 'Z') || (c >= 'a' && 
 
 static int add_block(ssk_archive *a, const ssk_chunk *c) {
     if (a->nblocks == a->cap_blocks) {
-        /* at most size / 12 chunks exist, so this grows with the input, not with a header */
+        /* at most size / SSK_CHUNK_OVERHEAD chunks exist, so this grows with the input, not with a header */
         uint32_t cap = a->cap_blocks ? a->cap_blocks * 2 : 16;
         if (cap < a->cap_blocks) return ssk__fail(a, SSK_ERR_NO_MEMORY, -1, "too many blocks");
         ssk_chunk *nb = (ssk_chunk *)realloc(a->blocks, (size_t)cap * sizeof *nb);
@@ -222,42 +227,43 @@ int ssk__scan(ssk_archive *a) {
         uint64_t left = a->size - offset;
         if (left < SSK_CHUNK_HEAD)
             return ssk__fail(a, SSK_ERR_TRUNCATED, (int64_t)offset,
-                             "expected a chunk header of 8 bytes, %llu bytes left (the archive ends before SEND)",
-                             (unsigned long long)left);
+                             "expected a chunk header of %u bytes, %llu bytes left (the archive ends before SEND)",
+                             SSK_CHUNK_HEAD, (unsigned long long)left);
         const uint8_t *d;
         uint8_t *own;
         if ((rc = ssk__read(a, offset, SSK_CHUNK_HEAD, &d, &own)) != 0) return rc;
-        uint8_t type[4];
-        memcpy(type, d, 4);
-        uint32_t length = ssk__u32(d + 4);
+        uint8_t type[SSK_CHUNK_TYPE_SIZE];
+        memcpy(type, d, SSK_CHUNK_TYPE_SIZE);
+        uint32_t length = ssk__u32(d + SSK_CHUNK_LENGTH_AT);
         free(own);
         /* 2. a type byte that is not an ASCII letter: CORRUPT */
-        for (int i = 0; i < 4; i++)
+        for (unsigned i = 0; i < SSK_CHUNK_TYPE_SIZE; i++)
             if (!is_letter(type[i]))
                 return ssk__fail(a, SSK_ERR_CORRUPT, (int64_t)offset,
                                  "expected a chunk type of four ASCII letters, found byte 0x%02x", type[i]);
         /* 3. Length greater than 2^30 or than the caller's limit: LIMIT */
         if (length > a->limits.max_chunk_length)
-            return ssk__fail(a, SSK_ERR_LIMIT, (int64_t)offset + 4,
+            return ssk__fail(a, SSK_ERR_LIMIT, (int64_t)offset + SSK_CHUNK_LENGTH_AT,
                              "chunk %.4s declares %u payload bytes, the limit is %u", (const char *)type, length,
                              a->limits.max_chunk_length);
         /* 4. fewer than Length + 4 bytes left: TRUNCATED */
-        if ((uint64_t)length + 4 > left - SSK_CHUNK_HEAD)
-            return ssk__fail(a, SSK_ERR_TRUNCATED, (int64_t)offset + 4,
-                             "chunk %.4s declares %u payload bytes + 4 CRC bytes, %llu bytes left",
-                             (const char *)type, length, (unsigned long long)(left - SSK_CHUNK_HEAD));
+        if ((uint64_t)length + SSK_CHUNK_CRC > left - SSK_CHUNK_HEAD)
+            return ssk__fail(a, SSK_ERR_TRUNCATED, (int64_t)offset + SSK_CHUNK_LENGTH_AT,
+                             "chunk %.4s declares %u payload bytes + %u CRC bytes, %llu bytes left",
+                             (const char *)type, length, SSK_CHUNK_CRC, (unsigned long long)(left - SSK_CHUNK_HEAD));
         ssk_chunk c = {offset, length};
         int kind = -1;
         for (int i = 0; i < SSK_C_COUNT; i++)
-            if (memcmp(type, CRITICAL[i], 4) == 0) kind = i;
+            if (memcmp(type, ssk__chunk_name(i), SSK_CHUNK_TYPE_SIZE) == 0) kind = i;
         /* 5. CRC, before the next chunk header is read (FBLK: when its block is decoded) */
         if (kind != SSK_C_FBLK && (rc = check_crc(a, &c, type, NULL)) != 0) return rc;
         /* 6. order */
-        int critical = !(type[0] & 0x20);
+        int critical = !(type[0] & SSK_ANCILLARY_BIT);
         if (critical) {
             if (kind < 0)
                 return ssk__fail(a, SSK_ERR_UNKNOWN_CRITICAL, (int64_t)offset,
-                                 "critical chunk %.4s is not defined by format 1.%u", (const char *)type, a->minor);
+                                 "critical chunk %.4s is not defined by format %u.%u", (const char *)type,
+                                 SSK_VERSION_MAJOR, a->minor);
             if (kind == SSK_C_FBLK && position == SSK_C_FBLK) {
                 if ((rc = add_block(a, &c)) != 0) return rc;
             } else if (kind == SSK_C_SEND && position == SSK_C_FBLK && a->nblocks > 0) {
@@ -267,7 +273,7 @@ int ssk__scan(ssk_archive *a) {
                 position++;
             } else {
                 return ssk__fail(a, SSK_ERR_CHUNK_ORDER, (int64_t)offset, "expected chunk %s, found %.4s",
-                                 position == SSK_C_FBLK ? "at least one FBLK" : CRITICAL[position],
+                                 position == SSK_C_FBLK ? "at least one FBLK" : ssk__chunk_name(position),
                                  (const char *)type);
             }
         } else if (first) {
@@ -278,7 +284,7 @@ int ssk__scan(ssk_archive *a) {
         offset += SSK_CHUNK_OVERHEAD + (uint64_t)length;
         if (kind == SSK_C_SEND) {
             if (length != 0)
-                return ssk__fail(a, SSK_ERR_CORRUPT, (int64_t)c.offset + 4,
+                return ssk__fail(a, SSK_ERR_CORRUPT, (int64_t)c.offset + SSK_CHUNK_LENGTH_AT,
                                  "chunk SEND must be empty, it declares %u bytes", length);
             if (offset != a->size)
                 return ssk__fail(a, SSK_ERR_CORRUPT, (int64_t)offset,

@@ -9,18 +9,28 @@
 
 int ssk__parse_skin(ssk_archive *a, const uint8_t *p, size_t n, uint64_t offset) {
     const int64_t off = (int64_t)offset;
-    if (n < 4) return ssk__fail(a, SSK_ERR_CORRUPT, off, "SKIN: expected at least 4 bytes, found %zu", n);
-    uint32_t k = p[0], isz = p[1], wsz = p[2], reserved = p[3];
-    if (k < 1 || k > 8) return ssk__fail(a, SSK_ERR_CORRUPT, off, "SKIN: Influences must be 1..8, found %u", k);
+    if (n < SSK_SKIN_HEAD)
+        return ssk__fail(a, SSK_ERR_CORRUPT, off, "SKIN: expected at least %u bytes, found %zu", SSK_SKIN_HEAD, n);
+    uint32_t k = p[SSK_SKIN_INFLUENCES_AT], isz = p[SSK_SKIN_INDEX_SIZE_AT], wsz = p[SSK_SKIN_WEIGHT_SIZE_AT],
+             reserved = p[SSK_SKIN_RESERVED_AT];
+    if (k < 1 || k > SSK_MAX_INFLUENCES)
+        return ssk__fail(a, SSK_ERR_CORRUPT, off + SSK_SKIN_INFLUENCES_AT, "SKIN: Influences must be 1..%u, found %u",
+                         SSK_MAX_INFLUENCES, k);
     /* "1 (u8, allowed only when B <= 256) or 2 (u16)" */
-    if ((isz != 1 && isz != 2) || (isz == 1 && a->b > 256))
-        return ssk__fail(a, SSK_ERR_CORRUPT, off + 1, "SKIN: Index_Size %u is not valid for %u bones", isz, a->b);
-    if (wsz != 1 && wsz != 2) return ssk__fail(a, SSK_ERR_CORRUPT, off + 2, "SKIN: Weight_Size must be 1 or 2, found %u", wsz);
-    if (reserved) return ssk__fail(a, SSK_ERR_RESERVED, off + 3, "SKIN: Reserved byte must be 0, found %u", reserved);
+    if ((isz != 1 && isz != 2) || (isz == 1 && a->b > SSK_U8_INDEX_MAX_BONES))
+        return ssk__fail(a, SSK_ERR_CORRUPT, off + SSK_SKIN_INDEX_SIZE_AT,
+                         "SKIN: Index_Size %u is not valid for %u bones", isz, a->b);
+    if (wsz != 1 && wsz != 2)
+        return ssk__fail(a, SSK_ERR_CORRUPT, off + SSK_SKIN_WEIGHT_SIZE_AT,
+                         "SKIN: Weight_Size must be 1 or 2, found %u", wsz);
+    if (reserved)
+        return ssk__fail(a, SSK_ERR_RESERVED, off + SSK_SKIN_RESERVED_AT, "SKIN: Reserved byte must be 0, found %u",
+                         reserved);
     const size_t nv = a->n, nk = nv * k;              /* N <= 2^24, K <= 8 */
     /* "decompresses to exactly N K (Index_Size + Weight_Size) bytes" */
     uint8_t *data;
-    int rc = ssk__zstd_exact(a, p + 4, n - 4, (uint64_t)nk * (isz + wsz), offset + 4, "SKIN", &data);
+    int rc = ssk__zstd_exact(a, p + SSK_SKIN_HEAD, n - SSK_SKIN_HEAD, (uint64_t)nk * (isz + wsz),
+                             offset + SSK_SKIN_HEAD, "SKIN", &data);
     if (rc) return rc;
     const uint8_t *jp = data, *wp = data + nk * isz;
     /* "every J[k][e] < B (also where the weight is 0)" */
@@ -30,12 +40,12 @@ int ssk__parse_skin(ssk_archive *a, const uint8_t *p, size_t n, uint64_t offset)
             uint32_t j = isz == 1 ? jp[i] : ssk__u16(jp + 2 * i);
             if (j >= a->b) {
                 free(data);
-                return ssk__fail(a, SSK_ERR_CORRUPT, off + 4, "SKIN: vertex %u names bone %u, expected < %u",
-                                 a->sigma[e], j, a->b);
+                return ssk__fail(a, SSK_ERR_CORRUPT, off + SSK_SKIN_HEAD,
+                                 "SKIN: vertex %u names bone %u, expected < %u", a->sigma[e], j, a->b);
             }
         }
     /* "sum_k W[k][e] = W_max exactly for every e" */
-    const uint32_t wmax = wsz == 1 ? 255 : 65535;
+    const uint32_t wmax = wsz == 1 ? SSK_WEIGHT_MAX_U8 : SSK_WEIGHT_MAX_U16;
     for (size_t e = 0; e < nv; e++) {
         uint32_t sum = 0;
         for (uint32_t c = 0; c < k; c++) {
@@ -44,7 +54,8 @@ int ssk__parse_skin(ssk_archive *a, const uint8_t *p, size_t n, uint64_t offset)
         }
         if (sum != wmax) {
             free(data);
-            return ssk__fail(a, SSK_ERR_CORRUPT, off + 4, "SKIN: weights of vertex %u sum to %u, expected %u",
+            return ssk__fail(a, SSK_ERR_CORRUPT, off + SSK_SKIN_HEAD,
+                             "SKIN: weights of vertex %u sum to %u, expected %u",
                              a->sigma[e], sum, wmax);
         }
     }

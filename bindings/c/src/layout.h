@@ -1,0 +1,115 @@
+/* layout.h - every constant of the format, for this binding: the single source, as
+ * codec/src/stretchskin/container/layout.py is for the Python package (spec sections 2-10, 12).
+ *
+ * Signature, chunk types, the sizes and field offsets of every fixed record, the assigned
+ * values of every enumerated field, and the bounds and hard limits. The decoder's files use
+ * these names and no literal of their own; a new predictor, scale mode or chunk changes this
+ * file and the code that implements it. The format major version this library decodes is the
+ * public SSK_VERSION_MAJOR of stretchskin.h.
+ * (Not installed; included through internal.h, from C and from the C++ Draco shim.)
+ */
+#ifndef SSK_LAYOUT_H
+#define SSK_LAYOUT_H
+
+/* ---- section 2: signature and header ---------------------------------------------------- */
+#define SSK_SIGNATURE_BYTES {0x89, 'S', 'S', 'K', '\r', '\n', 0x1a, '\n'}
+#define SSK_SIGNATURE_SIZE 8u
+#define SSK_HEADER_SIZE 12u              /* signature, Version_Major, Version_Minor, Flags (u16) */
+#define SSK_HEADER_MAJOR_AT 8u
+#define SSK_HEADER_MINOR_AT 9u
+#define SSK_HEADER_FLAGS_AT 10u
+
+/* ---- section 3: chunks ------------------------------------------------------------------- */
+#define SSK_CHUNK_TYPE_SIZE 4u
+#define SSK_CHUNK_HEAD 8u                /* Chunk_Type, Length (u32) */
+#define SSK_CHUNK_LENGTH_AT 4u
+#define SSK_CHUNK_CRC 4u
+#define SSK_CHUNK_OVERHEAD (SSK_CHUNK_HEAD + SSK_CHUNK_CRC)
+#define SSK_ANCILLARY_BIT 0x20u          /* bit 5 of the first type byte: 1 for ancillary chunks */
+
+/* The critical chunks in the order they must appear (FBLK repeats Block_Count times). */
+enum { SSK_C_META, SSK_C_BIND, SSK_C_BONE, SSK_C_SKIN, SSK_C_STRM, SSK_C_FBLK, SSK_C_SEND, SSK_C_COUNT };
+static inline const char *ssk__chunk_name(int kind) {
+    static const char *const names[SSK_C_COUNT] = {"META", "BIND", "BONE", "SKIN", "STRM", "FBLK", "SEND"};
+    return names[kind];
+}
+
+/* ---- section 4: META --------------------------------------------------------------------- */
+#define SSK_DT_MIN_EXPONENT (-40)        /* dt >= 2^-40 max(|t0|, |t0 + dt (F - 1)|) */
+
+/* ---- section 5: BIND --------------------------------------------------------------------- */
+#define SSK_BIND_HEAD 8u                 /* Draco_Size (u32) before the bitstream, Loose_Count (u32) after */
+#define SSK_BIND_DRACO_AT 4u
+#define SSK_LOOSE_RECORD 16u             /* Index (u32), X, Y, Z (f32) */
+#define SSK_LOOSE_XYZ_AT 4u
+
+/* ---- section 6: BONE --------------------------------------------------------------------- */
+#define SSK_BONE_HEAD 4u                 /* Bone_Count (u32) */
+#define SSK_BONE_RECORD 32u              /* Parent (i32), Pivot (3 f32), Orientation (4 f32) */
+#define SSK_BONE_PIVOT_AT 4u
+#define SSK_BONE_ORIENTATION_AT 16u
+#define SSK_ORIENTATION_TOLERANCE 1e-3   /* abs(norm - 1) <= 1e-3 */
+
+/* ---- section 7: SKIN --------------------------------------------------------------------- */
+#define SSK_SKIN_HEAD 4u                 /* Influences, Index_Size, Weight_Size, Reserved */
+#define SSK_SKIN_INFLUENCES_AT 0u
+#define SSK_SKIN_INDEX_SIZE_AT 1u        /* 1 (u8) or 2 (u16) */
+#define SSK_SKIN_WEIGHT_SIZE_AT 2u       /* 1 (u8) or 2 (u16) */
+#define SSK_SKIN_RESERVED_AT 3u
+#define SSK_MAX_INFLUENCES 8u
+#define SSK_U8_INDEX_MAX_BONES 256u      /* Index_Size 1 is allowed only when B <= 256 */
+#define SSK_WEIGHT_MAX_U8 255u           /* W_max for Weight_Size 1 */
+#define SSK_WEIGHT_MAX_U16 65535u        /* W_max for Weight_Size 2 */
+
+/* ---- section 8: STRM --------------------------------------------------------------------- */
+#define SSK_STRM_HEAD 36u
+#define SSK_STRM_BLOCK_COUNT_AT 4u
+#define SSK_STRM_SCALE_MODE_AT 8u
+#define SSK_STRM_RESERVED_AT 9u          /* 3 bytes */
+#define SSK_STRM_ROTATION_STEP_AT 12u
+#define SSK_STRM_TRANSLATION_STEP_AT 20u
+#define SSK_STRM_SCALE_STEP_AT 28u
+#define SSK_STRM_ENTRY 16u               /* Block_Offset (u64), First_Frame (u32), Block_Frames (u32) */
+#define SSK_STRM_ENTRY_AT(b) (SSK_STRM_HEAD + SSK_STRM_ENTRY * (b))   /* entry of block b: 36 + 16 b */
+#define SSK_STRM_FIRST_FRAME_AT 8u       /* within an entry */
+#define SSK_STRM_BLOCK_FRAMES_AT 12u
+#define SSK_SCALE_NONE 0u                /* Scale_Mode values; others are RESERVED */
+#define SSK_SCALE_AXIS 1u
+#define SSK_SCALE_MODE_COUNT 2u
+
+/* ---- section 9: FBLK --------------------------------------------------------------------- */
+#define SSK_FBLK_HEAD 10u                /* First_Frame, Block_Frames (u32), Predictor, Plane_Count (u8) */
+#define SSK_FBLK_BLOCK_FRAMES_AT 4u
+#define SSK_FBLK_PREDICTOR_AT 8u
+#define SSK_FBLK_PLANE_COUNT_AT 9u
+#define SSK_FBLK_WIDTH_AT 10u
+#define SSK_PREDICTOR_NONE 0u            /* Predictor values (src/predictor.h); others are RESERVED */
+#define SSK_PREDICTOR_PREVIOUS 1u
+#define SSK_PREDICTOR_LINEAR 2u
+#define SSK_PREDICTOR_COUNT 3u
+#define SSK_PLANE_ROTATION 0u            /* first plane of each quantity: 3 planes each */
+#define SSK_PLANE_TRANSLATION 3u
+#define SSK_PLANE_SCALE 6u
+#define SSK_PLANES_NO_SCALE 6u           /* Plane_Count with Scale_Mode 0 */
+#define SSK_PLANES_SCALE 9u              /* Plane_Count with Scale_Mode 1 */
+#define SSK_MAX_PLANES 9u
+#define SSK_MAX_WIDTH 4u
+/* Width: bytes per value of a plane, 0, 1, 2 or 4 */
+static inline int ssk__valid_width(unsigned w) { return w == 0 || w == 1 || w == 2 || w == 4; }
+#define SSK_QMAX (1LL << 28)             /* |q| <= 2^28 */
+#define SSK_MAX_LOG_SCALE 64.0           /* |Scale_Step q| <= 64 */
+
+/* ---- sections 5 and 10: the bound of rest positions and bone-matrix entries --------------- */
+#define SSK_COORD_BOUND 281474976710656.0   /* 2^48 */
+
+/* ---- section 12: hard limits --------------------------------------------------------------- */
+#define SSK_HARD_CHUNK_LENGTH (1u << 30)
+#define SSK_HARD_VERTICES (1u << 24)
+#define SSK_HARD_FACES (1u << 25)
+#define SSK_HARD_BONES 4096u
+#define SSK_HARD_FRAMES (1u << 28)
+#define SSK_HARD_BLOCK_FRAMES 65536u
+#define SSK_HARD_DECOMPRESSED (1ull << 30)
+#define SSK_HARD_DEPTH 32u
+
+#endif
