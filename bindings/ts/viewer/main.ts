@@ -6,10 +6,10 @@
  */
 import * as THREE from "three";
 import { OrbitControls } from "three/examples/jsm/controls/OrbitControls.js";
-import { unzipSync } from "fflate";
 import { Archive, loadDraco, openArchive, openArchiveStream, StreamingArchive } from "../src/index.js";
 import { SkinnedArchive } from "../three/index.js";
 import { readBackSkinnedPositions } from "../three/readback.js";
+import { groundTruthFromNpz } from "./npz.js";
 
 const $ = <T extends HTMLElement = HTMLElement>(id: string) => document.getElementById(id) as T;
 
@@ -286,42 +286,15 @@ function updateOverlay() {
   $("s-scale").textContent = `0 .. ${max.toExponential(2)}`;
 }
 
-/** Arrays of a .npy file: float32 / float64, little-endian, C order. */
-function parseNpy(b: Uint8Array): { shape: number[]; data: Float32Array } {
-  if (b[0] !== 0x93 || String.fromCharCode(...b.subarray(1, 6)) !== "NUMPY") throw new Error("not a .npy array");
-  const major = b[6];
-  const dv = new DataView(b.buffer, b.byteOffset, b.byteLength);
-  const hlen = major === 1 ? dv.getUint16(8, true) : dv.getUint32(8, true);
-  const start = major === 1 ? 10 : 12;
-  const header = new TextDecoder().decode(b.subarray(start, start + hlen));
-  const descr = /'descr':\s*'([^']+)'/.exec(header)?.[1];
-  const fortran = /'fortran_order':\s*True/.test(header);
-  const shape = (/'shape':\s*\(([^)]*)\)/.exec(header)?.[1] ?? "").split(",").filter((s) => s.trim()).map(Number);
-  if (fortran) throw new Error("Fortran-order arrays are not supported");
-  const count = shape.reduce((a, x) => a * x, 1);
-  const at = start + hlen;
-  const data = new Float32Array(count);
-  if (descr === "<f4") for (let i = 0; i < count; i++) data[i] = dv.getFloat32(at + 4 * i, true);
-  else if (descr === "<f8") for (let i = 0; i < count; i++) data[i] = dv.getFloat64(at + 8 * i, true);
-  else throw new Error(`array dtype ${descr}: expected <f4 or <f8`);
-  return { shape, data };
-}
-
 function loadGroundTruth(name: string, bytes: Uint8Array) {
   if (!archive) throw new Error("open an archive first");
   const n = archive.rig.vertexCount, per = 3 * n;
   let all: Float32Array;
   let count: number;
   if (name.endsWith(".npz")) {
-    const files = unzipSync(bytes);
-    const names = Object.keys(files).filter((k) => k.endsWith(".npy"));
-    const prefer = ["positions.npy", "frames.npy", "vertices.npy", "x.npy"];
-    names.sort((a, b) => (prefer.indexOf(b) + 1 || 0) - (prefer.indexOf(a) + 1 || 0));
-    const pick = names.map((k) => ({ k, ...parseNpy(files[k]) }))
-      .find((x) => x.shape[x.shape.length - 1] === 3 && x.shape[x.shape.length - 2] === n);
-    if (!pick) throw new Error(`no [F, ${n}, 3] array in ${name} (arrays: ${names.join(", ")})`);
-    all = pick.data;
-    count = pick.shape.length === 3 ? pick.shape[0] : 1;
+    const truth = groundTruthFromNpz(bytes, n, name);
+    all = truth.data;
+    count = truth.frames;
   } else {
     if (bytes.length % (4 * per) !== 0) throw new Error(`${name}: ${bytes.length} bytes is not a whole number of [${n}, 3] float32 frames`);
     all = new Float32Array(bytes.buffer.slice(bytes.byteOffset, bytes.byteOffset + bytes.byteLength));

@@ -159,7 +159,11 @@ test("screenshots and the ground-truth overlay", async () => {
     for (let i = 0; i < n; i++) truth[k * per + 3 * i] += 0.5 * (i % 100) / 99;
   }
   const npz = join(mkdtempSync(join(tmpdir(), "ssk-gt-")), "truth.npz");
-  writeFileSync(npz, zipSync({ "positions.npy": npy(truth, [row.frames.length, n, 3]) }));
+  // laid out as the project's own .npz: int32 faces (stored first) beside float32 positions
+  writeFileSync(npz, zipSync({
+    "faces.npy": npy(new Int32Array([0, 1, 2]), [1, 3], "<i4"),
+    "positions.npy": npy(truth, [row.frames.length, n, 3]),
+  }));
   await page.setInputFiles("#gt", npz);
   await page.waitForFunction(() => window.__ssk.gtMaxError > 0.1);
   const shifted = await page.evaluate(() => window.__ssk.gtMaxError);
@@ -171,8 +175,8 @@ test("screenshots and the ground-truth overlay", async () => {
 });
 
 /** A .npy file (format 1.0) of little-endian float32 values. */
-function npy(data, shape) {
-  let header = `{'descr': '<f4', 'fortran_order': False, 'shape': (${shape.join(", ")}), }`;
+function npy(data, shape, descr = "<f4") {
+  let header = `{'descr': '${descr}', 'fortran_order': False, 'shape': (${shape.join(", ")}), }`;
   header += " ".repeat(63 - ((10 + header.length) % 64)) + "\n";
   const out = new Uint8Array(10 + header.length + data.byteLength);
   out.set([0x93, ...Buffer.from("NUMPY"), 1, 0, header.length & 0xff, header.length >> 8]);
