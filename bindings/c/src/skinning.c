@@ -112,12 +112,9 @@ static void fill(struct ssk_skin_plan *p, const ssk_archive *a, block *b, const 
     }
 }
 
-int ssk__skin_plan(ssk_archive *a) {
+/* Each vertex's key: its nonzero influences merged per bone, sorted by bone. */
+static void vertex_keys(const ssk_archive *a, vkey *keys) {
     const uint32_t n = a->n, k = a->k;
-    vkey *keys = (vkey *)malloc((size_t)n * sizeof *keys), *others = NULL;
-    uint8_t *in_run = (uint8_t *)calloc(n ? n : 1, 1);
-    struct ssk_skin_plan *p = (struct ssk_skin_plan *)calloc(1, sizeof *p);
-    if (!keys || !in_run || !p) goto oom;
     for (uint32_t i = 0; i < n; i++) {
         vkey *key = &keys[i];
         memset(key, 0, sizeof *key);
@@ -139,50 +136,53 @@ int ssk__skin_plan(ssk_archive *a) {
             key->c++;
         }
     }
-    /* runs, in vertex order */
-    size_t entries = 0, weights = 0, small = 0, small_inf = 0;
-    uint32_t nruns = 0, ngroups = 0;
+}
+
+/* What the plan holds, counted before anything is allocated. */
+typedef struct plan_size {
+    uint32_t nruns, ngroups;       /* for the block array; fill_runs and fill_groups set the plan's */
+    size_t entries, weights;       /* padded entries and weights of runs and groups */
+    size_t small, small_inf;       /* single vertices and their influences */
+} plan_size;
+
+/* Runs, in vertex order: marks their vertices in in_run and counts them into *sz. */
+static void count_runs(const vkey *keys, uint32_t n, uint8_t *in_run, plan_size *sz) {
     for (uint32_t s = 0, e; s < n; s = e) {
         for (e = s + 1; e < n && same_key(&keys[e], &keys[s]); e++) {
         }
         if (e - s >= RUN_MIN) {
-            nruns++;
-            entries += pad(e - s);
-            weights += (size_t)pad(e - s) * keys[s].c;
+            sz->nruns++;
+            sz->entries += pad(e - s);
+            sz->weights += (size_t)pad(e - s) * keys[s].c;
             memset(in_run + s, 1, e - s);
         }
     }
-    /* the other vertices, by key (a copy, then the runs' keys compacted to the front) */
-    uint32_t rest = 0;
-    for (uint32_t i = 0; i < n; i++) rest += !in_run[i];
-    others = (vkey *)malloc((size_t)(rest ? rest : 1) * sizeof *others);
-    if (!others) goto oom;
-    uint32_t nr = 0, no = 0;
-    for (uint32_t i = 0; i < n; i++) {
-        if (in_run[i]) keys[nr++] = keys[i];          /* nr <= i: reads ahead of writes */
-        else others[no++] = keys[i];
-    }
-    qsort(others, rest, sizeof *others, cmp_key);
+}
+
+/* The other vertices, sorted by key: groups (keys shared by >= GROUP_MIN) and single vertices. */
+static void count_groups(const vkey *others, uint32_t rest, plan_size *sz) {
     for (uint32_t s = 0, e; s < rest; s = e) {
         for (e = s + 1; e < rest && same_key(&others[e], &others[s]); e++) {
         }
         if (e - s >= GROUP_MIN) {
-            ngroups++;
-            entries += pad(e - s);
-            weights += (size_t)pad(e - s) * others[s].c;
+            sz->ngroups++;
+            sz->entries += pad(e - s);
+            sz->weights += (size_t)pad(e - s) * others[s].c;
         } else {
-            small += e - s;
-            for (uint32_t i = s; i < e; i++) small_inf += others[i].c;
+            sz->small += e - s;
+            for (uint32_t i = s; i < e; i++) sz->small_inf += others[i].c;
         }
     }
-    if (entries > 0xffffffffu || weights > 0xffffffffu) goto oom;
-    p->nruns = nruns;
-    p->ngroups = ngroups;
-    p->blocks = (block *)malloc(((size_t)nruns + ngroups + 1) * sizeof(block));
+}
+
+static int plan_alloc(struct ssk_skin_plan *p, const plan_size *sz) {
+    if (sz->entries > 0xffffffffu || sz->weights > 0xffffffffu) return 0;
+    const size_t entries = sz->entries, small = sz->small, small_inf = sz->small_inf;
+    p->blocks = (block *)malloc(((size_t)sz->nruns + sz->ngroups + 1) * sizeof(block));
     p->x = (float *)calloc(entries + 1, sizeof(float));
     p->y = (float *)calloc(entries + 1, sizeof(float));
     p->z = (float *)calloc(entries + 1, sizeof(float));
-    p->w = (float *)calloc(weights + 1, sizeof(float));
+    p->w = (float *)calloc(sz->weights + 1, sizeof(float));
     p->idx = (uint32_t *)malloc((entries + 1) * sizeof(uint32_t));
     p->ox = (float *)malloc((entries + 1) * sizeof(float));
     p->oy = (float *)malloc((entries + 1) * sizeof(float));
@@ -191,22 +191,37 @@ int ssk__skin_plan(ssk_archive *a) {
     p->small_start = (uint32_t *)malloc((small + 1) * sizeof(uint32_t));
     p->small_j = (uint16_t *)malloc((small_inf + 1) * sizeof(uint16_t));
     p->small_w = (float *)malloc((small_inf + 1) * sizeof(float));
-    if (!p->blocks || !p->x || !p->y || !p->z || !p->w || !p->idx || !p->ox || !p->oy || !p->oz || !p->small_v ||
-        !p->small_start || !p->small_j || !p->small_w)
-        goto oom;
-    uint32_t nb = 0, at = 0, wat = 0, sv = 0, si = 0;
-    for (uint32_t s = 0, e; s < nr; s = e) {      /* runs: consecutive vertices, same key */
+    return p->blocks && p->x && p->y && p->z && p->w && p->idx && p->ox && p->oy && p->oz && p->small_v &&
+           p->small_start && p->small_j && p->small_w;
+}
+
+/* Where the next block's entries and weights go. */
+typedef struct plan_cursor {
+    uint32_t nb, at, wat;
+} plan_cursor;
+
+/* Runs: consecutive vertices with the same key (keys[0..nr) are the run vertices in order). Two
+ * adjacent runs of different keys were counted as one split above, so nruns is set here. */
+static void fill_runs(struct ssk_skin_plan *p, const ssk_archive *a, const vkey *keys, uint32_t nr,
+                      plan_cursor *cur) {
+    for (uint32_t s = 0, e; s < nr; s = e) {
         for (e = s + 1; e < nr && keys[e].v == keys[e - 1].v + 1 && same_key(&keys[e], &keys[s]); e++) {
         }
-        block *b = &p->blocks[nb++];
-        fill(p, a, b, keys + s, e - s, at, wat);
+        block *b = &p->blocks[cur->nb++];
+        fill(p, a, b, keys + s, e - s, cur->at, cur->wat);
         b->first = keys[s].v;
-        for (uint32_t i = 0; i < b->padded; i++) p->idx[at + i] = 0xffffffffu;
-        at += b->padded;
-        wat += b->c * b->padded;
+        for (uint32_t i = 0; i < b->padded; i++) p->idx[cur->at + i] = 0xffffffffu;
+        cur->at += b->padded;
+        cur->wat += b->c * b->padded;
     }
-    p->nruns = nb;   /* two adjacent runs of different keys were counted as one split above */
+    p->nruns = cur->nb;
+}
+
+/* Groups and single vertices, from the other vertices sorted by key. */
+static void fill_groups(struct ssk_skin_plan *p, const ssk_archive *a, const vkey *others, uint32_t rest,
+                        plan_cursor *cur) {
     const double wmax = a->wmax;
+    uint32_t sv = 0, si = 0;
     for (uint32_t s = 0, e; s < rest; s = e) {
         for (e = s + 1; e < rest && same_key(&others[e], &others[s]); e++) {
         }
@@ -221,16 +236,43 @@ int ssk__skin_plan(ssk_archive *a) {
             }
             continue;
         }
-        block *b = &p->blocks[nb++];
-        fill(p, a, b, others + s, e - s, at, wat);
+        block *b = &p->blocks[cur->nb++];
+        fill(p, a, b, others + s, e - s, cur->at, cur->wat);
         b->first = 0;
-        for (uint32_t i = 0; i < b->padded; i++) p->idx[at + i] = i < e - s ? others[s + i].v : 0xffffffffu;
-        at += b->padded;
-        wat += b->c * b->padded;
+        for (uint32_t i = 0; i < b->padded; i++) p->idx[cur->at + i] = i < e - s ? others[s + i].v : 0xffffffffu;
+        cur->at += b->padded;
+        cur->wat += b->c * b->padded;
     }
-    p->ngroups = nb - p->nruns;
+    p->ngroups = cur->nb - p->nruns;
     p->nsmall = sv;
     p->small_start[sv] = si;
+}
+
+int ssk__skin_plan(ssk_archive *a) {
+    const uint32_t n = a->n;
+    vkey *keys = (vkey *)malloc((size_t)n * sizeof *keys), *others = NULL;
+    uint8_t *in_run = (uint8_t *)calloc(n ? n : 1, 1);
+    struct ssk_skin_plan *p = (struct ssk_skin_plan *)calloc(1, sizeof *p);
+    plan_size sz = {0};
+    if (!keys || !in_run || !p) goto oom;
+    vertex_keys(a, keys);
+    count_runs(keys, n, in_run, &sz);
+    /* the other vertices, by key (a copy, then the runs' keys compacted to the front) */
+    uint32_t rest = 0;
+    for (uint32_t i = 0; i < n; i++) rest += !in_run[i];
+    others = (vkey *)malloc((size_t)(rest ? rest : 1) * sizeof *others);
+    if (!others) goto oom;
+    uint32_t nr = 0, no = 0;
+    for (uint32_t i = 0; i < n; i++) {
+        if (in_run[i]) keys[nr++] = keys[i];          /* nr <= i: reads ahead of writes */
+        else others[no++] = keys[i];
+    }
+    qsort(others, rest, sizeof *others, cmp_key);
+    count_groups(others, rest, &sz);
+    if (!plan_alloc(p, &sz)) goto oom;
+    plan_cursor cur = {0, 0, 0};
+    fill_runs(p, a, keys, nr, &cur);
+    fill_groups(p, a, others, rest, &cur);
     free(keys);
     free(others);
     free(in_run);
