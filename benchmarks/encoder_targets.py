@@ -1,4 +1,4 @@
-"""Issue 3's "Done when" measurements for the encoder, one fixed-width line (or table) each.
+"""The encoder's measured targets, one fixed-width line (or table) each.
 
     .venv/bin/python benchmarks/encoder_targets.py [--shared ../shared/data] [--only worm,pair,horse,speed]
 

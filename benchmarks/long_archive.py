@@ -1,4 +1,4 @@
-"""Long archives: peak memory of an encode does not grow with the number of frames (issue 8).
+"""Long archives: peak memory of an encode does not grow with the number of frames.
 
     python benchmarks/long_archive.py [--frames 200 20000] [--workdir /tmp/ssk-long]
 

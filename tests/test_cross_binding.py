@@ -1,4 +1,4 @@
-"""Cross-binding agreement (issue 8): the Python, C and TypeScript decoders decode every valid
+"""Cross-binding agreement: the Python, C and TypeScript decoders decode every valid
 vector to the same positions within the spec's tolerance. Both other decoders are built by
 ./setup.sh (bindings/c/build/ssk-decode, bindings/ts/dist); a missing build fails, never skips."""
 from __future__ import annotations

@@ -207,7 +207,7 @@ def test_interrupted_write_leaves_no_file(tmp_path, slice12, monkeypatch):
 
 
 def test_openworm_pair_stretch_beats_rigid(shared):
-    """Issue 3: on the real pair (bind pose, frame 2616), RMSE(physical) <= 0.65 RMSE(none) and
+    """On the real pair (bind pose, frame 2616), RMSE(physical) <= 0.65 RMSE(none) and
     RMSE(fitted) <= 0.55 RMSE(none), default options."""
     with np.load(shared / "openworm-reference" / "worm_bindpose.npz") as a, \
             np.load(shared / "openworm-reference" / "worm_extra_frames.npz") as e:

@@ -1,5 +1,5 @@
 """Fault injection on the writer: an interrupted encode leaves no partial output and no
-temporary file, and an existing file at the output path is untouched (issue 8)."""
+temporary file, and an existing file at the output path is untouched."""
 from __future__ import annotations
 
 import errno

@@ -1,4 +1,4 @@
-"""Golden files: the encoder writes the same bytes as recorded, for several settings (issue 8).
+"""Golden files: the encoder writes the same bytes as recorded, for several settings.
 A missing or different golden table fails; only tools/make_golden.py --update rewrites it."""
 from __future__ import annotations
 

@@ -13,7 +13,7 @@ class StretchSkinError(Exception):
     Attributes
     ----------
     code : int
-        Stable error code (spec, section 9).
+        Stable error code (spec section 13).
     offset : int or None
         Byte offset in the file where the problem was found, when it concerns a file.
     """

@@ -43,7 +43,7 @@ def quat_normalize(q: np.ndarray) -> np.ndarray:
 
 
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:
-    """Rotation matrices [..., 3, 3] of unit quaternions [..., 4] (spec 7.2)."""
+    """Rotation matrices [..., 3, 3] of unit quaternions [..., 4] (spec section 10, step 2)."""
     w, x, y, z = np.moveaxis(np.asarray(q, dtype=np.float64), -1, 0)
     m = np.empty(w.shape + (3, 3))
     m[..., 0, 0] = 1 - 2 * (y * y + z * z)
@@ -62,7 +62,7 @@ def rotvec_to_quat(r: np.ndarray) -> np.ndarray:
     """Exponential map: rotation vectors [..., 3] (radians) to unit quaternions [..., 4].
 
     ``theta = |r|``; ``q = (cos(theta/2), sin(theta/2) r / theta)``, and ``q = (1, r/2)``
-    when ``theta < 1e-12`` (spec 7.2).
+    when ``theta < 1e-12`` (spec section 10, step 2).
     """
     r = np.asarray(r, dtype=np.float64)
     theta = np.sqrt(r[..., 0] * r[..., 0] + r[..., 1] * r[..., 1] + r[..., 2] * r[..., 2])   # elementwise:

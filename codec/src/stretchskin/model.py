@@ -211,7 +211,7 @@ class Motion:
 
 def bone_matrices(rig_pivots: np.ndarray, rig_orientations: np.ndarray, motion: Motion) -> np.ndarray:
     """Affine bone matrices [F, B, 3, 4] (float64): ``v' = A v + b`` with ``A = R S``,
-    ``b = t - A p`` (spec 7.4)."""
+    ``b = t - A p`` (spec section 10)."""
     from .geometry import quat_to_matrix
     r = quat_to_matrix(motion.rotations)                      # F,B,3,3
     if motion.scales is not None:

@@ -39,7 +39,7 @@ class ChunkRef:
 
 
 class Source:
-    """Random access to the archive's bytes, counting what it reads (issue: bytes touched)."""
+    """Random access to the archive's bytes, counting what it reads (so tests can count the bytes a decode touches)."""
 
     def __init__(self, source):
         self._owned = None

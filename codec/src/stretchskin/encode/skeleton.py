@@ -1,4 +1,4 @@
-"""Skeleton extraction (issue 3, step 2; the paper's Section 4.1).
+"""Skeleton extraction (encoder stage 2; the paper's Section 4.1).
 
 Takes the rest pose (vertices [N, 3], faces [M, 3]) and, for clusters, a sample of frames; gives
 a :class:`Skeleton`: bone pivots, rest orientations (scale axes), parents, a hard label per vertex,

@@ -1,4 +1,4 @@
-"""Stretching: per frame and bone the scale factors along the bone's rest axes (issue 3, step 5;
+"""Stretching: per frame and bone the scale factors along the bone's rest axes (encoder stage 3;
 the paper's Section 3 and 4.3).
 
 Takes the skeleton, the rest pose and per-frame measurements of the body; gives scales

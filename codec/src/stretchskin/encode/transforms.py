@@ -1,5 +1,5 @@
 """Per-frame bone transforms: weighted Kabsch/Procrustes, vectorised over frames and bones
-(issue 3, step 4; spec section 7 defines what the numbers mean).
+(encoder stage 4; spec section 10 defines what the numbers mean).
 
 Takes the rest vertices [N, 3], frames [F, N, 3], skinning weights (a sparse or dense [N, B]
 matrix), the bones' rest pivots [B, 3] and orientations [B, 4]; gives a :class:`BoneFit`:

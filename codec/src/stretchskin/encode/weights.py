@@ -1,4 +1,4 @@
-"""Skinning weights (issue 3, step 3; the paper's Section 4.2).
+"""Skinning weights (encoder stage 2; the paper's Section 4.2).
 
 Takes the rest pose, its faces and a :class:`~stretchskin.encode.skeleton.Skeleton`; gives
 :class:`Weights`: for every vertex the ``k`` most influential bones and their weights

@@ -1,4 +1,4 @@
-"""Ingest: read particle frames from files into a :class:`Source` (issue 3, step 1).
+"""Ingest: read particle frames from files into a :class:`Source` (the encoder's first stage).
 
 Takes a path (an ``.npz``, a Sibernetic output folder, an OBJ/PLY sequence as a folder or a
 glob) or in-memory arrays; gives a :class:`Source`: faces, vertex and frame counts, frame
