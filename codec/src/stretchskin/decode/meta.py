@@ -1,7 +1,14 @@
-"""META chunk: the metadata map (spec section 4)."""
+"""META chunk: the metadata map (spec section 4).
+
+Validation is table-driven: :data:`KEYS` has one row per key of the spec's table, in its
+order; :func:`parse_meta` checks the map against the rows, then the rules that tie keys
+together (the paragraph after the table).
+"""
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+from typing import Callable
 
 import msgpack
 
@@ -25,6 +32,21 @@ def _depth(obj, limit):
     return deepest
 
 
+def _bad_key(obj):
+    """The first map key at any depth that is not a string, an integer or nil, else None."""
+    stack = [obj]
+    while stack:
+        item = stack.pop()
+        if isinstance(item, dict):
+            for k, v in item.items():
+                if not (isinstance(k, str) or _is_int(k) or k is None):
+                    return k
+                stack.append(v)
+        elif isinstance(item, (list, tuple)):
+            stack.extend(item)
+    return None
+
+
 def _is_int(v):
     return isinstance(v, int) and not isinstance(v, bool)
 
@@ -33,8 +55,60 @@ def _is_float(v):
     return (_is_int(v) or isinstance(v, float)) and math.isfinite(v)
 
 
-def parse_meta(payload, offset: int, limits: layout.Limits) -> dict:
-    """Decode and validate the metadata map; return it with the defaults applied."""
+def _floats(n):
+    return lambda v, meta: isinstance(v, list) and len(v) == n and all(_is_float(x) for x in v)
+
+
+def _ints_n(count_key):
+    return lambda v, meta: isinstance(v, list) and len(v) == meta[count_key] and all(_is_int(x) for x in v)
+
+
+def _runs(v, meta):
+    return (isinstance(v, list) and len(v) % 2 == 0 and all(_is_int(x) for x in v)
+            and all(c >= 1 for c in v[1::2]) and sum(v[1::2]) == meta["vertex_count"])
+
+
+@dataclass(frozen=True)
+class Key:
+    """One row of the key table of spec section 4."""
+
+    name: str
+    expected: str                                   # what the error message says was expected
+    check: Callable[[object, dict], bool]           # (value, meta) -> valid
+    required: bool = False
+    limit: str | None = None                        # the Limits field of a count (section 12)
+
+
+def _count(name, lo, limit):
+    return Key(name, f"an integer >= {lo}", lambda v, meta: _is_int(v) and v >= lo, True, limit)
+
+
+KEYS = (
+    _count("vertex_count", 1, "max_vertices"),
+    _count("face_count", 1, "max_faces"),
+    _count("bone_count", 1, "max_bones"),
+    _count("frame_count", 1, "max_frames"),
+    Key("dt", "a finite number > 0", lambda v, meta: _is_float(v) and v > 0),
+    Key("t0", "a finite number", lambda v, meta: _is_float(v)),
+    Key("times", "an array of frame_count finite numbers, strictly increasing",
+        lambda v, meta: (isinstance(v, list) and len(v) == meta["frame_count"] and all(_is_float(x) for x in v)
+                         and all(b > a for a, b in zip(v, v[1:])))),
+    Key("unit", "a string", lambda v, meta: isinstance(v, str)),
+    Key("unit_m", "a finite number > 0", lambda v, meta: _is_float(v) and v > 0),
+    Key("gravity", "an array of 3 finite numbers", _floats(3)),
+    Key("up", "an array of 3 finite numbers", _floats(3)),
+    Key("producer", "a string", lambda v, meta: isinstance(v, str)),
+    Key("encoder", "a map", lambda v, meta: isinstance(v, dict)),
+    Key("stretch", "a map", lambda v, meta: isinstance(v, dict)),
+    Key("source_ids", "an array of vertex_count integers", _ints_n("vertex_count")),
+    Key("source_id_runs", "[start, count, ...] pairs with counts >= 1 summing to vertex_count", _runs),
+    Key("bone_names", "an array of bone_count strings",
+        lambda v, meta: isinstance(v, list) and len(v) == meta["bone_count"] and all(isinstance(x, str) for x in v)),
+)
+
+
+def _unpack(payload, offset: int) -> dict:
+    """"The payload is exactly one msgpack object ..., a map with string keys"."""
     n = len(payload)
     try:
         meta = msgpack.unpackb(bytes(payload), raw=False, strict_map_key=False, use_list=True,
@@ -44,75 +118,56 @@ def parse_meta(payload, offset: int, limits: layout.Limits) -> dict:
                            offset=offset) from None
     if not isinstance(meta, dict):
         raise CorruptError(f"META: expected a msgpack map, found {type(meta).__name__}", offset=offset)
-    if _depth(meta, layout.HARD_LIMITS.max_depth) > layout.HARD_LIMITS.max_depth:
-        raise CorruptError(f"META: nesting deeper than {layout.HARD_LIMITS.max_depth}", offset=offset)
+    depth = layout.HARD_LIMITS.max_depth
+    if _depth(meta, depth) > depth:
+        raise CorruptError(f"META: nesting deeper than {depth}", offset=offset)
     for k in meta:
         if not isinstance(k, str):
-            raise CorruptError(f"META: expected string keys, found key {k!r}", offset=offset)
+            raise CorruptError(f"META: expected string keys in the top-level map, found key {k!r}", offset=offset)
+    # "Map keys at every depth MUST be strings, integers or nil (not arrays or maps)"
+    bad = _bad_key(meta)
+    if bad is not None:
+        raise CorruptError(f"META: a nested map has key {bad!r} of type {type(bad).__name__}, "
+                           "expected a string, an integer or nil", offset=offset)
+    return meta
 
-    def bad(key, want):
-        raise CorruptError(f"META: key {key!r} expected {want}, found {meta.get(key)!r}", offset=offset)
 
-    for key, lo, hi, lim in (("vertex_count", 1, 1 << 24, limits.max_vertices),
-                             ("face_count", 1, 1 << 25, limits.max_faces),
-                             ("bone_count", 1, 4096, limits.max_bones),
-                             ("frame_count", 1, 1 << 28, limits.max_frames)):
-        if key not in meta:
-            raise CorruptError(f"META: required key {key!r} is missing", offset=offset)
-        v = meta[key]
-        if not _is_int(v) or v < lo:
-            bad(key, f"an integer >= {lo}")
-        if v > min(hi, lim):
-            raise LimitError(f"META: {key} = {v} exceeds the limit {min(hi, lim)}", offset=offset)
-    frames = meta["frame_count"]
-    has_dt, has_times = "dt" in meta, "times" in meta
-    if has_dt == has_times:
+def _check_times(meta: dict, offset: int) -> None:
+    """"Having both dt and times, or neither, is CORRUPT" and the frame-time rules after the table."""
+    if ("dt" in meta) == ("times" in meta):
         raise CorruptError("META: expected exactly one of 'dt' and 'times'", offset=offset)
-    if has_dt:
-        if not _is_float(meta["dt"]) or meta["dt"] <= 0:
-            bad("dt", "a finite number > 0")
-        meta.setdefault("t0", 0.0)
-        if not _is_float(meta["t0"]):
-            bad("t0", "a finite number")
-        t0, dt = float(meta["t0"]), float(meta["dt"])
+    if "times" in meta and "t0" in meta:
+        raise CorruptError("META: 't0' is only allowed with 'dt'", offset=offset)
+    if "dt" in meta:
+        t0, dt, frames = float(meta.get("t0", 0.0)), float(meta["dt"]), meta["frame_count"]
         end = t0 + dt * (frames - 1)
+        # "t0 + dt (F - 1) (in float64) MUST be finite and dt >= 2^-40 max(|t0|, |t0 + dt (F - 1)|)"
         if not math.isfinite(end) or dt < 2.0 ** -40 * max(abs(t0), abs(end)):
             raise CorruptError(f"META: dt = {dt!r} is too small against t0 = {t0!r} for {frames} distinct frame "
                                "times (spec: dt >= 2^-40 max(|t0|, |t0 + dt (F-1)|))", offset=offset)
-    else:
-        if "t0" in meta:
-            raise CorruptError("META: 't0' is only allowed with 'dt'", offset=offset)
-        t = meta["times"]
-        if not isinstance(t, list) or len(t) != frames or not all(_is_float(x) for x in t):
-            bad("times", f"an array of {frames} finite numbers")
-        if any(b <= a for a, b in zip(t, t[1:])):
-            bad("times", "strictly increasing times")
-    meta.setdefault("unit", "unit")
-    for key, kind in (("unit", str), ("producer", str), ("encoder", dict), ("stretch", dict)):
-        if key in meta and not isinstance(meta[key], kind):
-            bad(key, kind.__name__)
-    if "unit_m" in meta and (not _is_float(meta["unit_m"]) or meta["unit_m"] <= 0):
-        bad("unit_m", "a finite number > 0")
-    for key in ("gravity", "up"):
-        if key in meta:
-            v = meta[key]
-            if not isinstance(v, list) or len(v) != 3 or not all(_is_float(x) for x in v):
-                bad(key, "an array of 3 finite numbers")
-    if "source_ids" in meta:
-        v = meta["source_ids"]
-        if not isinstance(v, list) or len(v) != meta["vertex_count"] or not all(_is_int(x) for x in v):
-            bad("source_ids", f"an array of {meta['vertex_count']} integers")
-    if "source_id_runs" in meta:
-        v = meta["source_id_runs"]
-        if "source_ids" in meta:
+
+
+def parse_meta(payload, offset: int, limits: layout.Limits) -> dict:
+    """Decode and validate the metadata map; return it with the defaults applied."""
+    meta = _unpack(payload, offset)
+    for key in KEYS:
+        if key.name not in meta:
+            if key.required:
+                raise CorruptError(f"META: required key {key.name!r} is missing", offset=offset)
+            continue
+        v = meta[key.name]
+        if not key.check(v, meta):
+            raise CorruptError(f"META: key {key.name!r} expected {key.expected}, found {v!r}"[:300], offset=offset)
+        if key.limit is not None:
+            top = min(getattr(layout.HARD_LIMITS, key.limit), getattr(limits, key.limit))
+            if v > top:
+                raise LimitError(f"META: {key.name} = {v} exceeds the limit {top}", offset=offset)
+        if key.name == "source_id_runs" and "source_ids" in meta:
             raise CorruptError("META: 'source_ids' and 'source_id_runs' exclude each other", offset=offset)
-        if (not isinstance(v, list) or len(v) % 2 or not all(_is_int(x) for x in v)
-                or any(c < 1 for c in v[1::2]) or sum(v[1::2]) != meta["vertex_count"]):
-            bad("source_id_runs", f"[start, count, ...] pairs with counts >= 1 summing to {meta['vertex_count']}")
-    if "bone_names" in meta:
-        v = meta["bone_names"]
-        if not isinstance(v, list) or len(v) != meta["bone_count"] or not all(isinstance(x, str) for x in v):
-            bad("bone_names", f"an array of {meta['bone_count']} strings")
+    _check_times(meta, offset)
+    if "dt" in meta:
+        meta.setdefault("t0", 0.0)
+    meta.setdefault("unit", "unit")
     return meta
 
 

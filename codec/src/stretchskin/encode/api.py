@@ -1,4 +1,4 @@
-"""The encoder's public entry points (issue 3): particle frames in, a stretch-skinned archive out.
+"""The encoder's public entry points: particle frames in, a stretch-skinned archive out.
 
 ``encode(positions, faces, path=None, **options)`` takes arrays; :func:`encode_source` takes an
 :class:`~stretchskin.ingest.Source` (what the CLI reads from a file) and streams it. Both run the
@@ -333,6 +333,115 @@ def _metadata(source: Source, opts: EncodeOptions, rb: RigBuild, plan: StretchPl
     return meta
 
 
+def _frame_times(source: Source, times) -> np.ndarray:
+    """The time of every frame: ``times``, the source's, or ``t0 + dt f`` from its metadata."""
+    t = source.times if times is None else np.asarray(times, dtype=np.float64)
+    if t is not None and len(t) != source.frame_count:
+        raise InputError(f"times: expected {source.frame_count} frame times, found {len(t)}")
+    if t is None:
+        dt = float(source.metadata.get("dt", 1.0))
+        t = float(source.metadata.get("t0", 0.0)) + dt * np.arange(source.frame_count)
+    if source.frame_count > 1 and np.any(np.diff(t) <= 0):
+        f = int(np.argmax(np.diff(t) <= 0)) + 1
+        raise InputError(f"{source.name}: frame {f} has time {t[f]} after {t[f - 1]}", frame=f)
+    return t
+
+
+class _Progress:
+    """One bar over the passes the encode makes over the frames: the curvature pass of the
+    physical model (when it runs) and the fitting pass; the rig set-up before them is named."""
+
+    def __init__(self, enabled: bool, frames: int):
+        self.bar = None
+        if enabled:
+            from tqdm import tqdm
+            self.bar = tqdm(total=frames, unit="frame", desc="encode: building the rig", leave=False)
+        self.frames = frames
+
+    def passes(self, count: int, name: str):
+        if self.bar is not None:
+            self.bar.total = self.frames * count
+            self.bar.set_description(f"encode: {name}")
+            self.bar.refresh()
+
+    def stage(self, name: str):
+        if self.bar is not None:
+            self.bar.set_description(f"encode: {name}")
+
+    def update(self, n: int):
+        if self.bar is not None:
+            self.bar.update(n)
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()
+
+
+class _Measure:
+    """Errors of the decoded and of the unquantized skin against the input, and (chain
+    skeletons) the body's measured and predicted width, height and length per frame."""
+
+    def __init__(self, rb: RigBuild, plan: StretchPlan):
+        from ..decode.skinning import Skinner
+        self.rb, self.plan = rb, plan
+        self.skinner = Skinner(rb.rig.vertices, rb.rig.weight_indices, rb.rig.weight_values, rb.rig.bone_count)
+        self.decoded, self.fit = metrics.ErrorAccumulator(), metrics.ErrorAccumulator()
+        self.measures = {"width": [], "height": [], "length": []}
+        self.predicted_scales = []
+
+    def skin(self, motion: Motion) -> np.ndarray:
+        from ..model import bone_matrices
+        return self.skinner.positions(bone_matrices(self.rb.rig.pivots, self.rb.rig.orientations, motion))
+
+    def add(self, first: int, block, motion: Motion, decoded: Motion):
+        rb, plan = self.rb, self.plan
+        self.decoded.add(block, self.skin(decoded))
+        self.fit.add(block, self.skin(motion))
+        if rb.skeleton.kind == "chain":
+            bm = body_measures(rb, block, motion)
+            for k in self.measures:
+                self.measures[k].append(bm[k])
+            if plan.mode == "physical":
+                self.predicted_scales.append(plan.scales(first, len(block))[:, rb.skeleton.bone_count // 2])
+
+    def report(self, diagonal: float) -> dict:
+        acc, fit = self.decoded, self.fit
+        out = dict(rmse=acc.rmse, max_error=acc.max_error, kg=acc.kg, fit_rmse=fit.rmse, fit_kg=fit.kg,
+                   rmse_rel=acc.rmse / diagonal, max_error_rel=acc.max_error / diagonal)
+        if self.measures["width"]:
+            out["measured"] = {k: np.concatenate(v) for k, v in self.measures.items() if v}
+        if self.predicted_scales:
+            ps = np.concatenate(self.predicted_scales)
+            m0, model = out["measured"], self.plan.model
+            out["predicted"] = {"length": model.length_factor(self.plan.kappa) * model.rest_length,
+                                "width": m0["width"][0] * ps[:, 1], "height": m0["height"][0] * ps[:, 2]}
+        return out
+
+
+def _report(source: Source, rb: RigBuild, plan: StretchPlan, rest: RestPose, size: int, seconds: dict) -> dict:
+    raw = source.frame_count * source.vertex_count * 12
+    fit = seconds["fit"]
+    report = {"frames": source.frame_count, "vertices": source.vertex_count, "bones": rb.rig.bone_count,
+              "skeleton": rb.skeleton.kind, "stretch": plan.mode, "archive_bytes": size, "raw_bytes": raw,
+              "ratio": raw / size, "bits_per_frame_vertex": 8 * size / (source.frame_count * source.vertex_count),
+              "max_error_setting": rest.max_error, "bind_bits": rest.bind.quantization_bits,
+              "seconds": seconds["total"], "rig_seconds": rb.seconds, "setup_seconds": seconds["setup"],
+              "fit_fps": source.frame_count / fit if fit > 0 else float("inf"),
+              "bbox_diagonal": rest.bbox_diagonal}
+    if plan.mode == "physical":
+        report["physical"] = {"E": plan.model.E_pa, "psi": plan.model.psi, "r2": plan.model.r2,
+                              "mid_compression": float(plan.model.compression[rb.skeleton.bone_count // 2])}
+    return report
+
+
+def _up_hint(source: Source, opts: EncodeOptions):
+    """The up direction the caller or the input gives (``up``, else minus ``gravity``), or None."""
+    up = opts.up if opts.up is not None else source.metadata.get("up")
+    if up is None and "gravity" in source.metadata:
+        up = -np.asarray(source.metadata["gravity"], dtype=np.float64)
+    return up
+
+
 def encode_source(source: Source, path=None, options: EncodeOptions | None = None, *, progress: bool = False,
                   metadata: dict | None = None, times=None, measure: bool = True) -> EncodeResult:
     """Encode every frame of ``source``; write ``path`` atomically if given, else return bytes."""
@@ -342,90 +451,44 @@ def encode_source(source: Source, path=None, options: EncodeOptions | None = Non
         out_dir = Path(path).parent if str(Path(path).parent) else Path(".")
         if not out_dir.is_dir():
             raise InputError(f"{path}: output directory {out_dir} does not exist")
-    frame_times = source.times if times is None else np.asarray(times, dtype=np.float64)
-    if frame_times is not None and len(frame_times) != source.frame_count:
-        raise InputError(f"times: expected {source.frame_count} frame times, found {len(frame_times)}")
-    if frame_times is None:
-        dt = float(source.metadata.get("dt", 1.0))
-        frame_times = float(source.metadata.get("t0", 0.0)) + dt * np.arange(source.frame_count)
-    if source.frame_count > 1 and np.any(np.diff(frame_times) <= 0):
-        f = int(np.argmax(np.diff(frame_times) <= 0)) + 1
-        raise InputError(f"{source.name}: frame {f} has time {frame_times[f]} after {frame_times[f - 1]}", frame=f)
-    bar = None
-    if progress:
-        from tqdm import tqdm
-        passes = 2 if opts.stretch == "physical" else 1
-        bar = tqdm(total=source.frame_count * passes, unit="frame", desc="encode", leave=False)
+    frame_times = _frame_times(source, times)
+    bar = _Progress(progress, source.frame_count)
     try:
-        first = source.frame(0)
-        rest = prepare_rest(first, source.faces, opts)
-        idx, sample = source.sample(opts.sample_frames)
-        up = opts.up if opts.up is not None else source.metadata.get("up")
-        if up is None and "gravity" in source.metadata:
-            up = -np.asarray(source.metadata["gravity"], dtype=np.float64)
-        rb = build_rig(rest, sample, opts, up)
+        # stages 1-3: rest pose, rig, stretching model
+        rest = prepare_rest(source.frame(0), source.faces, opts)
+        _, sample = source.sample(opts.sample_frames)
+        rb = build_rig(rest, sample, opts, _up_hint(source, opts))
         t_rig = time.perf_counter()
         scene_unit = float(opts.scene_unit or source.metadata.get("unit_m", 1.0))
-        if bar is not None and not (rb.skeleton.kind == "chain" and opts.stretch == "physical"):
-            bar.total = source.frame_count                 # no curvature pass
-            bar.refresh()
+        curvature_pass = rb.skeleton.kind == "chain" and opts.stretch == "physical"
+        bar.passes(2 if curvature_pass else 1, "stretching model" if curvature_pass else "fitting")
         plan = plan_stretch(source, rb, opts, scene_unit, sample, bar)
+        # stage 4 and the writer: fit each chunk of frames, quantize it in closed loop
+        bar.stage("fitting")
         steps = qz.steps_for_error(rb.rig, rest.max_error, None if plan.mode == "none" else plan.max_scale)
-        meta = _metadata(source, opts, rb, plan, rest, scene_unit, metadata)
-        writer = ArchiveWriter(rb.rig, steps, has_scale=plan.mode != "none", metadata=meta,
+        writer = ArchiveWriter(rb.rig, steps, has_scale=plan.mode != "none",
+                               metadata=_metadata(source, opts, rb, plan, rest, scene_unit, metadata),
                                block_frames=int(opts.block_frames), weight_bits=opts.weight_bits, bind_pose=rest.bind)
-        acc, acc_fit = metrics.ErrorAccumulator(), metrics.ErrorAccumulator()
-        from ..decode.skinning import Skinner
-        from ..model import bone_matrices
-        skinner = Skinner(rb.rig.vertices, rb.rig.weight_indices, rb.rig.weight_values, rb.rig.bone_count)
+        measured = _Measure(rb, plan) if measure else None
         fit_seconds = 0.0
-        measures = {"width": [], "height": [], "length": []}
-        predicted_scales = []
         for s0, block in source.chunks(opts.chunk_frames):
             t0 = time.perf_counter()
             motion = fit_chunk(rb, plan, s0, block, frame_times[s0:s0 + len(block)], opts)
             fit_seconds += time.perf_counter() - t0
             decoded = writer.add(motion)
-            if measure:
-                acc.add(block, skinner.positions(bone_matrices(rb.rig.pivots, rb.rig.orientations, decoded)))
-                acc_fit.add(block, skinner.positions(bone_matrices(rb.rig.pivots, rb.rig.orientations, motion)))
-                if rb.skeleton.kind == "chain":
-                    bm = body_measures(rb, block, motion)
-                    for k in measures:
-                        measures[k].append(bm[k])
-                    if plan.mode == "physical":
-                        predicted_scales.append(plan.scales(s0, len(block))[:, rb.skeleton.bone_count // 2])
-            if bar is not None:
-                bar.update(len(block))
+            if measured is not None:
+                measured.add(s0, block, motion, decoded)
+            bar.update(len(block))
         data = writer.finish()
         if path is not None:
             with atomic_output(path) as fh:
                 fh.write(data)
     finally:
-        if bar is not None:
-            bar.close()
-    t_end = time.perf_counter()
-    raw = source.frame_count * source.vertex_count * 12
-    report = {"frames": source.frame_count, "vertices": source.vertex_count, "bones": rb.rig.bone_count,
-              "skeleton": rb.skeleton.kind, "stretch": plan.mode, "archive_bytes": len(data), "raw_bytes": raw,
-              "ratio": raw / len(data), "bits_per_frame_vertex": 8 * len(data) / (source.frame_count * source.vertex_count),
-              "max_error_setting": rest.max_error, "bind_bits": rest.bind.quantization_bits,
-              "seconds": t_end - t_start, "rig_seconds": rb.seconds, "setup_seconds": t_rig - t_start,
-              "fit_fps": source.frame_count / fit_seconds if fit_seconds > 0 else float("inf"),
-              "bbox_diagonal": rest.bbox_diagonal}
-    if measure:
-        report.update(rmse=acc.rmse, max_error=acc.max_error, kg=acc.kg, fit_rmse=acc_fit.rmse, fit_kg=acc_fit.kg,
-                      rmse_rel=acc.rmse / rest.bbox_diagonal, max_error_rel=acc.max_error / rest.bbox_diagonal)
-        if measures["width"]:
-            report["measured"] = {k: np.concatenate(v) for k, v in measures.items() if v}
-        if predicted_scales:
-            ps = np.concatenate(predicted_scales)
-            m0 = report["measured"]
-            report["predicted"] = {"length": plan.model.length_factor(plan.kappa) * plan.model.rest_length,
-                                   "width": m0["width"][0] * ps[:, 1], "height": m0["height"][0] * ps[:, 2]}
-    if plan.mode == "physical":
-        report["physical"] = {"E": plan.model.E_pa, "psi": plan.model.psi, "r2": plan.model.r2,
-                              "mid_compression": float(plan.model.compression[rb.skeleton.bone_count // 2])}
+        bar.close()
+    seconds = {"total": time.perf_counter() - t_start, "setup": t_rig - t_start, "fit": fit_seconds}
+    report = _report(source, rb, plan, rest, len(data), seconds)
+    if measured is not None:
+        report.update(measured.report(rest.bbox_diagonal))
     return EncodeResult(None if path is not None else data, Path(path) if path is not None else None, rb.rig, report)
 
 

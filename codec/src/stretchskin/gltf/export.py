@@ -55,29 +55,54 @@ class ExportReport:
     sections: dict = field(default_factory=dict)   # bytes of the binary chunk per part
 
 
-def parse_frames(spec, frame_count: int) -> tuple[int, int]:
-    """``None``, ``"A:B"`` (either side may be empty, negatives count from the end), a slice or a
-    pair, as ``(start, stop)`` within ``0..frame_count``; at least one frame."""
+def parse_frames(spec, frame_count: int, *, label: str = "frames") -> tuple[int, int]:
+    """``None`` (all), ``"A:B"`` (A included, B excluded; either side may be empty, negatives count
+    from the end), ``"N"`` or an int (frame N), a slice or a ``(start, stop)`` pair, as a checked
+    ``(start, stop)`` with ``0 <= start < stop <= frame_count``. ``label`` names the argument in
+    the messages."""
+    valid = f"the archive has {frame_count} frames, 0:{frame_count}"
+    single = False
     if spec is None:
-        start, stop = None, None
+        return 0, frame_count
+    if isinstance(spec, (int, np.integer)) and not isinstance(spec, bool):
+        start, stop, single = int(spec), None, True
     elif isinstance(spec, slice):
         if spec.step not in (None, 1):
-            raise InputError(f"frames: a step is not supported, got {spec}")
+            raise InputError(f"{label}: a step is not supported, got {spec}")
         start, stop = spec.start, spec.stop
     elif isinstance(spec, str):
         m = re.fullmatch(r"\s*(-?\d*)\s*:\s*(-?\d*)\s*", spec)
-        if not m:
-            raise InputError(f"frames: expected A:B (e.g. 0:100, :50, 10:), got {spec!r}")
-        start, stop = (int(x) if x else None for x in m.groups())
+        one = re.fullmatch(r"\s*(-?\d+)\s*", spec)
+        if one:
+            start, stop, single = int(one.group(1)), None, True
+        elif m:
+            start, stop = (int(x) if x else None for x in m.groups())
+        else:
+            raise InputError(f"{label} {spec}: expected A:B with integers A and B (e.g. 0:100, :50, 10:, -10:) "
+                             f"or a single frame N; {valid}")
     else:
         try:
             start, stop = spec
         except (TypeError, ValueError):
-            raise InputError(f"frames: expected 'A:B', a slice or a (start, stop) pair, got {spec!r}") from None
-    start, stop, _ = slice(start, stop).indices(frame_count)
-    if stop <= start:
-        raise InputError(f"frames: {spec!r} selects no frame of the archive's {frame_count}")
-    return start, stop
+            raise InputError(f"{label}: expected 'A:B', a slice or a (start, stop) pair, got {spec!r}") from None
+    text = spec if isinstance(spec, str) else repr(spec)
+    if single:
+        i = start + frame_count if start < 0 else start
+        if not 0 <= i < frame_count:
+            raise InputError(f"{label} {text}: frame {start} is outside the archive; {valid}")
+        return i, i + 1
+    a = 0 if start is None else (start + frame_count if start < 0 else start)
+    b = frame_count if stop is None else (stop + frame_count if stop < 0 else stop)
+    for name, given, value in (("start", start, a), ("stop", stop, b)):
+        if not 0 <= value <= frame_count:
+            raise InputError(f"{label} {text}: the {name} {given} is outside the archive; {valid}")
+    if a > b:
+        raise InputError(f"{label} {text}: the range is reversed (start {a} is after stop {b}); "
+                         f"expected A:B with A < B; {valid}")
+    if a == b:
+        raise InputError(f"{label} {text}: the range is empty (start = stop = {a}); "
+                         f"expected A:B with A < B (B is excluded); {valid}")
+    return a, b
 
 
 def _times(archive_times: np.ndarray, start: int, stop: int, fps: float | None) -> np.ndarray:
@@ -159,6 +184,155 @@ def _f32(values) -> list[float]:
     return [float(np.format_float_positional(np.float32(x), unique=True, trim="-")) for x in values]
 
 
+class _Extensions:
+    """glTF extensions the file uses, and those it requires."""
+
+    def __init__(self):
+        self.used: list[str] = []
+        self.required: list[str] = []
+
+    def add(self, name: str):
+        self.used.append(name)
+        self.required.append(name)
+
+
+def _mesh(pg, gltf, blob, ext, rig, archive, *, draco, quantize, normals, draco_bits):
+    """The bind-pose mesh with joints and weights; returns its vertex count and the map from
+    quantized positions back to scene units (None unless ``quantize``)."""
+    joints, weights = joint_weight_sets(rig.weight_indices, archive.quantized_weights, archive.weight_max,
+                                        rig.bone_count)
+    vnormals = vertex_normals(rig.vertices, rig.faces) if normals else None
+    attrs = pg.Attributes()
+    if draco:
+        indices, prim_ext, vertex_count = _draco_attributes(blob, attrs, rig, vnormals, joints, weights, draco_bits)
+        ext.add(KHR_DRACO)
+        dequantize = None
+    else:
+        prim_ext = {}
+        indices, vertex_count, dequantize = _plain_attributes(blob, attrs, rig, vnormals, joints, weights, quantize)
+        if quantize:
+            ext.add(KHR_QUANT)
+    gltf.materials.append(pg.Material(
+        name="stretchskin", doubleSided=True,
+        pbrMetallicRoughness=pg.PbrMetallicRoughness(baseColorFactor=[0.80, 0.72, 0.62, 1.0],
+                                                     metallicFactor=0.0, roughnessFactor=0.7)))
+    gltf.meshes.append(pg.Mesh(name="bind pose", primitives=[
+        pg.Primitive(attributes=attrs, indices=indices, material=0, mode=4, extensions=prim_ext)]))
+    return vertex_count, dequantize
+
+
+def _draco_attributes(blob, attrs, rig, vnormals, joints, weights, draco_bits):
+    """KHR_draco_mesh_compression: accessors without bufferViews, the Draco stream in one view."""
+    from .draco import encode_primitive
+    dp = encode_primitive(rig.vertices, rig.faces, vnormals, joints, weights, position_bits=draco_bits)
+    view = blob.view(dp.data, "mesh (draco)")
+    p = dp.decoded["POSITION"]
+    attrs.POSITION = blob.accessor(None, np.float32, len(p), 3, lo=p.min(0), hi=p.max(0), name="POSITION")
+    if vnormals is not None:
+        attrs.NORMAL = blob.accessor(None, np.float32, len(p), 3, name="NORMAL")
+    for s in range(len(joints)):
+        setattr(attrs, f"JOINTS_{s}", blob.accessor(None, joints[s].dtype, len(p), 4, name=f"JOINTS_{s}"))
+        setattr(attrs, f"WEIGHTS_{s}", blob.accessor(None, weights[s].dtype, len(p), 4, normalized=True,
+                                                     name=f"WEIGHTS_{s}"))
+    itype = np.uint16 if len(p) <= 65535 else np.uint32
+    indices = blob.accessor(None, itype, dp.decoded["indices"].size, 1, name="indices")
+    return indices, {KHR_DRACO: {"bufferView": view, "attributes": dict(dp.attribute_ids)}}, len(p)
+
+
+def _plain_attributes(blob, attrs, rig, vnormals, joints, weights, quantize):
+    """Float attributes, or integers under KHR_mesh_quantization; the faces as indices."""
+    dequantize = None
+    if quantize:
+        qpos, dequantize = quantize_positions(rig.vertices)
+        attrs.POSITION = blob.attribute(qpos, "positions", minmax=True, name="POSITION")
+        if vnormals is not None:
+            attrs.NORMAL = blob.attribute(quantize_normals(vnormals), "normals", normalized=True, name="NORMAL")
+    else:
+        attrs.POSITION = blob.attribute(np.asarray(rig.vertices, dtype=np.float32), "positions", minmax=True,
+                                        name="POSITION")
+        if vnormals is not None:
+            attrs.NORMAL = blob.attribute(vnormals, "normals", name="NORMAL")
+    for s in range(len(joints)):
+        setattr(attrs, f"JOINTS_{s}", blob.attribute(joints[s], "joints+weights", name=f"JOINTS_{s}"))
+        setattr(attrs, f"WEIGHTS_{s}", blob.attribute(weights[s], "joints+weights", normalized=True,
+                                                      name=f"WEIGHTS_{s}"))
+    nv = rig.vertex_count
+    itype = np.uint8 if nv <= 255 else np.uint16 if nv <= 65535 else np.uint32
+    faces = np.ascontiguousarray(rig.faces, dtype=itype).reshape(-1)
+    iview = blob.view(faces.tobytes(), "indices", target=ELEMENT_ARRAY_BUFFER)
+    return blob.accessor(iview, itype, faces.size, 1, name="indices"), nv, dequantize
+
+
+def _skeleton(pg, gltf, blob, rig, metadata, dequantize, scene_axes):
+    """Nodes 0 (mesh) and 1 (skeleton, carrying the scene axes), the flat joints 2.., the skin."""
+    b = rig.bone_count
+    names = metadata.get("bone_names") or [f"bone_{j}" for j in range(b)]
+    rest = mapping.joint_tracks(rig.orientations, np.tile([1.0, 0.0, 0.0, 0.0], (1, b, 1)),
+                                np.asarray(rig.pivots)[None], None)
+    skeleton = pg.Node(name="skeleton", children=list(range(2, 2 + b)))
+    if scene_axes:
+        q, unit = mapping.scene_transform(metadata)
+        if not np.allclose(q, [1, 0, 0, 0]):
+            skeleton.rotation = [float(x) for x in mapping.wxyz_to_xyzw(q)]      # float64: exact unit
+        if unit != 1.0:
+            skeleton.scale = [unit] * 3
+    gltf.nodes.append(pg.Node(name="mesh", mesh=0, skin=0))
+    gltf.nodes.append(skeleton)
+    for j in range(b):
+        gltf.nodes.append(pg.Node(name=str(names[j]), translation=_f32(rest.translations[0, j]),
+                                  rotation=_f32(rest.rotations[0, j])))
+    ibm = mapping.inverse_bind_matrices(rig.pivots, rig.orientations, dequantize)
+    ibm_cm = np.ascontiguousarray(np.swapaxes(ibm, -1, -2), dtype=np.float32)     # glTF: column-major
+    ibm_acc = blob.accessor(blob.view(ibm_cm.tobytes(), "inverse bind matrices"), np.float32, b, 16,
+                            name="inverse bind matrices")
+    gltf.skins.append(pg.Skin(name="bones", inverseBindMatrices=ibm_acc, skeleton=1, joints=list(range(2, 2 + b))))
+    gltf.scenes.append(pg.Scene(name="stretchskin", nodes=[0, 1]))
+    gltf.scene = 0
+
+
+def _animation(pg, gltf, blob, rig, motion, times, quantize):
+    """One sampler per joint and path (translation, rotation, scale), all on one time accessor."""
+    n, b = len(times), rig.bone_count
+    tracks = mapping.joint_tracks(rig.orientations, motion.rotations, motion.translations, motion.scales)
+    t_acc = blob.accessor(blob.view(times.tobytes(), "animation"), np.float32, n, 1,
+                          lo=[times[0]], hi=[times[-1]], name="times")
+    anim = pg.Animation(name="stretchskin")
+    channels = [("translation", np.swapaxes(tracks.translations, 0, 1).astype(np.float32), 3, False)]
+    rot = np.swapaxes(tracks.rotations, 0, 1)
+    channels.append(("rotation", quantize_rotations(rot) if quantize else rot.astype(np.float32), 4, quantize))
+    if tracks.scales is not None:
+        channels.append(("scale", np.swapaxes(tracks.scales, 0, 1).astype(np.float32), 3, False))
+    for path, data, comps, normalized in channels:
+        data = np.ascontiguousarray(data)
+        view = blob.view(data.tobytes(), "animation")
+        per_joint = n * comps * data.itemsize
+        for j in range(b):
+            acc = blob.accessor(view, data.dtype, n, comps, offset=j * per_joint, normalized=normalized)
+            anim.samplers.append(pg.AnimationSampler(input=t_acc, output=acc, interpolation=None))  # LINEAR
+            anim.channels.append(pg.AnimationChannel(sampler=len(anim.samplers) - 1,
+                                                     target=pg.AnimationChannelTarget(node=2 + j, path=path)))
+    gltf.animations.append(anim)
+
+
+def _container(pg, gltf, blob, ext, archive, start, stop, fps) -> bytes:
+    """The asset (with the archive's provenance in extras), the buffer, and the GLB bytes."""
+    from .._version import __version__
+    extras = {"stretchskin": {"version": __version__, "frames": [start, stop],
+                              "time_of_first_frame": float(archive.times[start])}}
+    if fps is not None:
+        extras["stretchskin"]["fps"] = float(fps)
+    for key in ("unit", "unit_m", "producer"):
+        if key in archive.metadata:
+            extras["stretchskin"][key] = archive.metadata[key]
+    gltf.asset = pg.Asset(version="2.0", generator=f"{GENERATOR} {__version__} (pygltflib)", extras=extras)
+    gltf.extensionsUsed = ext.used
+    gltf.extensionsRequired = ext.required
+    data = blob.blob()
+    gltf.buffers.append(pg.Buffer(byteLength=len(data)))
+    gltf.set_binary_blob(data)
+    return b"".join(gltf.save_to_bytes())
+
+
 def export_gltf(archive_or_path, out_path, frames=None, draco: bool = False, fps: float | None = None, *,
                 quantize: bool = False, normals: bool = True, scene_axes: bool = True,
                 draco_bits: int | None = None) -> ExportReport:
@@ -215,132 +389,16 @@ def export_gltf(archive_or_path, out_path, frames=None, draco: bool = False, fps
     start, stop = parse_frames(frames, archive.frame_count)
     times = _times(archive.times, start, stop, fps)
     motion = archive.motion(start, stop)
-    n, b = stop - start, rig.bone_count
 
     gltf = pg.GLTF2()
     blob = _Blob(gltf, pg)
-    used: list[str] = []
-    required: list[str] = []
-
-    # -- the mesh -----------------------------------------------------------------------------
-    joints, weights = joint_weight_sets(rig.weight_indices, archive.quantized_weights, archive.weight_max, b)
-    vnormals = vertex_normals(rig.vertices, rig.faces) if normals else None
-    attrs = pg.Attributes()
-    dequantize = None
-    prim_ext = {}
-    if draco:
-        from .draco import encode_primitive
-        dp = encode_primitive(rig.vertices, rig.faces, vnormals, joints, weights, position_bits=draco_bits)
-        view = blob.view(dp.data, "mesh (draco)")
-        d = dp.decoded
-        p = d["POSITION"]
-        attrs.POSITION = blob.accessor(None, np.float32, len(p), 3, lo=p.min(0), hi=p.max(0), name="POSITION")
-        if vnormals is not None:
-            attrs.NORMAL = blob.accessor(None, np.float32, len(p), 3, name="NORMAL")
-        for s in range(len(joints)):
-            setattr(attrs, f"JOINTS_{s}", blob.accessor(None, joints[s].dtype, len(p), 4, name=f"JOINTS_{s}"))
-            setattr(attrs, f"WEIGHTS_{s}", blob.accessor(None, weights[s].dtype, len(p), 4, normalized=True,
-                                                         name=f"WEIGHTS_{s}"))
-        ni = d["indices"].size
-        itype = np.uint16 if len(p) <= 65535 else np.uint32
-        indices = blob.accessor(None, itype, ni, 1, name="indices")
-        prim_ext[KHR_DRACO] = {"bufferView": view, "attributes": dict(dp.attribute_ids)}
-        used.append(KHR_DRACO)
-        required.append(KHR_DRACO)
-        vertex_count = len(p)
-    else:
-        if quantize:
-            qpos, dequantize = quantize_positions(rig.vertices)
-            attrs.POSITION = blob.attribute(qpos, "positions", minmax=True, name="POSITION")
-            if vnormals is not None:
-                attrs.NORMAL = blob.attribute(quantize_normals(vnormals), "normals", normalized=True, name="NORMAL")
-            used.append(KHR_QUANT)
-            required.append(KHR_QUANT)
-        else:
-            attrs.POSITION = blob.attribute(np.asarray(rig.vertices, dtype=np.float32), "positions", minmax=True,
-                                            name="POSITION")
-            if vnormals is not None:
-                attrs.NORMAL = blob.attribute(vnormals, "normals", name="NORMAL")
-        for s in range(len(joints)):
-            setattr(attrs, f"JOINTS_{s}", blob.attribute(joints[s], "joints+weights", name=f"JOINTS_{s}"))
-            setattr(attrs, f"WEIGHTS_{s}", blob.attribute(weights[s], "joints+weights", normalized=True,
-                                                          name=f"WEIGHTS_{s}"))
-        nv = rig.vertex_count
-        itype = np.uint8 if nv <= 255 else np.uint16 if nv <= 65535 else np.uint32
-        faces = np.ascontiguousarray(rig.faces, dtype=itype).reshape(-1)
-        iview = blob.view(faces.tobytes(), "indices", target=ELEMENT_ARRAY_BUFFER)
-        indices = blob.accessor(iview, itype, faces.size, 1, name="indices")
-        vertex_count = nv
-
-    gltf.materials.append(pg.Material(
-        name="stretchskin", doubleSided=True,
-        pbrMetallicRoughness=pg.PbrMetallicRoughness(baseColorFactor=[0.80, 0.72, 0.62, 1.0],
-                                                     metallicFactor=0.0, roughnessFactor=0.7)))
-    gltf.meshes.append(pg.Mesh(name="bind pose", primitives=[
-        pg.Primitive(attributes=attrs, indices=indices, material=0, mode=4, extensions=prim_ext)]))
-
-    # -- the skeleton -------------------------------------------------------------------------
-    names = archive.metadata.get("bone_names") or [f"bone_{j}" for j in range(b)]
-    rest = mapping.joint_tracks(rig.orientations, np.tile([1.0, 0.0, 0.0, 0.0], (1, b, 1)),
-                                np.asarray(rig.pivots)[None], None)
-    skeleton = pg.Node(name="skeleton", children=list(range(2, 2 + b)))
-    if scene_axes:
-        q, unit = mapping.scene_transform(archive.metadata)
-        if not np.allclose(q, [1, 0, 0, 0]):
-            skeleton.rotation = [float(x) for x in mapping.wxyz_to_xyzw(q)]      # float64: exact unit
-        if unit != 1.0:
-            skeleton.scale = [unit] * 3
-    gltf.nodes.append(pg.Node(name="mesh", mesh=0, skin=0))
-    gltf.nodes.append(skeleton)
-    for j in range(b):
-        gltf.nodes.append(pg.Node(name=str(names[j]), translation=_f32(rest.translations[0, j]),
-                                  rotation=_f32(rest.rotations[0, j])))
-    ibm = mapping.inverse_bind_matrices(rig.pivots, rig.orientations, dequantize)
-    ibm_cm = np.ascontiguousarray(np.swapaxes(ibm, -1, -2), dtype=np.float32)     # glTF: column-major
-    ibm_acc = blob.accessor(blob.view(ibm_cm.tobytes(), "inverse bind matrices"), np.float32, b, 16,
-                            name="inverse bind matrices")
-    gltf.skins.append(pg.Skin(name="bones", inverseBindMatrices=ibm_acc, skeleton=1, joints=list(range(2, 2 + b))))
-    gltf.scenes.append(pg.Scene(name="stretchskin", nodes=[0, 1]))
-    gltf.scene = 0
-
-    # -- the animation --------------------------------------------------------------------------
-    tracks = mapping.joint_tracks(rig.orientations, motion.rotations, motion.translations, motion.scales)
-    t_acc = blob.accessor(blob.view(times.tobytes(), "animation"), np.float32, n, 1,
-                          lo=[times[0]], hi=[times[-1]], name="times")
-    anim = pg.Animation(name="stretchskin")
-    channels = [("translation", np.swapaxes(tracks.translations, 0, 1).astype(np.float32), 3, False)]
-    rot = np.swapaxes(tracks.rotations, 0, 1)
-    channels.append(("rotation", quantize_rotations(rot) if quantize else rot.astype(np.float32), 4, quantize))
-    if tracks.scales is not None:
-        channels.append(("scale", np.swapaxes(tracks.scales, 0, 1).astype(np.float32), 3, False))
-    for path, data, comps, normalized in channels:
-        data = np.ascontiguousarray(data)
-        view = blob.view(data.tobytes(), "animation")
-        per_joint = n * comps * data.itemsize
-        for j in range(b):
-            acc = blob.accessor(view, data.dtype, n, comps, offset=j * per_joint, normalized=normalized)
-            anim.samplers.append(pg.AnimationSampler(input=t_acc, output=acc, interpolation=None))  # LINEAR
-            anim.channels.append(pg.AnimationChannel(sampler=len(anim.samplers) - 1,
-                                                     target=pg.AnimationChannelTarget(node=2 + j, path=path)))
-    gltf.animations.append(anim)
-
-    # -- the container --------------------------------------------------------------------------
-    from .. import __version__
-    extras = {"stretchskin": {"version": __version__, "frames": [start, stop],
-                              "time_of_first_frame": float(archive.times[start])}}
-    if fps is not None:
-        extras["stretchskin"]["fps"] = float(fps)
-    for key in ("unit", "unit_m", "producer"):
-        if key in archive.metadata:
-            extras["stretchskin"][key] = archive.metadata[key]
-    gltf.asset = pg.Asset(version="2.0", generator=f"{GENERATOR} {__version__} (pygltflib)", extras=extras)
-    gltf.extensionsUsed = used
-    gltf.extensionsRequired = required
-    data = blob.blob()
-    gltf.buffers.append(pg.Buffer(byteLength=len(data)))
-    gltf.set_binary_blob(data)
-    glb = b"".join(gltf.save_to_bytes())
+    ext = _Extensions()
+    vertex_count, dequantize = _mesh(pg, gltf, blob, ext, rig, archive, draco=draco, quantize=quantize,
+                                     normals=normals, draco_bits=draco_bits)
+    _skeleton(pg, gltf, blob, rig, archive.metadata, dequantize, scene_axes)
+    _animation(pg, gltf, blob, rig, motion, times, quantize)
+    glb = _container(pg, gltf, blob, ext, archive, start, stop, fps)
     with atomic_output(out_path) as f:
         f.write(glb)
-    return ExportReport(Path(out_path), len(glb), (start, stop), float(times[-1]), vertex_count, b,
-                        tuple(used), dict(blob.sections))
+    return ExportReport(Path(out_path), len(glb), (start, stop), float(times[-1]), vertex_count, rig.bone_count,
+                        tuple(ext.used), dict(blob.sections))
