@@ -44,7 +44,7 @@ rm -rf "$probe"
 # 2. Python: a virtual environment with the package and its test, glTF and benchmark extras
 PY=${PYTHON:-python3}
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
-.venv/bin/python -m pip install -q --upgrade pip
+.venv/bin/python -m pip install -q --upgrade pip "setuptools>=77" wheel
 .venv/bin/python -m pip install -q -e "codec[test,gltf,bench]"
 
 # 3. Node packages (TypeScript decoder, viewer, glTF validator), from the committed lock files
