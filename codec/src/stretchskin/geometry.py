@@ -103,3 +103,27 @@ def matrix_to_quat(m: np.ndarray) -> np.ndarray:
     q = np.take_along_axis(cand, best[..., None, None], axis=-2)[..., 0, :]
     q = quat_normalize(q)
     return np.where(q[..., :1] < 0, -q, q)
+
+
+def vertex_normals(vertices, faces, fill=None) -> np.ndarray:
+    """Area-weighted unit vertex normals float64 [N, 3] (faces wound consistently).
+
+    A vertex that no face (or only degenerate faces) touches gets the zero vector, or ``fill``
+    when given (glTF requires unit normals).
+
+    >>> vertex_normals([[0, 0, 0], [1, 0, 0], [0, 1, 0], [5, 5, 5]], [[0, 1, 2]], fill=(0, 1, 0)).tolist()
+    [[0.0, 0.0, 1.0], [0.0, 0.0, 1.0], [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]]
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])       # twice the area, outward
+    acc = np.zeros_like(v)
+    for c in range(3):
+        np.add.at(acc, f[:, c], fn)
+    norm = np.linalg.norm(acc, axis=1)
+    if fill is None:
+        return acc / np.where(norm > 0, norm, 1.0)[:, None]
+    bad = ~(norm > 1e-30)
+    acc[bad] = fill
+    norm[bad] = 1.0
+    return acc / norm[:, None]

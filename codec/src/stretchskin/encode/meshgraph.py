@@ -30,13 +30,3 @@ def mesh_graph(vertices, faces) -> csr_matrix:
     return g.tocsr()
 
 
-def vertex_normals(vertices, faces) -> np.ndarray:
-    """Area-weighted unit vertex normals [N, 3] (faces must be wound consistently)."""
-    v = np.asarray(vertices, dtype=np.float64)
-    f = np.asarray(faces, dtype=np.int64)
-    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-    n = np.zeros_like(v)
-    for k in range(3):
-        np.add.at(n, f[:, k], fn)
-    norm = np.linalg.norm(n, axis=1, keepdims=True)
-    return n / np.where(norm > 0, norm, 1.0)

@@ -26,7 +26,7 @@ import numpy as np
 from ..errors import InputError
 from . import mapping
 from .quantize import quantize_normals, quantize_positions, quantize_rotations
-from .skinweights import joint_weight_sets, vertex_normals
+from .skinweights import joint_weight_sets, rest_normals
 
 GENERATOR = "stretchskin export-gltf"
 KHR_DRACO = "KHR_draco_mesh_compression"
@@ -201,7 +201,7 @@ def _mesh(pg, gltf, blob, ext, rig, archive, *, draco, quantize, normals, draco_
     quantized positions back to scene units (None unless ``quantize``)."""
     joints, weights = joint_weight_sets(rig.weight_indices, archive.quantized_weights, archive.weight_max,
                                         rig.bone_count)
-    vnormals = vertex_normals(rig.vertices, rig.faces) if normals else None
+    vnormals = rest_normals(rig.vertices, rig.faces) if normals else None
     attrs = pg.Attributes()
     if draco:
         indices, prim_ext, vertex_count = _draco_attributes(blob, attrs, rig, vnormals, joints, weights, draco_bits)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import InputError
+from ..geometry import vertex_normals
 
 
 def joint_weight_sets(indices: np.ndarray, weights: np.ndarray, weight_max: int,
@@ -60,20 +61,6 @@ def joint_weight_sets(indices: np.ndarray, weights: np.ndarray, weight_max: int,
     return joints, wsets
 
 
-def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Area-weighted unit vertex normals float32 [N, 3] of the rest pose.
-
-    A vertex that no face (or only degenerate faces) touches gets (0, 1, 0): glTF requires unit
-    normals.
-    """
-    v = np.asarray(vertices, dtype=np.float64)
-    f = np.asarray(faces, dtype=np.int64)
-    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])       # twice the area, outward
-    acc = np.zeros_like(v)
-    for c in range(3):
-        np.add.at(acc, f[:, c], fn)
-    norm = np.linalg.norm(acc, axis=1)
-    bad = ~(norm > 1e-30)
-    acc[bad] = (0.0, 1.0, 0.0)
-    norm[bad] = 1.0
-    return (acc / norm[:, None]).astype(np.float32)
+def rest_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Unit vertex normals float32 [N, 3] of the rest pose; (0, 1, 0) where a vertex has none."""
+    return vertex_normals(vertices, faces, fill=(0.0, 1.0, 0.0)).astype(np.float32)
