@@ -29,9 +29,9 @@ import numpy as np
 from scipy import sparse
 from scipy.sparse.csgraph import dijkstra
 
-from ..geometry import matrix_to_quat
+from ..geometry import matrix_to_quat, vertex_normals
 from ..ingest.winding import orient_faces
-from .meshgraph import mesh_graph, vertex_normals
+from .meshgraph import mesh_graph
 
 CHAIN_TUBE_RATIO = 2.0     # auto: 90th percentile of |v - curve| / (SDF/2) below this -> chain
 TUBE_TEST_BONES = 30
