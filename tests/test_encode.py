@@ -14,13 +14,11 @@ from stretchskin.encode import api
 from stretchskin.errors import InputError
 
 ROOT = Path(__file__).resolve().parents[1]
-EXAMPLE = ROOT / "examples" / "worm-slice.npz"
 
 
 @pytest.fixture(scope="module")
-def slice12():
-    with np.load(EXAMPLE) as d:
-        return d["positions"][:12], d["faces"], d["times"][:12]
+def slice12(example):
+    return example["positions"][:12], example["faces"], example["times"][:12]
 
 
 @pytest.fixture(scope="module")

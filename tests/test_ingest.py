@@ -7,6 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import EXAMPLE
+
 from stretchskin.errors import InputError
 from stretchskin.ingest import from_arrays, open_input
 from stretchskin.ingest.meshseq import natural_key
@@ -20,13 +22,6 @@ def same_winding(a, b) -> np.ndarray:
     """Per triangle: the same vertices in the same cyclic order."""
     a, b = np.asarray(a), np.asarray(b)
     return np.any([np.all(np.roll(a, k, axis=1) == b, axis=1) for k in range(3)], axis=0)
-EXAMPLE = ROOT / "examples" / "worm-slice.npz"
-
-
-@pytest.fixture(scope="module")
-def example():
-    with np.load(EXAMPLE) as d:
-        return {k: d[k] for k in d.files}
 
 
 @pytest.fixture(scope="module")

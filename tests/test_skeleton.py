@@ -9,13 +9,11 @@ import pytest
 from stretchskin.encode import skeleton as sk
 from stretchskin.geometry import quat_to_matrix
 
-EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "worm-slice.npz"
 
 
 @pytest.fixture(scope="module")
-def worm():
-    with np.load(EXAMPLE) as d:
-        return d["positions"].astype(np.float64), d["faces"]
+def worm(example):
+    return example["positions"].astype(np.float64), example["faces"]
 
 
 @pytest.fixture(scope="module")

@@ -12,14 +12,11 @@ from stretchskin.encode import weights as wt
 from stretchskin.geometry import quat_to_matrix, rotvec_to_quat
 from stretchskin.model import Motion, bone_matrices
 
-EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "worm-slice.npz"
 
 
 @pytest.fixture(scope="module")
-def worm():
-    with np.load(EXAMPLE) as d:
-        x = d["positions"][::4].astype(np.float64)
-        f = d["faces"]
+def worm(example):
+    x, f = example["positions"][::4].astype(np.float64), example["faces"]
     skel = sk.build_skeleton(x[0], f, bones=20, up=[0, 1, 0])
     w = wt.geodesic_weights(x[0], f, skel, influences=2)
     return x, f, skel, w

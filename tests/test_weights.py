@@ -10,14 +10,11 @@ from stretchskin.encode import skeleton as sk
 from stretchskin.encode import transforms as tf
 from stretchskin.encode import weights as wt
 
-EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "worm-slice.npz"
 
 
 @pytest.fixture(scope="module")
-def worm():
-    with np.load(EXAMPLE) as d:
-        x = d["positions"][::3].astype(np.float64)
-        f = d["faces"]
+def worm(example):
+    x, f = example["positions"][::3].astype(np.float64), example["faces"]
     skel = sk.build_skeleton(x[0], f, bones=20, up=[0, 1, 0])
     return x, f, skel
 
