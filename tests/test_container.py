@@ -146,8 +146,8 @@ def test_the_decoder_never_imports_the_encoder():
     import sys
     from conftest import VECTORS
     code = ("import sys, stretchskin; a = stretchskin.open(sys.argv[1]); a.frames(); a.motion(); "
-            "bad = [m for m in sys.modules if m.startswith(('stretchskin.encode', 'stretchskin.container.writer', "
-            "'stretchskin.container.bindpose', 'stretchskin.ingest', 'scipy', 'trimesh'))]; print(bad)")
+            "bad = [m for m in sys.modules if m.startswith(('stretchskin.encode', 'stretchskin.ingest', "
+            "'stretchskin.bench', 'stretchskin.gltf', 'scipy', 'trimesh'))]; print(bad)")
     out = subprocess.run([sys.executable, "-c", code, str(VECTORS / "valid" / "worm-scaled.ssk")],
                          capture_output=True, text=True, check=True).stdout.strip()
     assert out == "[]", out
