@@ -31,7 +31,7 @@ suite() {  # suite NAME COMMAND...: run with output to the log and to the termin
   return "${PIPESTATUS[0]}"
 }
 
-suite python .venv/bin/python -m pytest -q -p no:cacheprovider tests; s=$?
+suite python .venv/bin/python -m pytest -q -p no:cacheprovider --doctest-modules tests codec/src/stretchskin; s=$?
 tail -n 1 $logs/python.log > $logs/python.last
 record python $s "$(count '[0-9]+ passed' $logs/python.last)" "$(count '[0-9]+ (failed|errors?)' $logs/python.last)"
 

@@ -503,9 +503,18 @@ def encode(positions, faces, path=None, *, times=None, metadata=None, progress: 
 
     Examples
     --------
-    >>> import numpy as np, stretchskin
-    >>> d = np.load("examples/worm-slice.npz")                       # doctest: +SKIP
-    >>> data = stretchskin.encode(d["positions"], d["faces"], times=d["times"])   # doctest: +SKIP
+    A tube bending over 4 frames (run from the repository, ``examples/worm-slice.npz`` is a real
+    one):
+
+    >>> import numpy as np, trimesh, stretchskin
+    >>> tube = trimesh.creation.cylinder(radius=1.0, height=10.0, sections=12)
+    >>> tube = tube.subdivide().subdivide()
+    >>> v = np.asarray(tube.vertices)
+    >>> bend = np.stack([v + np.outer(0.05 * f * v[:, 2] ** 2, [1.0, 0.0, 0.0]) for f in range(4)])
+    >>> data = stretchskin.encode(bend.astype(np.float32), tube.faces, bones=6)
+    >>> archive = stretchskin.open(data)
+    >>> archive.frames().shape == (4, len(v), 3)
+    True
     """
     unknown = set(options) - set(EncodeOptions.__dataclass_fields__)
     if unknown:

@@ -335,7 +335,7 @@ def _container(pg, gltf, blob, ext, archive, start, stop, fps) -> bytes:
 
 def export_gltf(archive_or_path, out_path, frames=None, draco: bool = False, fps: float | None = None, *,
                 quantize: bool = False, normals: bool = True, scene_axes: bool = True,
-                draco_bits: int | None = None) -> ExportReport:
+                draco_bits: int | None = None, overwrite: bool = True) -> ExportReport:
     """Write ``archive_or_path`` (an archive from :func:`stretchskin.open`, a path or bytes) as a GLB.
 
     Parameters
@@ -363,6 +363,8 @@ def export_gltf(archive_or_path, out_path, frames=None, draco: bool = False, fps
     draco_bits : int, optional
         Draco position bits (default: the smallest depth that re-quantizes the archive's own bind
         pose without change, else 16).
+    overwrite : bool
+        ``False``: an existing ``out_path`` is a ``FileExistsError`` and keeps its bytes.
 
     Returns
     -------
@@ -370,8 +372,11 @@ def export_gltf(archive_or_path, out_path, frames=None, draco: bool = False, fps
 
     Examples
     --------
-    >>> import stretchskin, stretchskin.gltf
-    >>> r = stretchskin.gltf.export_gltf("tests/vectors/valid/worm-100.ssk", "/tmp/worm.glb")  # doctest: +SKIP
+    >>> import os, tempfile, stretchskin.gltf
+    >>> out = os.path.join(tempfile.mkdtemp(), "worm.glb")
+    >>> r = stretchskin.gltf.export_gltf("tests/vectors/valid/worm-100.ssk", out)   # from the repository
+    >>> r.frames, r.joints
+    ((0, 100), 30)
     """
     import pygltflib as pg
 
@@ -383,7 +388,7 @@ def export_gltf(archive_or_path, out_path, frames=None, draco: bool = False, fps
         from .. import open as open_archive
         with open_archive(archive_or_path) as archive:
             return export_gltf(archive, out_path, frames, draco, fps, quantize=quantize, normals=normals,
-                               scene_axes=scene_axes, draco_bits=draco_bits)
+                               scene_axes=scene_axes, draco_bits=draco_bits, overwrite=overwrite)
     archive = archive_or_path
     rig = archive.rig
     start, stop = parse_frames(frames, archive.frame_count)
@@ -398,7 +403,7 @@ def export_gltf(archive_or_path, out_path, frames=None, draco: bool = False, fps
     _skeleton(pg, gltf, blob, rig, archive.metadata, dequantize, scene_axes)
     _animation(pg, gltf, blob, rig, motion, times, quantize)
     glb = _container(pg, gltf, blob, ext, archive, start, stop, fps)
-    with atomic_output(out_path) as f:
+    with atomic_output(out_path, overwrite=overwrite) as f:
         f.write(glb)
     return ExportReport(Path(out_path), len(glb), (start, stop), float(times[-1]), vertex_count, rig.bone_count,
                         tuple(ext.used), dict(blob.sections))
