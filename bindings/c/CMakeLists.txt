@@ -66,6 +66,11 @@ if(SSK_TESTS)
   set_target_properties(ssk-conformance PROPERTIES LINKER_LANGUAGE CXX)
   add_test(NAME conformance
     COMMAND ssk-conformance ${CMAKE_CURRENT_SOURCE_DIR}/../../tests/vectors)
+  add_executable(ssk-meta-keys tests/meta_keys.c)
+  target_link_libraries(ssk-meta-keys PRIVATE stretchskin PkgConfig::SSK_ZLIB)
+  set_target_properties(ssk-meta-keys PROPERTIES LINKER_LANGUAGE CXX)
+  add_test(NAME meta_keys
+    COMMAND ssk-meta-keys ${CMAKE_CURRENT_SOURCE_DIR}/../../tests/vectors)
 endif()
 
 add_executable(ssk-bench bench/bench.c)

@@ -51,6 +51,11 @@ echo "ci.sh: conformance vectors (ASan + UBSan)"
 "$build/asan/ssk-conformance" "$vectors" > "$build/conformance.log" || { cat "$build/conformance.log"; echo "ci.sh: conformance FAILED"; exit 1; }
 grep -v '^PASS' "$build/conformance.log" || true
 
+echo "ci.sh: META map keys at every depth (ASan + UBSan)"
+"$build/asan/ssk-meta-keys" "$vectors" > "$build/meta-keys.log" \
+  || { grep -v '^PASS' "$build/meta-keys.log"; echo "ci.sh: META keys FAILED"; exit 1; }
+tail -1 "$build/meta-keys.log"
+
 echo "ci.sh: conformance again with every vertex on the grouped skinning path (no runs)"
 cmake -S "$here" -B "$build/asan-groups" -DSSK_SANITIZE=ON -DCMAKE_BUILD_TYPE=Debug \
   -DCMAKE_C_FLAGS="-DSSK_RUN_MIN=1000000000" >/dev/null
