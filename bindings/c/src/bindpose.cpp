@@ -91,51 +91,32 @@ const char *draco_decode(const uint8_t *data, size_t size, DracoMesh *out) {
     }
 }
 
-}  // namespace
-
-extern "C" int ssk__parse_bind(ssk_archive *a, const uint8_t *p, size_t n, uint64_t offset) {
-    const int64_t off = (int64_t)offset;
+/* The payload's framing: Draco_Size (*d) and Loose_Count (*loose) against the payload length. */
+int bind_framing(ssk_archive *a, const uint8_t *p, size_t n, int64_t off, uint32_t *d, uint32_t *loose) {
     if (n < SSK_BIND_HEAD)
         return ssk__fail(a, SSK_ERR_CORRUPT, off, "BIND: expected at least %u bytes, the payload has %zu",
                          SSK_BIND_HEAD, n);
     /* Draco_Size: "D, at most Length - 8" */
-    uint32_t d = ssk__u32(p);
-    if (d > n - SSK_BIND_HEAD)
-        return ssk__fail(a, SSK_ERR_CORRUPT, off, "BIND: Draco_Size %u exceeds the %zu bytes available", d,
+    *d = ssk__u32(p);
+    if (*d > n - SSK_BIND_HEAD)
+        return ssk__fail(a, SSK_ERR_CORRUPT, off, "BIND: Draco_Size %u exceeds the %zu bytes available", *d,
                          n - SSK_BIND_HEAD);
     /* "The payload length MUST be exactly 8 + D + 16 L" */
-    const int64_t loose_at = SSK_BIND_DRACO_AT + (int64_t)d;      /* Loose_Count follows the bitstream */
-    uint32_t loose = ssk__u32(p + loose_at);
-    if (loose > (n - SSK_BIND_HEAD - d) / SSK_LOOSE_RECORD ||
-        n != SSK_BIND_HEAD + (uint64_t)d + SSK_LOOSE_RECORD * (uint64_t)loose)
+    const int64_t loose_at = SSK_BIND_DRACO_AT + (int64_t)*d;      /* Loose_Count follows the bitstream */
+    *loose = ssk__u32(p + loose_at);
+    if (*loose > (n - SSK_BIND_HEAD - *d) / SSK_LOOSE_RECORD ||
+        n != SSK_BIND_HEAD + (uint64_t)*d + SSK_LOOSE_RECORD * (uint64_t)*loose)
         return ssk__fail(a, SSK_ERR_CORRUPT, off + loose_at,
-                         "BIND: expected a payload of %u + %u + %u x %u bytes, found %zu", SSK_BIND_HEAD, d,
-                         SSK_LOOSE_RECORD, loose, n);
-    const uint8_t *rec = p + SSK_BIND_HEAD + d;
-    DracoMesh mesh;
-    const char *why = draco_decode(p + SSK_BIND_DRACO_AT, d, &mesh);
-    if (why) return ssk__fail(a, SSK_ERR_BIND_POSE, off + SSK_BIND_DRACO_AT, "BIND: %s", why);
+                         "BIND: expected a payload of %u + %u + %u x %u bytes, found %zu", SSK_BIND_HEAD, *d,
+                         SSK_LOOSE_RECORD, *loose, n);
+    return SSK_OK;
+}
+
+/* Rules 2-4: the rest positions and sigma from the Draco points, then the loose records (at
+ * file offset rec_off); seen[v] marks the vertices that have a position. */
+int rest_positions(ssk_archive *a, const DracoMesh &mesh, const uint8_t *rec, uint32_t loose, int64_t off,
+                   int64_t rec_off, uint8_t *seen) {
     const uint32_t nv = a->n;
-    /* 1. every src[d] MUST be < N */
-    for (uint32_t i = 0; i < mesh.points; i++)
-        if (mesh.src[i] >= nv)
-            return ssk__fail(a, SSK_ERR_BIND_POSE, off + SSK_BIND_DRACO_AT,
-                             "BIND: Draco point %u has source index %u, expected < %u", i,
-                             mesh.src[i], nv);
-    /* 4. (early) every vertex needs a position: N <= P + L, checked before allocating by N */
-    if ((uint64_t)mesh.points + loose < nv)
-        return ssk__fail(a, SSK_ERR_BIND_POSE, off,
-                         "BIND: %u Draco points and %u loose records cannot give %u vertices",
-                         mesh.points, loose, nv);
-    /* 5. (early) the number of faces MUST equal M: checked before allocating by M */
-    int face_count_ok = mesh.triangles == a->m;
-    a->rest = (float *)calloc((size_t)nv * 3, sizeof(float));
-    a->sigma = (uint32_t *)malloc((size_t)nv * sizeof(uint32_t));
-    uint8_t *seen = (uint8_t *)calloc(nv, 1);
-    if (!a->rest || !a->sigma || !seen) {
-        free(seen);
-        return ssk__fail(a, SSK_ERR_NO_MEMORY, -1, "BIND: cannot allocate %u vertices", nv);
-    }
     /* 2. the rest position of vertex src[d] is P[d] for the smallest d with that source index;
      * sigma lists vertices in order of first appearance among src, then the loose indices */
     uint32_t ns = 0;
@@ -151,13 +132,11 @@ extern "C" int ssk__parse_bind(ssk_archive *a, const uint8_t *p, size_t n, uint6
     for (uint32_t i = 0; i < loose; i++) {
         const uint8_t *r = rec + SSK_LOOSE_RECORD * (size_t)i;
         uint32_t v = ssk__u32(r);
-        if (v >= nv || seen[v]) {
-            free(seen);
-            return ssk__fail(a, SSK_ERR_BIND_POSE, off + SSK_BIND_HEAD + d + SSK_LOOSE_RECORD * (int64_t)i,
+        if (v >= nv || seen[v])
+            return ssk__fail(a, SSK_ERR_BIND_POSE, rec_off + SSK_LOOSE_RECORD * (int64_t)i,
                              v >= nv ? "BIND: loose index %u is not < %u"
                                      : "BIND: loose index %u repeats a vertex that already has a position",
                              v, nv);
-        }
         seen[v] = 1;
         for (int c = 0; c < 3; c++) a->rest[3 * (size_t)v + c] = ssk__f32(r + SSK_LOOSE_XYZ_AT + 4 * c);
         a->sigma[ns++] = v;
@@ -166,11 +145,44 @@ extern "C" int ssk__parse_bind(ssk_archive *a, const uint8_t *p, size_t n, uint6
     if (ns != nv) {
         uint32_t missing = 0;
         while (missing < nv && seen[missing]) missing++;
-        free(seen);
         return ssk__fail(a, SSK_ERR_BIND_POSE, off, "BIND: vertex %u (of %u) receives no position; %u are missing",
                          missing, nv, nv - ns);
     }
+    return SSK_OK;
+}
+
+}  // namespace
+
+extern "C" int ssk__parse_bind(ssk_archive *a, const uint8_t *p, size_t n, uint64_t offset) {
+    const int64_t off = (int64_t)offset;
+    uint32_t d = 0, loose = 0;
+    int rc = bind_framing(a, p, n, off, &d, &loose);
+    if (rc) return rc;
+    DracoMesh mesh;
+    const char *why = draco_decode(p + SSK_BIND_DRACO_AT, d, &mesh);
+    if (why) return ssk__fail(a, SSK_ERR_BIND_POSE, off + SSK_BIND_DRACO_AT, "BIND: %s", why);
+    const uint32_t nv = a->n;
+    /* 1. every src[d] MUST be < N */
+    for (uint32_t i = 0; i < mesh.points; i++)
+        if (mesh.src[i] >= nv)
+            return ssk__fail(a, SSK_ERR_BIND_POSE, off + SSK_BIND_DRACO_AT,
+                             "BIND: Draco point %u has source index %u, expected < %u", i, mesh.src[i], nv);
+    /* 4. (early) every vertex needs a position: N <= P + L, checked before allocating by N */
+    if ((uint64_t)mesh.points + loose < nv)
+        return ssk__fail(a, SSK_ERR_BIND_POSE, off,
+                         "BIND: %u Draco points and %u loose records cannot give %u vertices", mesh.points, loose, nv);
+    /* 5. (early) the number of faces MUST equal M: checked before allocating by M */
+    int face_count_ok = mesh.triangles == a->m;
+    a->rest = (float *)calloc((size_t)nv * 3, sizeof(float));
+    a->sigma = (uint32_t *)malloc((size_t)nv * sizeof(uint32_t));
+    uint8_t *seen = (uint8_t *)calloc(nv, 1);
+    if (!a->rest || !a->sigma || !seen) {
+        free(seen);
+        return ssk__fail(a, SSK_ERR_NO_MEMORY, -1, "BIND: cannot allocate %u vertices", nv);
+    }
+    rc = rest_positions(a, mesh, p + SSK_BIND_HEAD + d, loose, off, off + SSK_BIND_HEAD + d, seen);
     free(seen);
+    if (rc) return rc;
     /* "every coordinate MUST be finite and at most 2^48 in magnitude" (false for NaN too) */
     for (size_t i = 0; i < (size_t)nv * 3; i++)
         if (!(std::fabs(a->rest[i]) <= (float)SSK_COORD_BOUND))
@@ -179,8 +191,7 @@ extern "C" int ssk__parse_bind(ssk_archive *a, const uint8_t *p, size_t n, uint6
     /* 5. the faces are (src[a], src[b], src[c]) for every Draco triangle, in Draco's order */
     if (!face_count_ok)
         return ssk__fail(a, SSK_ERR_BIND_POSE, off + SSK_BIND_DRACO_AT,
-                         "BIND: expected %u faces (META), the Draco mesh has %u", a->m,
-                         mesh.triangles);
+                         "BIND: expected %u faces (META), the Draco mesh has %u", a->m, mesh.triangles);
     a->faces = (uint32_t *)malloc((size_t)a->m * 12);
     if (!a->faces) return ssk__fail(a, SSK_ERR_NO_MEMORY, -1, "BIND: cannot allocate %u faces", a->m);
     for (size_t i = 0; i < (size_t)a->m * 3; i++) a->faces[i] = mesh.src[mesh.tri[i]];

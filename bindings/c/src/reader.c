@@ -216,71 +216,83 @@ static int add_block(ssk_archive *a, const ssk_chunk *c) {
     return SSK_OK;
 }
 
+/* Steps 1-4 of "Reading a chunk" for the chunk header at offset: its type and Length. */
+static int chunk_head(ssk_archive *a, uint64_t offset, uint8_t type[SSK_CHUNK_TYPE_SIZE], uint32_t *length) {
+    /* 1. fewer than 8 bytes left: TRUNCATED */
+    uint64_t left = a->size - offset;
+    if (left < SSK_CHUNK_HEAD)
+        return ssk__fail(a, SSK_ERR_TRUNCATED, (int64_t)offset,
+                         "expected a chunk header of %u bytes, %llu bytes left (the archive ends before SEND)",
+                         SSK_CHUNK_HEAD, (unsigned long long)left);
+    const uint8_t *d;
+    uint8_t *own;
+    int rc = ssk__read(a, offset, SSK_CHUNK_HEAD, &d, &own);
+    if (rc) return rc;
+    memcpy(type, d, SSK_CHUNK_TYPE_SIZE);
+    *length = ssk__u32(d + SSK_CHUNK_LENGTH_AT);
+    free(own);
+    /* 2. a type byte that is not an ASCII letter: CORRUPT */
+    for (unsigned i = 0; i < SSK_CHUNK_TYPE_SIZE; i++)
+        if (!is_letter(type[i]))
+            return ssk__fail(a, SSK_ERR_CORRUPT, (int64_t)offset,
+                             "expected a chunk type of four ASCII letters, found byte 0x%02x", type[i]);
+    /* 3. Length greater than 2^30 or than the caller's limit: LIMIT */
+    if (*length > a->limits.max_chunk_length)
+        return ssk__fail(a, SSK_ERR_LIMIT, (int64_t)offset + SSK_CHUNK_LENGTH_AT,
+                         "chunk %.4s declares %u payload bytes, the limit is %u", (const char *)type, *length,
+                         a->limits.max_chunk_length);
+    /* 4. fewer than Length + 4 bytes left: TRUNCATED */
+    if ((uint64_t)*length + SSK_CHUNK_CRC > left - SSK_CHUNK_HEAD)
+        return ssk__fail(a, SSK_ERR_TRUNCATED, (int64_t)offset + SSK_CHUNK_LENGTH_AT,
+                         "chunk %.4s declares %u payload bytes + %u CRC bytes, %llu bytes left", (const char *)type,
+                         *length, SSK_CHUNK_CRC, (unsigned long long)(left - SSK_CHUNK_HEAD));
+    return SSK_OK;
+}
+
+/* Step 6: chunk c of critical kind `kind` (-1 for none) in the critical order; *position is the
+ * index of the next expected critical chunk, first says whether c is the first chunk. */
+static int place_chunk(ssk_archive *a, const ssk_chunk *c, const uint8_t type[SSK_CHUNK_TYPE_SIZE], int kind,
+                       int *position, int first) {
+    const int64_t offset = (int64_t)c->offset;
+    if (type[0] & SSK_ANCILLARY_BIT) {
+        if (first)
+            return ssk__fail(a, SSK_ERR_CHUNK_ORDER, offset, "expected chunk META first, found ancillary %.4s",
+                             (const char *)type);
+        return SSK_OK;
+    }
+    if (kind < 0)
+        return ssk__fail(a, SSK_ERR_UNKNOWN_CRITICAL, offset, "critical chunk %.4s is not defined by format %u.%u",
+                         (const char *)type, SSK_VERSION_MAJOR, a->minor);
+    if (kind == SSK_C_FBLK && *position == SSK_C_FBLK) return add_block(a, c);
+    if (kind == SSK_C_SEND && *position == SSK_C_FBLK && a->nblocks > 0) {
+        a->crit[SSK_C_SEND] = *c;
+    } else if (kind == *position && kind != SSK_C_FBLK) {
+        a->crit[kind] = *c;
+        (*position)++;
+    } else {
+        return ssk__fail(a, SSK_ERR_CHUNK_ORDER, offset, "expected chunk %s, found %.4s",
+                         *position == SSK_C_FBLK ? "at least one FBLK" : ssk__chunk_name(*position),
+                         (const char *)type);
+    }
+    return SSK_OK;
+}
+
 int ssk__scan(ssk_archive *a) {
     int rc = read_header(a);
     if (rc) return rc;
     uint64_t offset = SSK_HEADER_SIZE;
     int position = SSK_C_META;     /* index in the critical order of the next expected chunk */
-    int first = 1;
-    for (;;) {
-        /* 1. fewer than 8 bytes left: TRUNCATED */
-        uint64_t left = a->size - offset;
-        if (left < SSK_CHUNK_HEAD)
-            return ssk__fail(a, SSK_ERR_TRUNCATED, (int64_t)offset,
-                             "expected a chunk header of %u bytes, %llu bytes left (the archive ends before SEND)",
-                             SSK_CHUNK_HEAD, (unsigned long long)left);
-        const uint8_t *d;
-        uint8_t *own;
-        if ((rc = ssk__read(a, offset, SSK_CHUNK_HEAD, &d, &own)) != 0) return rc;
+    for (int first = 1;; first = 0) {
         uint8_t type[SSK_CHUNK_TYPE_SIZE];
-        memcpy(type, d, SSK_CHUNK_TYPE_SIZE);
-        uint32_t length = ssk__u32(d + SSK_CHUNK_LENGTH_AT);
-        free(own);
-        /* 2. a type byte that is not an ASCII letter: CORRUPT */
-        for (unsigned i = 0; i < SSK_CHUNK_TYPE_SIZE; i++)
-            if (!is_letter(type[i]))
-                return ssk__fail(a, SSK_ERR_CORRUPT, (int64_t)offset,
-                                 "expected a chunk type of four ASCII letters, found byte 0x%02x", type[i]);
-        /* 3. Length greater than 2^30 or than the caller's limit: LIMIT */
-        if (length > a->limits.max_chunk_length)
-            return ssk__fail(a, SSK_ERR_LIMIT, (int64_t)offset + SSK_CHUNK_LENGTH_AT,
-                             "chunk %.4s declares %u payload bytes, the limit is %u", (const char *)type, length,
-                             a->limits.max_chunk_length);
-        /* 4. fewer than Length + 4 bytes left: TRUNCATED */
-        if ((uint64_t)length + SSK_CHUNK_CRC > left - SSK_CHUNK_HEAD)
-            return ssk__fail(a, SSK_ERR_TRUNCATED, (int64_t)offset + SSK_CHUNK_LENGTH_AT,
-                             "chunk %.4s declares %u payload bytes + %u CRC bytes, %llu bytes left",
-                             (const char *)type, length, SSK_CHUNK_CRC, (unsigned long long)(left - SSK_CHUNK_HEAD));
+        uint32_t length = 0;
+        if ((rc = chunk_head(a, offset, type, &length)) != 0) return rc;
         ssk_chunk c = {offset, length};
         int kind = -1;
         for (int i = 0; i < SSK_C_COUNT; i++)
             if (memcmp(type, ssk__chunk_name(i), SSK_CHUNK_TYPE_SIZE) == 0) kind = i;
         /* 5. CRC, before the next chunk header is read (FBLK: when its block is decoded) */
         if (kind != SSK_C_FBLK && (rc = check_crc(a, &c, type, NULL)) != 0) return rc;
-        /* 6. order */
-        int critical = !(type[0] & SSK_ANCILLARY_BIT);
-        if (critical) {
-            if (kind < 0)
-                return ssk__fail(a, SSK_ERR_UNKNOWN_CRITICAL, (int64_t)offset,
-                                 "critical chunk %.4s is not defined by format %u.%u", (const char *)type,
-                                 SSK_VERSION_MAJOR, a->minor);
-            if (kind == SSK_C_FBLK && position == SSK_C_FBLK) {
-                if ((rc = add_block(a, &c)) != 0) return rc;
-            } else if (kind == SSK_C_SEND && position == SSK_C_FBLK && a->nblocks > 0) {
-                a->crit[SSK_C_SEND] = c;
-            } else if (kind == position && kind != SSK_C_FBLK) {
-                a->crit[kind] = c;
-                position++;
-            } else {
-                return ssk__fail(a, SSK_ERR_CHUNK_ORDER, (int64_t)offset, "expected chunk %s, found %.4s",
-                                 position == SSK_C_FBLK ? "at least one FBLK" : ssk__chunk_name(position),
-                                 (const char *)type);
-            }
-        } else if (first) {
-            return ssk__fail(a, SSK_ERR_CHUNK_ORDER, (int64_t)offset,
-                             "expected chunk META first, found ancillary %.4s", (const char *)type);
-        }
-        first = 0;
+        if ((rc = place_chunk(a, &c, type, kind, &position, first)) != 0) return rc;
         offset += SSK_CHUNK_OVERHEAD + (uint64_t)length;
         if (kind == SSK_C_SEND) {
             if (length != 0)

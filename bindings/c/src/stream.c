@@ -256,7 +256,7 @@ int ssk__load_block(ssk_archive *a, uint32_t block) {
     /* "MUST make [the CRC check] before it uses any byte of that payload" */
     int rc = ssk__chunk_payload(a, c, ssk__chunk_name(SSK_C_FBLK), &p, &own);
     if (rc) return rc;
-    uint64_t total;
+    uint64_t total = 0;
     rc = block_header(a, block, p, c->length, off, &total);
     if (rc) {
         free(own);
