@@ -6,14 +6,22 @@ times, metadata for the archive, and frames read in chunks (:meth:`Source.chunks
 memory does not grow with the length of the input.
 
 Validation (every failure is an :class:`~stretchskin.errors.InputError` naming the file and,
-where it applies, the frame): frames with differing vertex counts, NaN or infinite
-coordinates, faces out of range, fewer than 2 frames. Frame values are checked as they are
-read, so a bad frame late in a long file is reported when the encoder reaches it.
+where it applies, the frame and vertex): frames with differing vertex counts, NaN or infinite
+coordinates, coordinates beyond 2^48 in magnitude (the bound of spec section 10), faces out of
+range, fewer than 2 frames, and a rest pose (frame 0) that is no mesh the bind-pose encoding
+(spec section 5) can hold: zero extent (every vertex at one point), an extent below 2^-40, or
+below 2^-16 of its largest coordinate (float32 then keeps fewer than 128 steps across it), or
+no triangle of non-zero area. Frame values are checked as they are read, so a bad frame late in
+a long file is reported when the encoder reaches it.
+
+:func:`with_conventions` settles what a file may leave out, for the command line: the up
+direction (the input's, else +Y, the OBJ and glTF convention) and the frame rate (the input's
+times, else 30 frames a second).
 """
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable, Iterator
 
@@ -22,6 +30,12 @@ import numpy as np
 from ..errors import InputError
 
 MIN_FRAMES = 2
+MAX_COORDINATE = 2.0 ** 48          # spec section 10: rest positions and bone matrices
+MIN_EXTENT = 2.0 ** -40             # smallest bounding-box diagonal of the rest pose, scene units
+MIN_RELATIVE_EXTENT = 2.0 ** -16    # ... and relative to its largest coordinate
+DEFAULT_UP = (0.0, 1.0, 0.0)        # +Y: the OBJ and glTF convention, for inputs that say nothing
+DEFAULT_FPS = 30.0                  # frame rate of inputs without frame times
+UP_AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
 
 
 @dataclass(frozen=True)
@@ -58,8 +72,10 @@ class Source:
         stop = self.frame_count if stop is None else min(stop, self.frame_count)
         if not 0 <= start < stop:
             raise InputError(f"{self.name}: frame range {start}:{stop} is empty or outside 0:{self.frame_count}")
-        block = np.asarray(self.reader(start, stop))
-        return check_frames(block, self.name, start, self.vertex_count)
+        block = check_frames(np.asarray(self.reader(start, stop)), self.name, start, self.vertex_count)
+        if start == 0:
+            check_rest_pose(block[0], self.faces, self.name)
+        return block
 
     def frame(self, i: int) -> np.ndarray:
         return self.frames(i, i + 1)[0]
@@ -70,7 +86,10 @@ class Source:
         size = max(1, int(size))
         if self.iterator is not None:
             for s, block in self.iterator(start, stop, size):
-                yield s, check_frames(np.asarray(block), self.name, s, self.vertex_count)
+                block = check_frames(np.asarray(block), self.name, s, self.vertex_count)
+                if s == 0:
+                    check_rest_pose(block[0], self.faces, self.name)
+                yield s, block
             return
         for s in range(start, stop, size):
             yield s, self.frames(s, min(s + size, stop))
@@ -128,7 +147,43 @@ def check_frames(block: np.ndarray, name: str, first: int, vertex_count: int) ->
         v = int(np.argmax(~np.isfinite(block[k]).all(1)))
         raise InputError(f"{name}: frame {first + k}, vertex {v} is {block[k, v].tolist()}: "
                          "expected finite coordinates", frame=first + k)
+    big = np.abs(block).max(axis=(1, 2), initial=0) > MAX_COORDINATE
+    if big.any():
+        k = int(np.argmax(big))
+        v = int(np.argmax(np.abs(block[k]).max(1)))
+        raise InputError(f"{name}: frame {first + k}, vertex {v} is {block[k, v].tolist()}: expected coordinates "
+                         f"of magnitude at most 2^48 ({MAX_COORDINATE:.4g}); scale the input down "
+                         "(--scene-unit records the metres per scene unit)", frame=first + k)
     return block
+
+
+def check_rest_pose(frame, faces, name: str) -> None:
+    """Frame 0, the rest pose, must be a mesh with an extent: not every vertex at one point, a
+    bounding-box diagonal of at least 2^-40 and of 2^-16 of its largest coordinate, and at least
+    one triangle of non-zero area."""
+    x = np.asarray(frame, dtype=np.float64)
+    lo, hi = x.min(0), x.max(0)
+    diag = float(np.linalg.norm(hi - lo))
+    if diag == 0.0:
+        raise InputError(f"{name}: frame 0 has zero extent: all {len(x)} vertices are at {lo.tolist()}; "
+                         "expected a mesh with a non-zero bounding box (frame 0 is the rest pose)", frame=0)
+    if diag < MIN_EXTENT:
+        raise InputError(f"{name}: frame 0 spans a bounding-box diagonal of {diag:.4g} scene units; expected at "
+                         f"least 2^-40 ({MIN_EXTENT:.4g}); scale the input up (--scene-unit records the "
+                         "metres per scene unit)", frame=0)
+    mag = float(np.abs(x).max())
+    if diag < MIN_RELATIVE_EXTENT * mag:
+        raise InputError(f"{name}: frame 0 spans a bounding-box diagonal of {diag:.4g} at coordinates up to "
+                         f"{mag:.4g}: float32 keeps fewer than 128 steps across the mesh; expected a diagonal of "
+                         "at least 2^-16 of the largest coordinate (move the mesh near the origin, e.g. subtract "
+                         "its centre)", frame=0)
+    f = np.asarray(faces)
+    for s in range(0, len(f), 1 << 16):        # usually the first triangles settle it
+        g = f[s:s + (1 << 16)]
+        if np.any(np.cross(x[g[:, 1]] - x[g[:, 0]], x[g[:, 2]] - x[g[:, 0]]) != 0):
+            return
+    raise InputError(f"{name}: every one of the {len(f)} triangles of frame 0 has zero area (the vertices "
+                     "are collinear or the faces repeat vertices); expected a surface mesh", frame=0)
 
 
 def check_times(times, frame_count: int, name: str) -> np.ndarray | None:
@@ -203,4 +258,67 @@ def open_input(path, **options) -> Source:
                      "(with position_buffer.txt) or a folder/glob of .obj/.ply frames")
 
 
-__all__ = ["Source", "open_input", "from_arrays", "check_faces", "check_frames", "check_times"]
+def parse_up(text: str):
+    """An up direction as the command line takes it: ``x``, ``y``, ``z`` with an optional sign
+    (``-z``), three numbers (``0,0,1`` or ``"0 0 1"``), or ``auto``; returns a unit 3-tuple or
+    ``"auto"``. Raises ValueError with the reason."""
+    t = text.strip().lower()
+    if t == "auto":
+        return "auto"
+    sign = -1.0 if t.startswith("-") else 1.0
+    axis = t.lstrip("+-")
+    if axis in UP_AXES and len(t) - len(axis) <= 1:
+        return tuple(sign * c for c in UP_AXES[axis])
+    try:
+        v = np.array([float(p) for p in t.replace(",", " ").split()], dtype=np.float64)
+    except ValueError:
+        raise ValueError(f"expected x, y, z, -x, -y, -z, auto or three numbers, got {text!r}") from None
+    if v.shape != (3,) or not np.all(np.isfinite(v)) or not np.linalg.norm(v) > 0:
+        raise ValueError(f"expected three finite numbers, not all zero, got {text!r}")
+    return tuple(float(c) for c in v / np.linalg.norm(v))
+
+
+def with_conventions(source: Source, *, up=None, fps: float | None = None, dt: float | None = None) -> Source:
+    """``source`` with its up direction and frame times settled, as the command line encodes it.
+
+    up : None, "auto" or 3 numbers
+        None: the input's (its ``up``, else the opposite of its ``gravity``), else
+        :data:`DEFAULT_UP` (+Y, the OBJ and glTF convention, what gltfpack assumes too);
+        "auto": the input's, else the encoder estimates it from the motion;
+        3 numbers: this direction, whatever the input says.
+    fps, dt : float, optional (at most one)
+        Frames ``1 / fps`` (or ``dt``) seconds apart, from the input's first time (default 0),
+        instead of the input's times. Without either, an input without frame times (OBJ/PLY
+        sequences, an .npz without ``times``) plays at :data:`DEFAULT_FPS`.
+    """
+    meta = dict(source.metadata)
+    times = source.times
+    if up is not None and not (isinstance(up, str) and up == "auto"):
+        v = np.asarray(up, dtype=np.float64)
+        if v.shape != (3,) or not np.all(np.isfinite(v)) or not np.linalg.norm(v) > 0:
+            raise InputError(f"up: expected three finite numbers, not all zero, got {up!r}")
+        meta["up"] = [float(c) for c in v / np.linalg.norm(v)]
+    elif up is None and "up" not in meta and "gravity" not in meta:
+        meta["up"] = list(DEFAULT_UP)
+    if fps is not None and dt is not None:
+        raise InputError("give the frame rate (fps) or the frame interval (dt), not both")
+    if fps is not None:
+        if not (np.isfinite(fps) and fps > 0):
+            raise InputError(f"fps: expected a positive number, got {fps}")
+        dt = 1.0 / float(fps)
+    if dt is not None:
+        if not (np.isfinite(dt) and dt > 0):
+            raise InputError(f"dt: expected a positive number of seconds, got {dt}")
+        t0 = float(times[0]) if times is not None else float(meta.get("t0", 0.0))
+        times = None
+        meta["dt"] = float(dt)
+        meta.pop("t0", None)
+        if t0 != 0.0:
+            meta["t0"] = t0
+    elif times is None and "dt" not in meta:
+        meta["dt"] = 1.0 / DEFAULT_FPS
+    return replace(source, metadata=meta, times=times)
+
+
+__all__ = ["Source", "open_input", "from_arrays", "with_conventions", "parse_up", "check_faces", "check_frames",
+           "check_rest_pose", "check_times", "DEFAULT_UP", "DEFAULT_FPS"]
