@@ -146,7 +146,7 @@ def test_cli_bad_input_leaves_no_file(tmp_path, slice12, capsys, case, pattern):
     path = _bad_npz(src_dir, pos, faces, case)
     out_dir = tmp_path / "out"
     out_dir.mkdir()
-    assert main(["encode", str(path), str(out_dir / "x.ssk"), "--quiet"]) == 2
+    assert main(["encode", str(path), str(out_dir / "x.ssk"), "--quiet"]) == 20      # BAD_INPUT
     err = capsys.readouterr().err
     assert "BAD_INPUT" in err
     import re
@@ -165,7 +165,7 @@ def test_cli_differing_counts_leave_no_file(tmp_path, slice12, capsys):
         seq / "frame3.ply")
     out_dir = tmp_path / "out"
     out_dir.mkdir()
-    assert main(["encode", str(seq), str(out_dir / "x.ssk"), "--quiet"]) == 2
+    assert main(["encode", str(seq), str(out_dir / "x.ssk"), "--quiet"]) == 20      # BAD_INPUT
     err = capsys.readouterr().err
     assert "frame3.ply: frame 3 has 1000 vertices; expected 1421" in err
     assert _left_over(out_dir) == []
@@ -245,7 +245,7 @@ def test_verify_rejects_a_different_original(tmp_path, slice12, archive12, capsy
     arc.write_bytes(archive12)
     other = tmp_path / "other.npz"
     np.savez(other, positions=pos[:5], faces=faces)
-    assert main(["verify", str(arc), str(other)]) == 2
+    assert main(["verify", str(arc), str(other)]) == 20      # BAD_INPUT
     assert "5 frames x 1421 vertices; the archive has 12 x 1421" in capsys.readouterr().err
 
 
@@ -258,7 +258,7 @@ def test_cli_truncated_sibernetic_leaves_no_file(tmp_path, shared, capsys):
     (src / "position_buffer.txt").write_bytes(b"".join(lines[:11 + 34086 + 2678 + 7]))
     out_dir = tmp_path / "out"
     out_dir.mkdir()
-    assert main(["encode", str(src), str(out_dir / "x.ssk"), "--quiet"]) == 2
+    assert main(["encode", str(src), str(out_dir / "x.ssk"), "--quiet"]) == 20      # BAD_INPUT
     assert "position_buffer.txt: frame 2 has 7 lines; expected 2678" in capsys.readouterr().err
     assert _left_over(out_dir) == []
 

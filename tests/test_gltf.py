@@ -524,4 +524,4 @@ def test_cli(tmp_path, capsys):
     assert "KHR_draco_mesh_compression" in capsys.readouterr().out
     assert out.stat().st_size > 0
     assert not list(tmp_path.glob(".*.part"))                  # atomic: no temporary left behind
-    assert main(["export-gltf", str(VALID / "worm-100.ssk"), str(out), "--frames", "7:3"]) == 2
+    assert main(["export-gltf", str(VALID / "worm-100.ssk"), str(out), "--frames", "7:3"]) == 64     # usage

@@ -1,47 +1,109 @@
 """``stretchskin encode INPUT OUT.ssk [options]``: particle frames to a stretch-skinned archive.
 
-INPUT is an ``.npz`` (``positions`` [F, N, 3], ``faces`` [M, 3]), a Sibernetic output folder
-(``position_buffer.txt`` + ``membranes_buffer.txt``), or a folder or glob of OBJ/PLY frames.
-The output is written atomically: an interrupted encode (Ctrl-C) leaves no file behind.
+The input is opened (:func:`stretchskin.ingest.open_input`), its up direction and frame times
+settled (:func:`stretchskin.ingest.with_conventions`), then the output's temporary file is
+created, so that an existing output (without ``-f``) or an unwritable folder is reported before
+the encode starts, and the archive is written into it (:mod:`stretchskin.container.atomic`).
 """
 from __future__ import annotations
 
+import argparse
+import math
 import sys
+
+from ..ingest import DEFAULT_FPS
+from . import FRAMES_INPUT, add_force, check_frames_input
+
+DESCRIPTION = """\
+Encode particle frames (or any animated triangle mesh with fixed connectivity) into a
+stretch-skinned archive: a rig of bones fitted to the motion, skinning weights, and per frame
+the quantized bone transforms (a rotation, a pivot position and, with stretching, per-axis
+scales). The error that quantization adds to any vertex is bounded (--max-error).
+
+INPUT is
+  an .npz with positions [F, N, 3] and faces [M, 3] (optional: times [F] in seconds, up [3],
+    gravity [3], unit_m or simulation_scale_m, particle_ids);
+  a Sibernetic output folder (position_buffer.txt + membranes_buffer.txt);
+  a folder of .obj/.ply frames, or a glob of them ("frames/*.obj"), taken in natural order.
+
+Axes: the archive records which way is up, and export-gltf turns it to glTF's +Y. By default
+that is the input's up (its up, else the opposite of its gravity), else +Y, the OBJ and glTF
+convention. Time: the input's frame times, else {fps:g} frames a second (--fps, --dt).
+
+The output is written atomically: an interrupted encode (Ctrl-C, SIGTERM) leaves no file behind,
+and an existing output is kept unless -f/--force is given.""".format(fps=DEFAULT_FPS)
+
+EXAMPLES = """\
+examples:
+  stretchskin encode worm.npz worm.ssk --max-error-rel 1e-3
+  stretchskin encode sibernetic-run/ worm.ssk --bones 20
+  stretchskin encode "horse/*.obj" horse.ssk --fps 24 --up y"""
 
 
 def _up(text):
-    parts = [float(x) for x in text.replace(",", " ").split()]
-    if len(parts) != 3:
-        raise ValueError("expected 3 numbers")
-    return tuple(parts)
+    from ..ingest import parse_up
+    try:
+        return parse_up(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _positive(text):
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return v
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("encode", help="encode particle frames into an archive", description=__doc__)
-    p.add_argument("input", help=".npz, Sibernetic output folder, or folder/glob of .obj/.ply frames")
-    p.add_argument("output", help="archive to write (.ssk)")
+    from ..encode.stretch import TABLE1
+    p = subparsers.add_parser("encode", help="encode particle frames or a mesh animation into an archive",
+                              description=DESCRIPTION, epilog=EXAMPLES)
+    p.add_argument("input", metavar="INPUT", help=FRAMES_INPUT)
+    p.add_argument("output", metavar="OUT.ssk", help="the archive to write")
+    add_force(p)
     p.add_argument("--bones", type=int, default=30, help="number of bones (default: %(default)s)")
     p.add_argument("--skeleton", choices=("auto", "chain", "clusters"), default="auto",
-                   help="chain along the body (the paper) or clusters of vertices that move alike (default: auto)")
+                   help="a chain along the body (the paper's, for worm-like bodies), or clusters of vertices "
+                        "that move alike (any mesh); auto picks one from the shape (default: auto)")
     p.add_argument("--stretch", choices=("none", "physical", "fitted"), default="physical",
-                   help="scale model: rigid, the paper's physical model, or least-squares scales (default: %(default)s)")
+                   help="how bones scale: none (rigid), physical (the paper's model of a soft body under "
+                        "gravity; a chain only) or fitted (least-squares scales per frame) (default: %(default)s)")
     p.add_argument("--refine-weights", dest="refine_weights", action="store_true", default=None,
-                   help="refit the weights against the frames (default: on for clusters, off for a chain)")
-    p.add_argument("--no-refine-weights", dest="refine_weights", action="store_false")
-    p.add_argument("--influences", type=int, default=None, help="bones per vertex (default: 2 chain, 4 clusters)")
-    p.add_argument("--block-frames", type=int, default=32, help="frames per stream block (default: %(default)s)")
+                   help="refit the skinning weights against the frames (default: on for clusters, off for a chain)")
+    p.add_argument("--no-refine-weights", dest="refine_weights", action="store_false",
+                   help="keep the weights computed from the rest pose")
+    p.add_argument("--influences", type=int, default=None,
+                   help="bones per vertex, 1 to 8 (default: 2 for a chain, 4 for clusters)")
+    p.add_argument("--block-frames", type=int, default=32,
+                   help="frames per stream block, the unit of random access (default: %(default)s)")
     err = p.add_mutually_exclusive_group()
-    err.add_argument("--max-error", type=float, default=None,
-                     help="most that quantization may add to any vertex, scene units")
-    err.add_argument("--max-error-rel", type=float, default=None,
-                     help="the same as a fraction of the first frame's bbox diagonal (default: 0.002)")
-    p.add_argument("--bind-bits", type=int, default=None, help="Draco position bits of the bind pose (default: from the error)")
-    p.add_argument("--scene-unit", type=float, default=None,
-                   help="metres per scene unit (default: from the input, e.g. 7.4e-6 for Sibernetic, else 1)")
-    p.add_argument("--up", type=_up, default=None, help="up direction 'x,y,z' (default: from the input, else estimated)")
-    p.add_argument("--youngs-modulus", dest="E", type=float, default=None, help="E in Pa for --stretch physical (default: Table 1, 3770)")
+    err.add_argument("--max-error", type=float, default=None, metavar="E",
+                     help="the most that quantization may add to any vertex, in scene units")
+    err.add_argument("--max-error-rel", type=float, default=None, metavar="R",
+                     help="the same as a fraction of the first frame's bounding-box diagonal (default: 0.002)")
+    p.add_argument("--bind-bits", type=int, default=None, metavar="BITS",
+                   help="Draco position bits of the rest pose (default: from the error bound)")
+    p.add_argument("--scene-unit", type=float, default=None, metavar="M",
+                   help="metres per scene unit (default: the input's, e.g. 7.4e-6 for Sibernetic, else 1)")
+    p.add_argument("--up", type=_up, default=None, metavar="DIR",
+                   help="which way is up: x, y, z, -x, -y, -z (write --up=-z), three numbers ('0,0,1'), or "
+                        "auto (the input's, else estimated from the motion) (default: the input's, else +y)")
+    time = p.add_mutually_exclusive_group()
+    time.add_argument("--fps", type=_positive, default=None, metavar="F",
+                      help="frames per second, replacing the input's frame times "
+                           f"(default: the input's times, else {DEFAULT_FPS:g})")
+    time.add_argument("--dt", type=_positive, default=None, metavar="S",
+                      help="seconds between frames, replacing the input's frame times")
+    p.add_argument("--youngs-modulus", dest="E", type=float, default=None, metavar="PA",
+                   help=f"Young's modulus, Pa, for --stretch physical; default {TABLE1['E_pa']:g}, Table 1 of "
+                        "the paper (Piovarci, Madaras and Durikovic); calibrated from the first frames "
+                        "unless --no-calibrate")
     p.add_argument("--no-calibrate", dest="calibrate", action="store_false",
-                   help="use E as given instead of calibrating it from the first frames")
+                   help="use the Young's modulus as given instead of calibrating it from the first frames")
     p.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
     p.add_argument("--json", action="store_true", help="print the encoder's report as JSON")
     p.set_defaults(func=run)
@@ -50,15 +112,20 @@ def register(subparsers) -> None:
 def run(args) -> int:
     import json
 
+    from ..container.atomic import atomic_output
     from ..encode.api import EncodeOptions, encode_source
-    from ..ingest import open_input
+    from ..ingest import open_input, with_conventions
     opts = {k: getattr(args, k) for k in ("bones", "skeleton", "stretch", "refine_weights", "influences",
                                            "block_frames", "max_error", "max_error_rel", "bind_bits",
-                                           "scene_unit", "up", "calibrate")}
+                                           "scene_unit", "calibrate")}
     if args.E is not None:
         opts["E"] = args.E
-    source = open_input(args.input)
-    result = encode_source(source, args.output, EncodeOptions(**opts), progress=not args.quiet)
+    options = EncodeOptions(**opts).check()               # bad options before any work
+    check_frames_input(args.input)
+    source = with_conventions(open_input(args.input), up=args.up, fps=args.fps, dt=args.dt)
+    with atomic_output(args.output, overwrite=args.force) as fh:
+        result = encode_source(source, None, options, progress=not args.quiet)
+        fh.write(result.data)
     rep = result.report
     if args.json:
         out = {k: v for k, v in rep.items() if k not in ("measured", "predicted")}

@@ -6,17 +6,29 @@ import json
 from ..container import layout
 from ..container.reader import Source, read_chunk_head, read_header, read_payload
 from ..errors import StretchSkinError
+from . import check_input_file
+
+DESCRIPTION = """\
+Describe an archive: its format version, every chunk with its offset, length and CRC status,
+the counts (vertices, faces, bones, frames, blocks), the bytes each section takes and the
+compression ratio against raw float32 frames. The chunk table is read without interpreting the
+chunks, so it also shows how far a damaged file is intact; the exit status is then the error's
+code (1-10, see "stretchskin --help")."""
 
 
 def chunk_table(path) -> tuple[tuple[int, int], list[dict]]:
     """Every chunk with its CRC status, read without interpreting payloads (works on damaged files
-    as far as their chunk structure goes)."""
+    as far as their chunk structure goes: the walk stops at the first chunk head that cannot be
+    read, and the decoder then names the error)."""
     src = Source(path)
     try:
         version = read_header(src)
         rows, offset = [], layout.HEADER_SIZE
         while offset < src.size:
-            ref = read_chunk_head(src, offset, layout.HARD_LIMITS)
+            try:
+                ref = read_chunk_head(src, offset, layout.HARD_LIMITS)
+            except StretchSkinError:
+                break
             try:
                 read_payload(src, ref)
                 crc = "ok"
@@ -34,6 +46,7 @@ def chunk_table(path) -> tuple[tuple[int, int], list[dict]]:
 
 def run(args) -> int:
     import stretchskin
+    check_input_file(args.file)
     version, rows = chunk_table(args.file)
     report = {"file": str(args.file), "version": f"{version[0]}.{version[1]}", "chunks": rows}
     status = 0
@@ -41,7 +54,7 @@ def run(args) -> int:
         a = stretchskin.open(args.file, verify=True)
     except StretchSkinError as exc:
         report["error"] = {"code": exc.code, "name": type(exc).name, "message": str(exc), "offset": exc.offset}
-        status = 2
+        status = exc.code
     else:
         s = a.section_sizes()
         n, f = a.rig.vertex_count, a.frame_count
@@ -80,7 +93,8 @@ def run(args) -> int:
 
 
 def register(sub):
-    p = sub.add_parser("info", help="describe an archive: chunks, CRCs, counts, bytes per section")
-    p.add_argument("file")
-    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p = sub.add_parser("info", help="describe an archive: chunks, CRCs, counts, bytes per section",
+                       description=DESCRIPTION)
+    p.add_argument("file", metavar="FILE.ssk", help="the archive")
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     p.set_defaults(func=run)

@@ -11,22 +11,31 @@ import json
 import os
 
 from ..errors import InputError
+from . import FRAMES_INPUT, check_frames_input, open_archive
+
+DESCRIPTION = """\
+Compare an archive with the frames it was made from. Prints the raw size (float32 frames), the
+archive's size, their ratio, bits per frame per vertex, the RMSE and the largest vertex error
+(also relative to the bounding-box diagonal of the first original frame) and the KG error,
+100 ||A - A'|| / ||A - per-frame centroid|| (Frobenius norms over all frames). ORIGINAL is
+anything "stretchskin encode" reads; it is read a chunk of frames at a time."""
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("verify", help="measure an archive against the original frames", description=__doc__)
-    p.add_argument("archive", help="archive (.ssk)")
-    p.add_argument("original", help="the original frames (.npz, Sibernetic folder, OBJ/PLY sequence)")
+    p = subparsers.add_parser("verify", help="measure an archive against the original frames",
+                              description=DESCRIPTION)
+    p.add_argument("archive", metavar="ARCHIVE.ssk", help="the archive")
+    p.add_argument("original", metavar="ORIGINAL", help=f"the original frames: {FRAMES_INPUT}")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
 
 
 def verify(archive_path, original_path, chunk: int = 64) -> dict:
     """The measures ``verify`` prints, as a dict."""
-    import stretchskin
     from .. import metrics
     from ..ingest import open_input
-    archive = stretchskin.open(archive_path)
+    archive = open_archive(archive_path)
+    check_frames_input(original_path)
     source = open_input(original_path)
     if archive.frame_count != source.frame_count or archive.rig.vertex_count != source.vertex_count:
         raise InputError(f"{original_path}: {source.frame_count} frames x {source.vertex_count} vertices; "
