@@ -24,7 +24,7 @@ import stretchskin
 from stretchskin.cli import build_parser, main
 from stretchskin.ingest import from_arrays, open_input
 
-from conftest import EXAMPLE, ROOT, VECTORS, read_manifest
+from conftest import ROOT, VECTORS, read_manifest
 
 WORM = VECTORS / "valid" / "worm-100.ssk"           # 100 frames x 5695 vertices
 OLD = b"an earlier file that must survive"
@@ -71,12 +71,9 @@ def test_version_from_the_one_place():
 
 @pytest.mark.parametrize("command", ["encode", "decode", "export-gltf"])
 def test_existing_output_is_kept_without_force(tmp_path, worm8, capsys, command):
-    src, out = (worm8, tmp_path / "out.ssk") if command == "encode" else (WORM, tmp_path / "out.bin")
-    if command == "decode":
-        out = tmp_path / "out.f32"
-    elif command == "export-gltf":
-        out = tmp_path / "out.glb"
-    extra = ENCODE_FAST if command == "encode" else ["--frames", "0:4"]
+    src, out, extra = {"encode": (worm8, tmp_path / "out.ssk", ENCODE_FAST),
+                       "decode": (WORM, tmp_path / "out.f32", ["--frames", "0:4"]),
+                       "export-gltf": (WORM, tmp_path / "out.glb", ["--frames", "0:4"])}[command]
     out.write_bytes(OLD)
     assert main([command, str(src), str(out), *extra]) == 73
     err = capsys.readouterr().err
@@ -452,13 +449,13 @@ def test_up_from_the_input_else_plus_y(tmp_path, example):
 
 
 def test_up_auto_is_the_encoders_estimate(tmp_path, example):
-    from stretchskin.encode import skeleton
-    pos, faces = example["positions"][:4], example["faces"]
+    pos, faces = example["positions"][:4][:, :, [0, 2, 1]], example["faces"]    # the worm lies in x, z now
     silent = npz(tmp_path, "silent.npz", pos, faces)
+    assert _encode(tmp_path, silent).metadata["up"] == [0.0, 1.0, 0.0]
     got = _encode(tmp_path, silent, "--up", "auto").metadata["up"]
     with stretchskin.open(stretchskin.encode(pos, faces, stretch="none", bones=6)) as a:
-        assert np.allclose(got, a.metadata["up"])               # the API's default, the estimate
-    assert np.allclose(np.abs(got), np.abs(skeleton.estimate_up(pos.astype(np.float64))), atol=1e-6)
+        assert got == a.metadata["up"]                         # the API's default: the estimate
+    assert abs(got[2]) > 0.99
 
 
 def test_horse_stands_up(tmp_path, shared):
