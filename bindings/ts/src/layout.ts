@@ -1,15 +1,30 @@
 /**
- * Container layout: the format's constants in one place (spec sections 2, 3, 9, 12), the
- * CRC-32 of section 1 and the caller's limits.
+ * Container layout: every constant of the format in one place (spec sections 2-12), the CRC-32
+ * of section 1 and the caller's limits. The counterpart of the Python package's
+ * `container/layout.py`; a parser names a byte of the format only through this module.
  */
 import { LimitError } from "./errors.js";
 
-/** `89 53 53 4B 0D 0A 1A 0A` (spec section 2). */
+// --- signature and header (spec section 2) ---------------------------------------------------
+/** `89 53 53 4B 0D 0A 1A 0A`. */
 export const SIGNATURE = new Uint8Array([0x89, 0x53, 0x53, 0x4b, 0x0d, 0x0a, 0x1a, 0x0a]);
 export const VERSION_MAJOR = 1;
+export const VERSION_MINOR = 0;
+/** Offsets in the file of the header's fields (u8 Version_Major, u8 Version_Minor, u16 Flags). */
+export const HEADER_FIELD = { versionMajor: 8, versionMinor: 9, flags: 10 } as const;
 export const HEADER_SIZE = 12;
+
+// --- chunks (spec section 3) -----------------------------------------------------------------
+/** Chunk_Type (4 ASCII letters) and u32 Length. */
+export const CHUNK_TYPE_SIZE = 4;
 export const CHUNK_HEAD_SIZE = 8;
+export const CHUNK_LENGTH_AT = 4;
+/** The u32 CRC after the payload. */
+export const CHUNK_CRC_SIZE = 4;
+/** Head and CRC. */
 export const CHUNK_OVERHEAD = 12;
+/** Bit 5 of the first type byte: 0 for a critical chunk. */
+export const ANCILLARY_BIT = 0x20;
 
 export const META = "META";
 export const BIND = "BIND";
@@ -21,15 +36,80 @@ export const SEND = "SEND";
 /** Critical chunks in the order they must appear (FBLK repeats Block_Count times). */
 export const CRITICAL_ORDER = [META, BIND, BONE, SKIN, STRM, FBLK, SEND] as const;
 
-export const BONE_RECORD_SIZE = 32;
+// --- META (spec section 4) -------------------------------------------------------------------
+/** "dt >= 2^-40 max(|t0|, |t0 + dt (F - 1)|)", so that the frame times are distinct. */
+export const DT_MIN_RATIO = 2 ** -40;
+
+// --- BIND (spec section 5) -------------------------------------------------------------------
+/** u32 Draco_Size at 0, the Draco bytes from 4; u32 Loose_Count follows them. */
+export const BIND_FIELD = { dracoSize: 0, draco: 4 } as const;
+/** Draco_Size and Loose_Count: the payload is `8 + D + 16 L` bytes. */
+export const BIND_FIXED_SIZE = 8;
+/** Loose record: u32 Index, f32 X, Y, Z. */
 export const LOOSE_RECORD_SIZE = 16;
+export const LOOSE_FIELD = { index: 0, position: 4 } as const;
+/** Bound on every rest coordinate (section 5) and bone-matrix entry (section 10). */
+export const MAX_MAGNITUDE = 2 ** 48;
+
+// --- BONE (spec section 6) -------------------------------------------------------------------
+/** u32 Bone_Count, then B records: the payload is `4 + 32 B` bytes. */
+export const BONE_HEAD_SIZE = 4;
+/** Bone record: i32 Parent, f32[3] Pivot, f32[4] Orientation. */
+export const BONE_RECORD_SIZE = 32;
+export const BONE_FIELD = { parent: 0, pivot: 4, orientation: 16 } as const;
+/** `abs(norm - 1) <= 1e-3` for a rest orientation. */
+export const ORIENTATION_TOLERANCE = 1e-3;
+
+// --- SKIN (spec section 7) -------------------------------------------------------------------
+/** u8 Influences, u8 Index_Size, u8 Weight_Size, u8 Reserved, then the zstd frame. */
+export const SKIN_FIELD = { influences: 0, indexSize: 1, weightSize: 2, reserved: 3, data: 4 } as const;
+export const SKIN_HEAD_SIZE = 4;
+/** K, influences per vertex: 1 <= K <= 8. */
+export const MAX_INFLUENCES = 8;
+export const INDEX_SIZES: readonly number[] = [1, 2];
+/** Index_Size 1 (u8) "allowed only when B <= 256". */
+export const MAX_U8_BONES = 256;
+/** W_max by Weight_Size: the weights of a vertex sum to it exactly. */
+export const WEIGHT_MAX: Readonly<Record<number, number>> = Object.freeze({ 1: 255, 2: 65535 });
+
+// --- STRM (spec section 8) -------------------------------------------------------------------
+/** u32 Frame_Count, u32 Block_Count, u8 Scale_Mode, u8[3] Reserved, f64 Rotation_Step,
+ * f64 Translation_Step, f64 Scale_Step. */
+export const STRM_FIELD = {
+  frameCount: 0, blockCount: 4, scaleMode: 8, reserved: 9, rotationStep: 12, translationStep: 20, scaleStep: 28,
+} as const;
+export const STRM_RESERVED_SIZE = 3;
 export const STRM_HEAD_SIZE = 36;
+/** Index entry: u64 Block_Offset, u32 First_Frame, u32 Block_Frames. */
 export const STRM_ENTRY_SIZE = 16;
-export const FBLK_HEAD_SIZE = 10;
+export const STRM_ENTRY_FIELD = { blockOffset: 0, firstFrame: 8, blockFrames: 12 } as const;
+/** Offset in the STRM payload of block `b`'s index entry: `36 + 16 b`. */
+export const strmEntryOffset = (b: number) => STRM_HEAD_SIZE + STRM_ENTRY_SIZE * b;
+/** Scale_Mode 0: no scale; 1: three log-quantized factors per bone. */
 export const SCALE_NONE = 0;
 export const SCALE_AXIS = 1;
+
+// --- FBLK (spec section 9) -------------------------------------------------------------------
+/** u32 First_Frame, u32 Block_Frames, u8 Predictor, u8 Plane_Count, u8[C] Width, zstd frame. */
+export const FBLK_FIELD = { firstFrame: 0, blockFrames: 4, predictor: 8, planeCount: 9, widths: 10 } as const;
+export const FBLK_HEAD_SIZE = 10;
+/** Plane_Count by Scale_Mode. */
+export const PLANES: Readonly<Record<number, number>> = Object.freeze({ [SCALE_NONE]: 6, [SCALE_AXIS]: 9 });
+/** Planes 0-2 rotation, 3-5 translation, 6-8 scale (Scale_Mode 1 only). */
+export const ROTATION_PLANE = 0;
+export const TRANSLATION_PLANE = 3;
+export const SCALE_PLANE = 6;
+/** Bytes per value of a plane. */
+export const PLANE_WIDTHS: readonly number[] = [0, 1, 2, 4];
+/** The assigned Predictor values (the prediction itself is in predict.ts). */
+export const PREDICTOR_NONE = 0;
+export const PREDICTOR_PREVIOUS = 1;
+export const PREDICTOR_LINEAR = 2;
+export const PREDICTORS: readonly number[] = [PREDICTOR_NONE, PREDICTOR_PREVIOUS, PREDICTOR_LINEAR];
+/** `|q| <= 2^28` for every quantized value. */
 export const QMAX = 2 ** 28;
-export const MAX_INFLUENCES = 8;
+/** `|Scale_Step q| <= 64` for every value of planes 6-8. */
+export const MAX_LOG_SCALE = 64;
 
 /** Hard limits of spec section 12; a caller may lower any of them. */
 export interface Limits {
@@ -71,7 +151,7 @@ export function resolveLimits(limits?: Partial<Limits>): Limits {
 
 /** A chunk is critical when bit 5 of its first type byte is 0 (spec section 3). */
 export function isCritical(type: string): boolean {
-  return (type.charCodeAt(0) & 0x20) === 0;
+  return (type.charCodeAt(0) & ANCILLARY_BIT) === 0;
 }
 
 const CRC_TABLE = (() => {
