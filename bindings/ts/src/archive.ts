@@ -7,7 +7,10 @@
  * CRC, only when a frame in it is asked for; the block index in STRM gives random access.
  */
 import { CorruptError } from "./errors.js";
-import { BIND, BONE, CHUNK_OVERHEAD, Limits, META, SKIN, STRM, resolveLimits } from "./layout.js";
+import {
+  BIND, BONE, CHUNK_OVERHEAD, Limits, META, SKIN, STRM, STRM_ENTRY_FIELD, STRM_FIELD, VERSION_MAJOR, resolveLimits,
+  strmEntryOffset,
+} from "./layout.js";
 import { ChunkRef, ChunkScanner, payloadOffset, readPayload } from "./reader.js";
 import { Metadata, parseMeta } from "./meta.js";
 import { DracoDecoderModule, DracoOptions, decodeBindPose, loadDraco } from "./bindpose.js";
@@ -87,7 +90,7 @@ export class Archive {
     this.limits = limits;
     const c = scanner.critical, p = scanner.payloads;
     const at = (t: string) => payloadOffset(c.get(t)!);
-    this.version = [1, scanner.minor];
+    this.version = [VERSION_MAJOR, scanner.minor];
     const meta = parseMeta(p.get(META)!, at(META), limits);
     this.metadata = meta;
     const n = meta.vertex_count, m = meta.face_count, b = meta.bone_count, f = meta.frame_count;
@@ -113,12 +116,12 @@ export class Archive {
     const strmAt = payloadOffset(this.scanner.critical.get(STRM)!);
     if (blocks.length > h.blockCount || (complete && blocks.length !== h.blockCount)) {
       throw new CorruptError(`STRM lists ${h.blockCount} blocks, the file has ${complete ? "" : "at least "}${blocks.length} FBLK chunks`,
-        { offset: strmAt + 4 });
+        { offset: strmAt + STRM_FIELD.blockCount });
     }
     for (let i = this.checkedBlocks; i < blocks.length; i++) {
       if (blocks[i].offset !== h.blockOffsets[i]) {
         throw new CorruptError(`STRM: Block_Offset of block ${i} is ${h.blockOffsets[i]}, the FBLK chunk is at ${blocks[i].offset}`,
-          { offset: strmAt + 36 + 16 * i });
+          { offset: strmAt + strmEntryOffset(i) + STRM_ENTRY_FIELD.blockOffset });
       }
     }
     this.checkedBlocks = blocks.length;

@@ -6,7 +6,7 @@
  * Draco bitstream is decoded with the official wasm decoder (the `draco3d` package).
  */
 import { BindPoseError, CorruptError } from "./errors.js";
-import { LOOSE_RECORD_SIZE, view } from "./layout.js";
+import { BIND_FIELD, BIND_FIXED_SIZE, LOOSE_FIELD, LOOSE_RECORD_SIZE, MAX_MAGNITUDE, view } from "./layout.js";
 
 /* Minimal typing of the parts of the draco3d decoder module used here. */
 /* eslint-disable @typescript-eslint/no-explicit-any */
@@ -55,16 +55,18 @@ export interface BindPose {
 /** (Draco bytes, loose records) after checking the sizes ("exactly 8 + D + 16 L"). */
 function splitPayload(payload: Uint8Array, offset: number) {
   const n = payload.length;
-  if (n < 8) throw new CorruptError(`BIND: expected at least 8 bytes, the payload has ${n}`, { offset });
+  const fixed = BIND_FIXED_SIZE, at = BIND_FIELD.draco;
+  if (n < fixed) throw new CorruptError(`BIND: expected at least ${fixed} bytes, the payload has ${n}`, { offset });
   const dv = view(payload);
-  const d = dv.getUint32(0, true);
-  if (d > n - 8) throw new CorruptError(`BIND: Draco_Size ${d} exceeds the ${n - 8} bytes available`, { offset });
-  const loose = dv.getUint32(4 + d, true);
-  if (loose > Math.floor((n - 8 - d) / LOOSE_RECORD_SIZE) || n !== 8 + d + LOOSE_RECORD_SIZE * loose) {
-    throw new CorruptError(`BIND: expected a payload of 8 + ${d} + 16 x ${loose} bytes, found ${n}`,
-      { offset: offset + 4 + d });
+  const d = dv.getUint32(BIND_FIELD.dracoSize, true);
+  if (d > n - fixed) throw new CorruptError(`BIND: Draco_Size ${d} exceeds the ${n - fixed} bytes available`, { offset });
+  // Loose_Count follows the Draco bytes
+  const loose = dv.getUint32(at + d, true);
+  if (loose > Math.floor((n - fixed - d) / LOOSE_RECORD_SIZE) || n !== fixed + d + LOOSE_RECORD_SIZE * loose) {
+    throw new CorruptError(`BIND: expected a payload of ${fixed} + ${d} + ${LOOSE_RECORD_SIZE} x ${loose} bytes, ` +
+      `found ${n}`, { offset: offset + at + d });
   }
-  return { draco: payload.subarray(4, 4 + d), looseCount: loose, looseAt: 8 + d, dv };
+  return { draco: payload.subarray(at, at + d), looseCount: loose, looseAt: fixed + d, dv };
 }
 
 interface DracoMesh { points: Float32Array; src: Uint32Array; tri: Uint32Array; }
@@ -127,7 +129,7 @@ function dracoDecode(M: DracoDecoderModule, bytes: Uint8Array, offset: number): 
 export function decodeBindPose(M: DracoDecoderModule, payload: Uint8Array, offset: number,
                                vertexCount: number, faceCount: number): BindPose {
   const { draco, looseCount, looseAt, dv } = splitPayload(payload, offset);
-  const { points, src, tri } = dracoDecode(M, draco, offset + 4);
+  const { points, src, tri } = dracoDecode(M, draco, offset + BIND_FIELD.draco);
   const n = vertexCount;
   const np = src.length;
   const vertices = new Float32Array(n * 3);
@@ -157,7 +159,7 @@ export function decodeBindPose(M: DracoDecoderModule, payload: Uint8Array, offse
   const loose = new Uint32Array(looseCount);
   for (let r = 0; r < looseCount; r++) {
     const at = looseAt + LOOSE_RECORD_SIZE * r;
-    const i = dv.getUint32(at, true);
+    const i = dv.getUint32(at + LOOSE_FIELD.index, true);
     if (i >= n) throw new BindPoseError(`BIND: loose record ${r} has index ${i}, expected < ${n}`, { offset: offset + at });
     if (seen[i]) {
       throw new BindPoseError(`BIND: loose record ${r} names vertex ${i}, which already has a position`,
@@ -166,9 +168,7 @@ export function decodeBindPose(M: DracoDecoderModule, payload: Uint8Array, offse
     seen[i] = 1;
     loose[r] = i;
     sigma[e++] = i;
-    vertices[3 * i] = dv.getFloat32(at + 4, true);
-    vertices[3 * i + 1] = dv.getFloat32(at + 8, true);
-    vertices[3 * i + 2] = dv.getFloat32(at + 12, true);
+    for (let c = 0; c < 3; c++) vertices[3 * i + c] = dv.getFloat32(at + LOOSE_FIELD.position + 4 * c, true);
   }
   // 4. "every vertex 0 <= i < N MUST have received a position"
   if (e !== n) {
@@ -177,7 +177,7 @@ export function decodeBindPose(M: DracoDecoderModule, payload: Uint8Array, offse
   }
   for (let i = 0; i < vertices.length; i++) {
     // "every coordinate MUST be finite and at most 2^48 in magnitude"
-    if (!(Math.abs(vertices[i]) <= 2 ** 48)) {
+    if (!(Math.abs(vertices[i]) <= MAX_MAGNITUDE)) {
       throw new BindPoseError(`BIND: vertex ${Math.floor(i / 3)} has a coordinate ${vertices[i]}, expected finite and ` +
         "at most 2^48 in magnitude", { offset });
     }

@@ -16,8 +16,8 @@ import {
   TruncatedError, UnknownCriticalChunkError, UnsupportedVersionError,
 } from "./errors.js";
 import {
-  CHUNK_HEAD_SIZE, CHUNK_OVERHEAD, CRITICAL_ORDER, FBLK, HEADER_SIZE, Limits, SEND, SIGNATURE,
-  VERSION_MAJOR, crc32, isCritical, view,
+  CHUNK_CRC_SIZE, CHUNK_HEAD_SIZE, CHUNK_LENGTH_AT, CHUNK_OVERHEAD, CHUNK_TYPE_SIZE, CRITICAL_ORDER, FBLK, HEADER_FIELD,
+  HEADER_SIZE, Limits, SEND, SIGNATURE, VERSION_MAJOR, crc32, isCritical, view,
 } from "./layout.js";
 
 /** Where one chunk lies in the file. */
@@ -41,7 +41,7 @@ export function readPayload(bytes: Uint8Array, ref: ChunkRef): Uint8Array {
   const at = payloadOffset(ref);
   const payload = bytes.subarray(at, at + ref.length);
   const stored = view(bytes).getUint32(at + ref.length, true);
-  const typeBytes = bytes.subarray(ref.offset, ref.offset + 4);
+  const typeBytes = bytes.subarray(ref.offset, ref.offset + CHUNK_TYPE_SIZE);
   const actual = crc32(payload, crc32(typeBytes));
   if (stored !== actual) {
     throw new ChecksumError(
@@ -52,6 +52,7 @@ export function readPayload(bytes: Uint8Array, ref: ChunkRef): Uint8Array {
 }
 
 const hex8 = (x: number) => x.toString(16).padStart(8, "0");
+const hexBytes = (b: Uint8Array) => Array.from(b, (c) => c.toString(16).padStart(2, "0")).join(" ");
 
 /** Incremental scan of the chunk table. */
 export class ChunkScanner {
@@ -90,26 +91,26 @@ export class ChunkScanner {
           `expected a chunk header of 8 bytes, ${left} bytes left (the archive ends before SEND)`, { offset });
       }
       // Step 2: "a type byte that is not an ASCII letter: CORRUPT".
-      const t = bytes.subarray(offset, offset + 4);
+      const t = bytes.subarray(offset, offset + CHUNK_TYPE_SIZE);
       if (!t.every(isLetter)) {
         throw new CorruptError(
-          `expected a chunk type of four ASCII letters, found bytes ${Array.from(t, (c) => c.toString(16).padStart(2, "0")).join(" ")}`,
+          `expected a chunk type of four ASCII letters, found bytes ${hexBytes(t)}`,
           { offset });
       }
       const type = String.fromCharCode(t[0], t[1], t[2], t[3]);
-      const length = dv.getUint32(offset + 4, true);
+      const length = dv.getUint32(offset + CHUNK_LENGTH_AT, true);
       // Step 3: "Length greater than 2^30 or than the caller's limit: LIMIT".
       if (length > this.limits.maxChunkLength) {
         throw new LimitError(
           `chunk ${type} declares ${length} payload bytes, the limit is ${this.limits.maxChunkLength}`,
-          { offset: offset + 4 });
+          { offset: offset + CHUNK_LENGTH_AT });
       }
       // Step 4: "fewer than Length + 4 bytes left: TRUNCATED".
-      if (length + 4 > left - CHUNK_HEAD_SIZE) {
+      if (length + CHUNK_CRC_SIZE > left - CHUNK_HEAD_SIZE) {
         if (!final) return false;
         throw new TruncatedError(
-          `chunk ${type} declares ${length} payload bytes + 4 CRC bytes, ${left - CHUNK_HEAD_SIZE} bytes left`,
-          { offset: offset + 4 });
+          `chunk ${type} declares ${length} payload bytes + ${CHUNK_CRC_SIZE} CRC bytes, ${left - CHUNK_HEAD_SIZE} bytes left`,
+          { offset: offset + CHUNK_LENGTH_AT });
       }
       const ref: ChunkRef = { type, offset, length };
       // Step 5: the CRC "MUST be made before the next chunk header is read, except for FBLK".
@@ -121,7 +122,7 @@ export class ChunkScanner {
       if (type === SEND) {
         // "SEND ... Length MUST be 0"; "any byte after SEND is CORRUPT".
         if (length !== 0) {
-          throw new CorruptError(`chunk SEND must be empty, it declares ${length} bytes`, { offset: offset + 4 });
+          throw new CorruptError(`chunk SEND must be empty, it declares ${length} bytes`, { offset: offset + CHUNK_LENGTH_AT });
         }
         this.done = true;
         if (bytes.length > this.offset) this.trailing(bytes.length);
@@ -140,8 +141,8 @@ export class ChunkScanner {
     const n = Math.min(bytes.length, SIGNATURE.length);
     for (let i = 0; i < n; i++) {
       if (bytes[i] !== SIGNATURE[i]) {
-        const found = Array.from(bytes.subarray(0, n), (c) => c.toString(16).padStart(2, "0")).join(" ");
-        throw new NotAnArchiveError(`expected the signature 89 53 53 4b 0d 0a 1a 0a, found ${found}`, { offset: 0 });
+        throw new NotAnArchiveError(`expected the signature ${hexBytes(SIGNATURE)}, found ${hexBytes(bytes.subarray(0, n))}`,
+          { offset: 0 });
       }
     }
     if (bytes.length < HEADER_SIZE) {
@@ -150,13 +151,15 @@ export class ChunkScanner {
         `expected a ${HEADER_SIZE}-byte signature and header, the input has ${bytes.length} bytes`,
         { offset: bytes.length });
     }
-    const major = bytes[8], minor = bytes[9];
-    const flags = bytes[10] | (bytes[11] << 8);
+    const H = HEADER_FIELD;
+    const major = bytes[H.versionMajor], minor = bytes[H.versionMinor];
+    const flags = view(bytes).getUint16(H.flags, true);
     if (major !== VERSION_MAJOR) {
-      throw new UnsupportedVersionError(`expected format version 1.x, found ${major}.${minor}`, { offset: 8 });
+      throw new UnsupportedVersionError(`expected format version ${VERSION_MAJOR}.x, found ${major}.${minor}`,
+        { offset: H.versionMajor });
     }
     if (flags !== 0) {
-      throw new ReservedValueError(`expected Flags = 0, found 0x${flags.toString(16).padStart(4, "0")}`, { offset: 10 });
+      throw new ReservedValueError(`expected Flags = 0, found 0x${flags.toString(16).padStart(4, "0")}`, { offset: H.flags });
     }
     this.minor = minor;
     return true;

@@ -5,7 +5,7 @@
  * the input's order) K bone indices and K quantized weights, and W_max.
  */
 import { CorruptError, ReservedValueError } from "./errors.js";
-import { Limits, MAX_INFLUENCES } from "./layout.js";
+import { INDEX_SIZES, Limits, MAX_INFLUENCES, MAX_U8_BONES, SKIN_FIELD, SKIN_HEAD_SIZE, WEIGHT_MAX } from "./layout.js";
 import { decompressExact } from "./zstd.js";
 
 export interface Skin {
@@ -21,20 +21,28 @@ export interface Skin {
 
 export function parseSkin(payload: Uint8Array, offset: number, vertexCount: number, boneCount: number,
                           storageOrder: Uint32Array, limits: Limits): Skin {
-  if (payload.length < 4) throw new CorruptError(`SKIN: expected at least 4 bytes, found ${payload.length}`, { offset });
-  const [k, isz, wsz, reserved] = payload;
-  if (!(k >= 1 && k <= MAX_INFLUENCES)) throw new CorruptError(`SKIN: Influences must be 1..8, found ${k}`, { offset });
-  // "1 (u8, allowed only when B <= 256) or 2 (u16)"
-  if (!(isz === 1 || isz === 2) || (isz === 1 && boneCount > 256)) {
-    throw new CorruptError(`SKIN: Index_Size ${isz} is not valid for ${boneCount} bones`, { offset: offset + 1 });
+  if (payload.length < SKIN_HEAD_SIZE) {
+    throw new CorruptError(`SKIN: expected at least ${SKIN_HEAD_SIZE} bytes, found ${payload.length}`, { offset });
   }
-  if (!(wsz === 1 || wsz === 2)) throw new CorruptError(`SKIN: Weight_Size must be 1 or 2, found ${wsz}`, { offset: offset + 2 });
-  if (reserved !== 0) throw new ReservedValueError(`SKIN: Reserved byte must be 0, found ${reserved}`, { offset: offset + 3 });
+  const F = SKIN_FIELD;
+  const k = payload[F.influences], isz = payload[F.indexSize], wsz = payload[F.weightSize];
+  const reserved = payload[F.reserved];
+  if (!(k >= 1 && k <= MAX_INFLUENCES)) {
+    throw new CorruptError(`SKIN: Influences must be 1..${MAX_INFLUENCES}, found ${k}`, { offset: offset + F.influences });
+  }
+  // "1 (u8, allowed only when B <= 256) or 2 (u16)"
+  if (!INDEX_SIZES.includes(isz) || (isz === 1 && boneCount > MAX_U8_BONES)) {
+    throw new CorruptError(`SKIN: Index_Size ${isz} is not valid for ${boneCount} bones`, { offset: offset + F.indexSize });
+  }
+  const wmax = WEIGHT_MAX[wsz];
+  if (wmax === undefined) {
+    throw new CorruptError(`SKIN: Weight_Size must be 1 or 2, found ${wsz}`, { offset: offset + F.weightSize });
+  }
+  if (reserved !== 0) throw new ReservedValueError(`SKIN: Reserved byte must be 0, found ${reserved}`, { offset: offset + F.reserved });
   const n = vertexCount;
   // "decompresses to exactly N K (Index_Size + Weight_Size) bytes"
-  const data = decompressExact(payload.subarray(4), n * k * (isz + wsz), offset + 4, "SKIN", limits);
+  const data = decompressExact(payload.subarray(F.data), n * k * (isz + wsz), offset + F.data, "SKIN", limits);
   const dv = new DataView(data.buffer, data.byteOffset, data.byteLength);
-  const wmax = wsz === 1 ? 255 : 65535;
   const indices = new Uint16Array(n * k);
   const weights = new Uint16Array(n * k);
   const wAt = n * k * isz;
@@ -47,7 +55,7 @@ export function parseSkin(payload: Uint8Array, offset: number, vertexCount: numb
       const w = wsz === 1 ? data[wAt + el] : dv.getUint16(wAt + 2 * el, true);
       // "every J[k][e] < B (also where the weight is 0)"
       if (j >= boneCount) {
-        throw new CorruptError(`SKIN: vertex ${v} names bone ${j}, expected < ${boneCount}`, { offset: offset + 4 });
+        throw new CorruptError(`SKIN: vertex ${v} names bone ${j}, expected < ${boneCount}`, { offset: offset + F.data });
       }
       indices[v * k + c] = j;
       weights[v * k + c] = w;
@@ -55,7 +63,7 @@ export function parseSkin(payload: Uint8Array, offset: number, vertexCount: numb
     }
     // "sum_k W[k][e] = W_max exactly for every e"
     if (sum !== wmax) {
-      throw new CorruptError(`SKIN: weights of vertex ${v} sum to ${sum}, expected ${wmax}`, { offset: offset + 4 });
+      throw new CorruptError(`SKIN: weights of vertex ${v} sum to ${sum}, expected ${wmax}`, { offset: offset + F.data });
     }
   }
   return { influences: k, indices, quantizedWeights: weights, weightMax: wmax };
