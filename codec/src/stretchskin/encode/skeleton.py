@@ -32,6 +32,7 @@ from scipy.sparse.csgraph import dijkstra
 from ..geometry import matrix_to_quat, vertex_normals
 from ..ingest.winding import orient_faces
 from .meshgraph import mesh_graph
+from .raycast import build_bvh, first_hits
 
 CHAIN_TUBE_RATIO = 2.0     # auto: 90th percentile of |v - curve| / (SDF/2) below this -> chain
 TUBE_TEST_BONES = 30
@@ -80,29 +81,19 @@ def _cone(n: np.ndarray, rays: int, angle: float) -> np.ndarray:
 def shape_diameter(vertices, faces, *, rays: int = 7, cone_degrees: float = 25.0) -> np.ndarray:
     """Shape Diameter Function per vertex [N]: the median length of rays cast from the vertex
     into the mesh (a cone around the inward normal) to the first surface they hit. Vertices
-    whose rays all miss (open parts) get the median of the others."""
-    import trimesh
+    whose rays all miss (open parts) get the median of the others. The rays are cast by
+    :mod:`stretchskin.encode.raycast`, the encoder's one geometry back-end (numpy only), so that
+    the SDF, and with it the archive, does not depend on which optional packages are installed."""
     v = np.asarray(vertices, dtype=np.float64)
     f = orient_faces(v, faces)
     n = vertex_normals(v, f)
     zero = np.linalg.norm(n, axis=1) < 0.5                 # vertices no face uses
     n[zero] = [0.0, 0.0, 1.0]
-    mesh = trimesh.Trimesh(v, f, process=False)
-    try:
-        from trimesh.ray.ray_pyembree import RayMeshIntersector
-        caster = RayMeshIntersector(mesh)
-    except Exception:                                   # no embree: the slower pure-python caster
-        from trimesh.ray.ray_triangle import RayMeshIntersector
-        caster = RayMeshIntersector(mesh)
     dirs = -_cone(n, rays, np.radians(cone_degrees))                            # N, R, 3 (inward)
     scale = float(np.linalg.norm(np.ptp(v, axis=0))) or 1.0
     origins = (v[:, None, :] + dirs * (1e-5 * scale)).reshape(-1, 3)
-    dflat = dirs.reshape(-1, 3)
-    loc, idx_ray, _ = caster.intersects_location(origins, dflat, multiple_hits=False)
-    dist = np.full(len(origins), np.nan)
-    if len(idx_ray):
-        dist[idx_ray] = np.linalg.norm(loc - origins[idx_ray], axis=1)
-    dist = dist.reshape(len(v), rays)
+    dist = first_hits(build_bvh(v, f), origins, dirs.reshape(-1, 3)) if len(f) else np.full(len(origins), np.inf)
+    dist = np.where(np.isfinite(dist), dist, np.nan).reshape(len(v), rays)
     # rays leaving through an open part travel far: drop hits longer than 3x the vertex median
     import warnings
     with np.errstate(all="ignore"), warnings.catch_warnings():

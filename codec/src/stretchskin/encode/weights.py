@@ -52,12 +52,14 @@ def bone_distances(vertices, faces, seeds: list[np.ndarray]) -> np.ndarray:
     graph = sparse.csr_matrix((np.r_[g.data, np.full(len(src), tiny)], (np.r_[g.row, src], np.r_[g.col, dst])),
                               shape=(n + b, n + b))
     d = dijkstra(graph, directed=True, indices=np.arange(n, n + b))[:, :n].T     # N, B
-    # vertices in pieces no seed reaches: Euclidean distance to the bone's seeds instead
+    # vertices in pieces no seed reaches: twice the Euclidean distance to the bone's nearest seed
+    # (a k-d tree per bone: memory linear in the vertices, never unreached x seeds)
     unreached = ~np.isfinite(d)
     if unreached.any():
-        for j in np.flatnonzero(unreached.any(0)):
+        from scipy.spatial import cKDTree
+        for j in np.flatnonzero(unreached.any(0)):         # loop over bones, vectorised over vertices
             rows = np.flatnonzero(unreached[:, j])
-            d[rows, j] = np.min(np.linalg.norm(v[rows, None] - v[None, seeds[j]], axis=2), axis=1) * 2.0
+            d[rows, j] = cKDTree(v[seeds[j]]).query(v[rows])[0] * 2.0
     return d
 
 
