@@ -125,69 +125,84 @@ function dracoDecode(M: DracoDecoderModule, bytes: Uint8Array, offset: number): 
   }
 }
 
-/** Apply the five rules of spec section 5. */
-export function decodeBindPose(M: DracoDecoderModule, payload: Uint8Array, offset: number,
-                               vertexCount: number, faceCount: number): BindPose {
-  const { draco, looseCount, looseAt, dv } = splitPayload(payload, offset);
-  const { points, src, tri } = dracoDecode(M, draco, offset + BIND_FIELD.draco);
-  const n = vertexCount;
-  const np = src.length;
-  const vertices = new Float32Array(n * 3);
-  const seen = new Uint8Array(n);
-  const sigma = new Uint32Array(n);
-  let e = 0;
-  for (let d = 0; d < np; d++) {
+/** Rest positions being assigned: each vertex once, in storage order. */
+interface Assign { vertices: Float32Array; seen: Uint8Array; sigma: Uint32Array; count: number }
+
+/** Rules 1-2 over the Draco points. */
+function assignPoints(as: Assign, points: Float32Array, src: Uint32Array, at: number): void {
+  const n = as.seen.length;
+  for (let d = 0; d < src.length; d++) {
     const s = src[d];
     // 1. "every src[d] MUST be < N"
-    if (s >= n) {
-      throw new BindPoseError(`BIND: Draco point ${d} has source index ${s}, expected < ${n}`, { offset: offset + 4 });
-    }
+    if (s >= n) throw new BindPoseError(`BIND: Draco point ${d} has source index ${s}, expected < ${n}`, { offset: at });
     // 2. "the rest position of vertex src[d] is P[d] for the smallest d with that source index"
-    if (!seen[s]) {
-      seen[s] = 1;
-      sigma[e++] = s;
-      vertices[3 * s] = points[3 * d];
-      vertices[3 * s + 1] = points[3 * d + 1];
-      vertices[3 * s + 2] = points[3 * d + 2];
+    if (!as.seen[s]) {
+      as.seen[s] = 1;
+      as.sigma[as.count++] = s;
+      for (let c = 0; c < 3; c++) as.vertices[3 * s + c] = points[3 * d + c];
     }
   }
-  for (let t = 0; t < tri.length; t++) {
-    if (tri[t] >= np) throw new BindPoseError("BIND: a Draco triangle names a point that does not exist", { offset: offset + 4 });
-  }
+}
+
+/** Rule 3 over the loose records; gives their indices. */
+function assignLoose(as: Assign, dv: DataView, looseAt: number, looseCount: number, offset: number): Uint32Array {
   // 3. "each loose record gives the rest position of vertex Index; Index MUST be < N and MUST NOT
   // be the source index of a Draco point or of an earlier loose record"
+  const n = as.seen.length;
   const loose = new Uint32Array(looseCount);
   for (let r = 0; r < looseCount; r++) {
     const at = looseAt + LOOSE_RECORD_SIZE * r;
     const i = dv.getUint32(at + LOOSE_FIELD.index, true);
     if (i >= n) throw new BindPoseError(`BIND: loose record ${r} has index ${i}, expected < ${n}`, { offset: offset + at });
-    if (seen[i]) {
+    if (as.seen[i]) {
       throw new BindPoseError(`BIND: loose record ${r} names vertex ${i}, which already has a position`,
         { offset: offset + at });
     }
-    seen[i] = 1;
+    as.seen[i] = 1;
     loose[r] = i;
-    sigma[e++] = i;
-    for (let c = 0; c < 3; c++) vertices[3 * i + c] = dv.getFloat32(at + LOOSE_FIELD.position + 4 * c, true);
+    as.sigma[as.count++] = i;
+    for (let c = 0; c < 3; c++) as.vertices[3 * i + c] = dv.getFloat32(at + LOOSE_FIELD.position + 4 * c, true);
   }
+  return loose;
+}
+
+/** Rule 4. */
+function checkPositions(as: Assign, offset: number): void {
+  const n = as.seen.length, v = as.vertices;
   // 4. "every vertex 0 <= i < N MUST have received a position"
-  if (e !== n) {
-    const missing = seen.indexOf(0);
-    throw new BindPoseError(`BIND: vertex ${missing} (of ${n}) receives no position; ${n - e} are missing`, { offset });
+  if (as.count !== n) {
+    throw new BindPoseError(`BIND: vertex ${as.seen.indexOf(0)} (of ${n}) receives no position; ${n - as.count} are ` +
+      "missing", { offset });
   }
-  for (let i = 0; i < vertices.length; i++) {
+  for (let i = 0; i < v.length; i++) {
     // "every coordinate MUST be finite and at most 2^48 in magnitude"
-    if (!(Math.abs(vertices[i]) <= MAX_MAGNITUDE)) {
-      throw new BindPoseError(`BIND: vertex ${Math.floor(i / 3)} has a coordinate ${vertices[i]}, expected finite and ` +
-        "at most 2^48 in magnitude", { offset });
+    if (!(Math.abs(v[i]) <= MAX_MAGNITUDE)) {
+      throw new BindPoseError(`BIND: vertex ${Math.floor(i / 3)} has a coordinate ${v[i]}, expected finite and ` +
+        `at most 2^${Math.log2(MAX_MAGNITUDE)} in magnitude`, { offset });
     }
   }
+}
+
+/** Apply the five rules of spec section 5. */
+export function decodeBindPose(M: DracoDecoderModule, payload: Uint8Array, offset: number,
+                               vertexCount: number, faceCount: number): BindPose {
+  const { draco, looseCount, looseAt, dv } = splitPayload(payload, offset);
+  const dracoAt = offset + BIND_FIELD.draco;
+  const { points, src, tri } = dracoDecode(M, draco, dracoAt);
+  const n = vertexCount, np = src.length;
+  for (let t = 0; t < tri.length; t++) {
+    if (tri[t] >= np) throw new BindPoseError("BIND: a Draco triangle names a point that does not exist", { offset: dracoAt });
+  }
+  const as: Assign = { vertices: new Float32Array(n * 3), seen: new Uint8Array(n), sigma: new Uint32Array(n), count: 0 };
+  assignPoints(as, points, src, dracoAt);
+  const loose = assignLoose(as, dv, looseAt, looseCount, offset);
+  checkPositions(as, offset);
   // 5. "the faces are (src[a], src[b], src[c]) for every Draco triangle ...; their number MUST equal M"
   if (tri.length / 3 !== faceCount) {
     throw new BindPoseError(`BIND: expected ${faceCount} faces (META), the Draco mesh has ${tri.length / 3}`,
-      { offset: offset + 4 });
+      { offset: dracoAt });
   }
   const faces = new Uint32Array(tri.length);
   for (let t = 0; t < tri.length; t++) faces[t] = src[tri[t]];
-  return { vertices, faces, storageOrder: sigma, loose, pointCount: np };
+  return { vertices: as.vertices, faces, storageOrder: as.sigma, loose, pointCount: np };
 }

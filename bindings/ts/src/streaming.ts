@@ -56,86 +56,99 @@ async function* chunksOf(src: ByteSource): AsyncGenerator<Uint8Array> {
   }
 }
 
+/** The bytes received so far, in a buffer that doubles as they arrive. */
+class Received {
+  private buf: Uint8Array;
+  length = 0;
+
+  constructor(total: number | undefined) {
+    // pre-size from Content-Length, but never trust it for more than 64 MiB (the buffer grows)
+    this.buf = new Uint8Array(total && total > 0 ? Math.min(total, 64 << 20) : 1 << 16);
+  }
+
+  append(c: Uint8Array): void {
+    if (this.length + c.length > this.buf.length) {
+      let cap = this.buf.length * 2;
+      while (cap < this.length + c.length) cap *= 2;
+      const nb = new Uint8Array(cap);
+      nb.set(this.buf.subarray(0, this.length));
+      this.buf = nb;
+    }
+    this.buf.set(c, this.length);
+    this.length += c.length;
+  }
+
+  readonly bytes = () => this.buf.subarray(0, this.length);
+}
+
+/** One download: its chunks, what has arrived, the chunk scan over it. */
+interface Download {
+  it: AsyncGenerator<Uint8Array>;
+  got: Received;
+  scanner: ChunkScanner;
+  total: number | undefined;
+  opts: StreamOptions;
+}
+
+/** Read until META..STRM are in (or the stream ends). */
+async function readHead(d: Download): Promise<void> {
+  for (;;) {
+    const { done, value } = await d.it.next();
+    if (done) {
+      d.scanner.advance(d.got.bytes(), true);
+      return;
+    }
+    d.got.append(value);
+    d.scanner.advance(d.got.bytes(), false);
+    if (d.scanner.headComplete) return;
+    d.opts.onProgress?.(d.got.length, d.total, undefined);
+  }
+}
+
+/** Read the rest, block by block, into the opened archive, to the end of the stream (bytes after
+ * SEND are CORRUPT). */
+async function readRest(d: Download, a: StreamingArchive): Promise<void> {
+  try {
+    if (!d.scanner.done) {
+      for (let r = await d.it.next(); !r.done; r = await d.it.next()) {
+        d.got.append(r.value);
+        a.received = d.got.length;
+        d.scanner.advance(d.got.bytes(), false);
+        a._grow(false);
+        d.opts.onProgress?.(d.got.length, d.total, a);
+      }
+      d.scanner.advance(d.got.bytes(), true);
+    }
+    a._grow(true);
+    d.opts.onProgress?.(d.got.length, d.total, a);
+  } catch (e) {
+    a.error = e;
+    await stop(d);
+    throw e;
+  }
+}
+
+/** Stop the download. */
+const stop = (d: Download) => d.it.return(undefined).catch(() => undefined);
+
 /** Open an archive from a stream of bytes; resolves once the part before the first block is in. */
 export async function openArchiveStream(src: ByteSource, opts: StreamOptions = {}): Promise<StreamingArchive> {
   const limits = resolveLimits(opts.limits);
   const [draco] = await Promise.all([loadDraco(opts), loadZstd()]);
   const lengthHeader = typeof Response !== "undefined" && src instanceof Response ? src.headers.get("content-length") : null;
   const total = lengthHeader ? Number(lengthHeader) : undefined;
-  // pre-size from Content-Length, but never trust it for more than 64 MiB (the buffer grows)
-  let buf = new Uint8Array(total && total > 0 ? Math.min(total, 64 << 20) : 1 << 16);
-  let len = 0;
-  const scanner = new ChunkScanner(limits);
-  const bytes = () => buf.subarray(0, len);
-  const it = chunksOf(src);
-  let archive: StreamingArchive | undefined;
-
-  const append = (c: Uint8Array) => {
-    if (len + c.length > buf.length) {
-      let cap = buf.length * 2;
-      while (cap < len + c.length) cap *= 2;
-      const nb = new Uint8Array(cap);
-      nb.set(buf.subarray(0, len));
-      buf = nb;
-    }
-    buf.set(c, len);
-    len += c.length;
-  };
-  // Read until META..STRM are in (or the stream ends).
+  const d: Download = { it: chunksOf(src), got: new Received(total), scanner: new ChunkScanner(limits), total, opts };
+  let a: StreamingArchive;
   try {
-    await readHead();
+    await readHead(d);
+    a = new StreamingArchive(draco, d.scanner, d.got.bytes, limits);
   } catch (e) {
-    await it.return(undefined).catch(() => undefined);     // stop the download
+    await stop(d);
     throw e;
   }
-  async function readHead() {
-    for (;;) {
-      const { done, value } = await it.next();
-      if (done) {
-        scanner.advance(bytes(), true);
-        break;
-      }
-      append(value);
-      scanner.advance(bytes(), false);
-      if (scanner.headComplete) break;
-      opts.onProgress?.(len, total, undefined);
-    }
-  }
-  try {
-    archive = new StreamingArchive(draco, scanner, bytes, limits);
-  } catch (e) {
-    await it.return(undefined).catch(() => undefined);
-    throw e;
-  }
-  archive.received = len;
-  const a = archive;
-  opts.onProgress?.(len, total, a);
-  a.complete = (async () => {
-    try {
-      if (!scanner.done) {
-        for (;;) {
-          const { done, value } = await it.next();
-          if (done) {
-            scanner.advance(bytes(), true);
-            a._grow(true);
-            break;
-          }
-          append(value);
-          a.received = len;
-          scanner.advance(bytes(), false);
-          a._grow(false);
-          opts.onProgress?.(len, total, a);
-        }
-      } else {
-        a._grow(true);
-      }
-      opts.onProgress?.(len, total, a);
-    } catch (e) {
-      a.error = e;
-      await it.return(undefined).catch(() => undefined);
-      throw e;
-    }
-  })();
+  a.received = d.got.length;
+  opts.onProgress?.(d.got.length, total, a);
+  a.complete = readRest(d, a);
   a.complete.catch(() => undefined);   // the caller may not await it; the error is kept in `error`
   return a;
 }
