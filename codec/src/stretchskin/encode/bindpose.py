@@ -60,9 +60,13 @@ def encode_bind_pose(vertices, faces, quantization_bits: int) -> EncodedBindPose
                          "Draco drops such faces, remove them first")
     if not 1 <= quantization_bits <= 30:
         raise InputError(f"quantization_bits must be 1..30, got {quantization_bits}")
-    draco = DracoPy.encode(v, f.astype(np.uint32), quantization_bits=quantization_bits,
-                           compression_level=DRACO_COMPRESSION_LEVEL,
-                           generic_attributes={1: np.arange(n, dtype=np.uint32)[:, None]})
+    try:
+        draco = DracoPy.encode(v, f.astype(np.uint32), quantization_bits=quantization_bits,
+                               compression_level=DRACO_COMPRESSION_LEVEL,
+                               generic_attributes={1: np.arange(n, dtype=np.uint32)[:, None]})
+    except DracoPy.EncodingFailedException as exc:
+        raise InputError(f"Draco could not encode the bind pose at {quantization_bits} position bits ({exc}): "
+                         "its triangles may collapse on the quantization grid; give more bind bits") from None
     referenced = np.zeros(n, dtype=bool)
     referenced[f.ravel()] = True
     loose = np.flatnonzero(~referenced)
