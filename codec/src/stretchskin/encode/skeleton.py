@@ -6,7 +6,8 @@ the per-vertex Shape Diameter Function and, for a chain, a sparse map that follo
 through any frame (:func:`track_joints`).
 
 * ``chain`` (the paper): the SDF per vertex by casting a cone of rays into the mesh along the
-  inward normal (:func:`shape_diameter`, Shapira et al. 2008); every vertex moved inward by half
+  inward normal (:func:`shape_diameter`, Shapira et al. 2008; the rays are cast by libigl's
+  AABB tree, :func:`first_hits`); every vertex moved inward by half
   its SDF lands near the medial axis; a curve through those points is found by ordering them along
   the body (geodesic distance from one tip of the body to the other) and kernel smoothing; it is
   divided into ``B`` segments of equal arc length. A joint is tracked in every frame as the
@@ -29,10 +30,10 @@ import numpy as np
 from scipy import sparse
 from scipy.sparse.csgraph import dijkstra
 
+from ..errors import InputError
 from ..geometry import matrix_to_quat, vertex_normals
 from ..ingest.winding import orient_faces
 from .meshgraph import mesh_graph
-from .raycast import build_bvh, first_hits
 
 CHAIN_TUBE_RATIO = 2.0     # auto: 90th percentile of |v - curve| / (SDF/2) below this -> chain
 TUBE_TEST_BONES = 30
@@ -65,6 +66,60 @@ class Skeleton:
 
 
 # ----------------------------------------------------------------------------- SDF
+LIBIGL = "libigl==2.6.3"   # the encoder's one geometry back-end, pinned in codec/pyproject.toml
+
+
+def _igl():
+    """The ``igl`` module (PyPI ``libigl``), or a ModuleNotFoundError that says how to install it. There
+    is no other ray caster: the archive's bytes must not depend on which packages happen to be
+    installed."""
+    try:
+        import igl
+    except ImportError as exc:
+        raise ModuleNotFoundError(
+            f"the shape diameter casts its rays with libigl (import name igl), a dependency of "
+            f"stretchskin that is not importable here ({exc}): pip install {LIBIGL}", name="igl") from exc
+    return igl
+
+
+def first_hits(vertices, faces, origins, directions) -> np.ndarray:
+    """Distance [R] along each ray (``origins`` [R, 3], ``directions`` [R, 3] of any non-zero
+    length) to the first triangle of ``faces`` [M, 3] over ``vertices`` [N, 3] that it crosses,
+    from either side; ``inf`` where a ray misses. One libigl AABB tree is built for the mesh and
+    all rays are cast through it at once (first hit only). libigl 2.6.3 gives the distance in
+    single precision (relative error below 6e-8), ample for the SDF's medians."""
+    igl = _igl()
+    v = np.ascontiguousarray(vertices, dtype=np.float64)
+    f = np.ascontiguousarray(faces, dtype=np.int64)
+    o = np.ascontiguousarray(origins, dtype=np.float64)
+    d = np.asarray(directions, dtype=np.float64)
+    if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3:
+        raise InputError(f"ray casting: expected vertices [N, 3] and faces [M, 3], "
+                         f"got {v.shape} and {f.shape}")
+    if o.ndim != 2 or o.shape[1] != 3 or d.shape != o.shape:
+        raise InputError(f"ray casting: expected origins and directions [R, 3] of one shape, "
+                         f"got {o.shape} and {d.shape}")
+    if len(f) and (f.min() < 0 or f.max() >= len(v)):
+        bad = int(np.flatnonzero((f < 0).any(1) | (f >= len(v)).any(1))[0])
+        raise InputError(f"ray casting: face {bad} is {f[bad].tolist()}, expected vertex indices "
+                         f"in 0..{len(v) - 1}")
+    length = np.linalg.norm(d, axis=1)
+    if not (np.all(np.isfinite(v)) and np.all(np.isfinite(o)) and np.all(np.isfinite(length))
+            and np.all(length > 0)):
+        raise InputError("ray casting: expected finite vertices and origins and finite, "
+                         "non-zero directions")
+    dist = np.full(len(o), np.inf)
+    if len(f) == 0 or len(o) == 0:
+        return dist
+    d = np.ascontiguousarray(d / length[:, None])
+    tree = igl.AABB()
+    tree.init(v, f)
+    fid, t, _ = tree.intersect_ray_first(v, f, o, d)
+    hit = np.asarray(fid) >= 0
+    dist[hit] = np.asarray(t)[hit]
+    return dist
+
+
 def _cone(n: np.ndarray, rays: int, angle: float) -> np.ndarray:
     """Ray directions [N, rays, 3]: ``n`` itself and ``rays - 1`` around it at ``angle`` radians."""
     helper = np.where(np.abs(n[:, :1]) < 0.9, np.array([[1.0, 0, 0]]), np.array([[0, 1.0, 0]]))
@@ -82,8 +137,9 @@ def shape_diameter(vertices, faces, *, rays: int = 7, cone_degrees: float = 25.0
     """Shape Diameter Function per vertex [N]: the median length of rays cast from the vertex
     into the mesh (a cone around the inward normal) to the first surface they hit. Vertices
     whose rays all miss (open parts) get the median of the others. The rays are cast by
-    :mod:`stretchskin.encode.raycast`, the encoder's one geometry back-end (numpy only), so that
-    the SDF, and with it the archive, does not depend on which optional packages are installed."""
+    :func:`first_hits` (libigl, the encoder's one geometry back-end, a base dependency: no other
+    caster is ever tried, so the SDF, and with it the archive, does not depend on which optional
+    packages are installed); without libigl this raises ModuleNotFoundError naming it."""
     v = np.asarray(vertices, dtype=np.float64)
     f = orient_faces(v, faces)
     n = vertex_normals(v, f)
@@ -92,7 +148,7 @@ def shape_diameter(vertices, faces, *, rays: int = 7, cone_degrees: float = 25.0
     dirs = -_cone(n, rays, np.radians(cone_degrees))                            # N, R, 3 (inward)
     scale = float(np.linalg.norm(np.ptp(v, axis=0))) or 1.0
     origins = (v[:, None, :] + dirs * (1e-5 * scale)).reshape(-1, 3)
-    dist = first_hits(build_bvh(v, f), origins, dirs.reshape(-1, 3)) if len(f) else np.full(len(origins), np.inf)
+    dist = first_hits(v, f, origins, dirs.reshape(-1, 3))
     dist = np.where(np.isfinite(dist), dist, np.nan).reshape(len(v), rays)
     # rays leaving through an open part travel far: drop hits longer than 3x the vertex median
     import warnings
