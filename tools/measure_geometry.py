@@ -12,44 +12,38 @@ step alone (in this process: time and the peak of numpy's traced allocations) an
 whole ``stretchskin encode`` under ``/usr/bin/time -v`` (wall time, maximum resident set size,
 the archive's size and errors). It exits 1 when an encode takes more than 30 s or 1.5 GB.
 
-The shape diameter casts 7 rays per vertex with :mod:`stretchskin.encode.raycast`, the encoder's
-one geometry back-end (numpy, a bounding-volume hierarchy traversed in blocks of bounded size), so
-time and memory grow like rays x log(triangles), never rays x triangles.
+The shape diameter casts 7 rays per vertex with libigl's AABB tree (``libigl==2.6.3``, a base
+dependency and the encoder's one geometry back-end, see ``stretchskin.encode.skeleton.first_hits``),
+built once per mesh; time and memory grow like rays x log(triangles), never rays x triangles.
 
-Measured 2026-12-15 on this project's 2-core x86_64 machine, in a fresh venv of the plain
-install (no extras)::
+Measured on this project's 2-core x86_64 machine (load average about 2 from the other sessions),
+in a fresh venv of the plain install (no extras; the committed tree at the libigl change)::
 
-    python3 -m venv /tmp/plain && /tmp/plain/bin/pip install ./codec
-    /usr/bin/time -v /tmp/plain/bin/stretchskin encode ../shared/data/mesh-animations/horse-gallop.npz /tmp/h.ssk
-    /tmp/plain/bin/python tools/measure_geometry.py --stretchskin /tmp/plain/bin/stretchskin
+    python3 -m venv /tmp/plain2 && /tmp/plain2/bin/pip install ./codec
+    /usr/bin/time -v /tmp/plain2/bin/stretchskin encode ../shared/data/mesh-animations/horse-gallop.npz /tmp/h.ssk --quiet
+    /tmp/plain2/bin/python tools/measure_geometry.py --stretchskin /tmp/plain2/bin/stretchskin
 
-(load average 5 to 6 from the other sessions; the same runs on a quieter machine took 3.2 s and
-13.9 s)::
+giving::
 
-    /usr/bin/time -v .../stretchskin encode horse-gallop.npz /tmp/h.ssk: 9.1 s, max RSS 158 MB
-    horse-gallop   sdf     vertices   8431 triangles  16843 rays  59017    1.74 s  traced peak     74 MB
-    horse-gallop   encode    48 x   8431     8.2 s  max RSS    161 MB  clusters    47457 B  ratio  102.3
-    pcow-sub-200   sdf     vertices  11610 triangles  23216 rays  81270    1.71 s  traced peak     72 MB
-    pcow-sub-200   encode   200 x  11610    12.1 s  max RSS    211 MB  clusters   108674 B  ratio  256.4
+    /usr/bin/time -v .../stretchskin encode horse-gallop.npz /tmp/h.ssk: 2.9 s, max RSS 152 MB
+    horse-gallop   sdf     vertices   8431 triangles  16843 rays  59017    0.27 s  traced peak     11 MB
+    horse-gallop   encode    48 x   8431     5.0 s  max RSS    156 MB  clusters    47457 B  ratio  102.3
+    pcow-sub-200   sdf     vertices  11610 triangles  23216 rays  81270    0.41 s  traced peak     15 MB
+    pcow-sub-200   encode   200 x  11610     8.4 s  max RSS    217 MB  clusters   108674 B  ratio  256.4
 
-Before, the same plain install failed at once (no module named rtree), and with rtree added
+(the sdf lines include the first import of igl). The rays alone, libigl against the hand-written
+numpy BVH it replaced (same process, same rays)::
+
+    horse-gallop  59,017 rays   libigl 0.13 s   numpy BVH 1.36 s   hits 58,969 both
+    pcow-sub-200  81,270 rays   libigl 0.27 s   numpy BVH 1.50 s   hits 81,136 both
+
+libigl 2.6.3 returns the ray parameter in single precision: its distances differ from the float64
+ones by 2e-8 (median, relative); 3 of the horse's rays graze an edge and take another triangle.
+In whole encodes the horse gives the same archive byte for byte, the worm slice (a chain, where the
+SDF places the joints) an archive of the same size with RMSE, fit RMSE and fit KG equal to 5 digits.
+Before either, the plain install failed at once (no module named rtree), and with rtree added
 trimesh's numpy ray test (rays x triangles) took the horse to about 20 GB before the kernel
-killed it. The back-ends compared on the horse's 59,017 SDF rays (same machine, same process):
-
-    embreex 4.4.0.post1 via trimesh   0.06 s   hits 58,969
-    libigl 2.6.3 AABB, first hit      0.09 s   hits 58,969, distances off this module's by 2e-8
-                                                (median) and up to 11x (other triangles chosen)
-    this module                       1.2 s    hits 58,969, distances off embreex's by 2e-16
-                                                (median), 9e-14 at most; 71 MB traced peak
-
-and in whole encodes (embreex, then this module): horse-gallop, chickenCrossing and
-pcow-sub-200 give the same archive, byte for byte; the worm slice (a chain, where the SDF places
-the joints) gives an archive of the same size with RMSE, fit RMSE and fit KG equal to 5 digits.
-embreex was not made the one back-end because it has no wheel for Linux aarch64 and no source
-distribution, so a required embreex would stop ``pip install`` there. libigl has wheels for
-every platform but is a 13 MB compiled dependency whose last bits are whatever each platform's
-build rounds to; this module uses only correctly rounded float64 +, -, *, / (IEEE 754), so its
-distances, and the archive, are the same bits wherever numpy runs.
+killed it.
 """
 from __future__ import annotations
 
@@ -105,8 +99,10 @@ def sdf_line(name: str, path: Path) -> str:
     dt = time.perf_counter() - t0
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
+    from importlib.metadata import version
     return (f"{name:<14} sdf     vertices {len(v):>6} triangles {len(f):>6} rays {7 * len(v):>6}"
-            f"  {dt:6.2f} s  traced peak {peak / 1e6:6.0f} MB  median sdf {np.median(sdf):.4g}")
+            f"  {dt:6.2f} s  traced peak {peak / 1e6:6.0f} MB  median sdf {np.median(sdf):.4g}"
+            f"  libigl {version('libigl')}")
 
 
 def encode_line(name: str, path: Path, exe: str, work: Path) -> tuple[str, bool]:
