@@ -213,7 +213,7 @@ def test_openworm_pair_stretch_beats_rigid(shared):
         faces = a["faces"]
     rmse = {}
     for mode in ("none", "physical", "fitted"):
-        arc = stretchskin.open(api.encode(x, faces, stretch=mode))
+        arc = stretchskin.open(api.encode(x, faces, stretch=mode, residual=False))
         rmse[mode] = metrics.rmse(x, arc.frames(0, 2))
     assert rmse["physical"] <= 0.65 * rmse["none"]
     assert rmse["fitted"] <= 0.55 * rmse["none"]

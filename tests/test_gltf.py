@@ -6,7 +6,8 @@ mapping code: node TRS -> local matrices, the node hierarchy -> global matrices,
 global(joint) * inverseBindMatrix, the vertex = sum over JOINTS_n/WEIGHTS_n of weight * joint
 matrix * position; accessors decoded from their bufferViews (normalized integers by glTF's
 ``max(c / (2^(b-1) - 1), -1)`` / ``c / (2^b - 1)``), Draco primitives decoded with DracoPy. The
-result must match ``stretchskin.open(...).frames()`` within 1e-4 of the bounding-box diagonal.
+result must match the skin the archive stores, ``stretchskin.open(...).frames(residual=False)``, within
+1e-4 of the bounding-box diagonal (glTF has no residual layer; docs/gltf.md).
 
 A second opinion comes from three.js: tests/gltf/three_skin.mjs loads the same files with
 GLTFLoader (Draco through draco3d), plays the animation with an AnimationMixer and reads the
@@ -213,7 +214,7 @@ def max_error(glb_path, archive, frames, *, start=0, scene=np.eye(3), three=Fals
     worst = 0.0
     for k, f in enumerate(frames):
         got = played[k] if three else skinned_positions(glb, float(times[f - start]))[0]
-        want = archive.frames(f, f + 1)[0].astype(np.float64) @ scene.T
+        want = archive.frames(f, f + 1, residual=False)[0].astype(np.float64) @ scene.T
         if "KHR_draco_mesh_compression" not in (glb.doc.extensionsUsed or []):
             assert len(got) == archive.rig.vertex_count
             err = np.linalg.norm(got - want, axis=1)

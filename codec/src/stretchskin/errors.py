@@ -22,7 +22,7 @@ class StretchSkinError(Exception):
     name = "ERROR"
 
     def __init__(self, message: str, *, offset: int | None = None,
-                 frame: int | None = None, bone: int | None = None):
+                 frame: int | None = None, bone: int | None = None, vertex: int | None = None):
         where = []
         if offset is not None:
             where.append(f"byte offset {offset}")
@@ -30,6 +30,8 @@ class StretchSkinError(Exception):
             where.append(f"frame {frame}")
         if bone is not None:
             where.append(f"bone {bone}")
+        if vertex is not None:
+            where.append(f"vertex {vertex}")
         text = f"[{self.name}] {message}"
         if where:
             text += " (at " + ", ".join(where) + ")"
@@ -38,6 +40,7 @@ class StretchSkinError(Exception):
         self.offset = offset
         self.frame = frame
         self.bone = bone
+        self.vertex = vertex
 
 
 class NotAnArchiveError(StretchSkinError):

@@ -5,6 +5,8 @@ measures, all computed in float64:
 
 * :func:`rmse` - root mean square of the per-vertex Euclidean error over all frames and vertices;
 * :func:`max_error` - the largest per-vertex Euclidean error;
+* :func:`max_abs_error` - the largest error of any one coordinate (the L-infinity norm: the
+  convention of SZ3 and zfp, and what the residual layer's bound is about);
 * :func:`kg_error` - Karni-Gotsman error ``100 * ||A - A'||_F / ||A - E(A)||_F`` where ``E(A)``
   holds each frame's centroid;
 * :func:`bbox_diagonal` - length of the diagonal of a frame's axis-aligned bounding box (the
@@ -40,6 +42,16 @@ def max_error(a, b) -> float:
     return float(np.sqrt(np.max(np.sum((a - b) ** 2, axis=-1))))
 
 
+def max_abs_error(a, b) -> float:
+    """Largest absolute error of one coordinate, ``max |a - b|``.
+
+    >>> max_abs_error([[0.0, 0.0, 0.0]], [[0.3, -0.4, 0.0]])
+    0.4
+    """
+    a, b = _pair(a, b)
+    return float(np.abs(a - b).max(initial=0.0))
+
+
 def kg_error(a, b) -> float:
     """Karni-Gotsman error in percent: ``100 ||A - A'||_F / ||A - per-frame centroid||_F``."""
     a, b = _pair(a, b)
@@ -63,6 +75,7 @@ class ErrorAccumulator:
     sq_err: float = 0.0
     max_sq: float = 0.0
     sq_centred: float = 0.0
+    max_abs: float = 0.0    # largest error of one coordinate
 
     def add(self, a, b) -> None:
         a, b = _pair(a, b)
@@ -73,6 +86,7 @@ class ErrorAccumulator:
         self.sq_err += float(d2.sum())
         self.max_sq = max(self.max_sq, float(d2.max()) if d2.size else 0.0)
         self.sq_centred += float(np.sum((a - a.mean(axis=-2, keepdims=True)) ** 2))
+        self.max_abs = max(self.max_abs, float(np.abs(a - b).max(initial=0.0)))
 
     @property
     def rmse(self) -> float:

@@ -49,6 +49,9 @@ def run(args) -> int:
     ext = ", ".join(r.extensions) or "no extensions"
     print(f"{r.path}: {r.bytes:,} bytes, frames {r.frames[0]}:{r.frames[1]} ({r.duration:.4g} s), "
           f"{r.vertices:,} vertices, {r.joints} joints, {ext}")
+    if r.dropped_residual is not None:
+        print(f"note: glTF plays the skin alone; the archive's residual layer (bound {archive.max_error:.4g}) is "
+              f"left out, which moves a coordinate by up to {r.dropped_residual:.4g}")
     frames = r.frames[1] - r.frames[0]
     if args.fps is None and frames > 1:
         step = r.duration / (frames - 1)

@@ -1,8 +1,10 @@
-"""Prediction in time and zigzag coding of quantized integers (spec section 9).
+"""Prediction of quantized integers in time (spec sections 9 and 15) and across vertices (15),
+and zigzag coding.
 
-The encoder turns quantized values ``q`` into residuals ``x`` (:func:`residuals`), the decoder
-turns them back (:func:`unpredict`); both act along the last (frame) axis of an int64 array and
-are exact in integer arithmetic. Adding a predictor means: a value in
+The encoder turns quantized values ``q`` into residuals ``x`` (:func:`residuals`, then for the
+residual layer :func:`spatial_residuals`), the decoder turns them back (:func:`unspatial`, then
+:func:`unpredict`). Time is the last axis of an int64 array, vertices the one before it; all of it
+is exact integer arithmetic. Adding a predictor means: a value in
 :data:`stretchskin.container.layout.PREDICTORS`, a branch in each of these two functions, the
 same in ``bindings/ts/src/stream.ts`` and ``bindings/c/src/stream.c``, spec section 9, and a
 vector from ``tools/make_vectors.py``.
@@ -21,11 +23,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..container.layout import PREDICTOR_LINEAR, PREDICTOR_NONE, PREDICTOR_PREVIOUS, QMAX
+from ..container.layout import (PREDICTOR_LINEAR, PREDICTOR_NONE, PREDICTOR_PREVIOUS, QMAX, RESIDUAL_SUM_MAX,
+                                SPATIAL_PREVIOUS)
 from ..errors import CorruptError
 
 __all__ = ["PREDICTOR_NONE", "PREDICTOR_PREVIOUS", "PREDICTOR_LINEAR", "residuals", "unpredict",
-           "zigzag", "unzigzag"]
+           "spatial_residuals", "unspatial", "zigzag", "unzigzag"]
 
 
 def zigzag(x: np.ndarray) -> np.ndarray:
@@ -50,9 +53,10 @@ def residuals(q: np.ndarray, predictor: int) -> np.ndarray:
     return x
 
 
-def unpredict(x: np.ndarray, predictor: int, offset: int = 0, first: int = 0) -> np.ndarray:
-    """Values ``q`` from residuals ``x`` [..., n], checked: "Every q MUST satisfy |q| <= 2^28"
-    (``CORRUPT``, reported at byte ``offset``; ``first`` is the block's first frame)."""
+def unpredict(x: np.ndarray, predictor: int, offset: int = 0, first: int = 0, where: str = "FBLK") -> np.ndarray:
+    """Values ``q`` from residuals ``x`` [planes, elements, n], checked: "Every q MUST satisfy
+    |q| <= 2^28" (``CORRUPT``, reported at byte ``offset`` of chunk ``where``; ``first`` is the
+    block's first frame; an element is a bone of FBLK, a vertex in storage order of RBLK)."""
     if predictor == PREDICTOR_NONE:
         q = x
     elif predictor == PREDICTOR_PREVIOUS:
@@ -64,11 +68,36 @@ def unpredict(x: np.ndarray, predictor: int, offset: int = 0, first: int = 0) ->
         if q.shape[-1] > 1:
             d = np.cumsum(x[..., 1:], axis=-1)
             if np.abs(d).max(initial=0) > 2 * QMAX:
-                raise CorruptError("FBLK: a decoded value exceeds 2^28 in magnitude", offset=offset, frame=first)
+                raise CorruptError(f"{where}: a decoded value exceeds 2^28 in magnitude", offset=offset, frame=first)
             q[..., 1:] = x[..., :1] + np.cumsum(d, axis=-1)
     if np.abs(q).max(initial=0) > QMAX:
-        idx = np.unravel_index(int(np.argmax(np.abs(q) > QMAX)), q.shape)
-        c, j, f = (0,) * (3 - len(idx)) + tuple(int(i) for i in idx)
-        raise CorruptError(f"FBLK: plane {c} value {int(q[idx])} exceeds 2^28 in magnitude",
-                           offset=offset, frame=first + f, bone=j)
+        c, j, f = np.unravel_index(int(np.argmax(np.abs(q) > QMAX)), q.shape)
+        element = {"bone": int(j)} if where == "FBLK" else {"vertex": int(j)}
+        raise CorruptError(f"{where}: plane {c} value {int(q[c, j, f])} exceeds 2^28 in magnitude",
+                           offset=offset, frame=first + int(f), **element)
     return q
+
+
+def spatial_residuals(t: np.ndarray, spatial: int) -> np.ndarray:
+    """Across vertices (axis -2, storage order): with Spatial 1 each vertex minus the previous.
+
+    >>> spatial_residuals(np.array([[3], [5], [4]]), SPATIAL_PREVIOUS).ravel().tolist()
+    [3, 2, -1]
+    """
+    if spatial != SPATIAL_PREVIOUS or t.shape[-2] < 2:
+        return t
+    y = t.copy()
+    y[..., 1:, :] -= t[..., :-1, :]
+    return y
+
+
+def unspatial(y: np.ndarray, spatial: int, offset: int = 0, first: int = 0) -> np.ndarray:
+    """Spec 15.2 step 2: "y[e][f] = y[e][f] + y[e-1][f] for e = 1 .. N-1 ...; every resulting
+    |y| MUST be at most 2^30" (CORRUPT). Sums of |y| < 2^32 over N <= 2^24 vertices fit int64."""
+    if spatial == SPATIAL_PREVIOUS:
+        y = np.cumsum(y, axis=-2)
+    if np.abs(y).max(initial=0) > RESIDUAL_SUM_MAX:
+        idx = np.unravel_index(int(np.argmax(np.abs(y) > RESIDUAL_SUM_MAX)), y.shape)
+        raise CorruptError(f"RBLK: a running sum over the vertices reaches {int(y[idx])}, beyond 2^30",
+                           offset=offset, frame=first + int(idx[-1]))
+    return y

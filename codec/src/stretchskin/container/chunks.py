@@ -28,18 +28,26 @@ def chunk(ctype: bytes, payload: bytes) -> bytes:
     return layout.CHUNK_HEAD.pack(ctype, len(payload)) + payload + layout.CHUNK_CRC.pack(layout.crc32(ctype, payload))
 
 
-def assemble(fixed: list[tuple[bytes, bytes]], strm_head: bytes, blocks: list[tuple[int, int, bytes]]) -> bytes:
+def assemble(fixed: list[tuple[bytes, bytes]], strm_head: bytes, blocks: list[tuple[int, int, bytes]],
+             residual: tuple[bytes, list[bytes]] | None = None) -> bytes:
     """The whole archive from the payloads before STRM (``[(type, payload)]`` in order), the STRM
     payload's fixed part and the blocks ``[(first_frame, frame_count, FBLK payload)]``: the
-    block index gets each FBLK chunk's file offset (spec section 8)."""
-    head = header()
+    block index gets each FBLK chunk's file offset (spec section 8). With ``residual`` =
+    (RSDL payload, [RBLK payload per block]) the file is version 1.1: RSDL after STRM and each
+    RBLK right after its FBLK (spec sections 3 and 15)."""
+    head = header(layout.VERSION_MINOR if residual is None else layout.VERSION_MINOR_RESIDUAL)
     before = b"".join(chunk(t, p) for t, p in fixed)
-    offset = len(head) + len(before) + layout.CHUNK_OVERHEAD + layout.strm_entry_offset(len(blocks))
+    rsdl = b"" if residual is None else chunk(layout.RSDL, residual[0])
+    rblks = [b""] * len(blocks) if residual is None else [chunk(layout.RBLK, p) for p in residual[1]]
+    if len(rblks) != len(blocks):
+        raise ValueError(f"{len(blocks)} blocks but {len(rblks)} residual blocks")
+    offset = len(head) + len(before) + layout.CHUNK_OVERHEAD + layout.strm_entry_offset(len(blocks)) + len(rsdl)
     entries = []
-    for first, count, payload in blocks:
+    for (first, count, payload), rblk in zip(blocks, rblks):
         entries.append(layout.STRM_ENTRY.pack(offset, first, count))
-        offset += layout.CHUNK_OVERHEAD + len(payload)
-    parts = [head, before, chunk(layout.STRM, strm_head + b"".join(entries))]
-    parts += [chunk(layout.FBLK, p) for _, _, p in blocks]
+        offset += layout.CHUNK_OVERHEAD + len(payload) + len(rblk)
+    parts = [head, before, chunk(layout.STRM, strm_head + b"".join(entries)), rsdl]
+    for (_, _, payload), rblk in zip(blocks, rblks):
+        parts += [chunk(layout.FBLK, payload), rblk]
     parts.append(chunk(layout.SEND, b""))
     return b"".join(parts)

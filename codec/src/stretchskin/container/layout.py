@@ -12,7 +12,8 @@ from dataclasses import dataclass
 
 SIGNATURE = b"\x89SSK\r\n\x1a\n"
 VERSION_MAJOR = 1
-VERSION_MINOR = 0
+VERSION_MINOR = 0                              # what a writer writes for a file without a residual
+VERSION_MINOR_RESIDUAL = 1                     # ... and with one (spec section 2)
 HEADER = struct.Struct("<BBH")                 # Version_Major, Version_Minor, Flags
 HEADER_SIZE = len(SIGNATURE) + HEADER.size     # 12
 
@@ -27,8 +28,15 @@ SKIN = b"SKIN"
 STRM = b"STRM"
 FBLK = b"FBLK"
 SEND = b"SEND"
-#: Critical chunks in the order they must appear (FBLK repeats Block_Count times).
-CRITICAL_ORDER = (META, BIND, BONE, SKIN, STRM, FBLK, SEND)
+RSDL = b"RSDL"                                 # residual parameters (1.1, spec section 15)
+RBLK = b"RBLK"                                 # the residual of one block (1.1)
+#: Critical chunks that come once each, in this order, before the frame blocks (spec section 3).
+FIXED_ORDER = (META, BIND, BONE, SKIN, STRM)
+#: Every critical chunk type of the format (order: FIXED_ORDER, optional RSDL, FBLK [RBLK] x
+#: Block_Count, SEND).
+CRITICAL_TYPES = FIXED_ORDER + (RSDL, FBLK, RBLK, SEND)
+#: Chunks whose CRC a decoder may check when it decodes them rather than when it scans.
+LAZY_TYPES = (FBLK, RBLK)
 
 BONE_RECORD = struct.Struct("<i3f4f")          # Parent, Pivot, Orientation
 LOOSE_RECORD = struct.Struct("<I3f")           # Index, X, Y, Z
@@ -36,6 +44,8 @@ SKIN_HEAD = struct.Struct("<BBBB")             # Influences, Index_Size, Weight_
 STRM_HEAD = struct.Struct("<IIB3sddd")         # Frame_Count, Block_Count, Scale_Mode, Reserved, steps
 STRM_ENTRY = struct.Struct("<QII")             # Block_Offset, First_Frame, Block_Frames
 FBLK_HEAD = struct.Struct("<IIBB")             # First_Frame, Block_Frames, Predictor, Plane_Count
+RSDL_PAYLOAD = struct.Struct("<d8s")           # Max_Error, Reserved (spec 15.1)
+RBLK_HEAD = struct.Struct("<IIdBB3s3s")        # First_Frame, Block_Frames, Step, Predictor, Spatial, Width, Reserved
 
 SCALE_NONE = 0                                 # Scale_Mode (spec 8)
 SCALE_AXIS = 1
@@ -50,6 +60,9 @@ MAX_INFLUENCES = 8                             # K (spec 7)
 INDEX_SIZES = (1, 2)
 WEIGHT_MAX = {1: 255, 2: 65535}                # by Weight_Size (spec 7)
 MAX_U8_BONES = 256                             # Index_Size 1 only when B <= 256 (spec 7)
+SPATIAL_NONE, SPATIAL_PREVIOUS = 0, 1          # RBLK Spatial (spec 15.2)
+SPATIALS = (SPATIAL_NONE, SPATIAL_PREVIOUS)
+RESIDUAL_SUM_MAX = 1 << 30                     # |y| after the spatial running sum (spec 15.2)
 
 
 def strm_entry_offset(block: int) -> int:

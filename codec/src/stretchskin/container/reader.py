@@ -128,46 +128,73 @@ class ChunkTable:
     """All chunks of a file, in file order, with the critical ones picked out."""
 
     chunks: list
-    critical: dict       # type -> ChunkRef (for types other than FBLK)
+    critical: dict       # type -> ChunkRef (for the critical types that occur once)
     blocks: list         # FBLK ChunkRefs in file order
     minor: int
-    payloads: dict       # type -> CRC-checked payload, for the critical chunks other than FBLK
+    payloads: dict       # type -> CRC-checked payload, for the critical chunks that occur once
+    residuals: list      # RBLK ChunkRefs, one per block, when the file has RSDL; else empty
+
+    @property
+    def has_residual(self) -> bool:
+        return layout.RSDL in self.critical
+
+
+def _expected(position: int, blocks: list, residual: bool) -> str:
+    if position < len(layout.FIXED_ORDER):
+        return layout.FIXED_ORDER[position].decode()
+    if not blocks:
+        return "FBLK" if residual else "RSDL or FBLK"
+    return "FBLK or SEND"
 
 
 def scan(src: Source, limits: layout.Limits, *, on_ancillary=None) -> ChunkTable:
     """Steps 1-6 of spec section 3 for every chunk, in file order. The CRC of every chunk but
-    FBLK is checked here (FBLK payloads are read only when their block is decoded); ancillary
-    payloads are passed to ``on_ancillary(ref, payload)`` when it is given."""
+    FBLK and RBLK is checked here (those payloads are read only when their block is decoded);
+    ancillary payloads are passed to ``on_ancillary(ref, payload)`` when it is given.
+
+    Order: the chunks of ``FIXED_ORDER`` once each, an optional RSDL, then FBLK chunks, each
+    immediately followed by its RBLK when RSDL is present, then SEND."""
     _, minor = read_header(src)
     offset = layout.HEADER_SIZE
-    chunks, critical, blocks, payloads = [], {}, [], {}
-    position = 0                                   # index into CRITICAL_ORDER of the next expected
-    order = layout.CRITICAL_ORDER
+    chunks, critical, blocks, residuals, payloads = [], {}, [], [], {}
+    position = 0                        # how many of FIXED_ORDER have been seen
+    need_rblk = False                   # the previous chunk was an FBLK of a file with RSDL
     while True:
         ref = read_chunk_head(src, offset, limits)
         chunks.append(ref)
-        payload = None if ref.type == layout.FBLK else read_payload(src, ref)
-        if layout.is_critical(ref.type):
-            if ref.type not in order:
-                raise UnknownCriticalChunkError(f"critical chunk {ref.name} is not defined by format 1.{minor}",
-                                                offset=ref.offset)
-            expected = order[position]
-            if ref.type == layout.FBLK and expected == layout.FBLK:
-                blocks.append(ref)
-            elif ref.type == layout.SEND and expected == layout.FBLK and blocks:
-                critical[ref.type] = ref
-            elif ref.type == expected and ref.type != layout.FBLK:
-                critical[ref.type] = ref
-                payloads[ref.type] = payload
-                position += 1
-            else:
-                what = "at least one FBLK" if expected == layout.FBLK else expected.decode()
-                raise ChunkOrderError(f"expected chunk {what}, found {ref.name}", offset=ref.offset)
-        else:
+        payload = None if ref.type in layout.LAZY_TYPES else read_payload(src, ref)
+        residual = layout.RSDL in critical
+        if not layout.is_critical(ref.type):
             if not chunks[:-1]:
                 raise ChunkOrderError(f"expected chunk META first, found ancillary {ref.name}", offset=ref.offset)
+            if need_rblk:
+                raise ChunkOrderError(f"expected chunk RBLK right after its FBLK, found ancillary {ref.name}",
+                                      offset=ref.offset)
             if on_ancillary is not None:
                 on_ancillary(ref, payload)
+        elif ref.type not in layout.CRITICAL_TYPES:
+            raise UnknownCriticalChunkError(f"critical chunk {ref.name} is not defined by format 1.{minor}",
+                                            offset=ref.offset)
+        elif need_rblk:
+            if ref.type != layout.RBLK:
+                raise ChunkOrderError(f"expected chunk RBLK right after its FBLK, found {ref.name}", offset=ref.offset)
+            residuals.append(ref)
+            need_rblk = False
+        elif position < len(layout.FIXED_ORDER) and ref.type == layout.FIXED_ORDER[position]:
+            critical[ref.type] = ref
+            payloads[ref.type] = payload
+            position += 1
+        elif position == len(layout.FIXED_ORDER) and ref.type == layout.RSDL and not blocks and not residual:
+            critical[ref.type] = ref
+            payloads[ref.type] = payload
+        elif position == len(layout.FIXED_ORDER) and ref.type == layout.FBLK:
+            blocks.append(ref)
+            need_rblk = residual
+        elif ref.type == layout.SEND and blocks:
+            critical[ref.type] = ref
+        else:
+            raise ChunkOrderError(f"expected chunk {_expected(position, blocks, residual)}, found {ref.name}",
+                                  offset=ref.offset)
         offset = ref.end
         if ref.type == layout.SEND:
             if ref.length != 0:
@@ -175,4 +202,4 @@ def scan(src: Source, limits: layout.Limits, *, on_ancillary=None) -> ChunkTable
             if offset != src.size:
                 raise CorruptError(f"expected the end of the file after SEND, found {src.size - offset} more bytes",
                                    offset=offset)
-            return ChunkTable(chunks, critical, blocks, minor, payloads)
+            return ChunkTable(chunks, critical, blocks, minor, payloads, residuals)

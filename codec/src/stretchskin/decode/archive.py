@@ -18,6 +18,7 @@ from .bindpose import decode_bind_pose
 from .bones import parse_bones
 from .meta import frame_times, parse_meta, source_ids
 from .motion import affine, reconstruct
+from .residual import parse_rblk, parse_rsdl
 from .skin import parse_skin
 from .skinning import Skinner
 from .stream import parse_block, parse_strm
@@ -42,7 +43,9 @@ class Archive:
     """A decoded stretchskin archive. Use :func:`stretchskin.open`.
 
     Attributes: ``rig`` (:class:`Rig`), ``metadata`` (dict), ``frame_count``, ``times``,
-    ``version`` ((major, minor)), ``chunks`` (chunk table), ``bytes_read`` (so far).
+    ``version`` ((major, minor)), ``chunks`` (chunk table), ``bytes_read`` (so far),
+    ``max_error`` (the bound every decoded coordinate meets, spec section 15; None for an archive
+    without a residual layer, whose error is what the skin leaves).
     """
 
     def __init__(self, src: Source, limits: layout.Limits, verify: bool):
@@ -80,18 +83,36 @@ class Archive:
         self._pivots = pivots
         self._orient = quat_to_matrix(ori)
         self._skinner = Skinner(bp.vertices, idx, wq.astype(np.float64) / wmax, b)
+        self.max_error = None
+        self._skinner64 = None
+        if table.has_residual:
+            self.max_error = parse_rsdl(payload(layout.RSDL), c[layout.RSDL].payload_offset)
+            self._skinner64 = Skinner(bp.vertices, idx, wq.astype(np.float64) / wmax, b, dtype=np.float64)
         self.frame_count = f
         self.times = frame_times(self.metadata)
         self._cache = (None, None)
         if verify:
             for i in range(self.header.block_count):
                 self._block_ints(i)
+                if self.has_residual:
+                    self._block_residual(i)
 
     # -- blocks ---------------------------------------------------------------------------
     def _block_ints(self, i: int) -> np.ndarray:
         ref = self._table.blocks[i]
         return parse_block(read_payload(self._src, ref), ref.payload_offset, self.header, i,
                            self.rig.bone_count, self.limits)
+
+    @property
+    def has_residual(self) -> bool:
+        return self.max_error is not None
+
+    def _block_residual(self, i: int) -> tuple[float, np.ndarray]:
+        """(Step, q int64 [3, N, n]) of block ``i`` (storage order)."""
+        ref = self._table.residuals[i]
+        h = self.header
+        return parse_rblk(read_payload(self._src, ref), ref.payload_offset, int(h.first_frames[i]),
+                          int(h.block_frames[i]), self.rig.vertex_count, self.max_error, self.limits)
 
     def _block_motion(self, i: int):
         if self._cache[0] == i:
@@ -147,10 +168,17 @@ class Archive:
             out.append(affine(a[lo:hi], t[lo:hi], self._pivots, first))
         return np.concatenate(out) if out else np.zeros((0, self.rig.bone_count, 3, 4))
 
-    def frames(self, start: int = 0, stop: int | None = None) -> np.ndarray:
-        """Decoded vertex positions, float32 [stop - start, N, 3], in the input's vertex order."""
+    def frames(self, start: int = 0, stop: int | None = None, *, residual: bool = True) -> np.ndarray:
+        """Decoded vertex positions, float32 [stop - start, N, 3], in the input's vertex order.
+
+        With a residual layer every coordinate is within :attr:`max_error` of the original;
+        ``residual=False`` gives the skinned prediction alone (what GPU skinning shows)."""
         start, stop = self._range(start, stop)
         out = np.empty((stop - start, self.rig.vertex_count, 3), dtype=np.float32)
+        if self.has_residual:
+            for i, lo, hi, first in self._blocks_in(start, stop):
+                self._residual_frames(i, lo, hi, first, out[first - start:first - start + hi - lo], residual)
+            return out
         h = self.header
         batch, at = [], start
         for i, lo, hi, first in self._blocks_in(start, stop):
@@ -163,6 +191,29 @@ class Archive:
                 self._skinner.positions(affine(a, t, self._pivots, at), out=out[at - start:at - start + len(q)])
                 at += len(q)
                 batch = []
+        return out
+
+    def _residual_frames(self, i, lo, hi, first, out, residual: bool):
+        """Frames ``lo:hi`` of block ``i``: the float64 prediction (spec 10) plus Step q, rounded
+        once to float32 (spec 15.2)."""
+        _, t, _, a = self._block_motion(i)
+        p = self._skinner64.positions(affine(a[lo:hi], t[lo:hi], self._pivots, first))        # n, N, 3 float64
+        if residual:
+            step, q = self._block_residual(i)
+            sigma = self.bind_pose.storage_order
+            p[:, sigma, :] += step * q[:, :, lo:hi].transpose(2, 1, 0)
+        out[...] = p
+
+    def residuals(self, start: int = 0, stop: int | None = None) -> np.ndarray:
+        """The decoded residual ``Step q`` float32 [stop - start, N, 3] in the input's vertex order
+        (zeros for an archive without a residual layer), e.g. for a colour map."""
+        start, stop = self._range(start, stop)
+        out = np.zeros((stop - start, self.rig.vertex_count, 3), dtype=np.float32)
+        if self.has_residual:
+            sigma = self.bind_pose.storage_order
+            for i, lo, hi, first in self._blocks_in(start, stop):
+                step, q = self._block_residual(i)
+                out[first - start:first - start + hi - lo][:, sigma, :] = step * q[:, :, lo:hi].transpose(2, 1, 0)
         return out
 
     def frame(self, i: int) -> np.ndarray:

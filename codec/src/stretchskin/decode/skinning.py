@@ -6,6 +6,10 @@ frames are one float32 product ``M[(f, r), (S, c)] @ Z[(S, c), i]`` with the fix
 ``Z[(j, c), i] = w_ij [v_i; 1]_c``. That costs ``12 K`` multiply-adds per vertex and frame.
 Rigs with many distinct bone sets use one dense product over all bones, or, when even that
 would not fit, a gather over the K influences.
+
+The products are float32 (what spec section 10 allows for step 6) unless the skinner is made
+with ``dtype=np.float64``: the prediction of an archive with a residual layer, which the spec
+requires in float64 and which the encoder computes with this same code.
 """
 from __future__ import annotations
 
@@ -19,7 +23,9 @@ DENSE_MAX_ELEMENTS = 1 << 25
 class Skinner:
     """Precomputed weights of a rig; ``positions(M)`` skins bone matrices [n, B, 3, 4]."""
 
-    def __init__(self, rest: np.ndarray, indices: np.ndarray, weights: np.ndarray, bone_count: int):
+    def __init__(self, rest: np.ndarray, indices: np.ndarray, weights: np.ndarray, bone_count: int,
+                 dtype=np.float32):
+        self.dtype = np.dtype(dtype)
         self.rest = np.asarray(rest, dtype=np.float32)
         n = len(self.rest)
         self.bone_count = bone_count
@@ -56,20 +62,21 @@ class Skinner:
                 members = order[start:start + counts[g]]
                 z = (dense_rows[members][:, bones][:, :, None] * vh[members][:, None, :]).reshape(len(members), -1)
                 cols = (bones[:, None] * 4 + np.arange(4)[None, :]).reshape(-1)
-                self.groups.append((start, start + counts[g], cols, np.ascontiguousarray(z.T.astype(np.float32))))
+                self.groups.append((start, start + counts[g], cols, np.ascontiguousarray(z.T.astype(self.dtype))))
                 start += counts[g]
         elif n * bone_count * 4 <= DENSE_MAX_ELEMENTS:
             z = (dense_rows[:, :, None] * vh[:, None, :]).reshape(n, bone_count * 4)
-            self.z_t = np.ascontiguousarray(z.T.astype(np.float32))      # [4B, N]
+            self.z_t = np.ascontiguousarray(z.T.astype(self.dtype))      # [4B, N]
 
     def positions(self, m: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        """float32 [n, N, 3] from bone matrices float64 [n, B, 3, 4] (written into ``out``).
+        """[n, N, 3] in the skinner's dtype from bone matrices float64 [n, B, 3, 4] (written into
+        ``out``, which may be float32 for a float64 skinner: the sums are rounded once).
 
         Frames go through in batches of ``FRAME_BATCH`` so that the intermediate products stay in
         cache (measured: 2.3x faster than one batch of 100 frames on the 5,695-vertex worm)."""
         nf = m.shape[0]
         if out is None:
-            out = np.empty((nf, len(self.rest), 3), dtype=np.float32)
+            out = np.empty((nf, len(self.rest), 3), dtype=self.dtype)
         for s in range(0, nf, FRAME_BATCH):
             self._positions(m[s:s + FRAME_BATCH], out[s:s + FRAME_BATCH])
         return out
@@ -77,21 +84,23 @@ class Skinner:
     def _positions(self, m: np.ndarray, out: np.ndarray) -> None:
         nf = m.shape[0]
         n = len(self.rest)
-        mm = np.ascontiguousarray(m.astype(np.float32).transpose(0, 2, 1, 3)).reshape(nf * 3, self.bone_count * 4)
+        mm = np.ascontiguousarray(m.astype(self.dtype).transpose(0, 2, 1, 3)).reshape(nf * 3, self.bone_count * 4)
         if self.groups is not None:
-            res = np.empty((nf * 3, n), dtype=np.float32)
+            res = np.empty((nf * 3, n), dtype=self.dtype)
             for lo, hi, cols, z_t in self.groups:
                 np.matmul(mm[:, cols], z_t, out=res[:, lo:hi])
             np.take(res.reshape(nf, 3 * n), self.gather, axis=1, out=out.reshape(nf, 3 * n))
         elif self.z_t is not None:
             out[...] = (mm @ self.z_t).reshape(nf, 3, n).transpose(0, 2, 1)
         else:
-            m32 = m.astype(np.float32)
-            out[...] = 0
-            w = self.weights.astype(np.float32)
+            mt = m.astype(self.dtype)
+            acc = np.zeros(out.shape, dtype=self.dtype)
+            w = self.weights.astype(self.dtype)
+            rest = self.rest.astype(self.dtype)
             for k in range(self.indices.shape[1]):
-                mk = m32[:, self.indices[:, k]]                             # n, N, 3, 4
-                out += w[None, :, k, None] * (np.einsum("fnij,nj->fni", mk[..., :3], self.rest) + mk[..., 3])
+                mk = mt[:, self.indices[:, k]]                              # n, N, 3, 4
+                acc += w[None, :, k, None] * (np.einsum("fnij,nj->fni", mk[..., :3], rest) + mk[..., 3])
+            out[...] = acc
 
 
 def positions_exact(rest, indices, weights, m) -> np.ndarray:

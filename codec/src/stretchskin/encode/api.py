@@ -59,8 +59,10 @@ class EncodeOptions:
     influences: int | None = None         # None: 2 for a chain (the paper's), 4 for clusters
     weight_power: float = 2.0              # inverse geodesic distance exponent
     min_weight: float = 0.02               # influences below this are dropped (after the fit)
-    max_error: float | None = None         # scene units
+    max_error: float | None = None         # scene units: with a residual, the bound on every coordinate
     max_error_rel: float | None = None     # fraction of the first frame's bbox diagonal
+    residual: bool = True                  # code the residual: every coordinate within max_error
+    skin_error: float | None = None        # the skin's quantization budget (scene units); None: rate control
     block_frames: int = 32
     weight_bits: int = 8
     bind_bits: int | None = None           # Draco position bits; None: from max_error
@@ -90,7 +92,7 @@ class EncodeOptions:
             bad("influences (expected an integer 1..8)", self.influences)
         if self.max_error is not None and self.max_error_rel is not None:
             bad("max_error and max_error_rel (give one)", (self.max_error, self.max_error_rel))
-        for name in ("max_error", "max_error_rel", "scene_unit"):
+        for name in ("max_error", "max_error_rel", "scene_unit", "skin_error"):
             v = getattr(self, name)
             if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 bad(f"{name} (expected a number > 0)", v)
@@ -108,8 +110,9 @@ class RestPose:
     vertices: np.ndarray          # float32 [N, 3] decoded Draco positions, input order
     faces: np.ndarray             # input faces [M, 3]
     bind: object                  # encode.bindpose.EncodedBindPose
-    max_error: float
+    max_error: float              # the archive's bound (with a residual) or quantization budget
     bbox_diagonal: float
+    skin_error: float             # the skin's quantization budget (== max_error without a residual)
 
 
 @dataclass(frozen=True)
@@ -158,9 +161,11 @@ def resolve_max_error(opts: EncodeOptions, first_frame) -> tuple[float, float]:
 def prepare_rest(first_frame, faces, opts: EncodeOptions) -> RestPose:
     """Draco-encode the rest pose; bits from the bind share of ``max_error`` unless given."""
     max_error, diag = resolve_max_error(opts, first_frame)
-    bits = opts.bind_bits if opts.bind_bits is not None else qz.bind_bits(first_frame, max_error)
+    skin_error = qz.skin_error_for(max_error, diag, opts.residual, opts.skin_error)
+    bits = opts.bind_bits if opts.bind_bits is not None else qz.bind_bits(first_frame, skin_error)
     bind = encode_bind_pose(first_frame, faces, int(bits))
-    return RestPose(np.asarray(bind.vertices, dtype=np.float32), np.asarray(faces), bind, max_error, diag)
+    return RestPose(np.asarray(bind.vertices, dtype=np.float32), np.asarray(faces), bind, max_error, diag,
+                    skin_error)
 
 
 def _quantized(w: wt.Weights, min_weight: float, weight_bits: int) -> wt.Weights:
@@ -407,7 +412,8 @@ class _Measure:
     def report(self, diagonal: float) -> dict:
         acc, fit = self.decoded, self.fit
         out = dict(rmse=acc.rmse, max_error=acc.max_error, kg=acc.kg, fit_rmse=fit.rmse, fit_kg=fit.kg,
-                   rmse_rel=acc.rmse / diagonal, max_error_rel=acc.max_error / diagonal)
+                   rmse_rel=acc.rmse / diagonal, max_error_rel=acc.max_error / diagonal,
+                   skin_rmse=acc.rmse, skin_kg=acc.kg, skin_max_error=acc.max_error)
         if self.measures["width"]:
             out["measured"] = {k: np.concatenate(v) for k, v in self.measures.items() if v}
         if self.predicted_scales:
@@ -432,6 +438,21 @@ def _report(source: Source, rb: RigBuild, plan: StretchPlan, rest: RestPose, siz
         report["physical"] = {"E": plan.model.E_pa, "psi": plan.model.psi, "r2": plan.model.r2,
                               "mid_compression": float(plan.model.compression[rb.skeleton.bone_count // 2])}
     return report
+
+
+def _residual_report(coder, rest: RestPose, measured: bool) -> dict:
+    """The bound and what the archive decodes to; the skin's own errors move to ``skin_*``."""
+    st = coder.stats
+    out = {"residual": True, "bound": coder.max_error, "bound_rel": coder.max_error / rest.bbox_diagonal,
+           "skin_error_setting": rest.skin_error, "residual_bytes": st.bytes,
+           "skin_max_abs_error": st.max_abs_residual, "outlier_vertices": st.outlier_vertices,
+           "residual_modes": {f"{p}/{s}": n for (p, s), n in sorted(st.modes.items())}}
+    if measured:
+        acc = coder.measure
+        out.update(rmse=acc.rmse, max_error=acc.max_error, max_abs_error=acc.max_abs, kg=acc.kg,
+                   rmse_rel=acc.rmse / rest.bbox_diagonal, max_error_rel=acc.max_error / rest.bbox_diagonal,
+                   max_abs_error_rel=acc.max_abs / rest.bbox_diagonal)
+    return out
 
 
 def _up_hint(source: Source, opts: EncodeOptions):
@@ -465,17 +486,20 @@ def encode_source(source: Source, path=None, options: EncodeOptions | None = Non
         plan = plan_stretch(source, rb, opts, scene_unit, sample, bar)
         # stage 4 and the writer: fit each chunk of frames, quantize it in closed loop
         bar.stage("fitting")
-        steps = qz.steps_for_error(rb.rig, rest.max_error, None if plan.mode == "none" else plan.max_scale)
+        steps = qz.steps_for_error(rb.rig, rest.skin_error, None if plan.mode == "none" else plan.max_scale)
         writer = ArchiveWriter(rb.rig, steps, has_scale=plan.mode != "none",
                                metadata=_metadata(source, opts, rb, plan, rest, scene_unit, metadata),
-                               block_frames=int(opts.block_frames), weight_bits=opts.weight_bits, bind_pose=rest.bind)
+                               block_frames=int(opts.block_frames), weight_bits=opts.weight_bits, bind_pose=rest.bind,
+                               max_error=rest.max_error if opts.residual else None)
+        if measure and writer.residual is not None:
+            writer.residual.measure = metrics.ErrorAccumulator()
         measured = _Measure(rb, plan) if measure else None
         fit_seconds = 0.0
         for s0, block in source.chunks(opts.chunk_frames):
             t0 = time.perf_counter()
             motion = fit_chunk(rb, plan, s0, block, frame_times[s0:s0 + len(block)], opts)
             fit_seconds += time.perf_counter() - t0
-            decoded = writer.add(motion)
+            decoded = writer.add(motion, positions=block if opts.residual else None)
             if measured is not None:
                 measured.add(s0, block, motion, decoded)
             bar.update(len(block))
@@ -489,6 +513,8 @@ def encode_source(source: Source, path=None, options: EncodeOptions | None = Non
     report = _report(source, rb, plan, rest, len(data), seconds)
     if measured is not None:
         report.update(measured.report(rest.bbox_diagonal))
+    if writer.residual is not None:
+        report.update(_residual_report(writer.residual, rest, measured is not None))
     return EncodeResult(None if path is not None else data, Path(path) if path is not None else None, rb.rig, report)
 
 

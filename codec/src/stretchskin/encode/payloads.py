@@ -86,6 +86,11 @@ def strm_head(frame_count: int, block_count: int, steps: Steps, has_scale: bool)
                                  steps.scale if has_scale else 0.0)
 
 
+def rsdl_payload(max_error: float) -> bytes:
+    """RSDL (spec 15.1): the bound the residual layer promises."""
+    return layout.RSDL_PAYLOAD.pack(float(max_error), bytes(8))
+
+
 def _width(top: int) -> int:
     """The narrowest of :data:`layout.PLANE_WIDTHS` that holds ``top``."""
     return next(w for w in layout.PLANE_WIDTHS if top < 1 << (8 * w))

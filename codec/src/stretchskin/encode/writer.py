@@ -3,6 +3,9 @@
 ``encode_archive(rig, motion, ...)`` returns the bytes, ``write_archive(path, ...)`` writes them
 atomically (:mod:`stretchskin.container.atomic`). ``ArchiveWriter`` takes the motion in chunks of
 frames so that memory does not grow with the archive's length (only compressed blocks are kept).
+Given a bound ``max_error`` and the input positions with each chunk, it also writes the residual
+layer (:mod:`stretchskin.encode.residual`, spec section 15) against the float64 prediction that
+the reference decoder computes, with that decoder's own code.
 Rate control is :func:`stretchskin.encode.quantize.plan`; the payloads are
 :mod:`stretchskin.encode.payloads`; the framing is :mod:`stretchskin.container.chunks`.
 """
@@ -12,16 +15,21 @@ from pathlib import Path
 
 import numpy as np
 
+from ..common.chain import linear_parts
 from ..container import layout
 from ..container.atomic import atomic_output
 from ..container.chunks import assemble
 from ..decode.bones import parse_bones
+from ..decode.motion import affine
+from ..decode.skin import parse_skin
+from ..decode.skinning import Skinner
 from ..errors import InputError
 from ..geometry import quat_to_matrix
 from ..model import Motion, Rig
 from . import payloads
 from .bindpose import EncodedBindPose, encode_bind_pose
 from .quantize import DEFAULT_BIND_BITS, ChainQuantizer, Steps, plan
+from .residual import ResidualCoder
 
 DEFAULT_BLOCK_FRAMES = 32
 
@@ -40,7 +48,8 @@ class ArchiveWriter:
 
     def __init__(self, rig: Rig, steps: Steps, *, has_scale: bool, metadata: dict | None = None,
                  block_frames: int = DEFAULT_BLOCK_FRAMES, weight_bits: int = 8,
-                 bind_pose: EncodedBindPose | None = None, bind_bits: int = DEFAULT_BIND_BITS):
+                 bind_pose: EncodedBindPose | None = None, bind_bits: int = DEFAULT_BIND_BITS,
+                 max_error: float | None = None):
         max_block = layout.HARD_LIMITS.max_block_frames
         if not isinstance(block_frames, int) or not 1 <= block_frames <= max_block:
             raise InputError(f"block_frames must be an integer in 1..{max_block}, got {block_frames!r}")
@@ -60,12 +69,30 @@ class ArchiveWriter:
         self._skin = payloads.skin_payload(rig, bind_pose.storage_order, weight_bits // 8)
         self._quantize = _quantizer(self._bone, rig.bone_count, steps, has_scale)
         self._blocks: list[tuple[int, int, bytes]] = []
+        self._residuals: list[bytes] = []
         self._pending = None
         self._times = []
         self.frame_count = 0
+        self.residual = None
+        if max_error is not None:
+            self._init_residual(float(max_error))
 
-    def add(self, motion: Motion) -> Motion:
-        """Quantize and store frames; returns their decoded motion."""
+    def _init_residual(self, max_error: float):
+        """The prediction as the reference decoder makes it: rest positions, bones and the
+        quantized weights parsed back from this writer's own payloads."""
+        parents, pivots, ori = parse_bones(memoryview(self._bone), 0, self.rig.bone_count)
+        n = self.rig.vertex_count
+        idx, wq, wmax = parse_skin(memoryview(self._skin), 0, n, self.rig.bone_count, self._bind.storage_order,
+                                   layout.HARD_LIMITS)
+        self._pivots, self._orient = pivots, quat_to_matrix(ori)
+        self._skinner = Skinner(self.rig.vertices, idx, wq.astype(np.float64) / wmax, self.rig.bone_count,
+                                dtype=np.float64)
+        rest = float(np.abs(self.rig.vertices.astype(np.float64)).max())
+        self.residual = ResidualCoder(max_error, self._bind.storage_order, rest)
+
+    def add(self, motion: Motion, positions=None) -> Motion:
+        """Quantize and store frames; returns their decoded motion. With a residual layer,
+        ``positions`` [n, N, 3] are the input frames the motion was fitted to."""
         if motion.bone_count != self.rig.bone_count:
             raise InputError(f"motion has {motion.bone_count} bones, the rig {self.rig.bone_count}")
         if (motion.scales is not None) != self.has_scale:
@@ -73,23 +100,37 @@ class ArchiveWriter:
         if self._times and motion.times[0] <= self._times[-1][-1]:
             raise InputError(f"times must increase across chunks: {motion.times[0]} after {self._times[-1][-1]}",
                              frame=self.frame_count)
+        if (positions is None) != (self.residual is None):
+            raise InputError("positions are needed with each chunk exactly when the archive has a residual layer")
+        if positions is not None and np.shape(positions) != (motion.frame_count, self.rig.vertex_count, 3):
+            raise InputError(f"positions: expected [{motion.frame_count}, {self.rig.vertex_count}, 3], "
+                             f"found {list(np.shape(positions))}", frame=self.frame_count)
         q, decoded = self._quantize(motion, self.frame_count)
         self._times.append(np.asarray(motion.times))
+        parts = [q] if positions is None else [q, decoded.rotations, decoded.translations,
+                                               decoded.scales, np.asarray(positions, dtype=np.float32)]
         if self._pending is not None:
-            q = np.concatenate([self._pending, q])
-        start = 0
-        while len(q) - start >= self.block_frames:
-            self._emit(q[start:start + self.block_frames])
+            parts = [p if p is None else np.concatenate([old, p]) for old, p in zip(self._pending, parts)]
+        start, total = 0, len(q) + (0 if self._pending is None else len(self._pending[0]))
+        while total - start >= self.block_frames:
+            self._emit([p if p is None else p[start:start + self.block_frames] for p in parts])
             start += self.block_frames
-        self._pending = q[start:] if start < len(q) else None
+        self._pending = [p if p is None else p[start:] for p in parts] if start < total else None
         self.frame_count += motion.frame_count
         if self.frame_count > layout.HARD_LIMITS.max_frames:
             raise InputError(f"more than {layout.HARD_LIMITS.max_frames} frames")
         return decoded
 
-    def _emit(self, q):
+    def _emit(self, parts):
+        q = parts[0]
         first = sum(count for _, count, _ in self._blocks)
         self._blocks.append((first, len(q), payloads.block_payload(q, first)))
+        if self.residual is not None:
+            _, g, t, s, x = parts
+            m = affine(linear_parts(g, s, self._orient), t, self._pivots, first)
+            prediction = self._skinner.positions(m)
+            payload, _ = self.residual.block(x, prediction, first, float(np.abs(m[..., 3]).max()))
+            self._residuals.append(payload)
 
     def finish(self) -> bytes:
         """The whole archive."""
@@ -102,7 +143,10 @@ class ArchiveWriter:
         fixed = [(layout.META, payloads.meta_payload(self.rig, self.frame_count, times, self.metadata)),
                  (layout.BIND, self._bind.payload), (layout.BONE, self._bone), (layout.SKIN, self._skin)]
         head = payloads.strm_head(self.frame_count, len(self._blocks), self.steps, self.has_scale)
-        return assemble(fixed, head, self._blocks)
+        if self.residual is None:
+            return assemble(fixed, head, self._blocks)
+        return assemble(fixed, head, self._blocks, residual=(payloads.rsdl_payload(self.residual.max_error),
+                                                             self._residuals))
 
 
 def _plan(rig: Rig, motion: Motion, quantization: dict) -> tuple[Steps, int, bool]:

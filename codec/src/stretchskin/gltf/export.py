@@ -53,6 +53,7 @@ class ExportReport:
     joints: int
     extensions: tuple[str, ...]
     sections: dict = field(default_factory=dict)   # bytes of the binary chunk per part
+    dropped_residual: float | None = None  # the archive's largest residual coordinate: glTF plays the skin alone
 
 
 def parse_frames(spec, frame_count: int, *, label: str = "frames") -> tuple[int, int]:
@@ -405,5 +406,8 @@ def export_gltf(archive_or_path, out_path, frames=None, draco: bool = False, fps
     glb = _container(pg, gltf, blob, ext, archive, start, stop, fps)
     with atomic_output(out_path, overwrite=overwrite) as f:
         f.write(glb)
+    dropped = None
+    if archive.has_residual:         # glTF has no residual layer: say what leaving it out costs
+        dropped = max(float(np.abs(archive.residuals(a, min(a + 256, stop))).max()) for a in range(start, stop, 256))
     return ExportReport(Path(out_path), len(glb), (start, stop), float(times[-1]), vertex_count, rig.bone_count,
-                        tuple(ext.used), dict(blob.sections))
+                        tuple(ext.used), dict(blob.sections), dropped)

@@ -78,7 +78,8 @@ class StretchSkin(Method):
         if max_error_rel is not None:
             params["q"] = label if label is not None else f"{max_error_rel:g}"
         super().__init__(**params)
-        self.options = dict(stretch=stretch, bones=bones, refine_weights=refine_weights, **options)
+        # the skin alone: these curves measure the skinning model (the residual layer has its own)
+        self.options = dict(stretch=stretch, bones=bones, refine_weights=refine_weights, residual=False, **options)
         if max_error_rel is not None:
             self.options["max_error_rel"] = max_error_rel
 

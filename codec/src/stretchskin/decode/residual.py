@@ -1,0 +1,67 @@
+"""RSDL and RBLK chunks: the residual layer (spec section 15).
+
+``parse_rsdl`` gives the bound the file promises; ``parse_rblk`` gives one block's step and its
+integers ``q`` [3, N, n] (coordinate, vertex in storage order, frame), after undoing the spatial
+and the temporal prediction with :mod:`stretchskin.common.predict`.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..common.predict import unpredict, unspatial, unzigzag
+from ..container import layout
+from ..errors import CorruptError, ReservedValueError
+from .zstd import decompress_exact
+
+
+def parse_rsdl(payload, offset: int) -> float:
+    """Max_Error of spec 15.1, checked."""
+    if len(payload) != layout.RSDL_PAYLOAD.size:
+        raise CorruptError(f"RSDL: expected {layout.RSDL_PAYLOAD.size} bytes, found {len(payload)}", offset=offset)
+    max_error, reserved = layout.RSDL_PAYLOAD.unpack(payload)
+    if not (math.isfinite(max_error) and max_error > 0):
+        raise CorruptError(f"RSDL: Max_Error must be finite and > 0, found {max_error!r}", offset=offset)
+    if reserved != bytes(len(reserved)):
+        raise ReservedValueError(f"RSDL: Reserved bytes must be 0, found {reserved.hex()}", offset=offset + 8)
+    return max_error
+
+
+def parse_rblk(payload, offset: int, first_frame: int, frame_count: int, vertex_count: int, max_error: float,
+               limits: layout.Limits) -> tuple[float, np.ndarray]:
+    """(Step, q int64 [3, N, n]) of one RBLK payload (spec 15.2), every constraint checked."""
+    h = layout.RBLK_HEAD
+    if len(payload) < h.size:
+        raise CorruptError(f"RBLK: expected at least {h.size} bytes, found {len(payload)}", offset=offset)
+    first, n, step, predictor, spatial, widths, reserved = h.unpack(payload[:h.size])
+    # "First_Frame MUST equal that of the FBLK it follows", "Block_Frames ... MUST equal"
+    if first != first_frame or n != frame_count:
+        raise CorruptError(f"RBLK: declares frames {first}+{n}, its FBLK {first_frame}+{frame_count}",
+                           offset=offset, frame=first_frame)
+    # "Step: finite, > 0, and Step / 2 <= Max_Error"
+    if not (math.isfinite(step) and step > 0 and step / 2 <= max_error):
+        raise CorruptError(f"RBLK: Step must be finite, > 0 and at most 2 Max_Error = {2 * max_error!r}, "
+                           f"found {step!r}", offset=offset + 8, frame=first)
+    if predictor not in layout.PREDICTORS:
+        raise ReservedValueError(f"RBLK: Predictor {predictor} is not assigned", offset=offset + 16, frame=first)
+    if spatial not in layout.SPATIALS:
+        raise ReservedValueError(f"RBLK: Spatial {spatial} is not assigned", offset=offset + 17, frame=first)
+    for c, w in enumerate(widths):
+        if w not in layout.PLANE_WIDTHS:
+            raise CorruptError(f"RBLK: plane {c} has Width {w}, expected 0, 1, 2 or 4", offset=offset + 18 + c,
+                               frame=first)
+    if reserved != bytes(len(reserved)):
+        raise ReservedValueError(f"RBLK: Reserved bytes must be 0, found {reserved.hex()}", offset=offset + 21,
+                                 frame=first)
+    per_plane = vertex_count * n
+    data = decompress_exact(payload[h.size:], sum(widths) * per_plane, offset + h.size, f"RBLK at frame {first}",
+                            limits)
+    q = np.zeros((3, vertex_count, n), dtype=np.int64)
+    at = 0
+    for c, w in enumerate(widths):
+        if w:
+            q[c] = unzigzag(np.frombuffer(data, dtype=f"<u{w}", count=per_plane, offset=at).reshape(vertex_count, n))
+            at += w * per_plane
+    q = unspatial(q, spatial, offset, first)
+    return step, unpredict(q, predictor, offset, first, "RBLK")

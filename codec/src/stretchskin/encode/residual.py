@@ -1,0 +1,131 @@
+"""The residual layer's encoder (spec sections 11 and 15): positions minus the skinned prediction,
+quantized closed loop on a uniform grid, predicted in time and across vertices, zstd-coded.
+
+Takes the input positions of one block and the float64 prediction that a decoder computes for
+it; gives the RBLK payload, the decoded positions (exactly the reference decoder's) and what the
+block's integers cost. The grid step comes from the bound with the margins of spec section 11,
+so the bound holds for every conforming decoder, not only for this one.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..common.predict import residuals, spatial_residuals, zigzag
+from ..container import layout
+from ..container.chunks import zstd_compressor
+from ..errors import InputError
+
+#: zstd level used to compare the predictor combinations (the chosen one is coded at the writer's level)
+TRIAL_LEVEL = 3
+#: The combinations the encoder tries per block: (Predictor, Spatial).
+MODES = tuple((p, s) for p in layout.PREDICTORS for s in layout.SPATIALS)
+
+
+def step_for(max_error: float, rest_magnitude: float, positions_magnitude: float, translation_magnitude: float) -> float:
+    """``Step = 2 (E - 2^-39 (V + X_b + T_b) - 2^-23 (X + E))`` (spec section 11): the largest
+    step whose half, plus every conforming decoder's tolerance and its rounding to float32,
+    stays within ``E``."""
+    margin = 2.0 ** -39 * (rest_magnitude + positions_magnitude + translation_magnitude) \
+        + 2.0 ** -23 * (positions_magnitude + max_error)
+    step = 2.0 * (max_error - margin)
+    if not step > 0.25 * max_error:
+        raise InputError(f"max_error {max_error:g} is too small for coordinates of magnitude {positions_magnitude:g}: "
+                         f"float32 output resolves only about {2.0 ** -23 * positions_magnitude:g} there")
+    return step
+
+
+def _width(top: int) -> int:
+    return next(w for w in layout.PLANE_WIDTHS if top < 1 << (8 * w))
+
+
+def _planes(q3: np.ndarray, predictor: int, spatial: int) -> tuple[list[int], bytes]:
+    """Widths and the concatenated planes of the integers [3, N, n] under one mode."""
+    u = zigzag(spatial_residuals(residuals(q3, predictor), spatial))
+    widths, data = [], []
+    for plane in u:
+        w = _width(int(plane.max(initial=0)))
+        widths.append(w)
+        if w:
+            data.append(np.ascontiguousarray(plane).astype(f"<u{w}").tobytes())
+    return widths, b"".join(data)
+
+
+#: A vertex is an outlier in a frame when its residual is this many times the frame's 99th
+#: percentile and more than this many times the bound: the skin does not follow it.
+OUTLIER_FACTOR = 10.0
+
+
+@dataclass
+class ResidualStats:
+    """What the residual layer carried, over the blocks coded so far."""
+
+    max_abs_residual: float = 0.0          # the largest |x - P| (the skin's error, per coordinate)
+    outliers: set = field(default_factory=set)     # vertices the skin does not follow (OUTLIER_FACTOR)
+    bytes: int = 0
+    modes: dict = field(default_factory=dict)
+
+    @property
+    def outlier_vertices(self) -> list[int]:
+        return sorted(self.outliers)
+
+
+class ResidualCoder:
+    """Codes blocks for one archive: ``block(x, p, first)`` with the input ``x`` [n, N, 3] and the
+    prediction ``p`` (float64, the reference decoder's) in the input's vertex order."""
+
+    def __init__(self, max_error: float, storage_order: np.ndarray, rest_magnitude: float):
+        if not (math.isfinite(max_error) and max_error > 0):
+            raise InputError(f"max_error must be a finite number > 0, got {max_error!r}")
+        self.max_error = float(max_error)
+        self.sigma = np.asarray(storage_order)
+        self.rest_magnitude = float(rest_magnitude)
+        self.stats = ResidualStats()
+        self.measure = None                # a metrics.ErrorAccumulator, to measure what decodes
+
+    def block(self, x: np.ndarray, p: np.ndarray, first: int, translation_magnitude: float):
+        """(RBLK payload, decoded float32 [n, N, 3]) for frames ``first ..`` of ``x``."""
+        x64 = np.asarray(x, dtype=np.float64)
+        e = self.max_error
+        step = step_for(e, self.rest_magnitude, float(max(np.abs(x64).max(), np.abs(p).max())), translation_magnitude)
+        r = x64 - p
+        q = np.rint(r / step)
+        if np.abs(q).max(initial=0) > layout.QMAX:
+            f, i, c = np.unravel_index(int(np.argmax(np.abs(q))), q.shape)
+            raise InputError(f"a particle is {abs(r[f, i, c]):g} from the skin's prediction, more than 2^28 steps of "
+                             f"{step:g}: loosen max_error", frame=first + int(f), vertex=int(i))
+        q = q.astype(np.int64)
+        decoded = (p + step * q).astype(np.float32)
+        bad = np.abs(decoded.astype(np.float64) - x64) > e
+        if bad.any():                          # cannot happen with the margins of step_for; never ship it
+            f, i, c = np.argwhere(bad)[0]
+            raise AssertionError(f"residual layer: frame {first + f} vertex {i} decodes {abs(decoded[f, i, c] - x64[f, i, c])!r} "
+                                 f"from the input, beyond {e!r}")
+        q3 = np.ascontiguousarray(q[:, self.sigma, :].transpose(2, 1, 0))        # 3, N (storage order), n
+        predictor, spatial = self._choose(q3)
+        widths, data = _planes(q3, predictor, spatial)
+        n = x.shape[0]
+        payload = (layout.RBLK_HEAD.pack(first, n, step, predictor, spatial, bytes(widths), b"\0\0\0")
+                   + zstd_compressor().compress(data))
+        st = self.stats
+        st.max_abs_residual = max(st.max_abs_residual, float(np.abs(r).max(initial=0)))
+        norm = np.linalg.norm(r, axis=-1)                                       # n, N
+        limit = np.maximum(OUTLIER_FACTOR * np.percentile(norm, 99, axis=1, keepdims=True), OUTLIER_FACTOR * e)
+        st.outliers.update(int(i) for i in np.unique(np.nonzero(norm > limit)[1]))
+        if self.measure is not None:
+            self.measure.add(x64, decoded)
+        st.bytes += len(payload)
+        st.modes[(predictor, spatial)] = st.modes.get((predictor, spatial), 0) + 1
+        return payload, decoded
+
+    @staticmethod
+    def _choose(q3: np.ndarray) -> tuple[int, int]:
+        """The (Predictor, Spatial) whose planes compress smallest at :data:`TRIAL_LEVEL`."""
+        import zstandard
+        if not q3.any():
+            return layout.PREDICTOR_NONE, layout.SPATIAL_NONE
+        trial = zstandard.ZstdCompressor(level=TRIAL_LEVEL)
+        sizes = {mode: len(trial.compress(_planes(q3, *mode)[1])) for mode in MODES}
+        return min(MODES, key=lambda mode: (sizes[mode], mode))
