@@ -38,8 +38,28 @@ def test_valid_vector_decodes(row):
     got = everything[frames]
     err = np.abs(got.astype(np.float64) - expected).reshape(len(frames), -1).max(1)
     assert (err <= tolerance(a.rig.vertices, expected)).all(), err
+    if a.has_residual:
+        # float64 prediction (spec 10, tau_r) and one rounding: within one float32 step of the
+        # expected, which is the reference result rounded to float32
+        ulp = np.spacing(np.abs(expected).astype(np.float32)).astype(np.float64)
+        assert (np.abs(got.astype(np.float64) - expected) <= ulp).all()
     for i, f in enumerate(frames):          # random access gives the same frames
         np.testing.assert_array_equal(a.frame(f), got[i])
+
+
+@pytest.mark.parametrize("name", ["residual-split", "residual-scaled", "residual-outlier"])
+def test_residual_vector_keeps_its_bound(name):
+    """tools/make_vectors.py rebuilds the residual vectors' input positions; every decoded
+    coordinate of every frame is within the archive's Max_Error of them (spec section 11)."""
+    import make_vectors
+    inputs = make_vectors.residual_inputs()
+    _, _, x, bound, _ = inputs[name]
+    a = stretchskin.open(VECTORS / "valid" / f"{name}.ssk")
+    assert a.version == (1, 1) and a.max_error == bound
+    err = np.abs(a.frames().astype(np.float64) - x.astype(np.float64))
+    assert err.max() <= bound
+    assert err.max() > 0.4 * bound             # the grid is as coarse as the bound allows
+    assert make_vectors.residual_vector(name, inputs) == (VECTORS / "valid" / f"{name}.ssk").read_bytes()
 
 
 @pytest.mark.parametrize("row", INVALID, ids=[r["path"] for r in INVALID])

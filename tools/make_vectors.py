@@ -91,6 +91,53 @@ def sibernetic_split() -> bytes:
                           {"unit": "sibernetic", "unit_m": 7.4e-6}, max_error=0.02, block_frames=2)
 
 
+def _bulge(rig, motion, amplitude: float, outlier: float = 0.0) -> np.ndarray:
+    """Frames the skin cannot follow: the motion skinned, plus a travelling bulge along the body
+    and, optionally, one particle thrown ``outlier`` units off in the middle frames."""
+    from stretchskin.model import bone_matrices
+    v = np.asarray(rig.vertices, dtype=np.float64)
+    x = positions_exact(v, rig.weight_indices, rig.weight_values,
+                        bone_matrices(rig.pivots, rig.orientations, motion))
+    f = np.arange(motion.frame_count)[:, None]
+    s = (v[:, 1] - v[:, 1].min()) / max(np.ptp(v[:, 1]), 1e-9)
+    x[..., 2] += amplitude * np.sin(6.0 * s[None, :] - 0.7 * f)
+    x[..., 0] += 0.3 * amplitude * np.cos(11.0 * s[None, :] + 0.4 * f)
+    if outlier:
+        mid = slice(motion.frame_count // 3, 2 * motion.frame_count // 3 + 1)
+        x[mid, len(v) // 2] += outlier
+    return x.astype(np.float32)
+
+
+def residual_inputs() -> dict:
+    """name -> (rig, motion, positions, bound, writer options) of the residual vectors."""
+    out = {}
+    # the Sibernetic cuticle rig of sibernetic_split (a loose vertex, split vertices), its three
+    # synthetic bone frames, and as the positions the first three real Sibernetic frames: the
+    # residual carries all the real motion; bound about 1e-2 of the diagonal
+    d = np.load(SHARED / "sibernetic" / "worm-alone-halfres.npz")
+    a = stretchskin.open(sibernetic_split())
+    x = np.concatenate([d["positions"][:3], np.tile([[[50.0, 20.0, 90.0]]], (3, 1, 1))], axis=1).astype(np.float32)
+    rig = Rig(a.rig.vertices, a.rig.faces, a.rig.parents, a.rig.pivots, a.rig.orientations,
+              a.rig.weight_indices, a.rig.weight_values)
+    out["residual-split"] = (rig, a.motion(0, 3), x, 1.5, dict(max_error=0.02, block_frames=2))
+    # OpenWorm rig with scale, 10 frames in blocks of 4, positions off the skin by a bulge of 0.5;
+    # bound about 1e-4 of the diagonal
+    rig = load_rig()
+    motion = load_motion(slice(1000, 1010), scales=True)
+    out["residual-scaled"] = (rig, motion, _bulge(rig, motion, 0.5), 0.03, dict(max_error=0.5, block_frames=4))
+    # OpenWorm rig without scale, 9 frames in blocks of 3, a bulge of 0.2 and one particle thrown
+    # 40 units off in frames 3-6 (4-byte planes); bound about 1e-5 of the diagonal
+    motion = load_motion(slice(0, 360, 40))
+    out["residual-outlier"] = (rig, motion, _bulge(rig, motion, 0.2, outlier=40.0), 0.003,
+                               dict(max_error=0.5, block_frames=3))
+    return out
+
+
+def residual_vector(name: str, inputs: dict | None = None) -> bytes:
+    rig, motion, x, bound, options = (inputs or residual_inputs())[name]
+    return encode_archive(rig, motion, {"producer": f"make_vectors {name}"}, positions=x, bound=bound, **options)
+
+
 # --------------------------------------------------------------------------------------------
 # editing helpers for invalid vectors
 
@@ -124,6 +171,8 @@ def replace_payload(data: bytes, ctype: bytes, payload: bytes, nth: int = 0, *, 
 def reindex(data: bytes) -> bytes:
     """Recompute STRM's Block_Offset fields after an edit that moved the blocks."""
     cs = chunks_of(data)
+    if len(cs) and cs[-1][1] + 12 + cs[-1][2] != len(data):
+        return data
     strm = [c for c in cs if c[0] == layout.STRM]
     if not strm:
         return data
@@ -174,6 +223,74 @@ def edit_skin(data: bytes, fn) -> bytes:
     raw = bytearray(zstandard.ZstdDecompressor().decompress(p[4:]))
     fn(raw, p[:4])
     return replace_payload(data, layout.SKIN, p[:4] + zstd(bytes(raw)))
+
+
+def edit_rblk(data: bytes, fn, nth: int = 0) -> bytes:
+    p = bytearray(payload_of(data, layout.RBLK, nth))
+    fn(p)
+    return replace_payload(data, layout.RBLK, bytes(p), nth)
+
+
+def rblk_with(data: bytes, values: np.ndarray, *, predictor=0, spatial=0, width=4, step=None, nth=0) -> bytes:
+    """An RBLK whose plane 0 holds ``values`` (zigzag-coded, the given width); planes 1-2 zero."""
+    p = payload_of(data, layout.RBLK, nth)
+    first, n, old_step, *_ = layout.RBLK_HEAD.unpack_from(p)
+    u = ((values.astype(np.int64) << 1) ^ (values.astype(np.int64) >> 63)).astype(f"<u{width}")
+    head = layout.RBLK_HEAD.pack(first, n, old_step if step is None else step, predictor, spatial,
+                                 bytes([width, 0, 0]), b"\0\0\0")
+    return replace_payload(data, layout.RBLK, head + zstd(u.tobytes()), nth)
+
+
+def residual_invalid(res: bytes):
+    """Faults of the residual layer, on the residual-split vector (2 blocks)."""
+    rsdl = payload_of(res, layout.RSDL)
+    rblk = payload_of(res, layout.RBLK)
+    n_vertices = stretchskin.open(res).rig.vertex_count
+    first, n, step, *_ = layout.RBLK_HEAD.unpack_from(rblk)
+    _, off1, len1 = find(res, layout.RBLK, 1)
+    _, offs, lens = find(res, layout.RSDL)
+    fblk1 = find(res, layout.FBLK, 1)
+    sum_over = np.zeros(n_vertices * n, dtype=np.int64)
+    sum_over[::n][:3] = (1 << 30)                 # the running sum over vertices reaches 2^31
+    q_over = np.zeros(n_vertices * n, dtype=np.int64)
+    q_over[1] = (1 << 28) + 1 - 0                 # previous predictor: q[1] = x[0] + x[1]
+    return [
+        ("crc-RSDL", "CHECKSUM", "one bit of RSDL's CRC flipped", flip_crc(res, layout.RSDL)),
+        ("crc-RBLK", "CHECKSUM", "one bit of the first RBLK's CRC flipped", flip_crc(res, layout.RBLK)),
+        ("rsdl-length", "CORRUPT", "RSDL payload of 15 bytes", replace_payload(res, layout.RSDL, rsdl[:15])),
+        ("rsdl-max-error-zero", "CORRUPT", "RSDL Max_Error = 0",
+         replace_payload(res, layout.RSDL, struct.pack("<d", 0.0) + rsdl[8:])),
+        ("rsdl-max-error-nan", "CORRUPT", "RSDL Max_Error = NaN",
+         replace_payload(res, layout.RSDL, struct.pack("<d", float("nan")) + rsdl[8:])),
+        ("rsdl-reserved", "RESERVED", "RSDL Reserved byte = 1", replace_payload(res, layout.RSDL, rsdl[:15] + b"\x01")),
+        ("rsdl-missing", "CHUNK_ORDER", "RBLK chunks without RSDL",
+         reindex(res[:offs] + res[offs + 12 + lens:])),
+        ("rblk-missing", "CHUNK_ORDER", "the second FBLK is not followed by its RBLK",
+         reindex(res[:off1] + res[off1 + 12 + len1:])),
+        ("rblk-after-ancillary", "CHUNK_ORDER", "an ancillary chunk between the second FBLK and its RBLK",
+         reindex(res[:off1] + chunk(b"teXt", b"x") + res[off1:])),
+        ("rsdl-after-fblk", "CHUNK_ORDER", "RSDL after the first FBLK",
+         reindex(insert_chunk(res[:offs] + res[offs + 12 + lens:], layout.RBLK, layout.RSDL, rsdl))),
+        ("rblk-short", "CORRUPT", "RBLK payload of 20 bytes", replace_payload(res, layout.RBLK, rblk[:20])),
+        ("rblk-first-frame", "CORRUPT", "the second RBLK's First_Frame differs from its FBLK's",
+         edit_rblk(res, lambda p: p.__setitem__(0, 7), nth=1)),
+        ("rblk-frame-count", "CORRUPT", "RBLK Block_Frames differs from its FBLK's",
+         edit_rblk(res, lambda p: p.__setitem__(4, n + 1))),
+        ("rblk-step-zero", "CORRUPT", "RBLK Step = 0", edit_rblk(res, lambda p: p.__setitem__(slice(8, 16), struct.pack("<d", 0.0)))),
+        ("rblk-step-large", "CORRUPT", "RBLK Step = 2 Max_Error x 1.01 (its half is beyond the bound)",
+         edit_rblk(res, lambda p: p.__setitem__(slice(8, 16), struct.pack("<d", 2.02 * struct.unpack("<d", rsdl[:8])[0])))),
+        ("rblk-predictor", "RESERVED", "RBLK Predictor = 3", edit_rblk(res, lambda p: p.__setitem__(16, 3))),
+        ("rblk-spatial", "RESERVED", "RBLK Spatial = 2", edit_rblk(res, lambda p: p.__setitem__(17, 2))),
+        ("rblk-width", "CORRUPT", "RBLK plane 0 Width = 3", edit_rblk(res, lambda p: p.__setitem__(18, 3))),
+        ("rblk-reserved", "RESERVED", "RBLK Reserved byte = 1", edit_rblk(res, lambda p: p.__setitem__(21, 1))),
+        ("rblk-zstd-size", "CORRUPT", "RBLK zstd frame declares one byte more than its planes",
+         replace_payload(res, layout.RBLK, rblk[:layout.RBLK_HEAD.size]
+                         + zstd(zstandard.ZstdDecompressor().decompress(rblk[layout.RBLK_HEAD.size:]) + b"\0"))),
+        ("rblk-sum-overflow", "CORRUPT", "RBLK Spatial 1: the running sum over vertices passes 2^30",
+         rblk_with(res, sum_over, spatial=1)),
+        ("rblk-qmax", "CORRUPT", "RBLK Predictor 1: a residual integer of 2^28 + 1",
+         rblk_with(res, q_over, predictor=1)),
+    ]
 
 
 def edit_block(data: bytes, fn, nth: int = 0) -> bytes:
@@ -332,15 +449,25 @@ def fblk_garbage(base: bytes) -> bytes:
 
 
 def expected_positions(data: bytes, frames: list[int]) -> np.ndarray:
+    """The reference decoder's float64 result rounded to float32: the skin (spec 10), plus
+    ``Step q`` of the residual layer in float64 when the file has one (spec 15)."""
     a = stretchskin.open(data)
     m = np.concatenate([a.bone_matrices(f, f + 1) for f in frames])
-    return positions_exact(a.rig.vertices, a.rig.weight_indices, a.rig.weight_values, m).astype("<f4")
+    p = positions_exact(a.rig.vertices, a.rig.weight_indices, a.rig.weight_values, m)
+    if a.has_residual:
+        sigma = a.bind_pose.storage_order
+        for k, f in enumerate(frames):
+            i = a.header.block_of(f)
+            step, q = a._block_residual(i)
+            p[k][sigma] += step * q[:, :, f - int(a.header.first_frames[i])].T
+    return p.astype("<f4")
 
 
 def build():
     """{relative path: bytes} and the manifest rows."""
     files, rows = {}, []
     minimal_b = minimal()
+    res_in = residual_inputs()
     valid = [
         ("minimal", minimal_b, "all", "1 bone, 1 frame, 1 triangle, with scale"),
         ("worm-100", worm_100(), "0,1,31,32,33,63,64,95,96,99",
@@ -353,6 +480,13 @@ def build():
         ("ancillary", insert_chunk(minimal_b, layout.SEND, b"teXt", b"an ancillary chunk a decoder skips"),
          "all", "minimal with an unknown ancillary chunk"),
         ("minor-version", set_bytes(minimal_b, 9, b"\x07"), "all", "minimal with Version_Minor 7"),
+        ("residual-split", residual_vector("residual-split", res_in), "all", "1.1 residual layer, bound 1.5 (about 1e-2 of the diagonal): "
+         "the Sibernetic cuticle rig (split and loose vertices) with the first 3 real Sibernetic frames, "
+         "no scale, 2 blocks"),
+        ("residual-scaled", residual_vector("residual-scaled", res_in), "0,3,4,7,8,9", "1.1 residual layer, bound 0.03 (about 1e-4 of the "
+         "diagonal): OpenWorm rig with scale, 10 frames in 3 blocks, a bulge the skin cannot follow"),
+        ("residual-outlier", residual_vector("residual-outlier", res_in), "0,2,3,5,6,8", "1.1 residual layer, bound 0.003 (about 1e-5 of "
+         "the diagonal): OpenWorm rig, no scale, 9 frames in 3 blocks, one particle 40 units off the skin"),
     ]
     for name, data, frames, desc in valid:
         a = stretchskin.open(data)
@@ -361,7 +495,8 @@ def build():
         files[f"valid/{name}.expected.f32"] = expected_positions(data, flist).tobytes()
         rows.append((f"valid/{name}.ssk", "ok", 0, "-", ",".join(map(str, flist)), hashlib.sha256(data).hexdigest(), desc))
     multi = dict((n, d) for n, d, _, _ in valid)["sibernetic-split"]
-    for name, code, desc, data in invalid_vectors(minimal_b, multi):
+    residual = dict((n, d) for n, d, _, _ in valid)["residual-split"]
+    for name, code, desc, data in invalid_vectors(minimal_b, multi) + residual_invalid(residual):
         files[f"invalid/{name}.ssk"] = data
         rows.append((f"invalid/{name}.ssk", "error", CODES[code], code, "-", hashlib.sha256(data).hexdigest(), desc))
     header = "path\texpect\tcode\terror\tframes\tsha256\tdescription\n"

@@ -164,12 +164,16 @@ def encode_archive(rig: Rig, motion: Motion, metadata: dict | None = None, *, ma
                    rotation_step: float | None = None, translation_step: float | None = None,
                    scale_step: float | None = None, block_frames: int = DEFAULT_BLOCK_FRAMES,
                    weight_bits: int = 8, bind_pose: EncodedBindPose | None = None,
-                   bind_bits: int | None = None) -> bytes:
+                   bind_bits: int | None = None, positions=None, bound: float | None = None) -> bytes:
     """Quantize ``motion`` for ``rig`` and return the archive's bytes.
 
     Quantization: either ``max_error`` (scene units; the most that quantization may add to any
     vertex, split as in spec section 11; default 2e-3 of the rest pose's bbox diagonal), or
     explicit ``rotation_step`` (rad), ``translation_step`` (scene units) and ``scale_step`` (log).
+
+    With ``positions`` [F, N, 3] (the frames the motion stands for) and ``bound`` (scene units),
+    the archive has a residual layer: every decoded coordinate is within ``bound`` of
+    ``positions`` (spec sections 11 and 15); ``max_error`` then only sets the skin's steps.
     """
     if not isinstance(rig, Rig) or not isinstance(motion, Motion):
         raise InputError("expected a Rig and a Motion")
@@ -178,9 +182,11 @@ def encode_archive(rig: Rig, motion: Motion, metadata: dict | None = None, *, ma
     steps, bits, has_scale = _plan(rig, motion, dict(max_error=max_error, rotation_step=rotation_step,
                                                       translation_step=translation_step, scale_step=scale_step,
                                                       bind_bits=bind_bits, bind_pose=bind_pose))
+    if (positions is None) != (bound is None):
+        raise InputError("give positions and bound together (a residual layer needs both)")
     w = ArchiveWriter(rig, steps, has_scale=has_scale, metadata=metadata, block_frames=block_frames,
-                      weight_bits=weight_bits, bind_pose=bind_pose, bind_bits=bits)
-    w.add(motion)
+                      weight_bits=weight_bits, bind_pose=bind_pose, bind_bits=bits, max_error=bound)
+    w.add(motion, positions=positions)
     return w.finish()
 
 
