@@ -1,15 +1,21 @@
 /**
- * Opening an archive: the decoder's public object (spec sections 2-10).
+ * Opening an archive: the decoder's public object (spec sections 2-10 and 15).
  *
  * `openArchive(bytes)` scans the whole chunk table first (spec section 3, steps 1-6; so a
  * cut-off file is TRUNCATED before anything else), decodes and checks everything before the
- * first block (META, BIND, BONE, SKIN, STRM), and decodes a frame block, after checking its
- * CRC, only when a frame in it is asked for; the block index in STRM gives random access.
+ * first block (META, BIND, BONE, SKIN, STRM, and RSDL when the file has a residual layer), and
+ * decodes a frame block (FBLK, then its RBLK), after checking its CRC, only when a frame in it
+ * is asked for; the block index in STRM gives random access.
+ *
+ * Without a residual layer a frame is the skinned motion (spec section 10), computed in
+ * float64 and rounded to float32. With one, the skinned motion is the prediction P, kept in
+ * float64, and frame `f` of vertex `sigma[e]` is `P_c + Step q[c][e][f]` rounded once to
+ * float32 (spec section 15.2): every coordinate is then within `maxError` of the original.
  */
 import { CorruptError } from "./errors.js";
 import {
-  BIND, BONE, CHUNK_OVERHEAD, Limits, META, SKIN, STRM, STRM_ENTRY_FIELD, STRM_FIELD, VERSION_MAJOR, resolveLimits,
-  strmEntryOffset,
+  BIND, BONE, CHUNK_OVERHEAD, Limits, META, RSDL, SKIN, STRM, STRM_ENTRY_FIELD, STRM_FIELD, VERSION_MAJOR,
+  resolveLimits, strmEntryOffset,
 } from "./layout.js";
 import { ChunkRef, ChunkScanner, payloadOffset, readPayload } from "./reader.js";
 import { Metadata, parseMeta } from "./meta.js";
@@ -19,6 +25,7 @@ import { parseSkin } from "./skin.js";
 import { StreamHeader, blockOf, parseBlock, parseStrm } from "./stream.js";
 import { BlockMotion, orientationMatrices, reconstruct } from "./motion.js";
 import { Skinner } from "./skinning.js";
+import { BlockResidual, parseRblk, parseRsdl } from "./residual.js";
 import { loadZstd } from "./zstd.js";
 
 export interface OpenOptions extends DracoOptions {
@@ -79,9 +86,20 @@ export class Archive {
   readonly frameCount: number;
   readonly version: [number, number];
   readonly limits: Limits;
+  /**
+   * Max_Error of RSDL (spec section 15.1): with a residual layer, every coordinate of every
+   * decoded frame is within it of the original, in scene units (spec section 11). `null` for
+   * an archive without a residual layer, whose error is what the skin leaves (no bound).
+   */
+  readonly maxError: number | null;
   private readonly orient: Float64Array;
   private readonly skinner: Skinner;
   private cache: { block: number; motion: BlockMotion } | undefined;
+  private residualCache: { block: number; residual: BlockResidual } | undefined;
+  /** The float64 prediction of one frame (residual layer only). */
+  private readonly prediction: Float64Array;
+  /** Blocks whose Block_Offset has been checked, and blocks that have fully arrived. */
+  private offsetsChecked = 0;
   private checkedBlocks = 0;
 
   /** Built from a scanner that has passed STRM; `bytes()` gives the bytes received so far. */
@@ -98,6 +116,7 @@ export class Archive {
     const bones = parseBones(p.get(BONE)!, at(BONE), b);
     const skin = parseSkin(p.get(SKIN)!, at(SKIN), n, b, bp.storageOrder, limits);
     this.stream = parseStrm(p.get(STRM)!, at(STRM), f, limits);
+    this.maxError = scanner.hasResidual ? parseRsdl(p.get(RSDL)!, at(RSDL)) : null;
     this.frameCount = f;
     this.rig = {
       vertexCount: n, faceCount: m, boneCount: b, vertices: bp.vertices, faces: bp.faces,
@@ -107,10 +126,17 @@ export class Archive {
     };
     this.orient = orientationMatrices(bones.orientations);
     this.skinner = new Skinner(bp.vertices, skin.indices, skin.quantizedWeights, skin.weightMax, skin.influences);
+    this.prediction = new Float64Array(this.maxError === null ? 0 : 3 * n);
     this.checkBlocks(scanner.done);
   }
 
-  /** "the b-th FBLK chunk of the file starts at Block_Offset of block b"; all blocks present when `complete`. */
+  /** True when the archive has a residual layer (RSDL, RBLK: spec section 15). */
+  get hasResidual(): boolean {
+    return this.maxError !== null;
+  }
+
+  /** "the b-th FBLK chunk of the file starts at Block_Offset of block b"; all blocks present when
+   * `complete`. A block has arrived with its FBLK and, with a residual layer, its RBLK. */
   protected checkBlocks(complete: boolean): void {
     const h = this.stream, blocks = this.scanner.blocks;
     const strmAt = payloadOffset(this.scanner.critical.get(STRM)!);
@@ -118,13 +144,14 @@ export class Archive {
       throw new CorruptError(`STRM lists ${h.blockCount} blocks, the file has ${complete ? "" : "at least "}${blocks.length} FBLK chunks`,
         { offset: strmAt + STRM_FIELD.blockCount });
     }
-    for (let i = this.checkedBlocks; i < blocks.length; i++) {
+    for (let i = this.offsetsChecked; i < blocks.length; i++) {
       if (blocks[i].offset !== h.blockOffsets[i]) {
         throw new CorruptError(`STRM: Block_Offset of block ${i} is ${h.blockOffsets[i]}, the FBLK chunk is at ${blocks[i].offset}`,
           { offset: strmAt + strmEntryOffset(i) + STRM_ENTRY_FIELD.blockOffset });
       }
     }
-    this.checkedBlocks = blocks.length;
+    this.offsetsChecked = blocks.length;
+    this.checkedBlocks = this.scanner.completeBlocks;
   }
 
   /** Frames whose block has arrived (all of them once the archive is complete). */
@@ -144,11 +171,13 @@ export class Archive {
     return blockOf(this.stream, this.frameIndex(f));
   }
 
-  /** Stored bytes of the block holding frame `f` (its whole FBLK chunk) over its frame count. */
+  /** Stored bytes of the block holding frame `f` (its whole FBLK chunk, and RBLK chunk with a
+   * residual layer) over its frame count; NaN before the block has arrived. */
   bytesPerFrame(f: number): number {
     const b = this.blockOf(f);
-    const ref = this.scanner.blocks[b];
-    const size = ref ? ref.length + CHUNK_OVERHEAD : NaN;
+    const ref = this.scanner.blocks[b], res = this.scanner.residuals[b];
+    let size = b < this.checkedBlocks ? ref.length + CHUNK_OVERHEAD : NaN;
+    if (this.hasResidual) size += res ? res.length + CHUNK_OVERHEAD : NaN;
     return size / this.stream.blockFrames[b];
   }
 
@@ -163,13 +192,17 @@ export class Archive {
     return f;
   }
 
+  private arrived(block: number): void {
+    if (block >= this.checkedBlocks) {
+      throw new RangeError(`block ${block} has not arrived yet (${this.checkedBlocks} of ${this.stream.blockCount})`);
+    }
+  }
+
   /** Decoded motion of a block (the last one is cached). */
   blockMotion(block: number): BlockMotion {
     if (this.cache?.block === block) return this.cache.motion;
+    this.arrived(block);
     const ref = this.scanner.blocks[block];
-    if (!ref || block >= this.checkedBlocks) {
-      throw new RangeError(`block ${block} has not arrived yet (${this.checkedBlocks} of ${this.stream.blockCount})`);
-    }
     // "MUST make it [the CRC check] before it uses any byte of that payload"
     const payload = readPayload(this.bytes(), ref);
     const q = parseBlock(payload, payloadOffset(ref), this.stream, block, this.rig.boneCount, this.limits);
@@ -177,6 +210,22 @@ export class Archive {
       this.stream, this.stream.firstFrames[block]);
     this.cache = { block, motion };
     return motion;
+  }
+
+  /** Decoded residual of a block, from its RBLK (the last one is cached); a RangeError for an
+   * archive without a residual layer. */
+  blockResidual(block: number): BlockResidual {
+    if (this.residualCache?.block === block) return this.residualCache.residual;
+    if (this.maxError === null) throw new RangeError("this archive has no residual layer (RSDL)");
+    this.arrived(block);
+    const ref = this.scanner.residuals[block];
+    // "MUST make it [the CRC check] before it uses any byte of that payload"
+    const payload = readPayload(this.bytes(), ref);
+    const h = this.stream;
+    const residual = parseRblk(payload, payloadOffset(ref), h.firstFrames[block], h.blockFrames[block],
+      this.rig.vertexCount, this.rig.storageOrder, this.maxError, this.limits);
+    this.residualCache = { block, residual };
+    return residual;
   }
 
   /** Bone motion of frame `f`: rotations, pivot positions, scales and 3x4 bone matrices. */
@@ -204,27 +253,83 @@ export class Archive {
     return out;
   }
 
-  /** Vertex positions of frame `f` by CPU skinning, float32 [N * 3], input vertex order. */
+  /**
+   * Decoded vertex positions of frame `f`, float32 [N * 3], input vertex order, into `out` when
+   * given. Without a residual layer: the skinned motion (CPU skinning in float64, rounded to
+   * float32). With one: the float64 prediction plus `Step q`, rounded once to float32, every
+   * coordinate within {@link maxError} of the original.
+   */
   positions(f: number, out?: Float32Array): Float32Array {
+    const b = this.blockOf(f);
+    const nb = this.rig.boneCount, i = f - this.stream.firstFrames[b];
+    const m = this.blockMotion(b).matrices.subarray(12 * nb * i, 12 * nb * (i + 1));
+    if (this.maxError === null) return this.skinner.positions(m, out);
+    const r = this.blockResidual(b);
+    const p = this.skinner.prediction(m, this.prediction);
+    const per = p.length, res = out ?? new Float32Array(per), q = r.q, step = r.step;
+    // "P_c + Step q[c][e][f], computed in float64 ... and rounded to float32": the store into a
+    // Float32Array rounds to nearest, ties to even
+    for (let k = 0, o = i * per; k < per; k++, o++) res[k] = p[k] + step * q[o];
+    return res;
+  }
+
+  /**
+   * The skinned motion of frame `f` alone, float32 [N * 3], input vertex order: what GPU
+   * skinning shows (the prediction of spec section 10 rounded to float32). The same as
+   * {@link positions} for an archive without a residual layer.
+   */
+  skinPositions(f: number, out?: Float32Array): Float32Array {
     const b = this.blockOf(f);
     const nb = this.rig.boneCount, i = f - this.stream.firstFrames[b];
     return this.skinner.positions(this.blockMotion(b).matrices.subarray(12 * nb * i, 12 * nb * (i + 1)), out);
   }
 
-  /** Frames `start..stop-1`, float32 [(stop - start) * N * 3], frame-major. */
+  /**
+   * The decoded residual `Step q` of frame `f` (spec section 15.2), float32 [N * 3], input
+   * vertex order (zeros for an archive without a residual layer): what is added to the skinned
+   * motion, e.g. after GPU skinning or for a colour map. Reads the block's RBLK only.
+   */
+  residual(f: number, out?: Float32Array): Float32Array {
+    const per = this.rig.vertexCount * 3;
+    const res = out ?? new Float32Array(per);
+    const b = this.blockOf(f);
+    if (this.maxError === null) return res.fill(0);
+    const r = this.blockResidual(b), q = r.q, step = r.step;
+    for (let k = 0, o = (f - this.stream.firstFrames[b]) * per; k < per; k++, o++) res[k] = step * q[o];
+    return res;
+  }
+
+  /** Frames `start..stop-1` of {@link positions}, float32 [(stop - start) * N * 3], frame-major. */
   frames(start = 0, stop = this.frameCount): Float32Array {
+    return this.range(start, stop, (f, out) => this.positions(f, out));
+  }
+
+  /** Frames `start..stop-1` of {@link skinPositions} (the skinned motion alone), frame-major. */
+  skinFrames(start = 0, stop = this.frameCount): Float32Array {
+    return this.range(start, stop, (f, out) => this.skinPositions(f, out));
+  }
+
+  /** Frames `start..stop-1` of {@link residual} (`Step q`, zeros without a residual layer), frame-major. */
+  residuals(start = 0, stop = this.frameCount): Float32Array {
+    return this.range(start, stop, (f, out) => this.residual(f, out));
+  }
+
+  private range(start: number, stop: number, one: (f: number, out: Float32Array) => Float32Array): Float32Array {
     if (!(Number.isInteger(start) && Number.isInteger(stop) && 0 <= start && start <= stop && stop <= this.frameCount)) {
       throw new RangeError(`frame range ${start}:${stop} is outside 0:${this.frameCount}`);
     }
     const per = this.rig.vertexCount * 3;
     const out = new Float32Array((stop - start) * per);
-    for (let f = start; f < stop; f++) this.positions(f, out.subarray((f - start) * per, (f - start + 1) * per));
+    for (let f = start; f < stop; f++) one(f, out.subarray((f - start) * per, (f - start + 1) * per));
     return out;
   }
 
-  /** Decode every block now (checks every FBLK: CRC, header, zstd, |q|). */
+  /** Decode every block now (checks every FBLK and RBLK: CRC, header, zstd, |q|, in file order). */
   verifyBlocks(): void {
-    for (let b = 0; b < this.stream.blockCount; b++) this.blockMotion(b);
+    for (let b = 0; b < this.stream.blockCount; b++) {
+      this.blockMotion(b);
+      if (this.hasResidual) this.blockResidual(b);
+    }
   }
 }
 

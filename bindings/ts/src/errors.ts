@@ -4,7 +4,7 @@
  * Every error thrown while decoding derives from {@link StretchSkinError} and carries the
  * stable integer `code` of the spec (the Python and C decoders use the same numbers; C negates
  * them), its `codeName` (`"TRUNCATED"`, ...), and where the fault is: the file `offset` of the
- * structure at fault, and the `frame` / `bone` when they are known.
+ * structure at fault, and the `frame` / `bone` / `vertex` when they are known.
  */
 
 export const ErrorCode = {
@@ -26,6 +26,8 @@ export interface Where {
   offset?: number;
   frame?: number;
   bone?: number;
+  /** Position in the storage order sigma of spec section 5 (RBLK's vertex-major planes). */
+  vertex?: number;
 }
 
 export class StretchSkinError extends Error {
@@ -38,12 +40,15 @@ export class StretchSkinError extends Error {
   readonly offset?: number;
   readonly frame?: number;
   readonly bone?: number;
+  /** Storage position of the vertex at fault (RBLK). */
+  readonly vertex?: number;
 
   constructor(codeName: ErrorCodeName, message: string, where: Where = {}) {
     const at: string[] = [];
     if (where.offset !== undefined) at.push(`byte offset ${where.offset}`);
     if (where.frame !== undefined) at.push(`frame ${where.frame}`);
     if (where.bone !== undefined) at.push(`bone ${where.bone}`);
+    if (where.vertex !== undefined) at.push(`vertex ${where.vertex}`);
     super(`[${codeName}] ${message}${at.length ? ` (at ${at.join(", ")})` : ""}`);
     this.name = new.target.name;
     this.code = ErrorCode[codeName];
@@ -52,6 +57,7 @@ export class StretchSkinError extends Error {
     this.offset = where.offset;
     this.frame = where.frame;
     this.bone = where.bone;
+    this.vertex = where.vertex;
   }
 }
 

@@ -1,10 +1,13 @@
 /**
- * stretchskin: decoder for `.ssk` archives (format-spec/spec.md, format version 1).
+ * stretchskin: decoder for `.ssk` archives (format-spec/spec.md, format version 1.1: 1.0 files
+ * and files with a residual layer).
  *
  * ```ts
  * import { openArchive } from "stretchskin";
  * const a = await openArchive(bytes);
  * a.frameCount; a.rig; a.motion(i).matrices; a.positions(i);
+ * a.maxError;            // the bound of every coordinate (residual layer), or null
+ * a.skinPositions(i);    // the skinned motion alone; a.residual(i): what the residual adds
  * ```
  */
 export * from "./errors.js";
@@ -14,4 +17,5 @@ export { StreamingArchive, openArchiveStream, type ByteSource, type StreamOption
 export { loadDraco, type DracoOptions } from "./bindpose.js";
 export { type Metadata, sourceIds } from "./meta.js";
 export { type StreamHeader } from "./stream.js";
+export { type BlockResidual } from "./residual.js";
 export { Skinner } from "./skinning.js";

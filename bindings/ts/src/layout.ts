@@ -1,5 +1,5 @@
 /**
- * Container layout: every constant of the format in one place (spec sections 2-12), the CRC-32
+ * Container layout: every constant of the format in one place (spec sections 2-15), the CRC-32
  * of section 1 and the caller's limits. The counterpart of the Python package's
  * `container/layout.py`; a parser names a byte of the format only through this module.
  */
@@ -9,7 +9,10 @@ import { LimitError } from "./errors.js";
 /** `89 53 53 4B 0D 0A 1A 0A`. */
 export const SIGNATURE = new Uint8Array([0x89, 0x53, 0x53, 0x4b, 0x0d, 0x0a, 0x1a, 0x0a]);
 export const VERSION_MAJOR = 1;
+/** What a writer writes for a file without a residual layer ... */
 export const VERSION_MINOR = 0;
+/** ... and with one (spec section 2). A decoder accepts any Version_Minor. */
+export const VERSION_MINOR_RESIDUAL = 1;
 /** Offsets in the file of the header's fields (u8 Version_Major, u8 Version_Minor, u16 Flags). */
 export const HEADER_FIELD = { versionMajor: 8, versionMinor: 9, flags: 10 } as const;
 export const HEADER_SIZE = 12;
@@ -33,8 +36,17 @@ export const SKIN = "SKIN";
 export const STRM = "STRM";
 export const FBLK = "FBLK";
 export const SEND = "SEND";
-/** Critical chunks in the order they must appear (FBLK repeats Block_Count times). */
-export const CRITICAL_ORDER = [META, BIND, BONE, SKIN, STRM, FBLK, SEND] as const;
+/** Residual-layer parameters (version 1.1, spec section 15.1). */
+export const RSDL = "RSDL";
+/** The residual of one block (version 1.1, spec section 15.2). */
+export const RBLK = "RBLK";
+/** Critical chunks that come once each, in this order, before the frame blocks (spec section 3). */
+export const FIXED_ORDER: readonly string[] = [META, BIND, BONE, SKIN, STRM];
+/** Every critical chunk type of the format: FIXED_ORDER, an optional RSDL, then FBLK (each
+ * immediately followed by its RBLK when RSDL is present) Block_Count times, then SEND. */
+export const CRITICAL_TYPES: readonly string[] = [...FIXED_ORDER, RSDL, FBLK, RBLK, SEND];
+/** Chunks whose CRC may be checked when their block is decoded rather than when scanned (step 5). */
+export const LAZY_TYPES: readonly string[] = [FBLK, RBLK];
 
 // --- META (spec section 4) -------------------------------------------------------------------
 /** "dt >= 2^-40 max(|t0|, |t0 + dt (F - 1)|)", so that the frame times are distinct. */
@@ -110,6 +122,27 @@ export const PREDICTORS: readonly number[] = [PREDICTOR_NONE, PREDICTOR_PREVIOUS
 export const QMAX = 2 ** 28;
 /** `|Scale_Step q| <= 64` for every value of planes 6-8. */
 export const MAX_LOG_SCALE = 64;
+
+// --- RSDL and RBLK: the residual layer (spec section 15) -----------------------------------
+/** RSDL: f64 Max_Error, u8[8] Reserved; the payload is exactly 16 bytes. */
+export const RSDL_FIELD = { maxError: 0, reserved: 8 } as const;
+export const RSDL_RESERVED_SIZE = 8;
+export const RSDL_SIZE = 16;
+/** RBLK: u32 First_Frame, u32 Block_Frames, f64 Step, u8 Predictor, u8 Spatial, u8[3] Width,
+ * u8[3] Reserved, then the zstd frame. */
+export const RBLK_FIELD = {
+  firstFrame: 0, blockFrames: 4, step: 8, predictor: 16, spatial: 17, widths: 18, reserved: 21, data: 24,
+} as const;
+export const RBLK_HEAD_SIZE = 24;
+export const RBLK_RESERVED_SIZE = 3;
+/** Coordinate planes x, y, z of the scene axes. */
+export const RBLK_PLANES = 3;
+/** Spatial 0: none; 1: previous vertex in storage order (a running sum over the vertices). */
+export const SPATIAL_NONE = 0;
+export const SPATIAL_PREVIOUS = 1;
+export const SPATIALS: readonly number[] = [SPATIAL_NONE, SPATIAL_PREVIOUS];
+/** "every resulting |y| MUST be at most 2^30" after the spatial running sum. */
+export const RESIDUAL_SUM_MAX = 2 ** 30;
 
 /** Hard limits of spec section 12; a caller may lower any of them. */
 export interface Limits {

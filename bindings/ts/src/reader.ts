@@ -3,9 +3,12 @@
  *
  * Takes the bytes of an archive, or the bytes of one received so far; runs the signature and
  * header checks and steps 1-6 of "Reading a chunk" for every chunk, in file order, checking the
- * CRC of every chunk but FBLK before it reads the next header (FBLK payloads are CRC-checked
- * when their block is decoded: spec section 3, step 5 allows it). It gives a table of chunk
- * references; it copies and allocates nothing sized by the file.
+ * CRC of every chunk but FBLK and RBLK before it reads the next header (their payloads are
+ * CRC-checked when their block is decoded: spec section 3, step 5 allows it). It gives a table
+ * of chunk references; it copies and allocates nothing sized by the file.
+ *
+ * Order (spec section 3): META, BIND, BONE, SKIN, STRM once each, an optional RSDL, then the
+ * FBLK chunks, each immediately followed by its RBLK when RSDL is present, then SEND.
  *
  * The scanner is incremental: `advance(bytes, final)` goes as far as the bytes allow and says
  * whether it reached SEND. With `final` false a structure cut off by the end of the bytes
@@ -16,8 +19,8 @@ import {
   TruncatedError, UnknownCriticalChunkError, UnsupportedVersionError,
 } from "./errors.js";
 import {
-  CHUNK_CRC_SIZE, CHUNK_HEAD_SIZE, CHUNK_LENGTH_AT, CHUNK_OVERHEAD, CHUNK_TYPE_SIZE, CRITICAL_ORDER, FBLK, HEADER_FIELD,
-  HEADER_SIZE, Limits, SEND, SIGNATURE, VERSION_MAJOR, crc32, isCritical, view,
+  CHUNK_CRC_SIZE, CHUNK_HEAD_SIZE, CHUNK_LENGTH_AT, CHUNK_OVERHEAD, CHUNK_TYPE_SIZE, CRITICAL_TYPES, FBLK, FIXED_ORDER,
+  HEADER_FIELD, HEADER_SIZE, LAZY_TYPES, Limits, RBLK, RSDL, SEND, SIGNATURE, VERSION_MAJOR, crc32, isCritical, view,
 } from "./layout.js";
 
 /** Where one chunk lies in the file. */
@@ -58,18 +61,22 @@ const hexBytes = (b: Uint8Array) => Array.from(b, (c) => c.toString(16).padStart
 export class ChunkScanner {
   /** All chunks so far, in file order. */
   readonly chunks: ChunkRef[] = [];
-  /** The critical chunks other than FBLK, by type. */
+  /** The critical chunks that occur once (all but FBLK and RBLK), by type. */
   readonly critical = new Map<string, ChunkRef>();
-  /** CRC-checked payloads of the critical chunks other than FBLK. */
+  /** CRC-checked payloads of the critical chunks that occur once, SEND's aside. */
   readonly payloads = new Map<string, Uint8Array>();
   /** FBLK chunks in file order. */
   readonly blocks: ChunkRef[] = [];
+  /** RBLK chunks in file order, one per block, when the file has RSDL (else empty). */
+  readonly residuals: ChunkRef[] = [];
   /** Ancillary chunks (their CRC checked). */
   readonly ancillary: ChunkRef[] = [];
   minor = -1;
   done = false;
   private offset = HEADER_SIZE;
-  private position = 0;          // index into CRITICAL_ORDER of the next expected chunk
+  private position = 0;          // how many of FIXED_ORDER have been seen
+  private needRblk = false;      // the last chunk was an FBLK of a file with RSDL
+  private pending = "";          // type of a chunk whose header is in but not yet the rest of it
 
   constructor(private readonly limits: Limits) {}
 
@@ -107,14 +114,17 @@ export class ChunkScanner {
       }
       // Step 4: "fewer than Length + 4 bytes left: TRUNCATED".
       if (length + CHUNK_CRC_SIZE > left - CHUNK_HEAD_SIZE) {
+        this.pending = type;
         if (!final) return false;
         throw new TruncatedError(
           `chunk ${type} declares ${length} payload bytes + ${CHUNK_CRC_SIZE} CRC bytes, ${left - CHUNK_HEAD_SIZE} bytes left`,
           { offset: offset + CHUNK_LENGTH_AT });
       }
       const ref: ChunkRef = { type, offset, length };
-      // Step 5: the CRC "MUST be made before the next chunk header is read, except for FBLK".
-      const payload = type === FBLK ? undefined : readPayload(bytes, ref);
+      this.pending = "";
+      // Step 5: the CRC "MUST be made before the next chunk header is read, except for FBLK
+      // and RBLK chunks".
+      const payload = LAZY_TYPES.includes(type) ? undefined : readPayload(bytes, ref);
       // Step 6: order.
       this.order(ref, payload);
       this.chunks.push(ref);
@@ -167,36 +177,67 @@ export class ChunkScanner {
 
   private order(ref: ChunkRef, payload: Uint8Array | undefined): void {
     const type = ref.type;
+    const at = { offset: ref.offset };
     if (!isCritical(type)) {
-      // "Ancillary chunks MAY appear between any two chunks after META and before SEND."
-      if (this.chunks.length === 0) {
-        throw new ChunkOrderError(`expected chunk META first, found ancillary ${type}`, { offset: ref.offset });
-      }
+      // "Ancillary chunks MAY appear between any two chunks after META and before SEND, except
+      // between an FBLK and its RBLK"
+      if (this.chunks.length === 0) throw new ChunkOrderError(`expected chunk META first, found ancillary ${type}`, at);
+      if (this.needRblk) throw new ChunkOrderError(`expected chunk RBLK right after its FBLK, found ancillary ${type}`, at);
       this.ancillary.push(ref);
       return;
     }
-    if (!(CRITICAL_ORDER as readonly string[]).includes(type)) {
-      throw new UnknownCriticalChunkError(`critical chunk ${type} is not defined by format 1.${this.minor}`,
-        { offset: ref.offset });
+    if (!CRITICAL_TYPES.includes(type)) {
+      throw new UnknownCriticalChunkError(`critical chunk ${type} is not defined by format 1.${this.minor}`, at);
     }
-    const expected = CRITICAL_ORDER[this.position];
-    if (type === FBLK && expected === FBLK) {
-      this.blocks.push(ref);
-    } else if (type === SEND && expected === FBLK && this.blocks.length > 0) {
-      this.critical.set(type, ref);
-    } else if (type === expected && type !== FBLK) {
+    const fixed = FIXED_ORDER.length;
+    if (this.needRblk) {
+      // "an RBLK MUST immediately follow its FBLK"; "an FBLK not followed by an RBLK in a file
+      // with RSDL" is CHUNK_ORDER
+      if (type !== RBLK) throw new ChunkOrderError(`expected chunk RBLK right after its FBLK, found ${type}`, at);
+      this.residuals.push(ref);
+      this.needRblk = false;
+    } else if (this.position < fixed && type === FIXED_ORDER[this.position]) {
       this.critical.set(type, ref);
       this.payloads.set(type, payload!);
       this.position++;
+    } else if (this.position === fixed && type === RSDL && this.blocks.length === 0 && !this.hasResidual) {
+      this.critical.set(type, ref);
+      this.payloads.set(type, payload!);
+    } else if (this.position === fixed && type === FBLK) {
+      this.blocks.push(ref);
+      this.needRblk = this.hasResidual;
+    } else if (type === SEND && this.blocks.length > 0) {
+      this.critical.set(type, ref);
     } else {
-      const what = expected === FBLK ? "at least one FBLK" : expected;
-      throw new ChunkOrderError(`expected chunk ${what}, found ${type}`, { offset: ref.offset });
+      // an RBLK in a file without RSDL, a second RSDL, RSDL after an FBLK, ... included
+      throw new ChunkOrderError(`expected chunk ${this.expected()}, found ${type}`, at);
     }
   }
 
-  /** True once every chunk before the first FBLK has been scanned (META..STRM). */
+  /** What the order allows next, for messages. */
+  private expected(): string {
+    if (this.position < FIXED_ORDER.length) return FIXED_ORDER[this.position];
+    if (this.blocks.length === 0) return this.hasResidual ? "FBLK" : "RSDL or FBLK";
+    return "FBLK or SEND";
+  }
+
+  /** True when the file has an RSDL chunk (seen so far: it comes before the first FBLK). */
+  get hasResidual(): boolean {
+    return this.critical.has(RSDL);
+  }
+
+  /** Blocks whose chunks have all arrived: FBLK, and its RBLK when the file has RSDL. */
+  get completeBlocks(): number {
+    return this.hasResidual ? this.residuals.length : this.blocks.length;
+  }
+
+  /**
+   * True once everything before the first FBLK has been scanned: META..STRM, and whether an
+   * RSDL is present, which is known at RSDL, or at the first FBLK's header (RSDL precedes it).
+   */
   get headComplete(): boolean {
-    return this.position >= CRITICAL_ORDER.indexOf(FBLK);
+    if (this.position < FIXED_ORDER.length) return false;
+    return this.done || this.hasResidual || this.blocks.length > 0 || this.pending === FBLK;
   }
 }
 

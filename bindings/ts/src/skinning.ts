@@ -2,9 +2,13 @@
  * Linear blend skinning on the CPU (spec section 10, step 6).
  *
  * Takes the rest positions, the influences and the bone matrices of one frame ([B][12],
- * row-major 3x4 [A_j | t_j - A_j p_j]); gives float32 [N * 3]:
- * `v'_i = sum_k (W_k / W_max) (A_{J_k} (v_i - p_{J_k}) + t_{J_k})`, computed as the blended
- * matrix applied to v_i (the spec allows any order of products and sums in step 6).
+ * row-major 3x4 [A_j | t_j - A_j p_j]); gives
+ * `v'_i = sum_k (W_k / W_max) (A_{J_k} (v_i - p_{J_k}) + t_{J_k})` as the sum over influences
+ * of `W_k / W_max` times `M_{J_k} [v_i; 1]` (the spec allows any order of products and sums in
+ * step 6), computed in float64 and either rounded once to float32 ({@link Skinner.positions})
+ * or kept in float64 ({@link Skinner.prediction}: the prediction of an archive with a residual
+ * layer, which spec section 10 requires in float64, within tau_r = 2^-40 (V + X_f + T_f); this
+ * sum errs by a few float64 ulps of V + X_f + T_f).
  */
 
 export class Skinner {
@@ -22,11 +26,19 @@ export class Skinner {
     }
   }
 
-  /** Skinned positions of one frame into `out` (allocated when not given). */
+  /** Skinned positions of one frame, rounded to float32, into `out` (allocated when not given). */
   positions(m: Float64Array, out?: Float32Array): Float32Array {
+    return this.skin(m, out ?? new Float32Array(this.rest.length));
+  }
+
+  /** Skinned positions of one frame in float64 (the prediction P of spec section 10). */
+  prediction(m: Float64Array, out?: Float64Array): Float64Array {
+    return this.skin(m, out ?? new Float64Array(this.rest.length));
+  }
+
+  private skin<T extends Float32Array | Float64Array>(m: Float64Array, res: T): T {
     const rest = this.rest, at = this.at, w = this.w, k = this.influences;
     const n = rest.length / 3;
-    const res = out ?? new Float32Array(n * 3);
     for (let i = 0, e = 0, v = 0; i < n; i++, v += 3) {
       const x = rest[v], y = rest[v + 1], z = rest[v + 2];
       let ox = 0, oy = 0, oz = 0;

@@ -37,6 +37,21 @@ test("ssk-decode writes the frames of a range", async () => {
   assert.equal(readFileSync(out).length, a.frameCount * a.rig.vertexCount * 12);
 });
 
+test("ssk-decode writes the corrected frames of a residual archive (skin + Step q)", async () => {
+  const row = manifest().find((r) => r.path === "valid/residual-outlier.ssk");
+  const a = await openArchive(readVector(row));
+  const out = join(dir, "r.f32");
+  const r = run(vector(row.path), out, "--frames", "2:4");
+  assert.equal(r.status, 0, r.stderr);
+  const b = readFileSync(out);
+  const got = new Float32Array(b.buffer.slice(b.byteOffset, b.byteOffset + b.byteLength));
+  assert.deepEqual(got, a.frames(2, 4));
+  assert.notDeepEqual(got, a.skinFrames(2, 4), "not the skin alone");
+  const e = readFileSync(vector(row.path.replace(/\.ssk$/, ".expected.f32")));
+  const per = a.rig.vertexCount * 3, k = row.frames.indexOf(2);
+  assert.deepEqual(got.subarray(0, per), new Float32Array(e.buffer.slice(e.byteOffset + 4 * k * per, e.byteOffset + 4 * (k + 1) * per)));
+});
+
 test("ssk-decode writes to standard output for '-'", async () => {
   const a = await openArchive(readFileSync(vector("valid/minimal.ssk")));
   const r = spawnSync(process.execPath, [CLI, vector("valid/minimal.ssk"), "-"]);

@@ -1,11 +1,13 @@
-// Conformance: every vector of tests/vectors/manifest.tsv (spec sections 10 and 13).
-// Valid vectors decode (all frames) to the expected positions within tau_f; invalid ones give
-// exactly their code (open, then decode every frame); every proper prefix of every valid
+// Conformance: every vector of tests/vectors/manifest.tsv (spec sections 10, 13 and 15).
+// Valid vectors decode (all frames) to the expected positions: within tau_f without a residual
+// layer; with one (the float64 prediction plus Step q, rounded once), within 1 float32 ulp of
+// the reference decoder's, and so within the file's Max_Error of what it promises. Invalid ones
+// give exactly their code (open, then decode every frame); every proper prefix of every valid
 // vector gives TRUNCATED.
 import { test } from "node:test";
 import assert from "node:assert/strict";
 import { openArchive, StretchSkinError, loadDraco } from "../dist/src/index.js";
-import { bboxDiagonal, frameError, manifest, readExpected, readVector } from "./vectors.mjs";
+import { bboxDiagonal, frameError, largestTranslation, manifest, readExpected, readVector, ulpDistance } from "./vectors.mjs";
 
 const rows = manifest();
 const draco = await loadDraco();
@@ -30,12 +32,35 @@ for (const row of rows.filter((r) => r.expect === "ok")) {
     const per = a.rig.vertexCount * 3;
     assert.equal(expected.length, row.frames.length * per, "expected.f32 size");
     const D = bboxDiagonal(a.rig.vertices);
+    assert.equal(a.hasResidual, row.path.startsWith("valid/residual-"), "residual vectors are named residual-*");
     row.frames.forEach((f, k) => {
-      const { err, tau } = frameError(frames[f], expected.subarray(k * per, (k + 1) * per), D);
-      assert.ok(err <= tau, `frame ${f}: max error ${err} > tau ${tau}`);
+      const want = expected.subarray(k * per, (k + 1) * per);
+      if (a.hasResidual) {
+        const { ulps, at } = ulpDistance(frames[f], want);
+        assert.ok(ulps <= 1, `frame ${f}: ${ulps} float32 ulps from the expected at ${at} (${frames[f][at]} vs ${want[at]})`);
+      } else {
+        const { err, tau } = frameError(frames[f], want, D, largestTranslation(a.boneMatrices(f)));
+        assert.ok(err <= tau, `frame ${f}: max error ${err} > tau ${tau}`);
+      }
     });
   });
 }
+
+test("the manifest has residual vectors (format 1.1), each decoding to more than its skin", async () => {
+  const residual = rows.filter((r) => r.expect === "ok" && r.path.startsWith("valid/residual-"));
+  assert.ok(residual.length >= 3, `${residual.length} residual vectors`);
+  for (const row of residual) {
+    const a = await openArchive(readVector(row), { dracoModule: draco });
+    assert.equal(a.version[1], 1, `${row.path}: Version_Minor`);
+    assert.ok(a.maxError > 0, `${row.path}: maxError ${a.maxError}`);
+    let moved = 0;
+    for (let f = 0; f < a.frameCount; f++) {
+      const p = a.positions(f), s = a.skinPositions(f), r = a.residual(f);
+      for (let i = 0; i < p.length; i++) moved = Math.max(moved, Math.abs(p[i] - s[i]), Math.abs(r[i]));
+    }
+    assert.ok(moved > a.maxError, `${row.path}: the residual moves a coordinate by ${moved} (Max_Error ${a.maxError})`);
+  }
+});
 
 for (const row of rows.filter((r) => r.expect === "error")) {
   test(`invalid ${row.path} -> ${row.error} (${row.code}): ${row.description}`, async () => {

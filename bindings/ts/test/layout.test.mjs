@@ -80,6 +80,23 @@ test("layout.ts agrees with the Python package's container/layout.py", () => {
   same("INDEX_SIZES", [...L.INDEX_SIZES]);
   same("WEIGHT_MAX", { ...L.WEIGHT_MAX });
   same("MAX_U8_BONES", L.MAX_U8_BONES);
+  // the residual layer (spec sections 2, 3 and 15)
+  same("VERSION_MINOR_RESIDUAL", L.VERSION_MINOR_RESIDUAL);
+  same("RSDL", [...L.RSDL].map((c) => c.charCodeAt(0)));
+  same("RBLK", [...L.RBLK].map((c) => c.charCodeAt(0)));
+  same("RSDL_PAYLOAD", L.RSDL_SIZE);
+  same("RBLK_HEAD", L.RBLK_HEAD_SIZE);
+  same("SPATIAL_NONE", L.SPATIAL_NONE);
+  same("SPATIAL_PREVIOUS", L.SPATIAL_PREVIOUS);
+  assert.deepEqual(L.SPATIALS, [L.SPATIAL_NONE, L.SPATIAL_PREVIOUS]);
+  same("RESIDUAL_SUM_MAX", L.RESIDUAL_SUM_MAX);
+  assert.equal(L.RSDL_FIELD.reserved + L.RSDL_RESERVED_SIZE, L.RSDL_SIZE);
+  assert.equal(L.RBLK_FIELD.widths + L.RBLK_PLANES, L.RBLK_FIELD.reserved);
+  assert.equal(L.RBLK_FIELD.reserved + L.RBLK_RESERVED_SIZE, L.RBLK_HEAD_SIZE);
+  assert.equal(L.RBLK_FIELD.data, L.RBLK_HEAD_SIZE);
+  assert.deepEqual([...L.FIXED_ORDER], ["META", "BIND", "BONE", "SKIN", "STRM"]);
+  assert.deepEqual([...L.CRITICAL_TYPES], [...L.FIXED_ORDER, "RSDL", "FBLK", "RBLK", "SEND"]);
+  assert.deepEqual([...L.LAZY_TYPES], ["FBLK", "RBLK"]);
   for (const [py_, ts] of [["max_chunk_length", "maxChunkLength"], ["max_vertices", "maxVertices"],
     ["max_faces", "maxFaces"], ["max_bones", "maxBones"], ["max_frames", "maxFrames"],
     ["max_block_frames", "maxBlockFrames"], ["max_decompressed", "maxDecompressed"], ["max_depth", "maxDepth"]]) {

@@ -50,12 +50,39 @@ export function bboxDiagonal(v) {
   return Math.hypot(hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]);
 }
 
-/** Largest |got - want| and tau_f = 1e-5 D + 1e-6 X_f for one frame. */
-export function frameError(got, want, D) {
+/** Largest |got - want| and tau_f = 1e-5 D + 1e-6 (X_f + T_f) for one frame (spec section 10);
+ * T_f, the largest |t_j - A_j p_j| of the frame, from {@link largestTranslation} (0 if not given). */
+export function frameError(got, want, D, T = 0) {
   let err = 0, xf = 0;
   for (let i = 0; i < want.length; i++) {
     err = Math.max(err, Math.abs(got[i] - want[i]));
     xf = Math.max(xf, Math.abs(want[i]));
   }
-  return { err, tau: 1e-5 * D + 1e-6 * xf };
+  return { err, tau: 1e-5 * D + 1e-6 * (xf + T) };
+}
+
+/** T_f: the largest absolute entry of the columns t_j - A_j p_j of bone matrices [B * 12]. */
+export function largestTranslation(m) {
+  let t = 0;
+  for (let o = 0; o < m.length; o += 4) t = Math.max(t, Math.abs(m[o + 3]));
+  return t;
+}
+
+const f32 = new Float32Array(1), i32 = new Int32Array(f32.buffer);
+/** A float32 as an integer that counts representable values in order (-0 and +0 both 0). */
+function ordinal(x) {
+  f32[0] = x;
+  const i = i32[0];
+  return i < 0 ? -(i & 0x7fffffff) : i;
+}
+
+/** Largest distance between got[i] and want[i] in float32 ulps (representable values apart),
+ * with the index where it is reached. */
+export function ulpDistance(got, want) {
+  let worst = 0, at = -1;
+  for (let i = 0; i < want.length; i++) {
+    const d = Math.abs(ordinal(got[i]) - ordinal(want[i]));
+    if (!(d <= worst)) { worst = d; at = i; }
+  }
+  return { ulps: worst, at };
 }

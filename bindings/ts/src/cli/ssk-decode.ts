@@ -4,7 +4,7 @@
  * exit status of the C `ssk-decode` (bindings/c/tools/ssk-decode.c); see {@link HELP}.
  *
  * Takes an archive file; gives the decoded vertex positions of frames A..B-1 as raw
- * little-endian float32 [frames][N][3]. Every failure is one line on stderr and an exit status,
+ * little-endian float32 [frames][N][3] (with a residual layer, the corrected positions). Every failure is one line on stderr and an exit status,
  * never a stack trace.
  */
 import { closeSync, openSync, readFileSync, renameSync, unlinkSync, writeSync } from "node:fs";
@@ -22,7 +22,8 @@ const HELP = `${USAGE}
 
 Decodes a stretchskin archive (.ssk) to raw little-endian float32 vertex positions,
 [frames][N][3], frame-major, in the input's vertex order. OUT.f32 may be "-" for
-standard output.
+standard output. An archive with a residual layer (format 1.1) gives the corrected
+positions (skinned prediction + residual), each coordinate within its Max_Error.
 
   --frames A:B   frames A..B-1, a half-open range; either end may be left out
                  ("5:", ":10"); default: all frames

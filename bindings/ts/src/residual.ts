@@ -1,0 +1,171 @@
+/**
+ * RSDL and RBLK chunks: the residual layer (spec section 15).
+ *
+ * `parseRsdl` takes the RSDL payload; gives Max_Error, the bound that every decoded coordinate
+ * of the file meets (spec section 11). `parseRblk` takes one RBLK payload with what its FBLK,
+ * META and BIND say (first frame, frame count, N, the storage order sigma) and Max_Error; gives
+ * the block's Step and its integers q, after the zigzag, the spatial running sum and the
+ * prediction along frames are undone, as an Int32Array laid out [frame][vertex][coordinate]
+ * in the input's vertex order. Frame `First_Frame + f` of vertex sigma[e] is then
+ * `P_c + Step q` (archive.ts). The counterpart of the Python package's `decode/residual.py`.
+ */
+import { CorruptError, LimitError, ReservedValueError } from "./errors.js";
+import {
+  Limits, PLANE_WIDTHS, PREDICTORS, QMAX, RBLK_FIELD, RBLK_HEAD_SIZE, RBLK_PLANES, RBLK_RESERVED_SIZE,
+  RESIDUAL_SUM_MAX, RSDL_FIELD, RSDL_RESERVED_SIZE, RSDL_SIZE, SPATIALS, SPATIAL_PREVIOUS, view,
+} from "./layout.js";
+import { unpredict, unzigzag } from "./predict.js";
+import { decompressExact } from "./zstd.js";
+
+/** The decoded residual of one block. */
+export interface BlockResidual {
+  /** Step, the grid step in scene units. */
+  step: number;
+  /** n, frames in the block. */
+  frames: number;
+  /** q [n][N][3], input vertex order: the residual of coordinate c of vertex i in frame f is
+   * `step * q[(f N + i) 3 + c]`. */
+  q: Int32Array;
+}
+
+/** Max_Error of the RSDL payload (spec 15.1), checked. */
+export function parseRsdl(payload: Uint8Array, offset: number): number {
+  // "The payload length MUST be exactly 16 (CORRUPT)."
+  if (payload.length !== RSDL_SIZE) {
+    throw new CorruptError(`RSDL: expected ${RSDL_SIZE} bytes, found ${payload.length}`, { offset });
+  }
+  const maxError = view(payload).getFloat64(RSDL_FIELD.maxError, true);
+  // "Max_Error: the bound of section 11 in scene units, finite, > 0"
+  if (!(Number.isFinite(maxError) && maxError > 0)) {
+    throw new CorruptError(`RSDL: Max_Error must be finite and > 0, found ${maxError}`, { offset: offset + RSDL_FIELD.maxError });
+  }
+  // "Reserved: MUST be 0 (RESERVED)"
+  const reserved = payload.subarray(RSDL_FIELD.reserved, RSDL_FIELD.reserved + RSDL_RESERVED_SIZE);
+  if (reserved.some((b) => b !== 0)) {
+    throw new ReservedValueError(`RSDL: Reserved bytes must be 0, found ${hexBytes(reserved)}`,
+      { offset: offset + RSDL_FIELD.reserved });
+  }
+  return maxError;
+}
+
+const hexBytes = (b: Uint8Array) => Array.from(b, (c) => c.toString(16).padStart(2, "0")).join(" ");
+
+interface RblkHead { step: number; predictor: number; spatial: number; widths: number[] }
+
+/** The fixed fields of an RBLK payload, checked in the order of the table of spec 15.2. */
+function readRblkHead(payload: Uint8Array, offset: number, firstFrame: number, frames: number,
+                      maxError: number): RblkHead {
+  const F = RBLK_FIELD;
+  if (payload.length < RBLK_HEAD_SIZE) {
+    throw new CorruptError(`RBLK: expected at least ${RBLK_HEAD_SIZE} bytes, found ${payload.length}`, { offset });
+  }
+  const dv = view(payload);
+  const first = dv.getUint32(F.firstFrame, true), n = dv.getUint32(F.blockFrames, true);
+  const at = (field: number) => ({ offset: offset + field, frame: firstFrame });
+  // "First_Frame: MUST equal that of the FBLK it follows"; "Block_Frames: n, MUST equal that of
+  // the FBLK it follows"
+  if (first !== firstFrame || n !== frames) {
+    throw new CorruptError(`RBLK: declares frames ${first}+${n}, its FBLK ${firstFrame}+${frames}`, at(F.firstFrame));
+  }
+  // "Step: grid step in scene units: finite, > 0, and Step / 2 <= Max_Error"
+  const step = dv.getFloat64(F.step, true);
+  if (!(Number.isFinite(step) && step > 0 && step / 2 <= maxError)) {
+    throw new CorruptError(`RBLK: Step must be finite, > 0 and at most 2 Max_Error = ${2 * maxError}, found ${step}`,
+      at(F.step));
+  }
+  // "Predictor: 0, 1 or 2 ... other values RESERVED"; "Spatial: 0 (none) or 1 ... other values RESERVED"
+  const predictor = payload[F.predictor], spatial = payload[F.spatial];
+  if (!PREDICTORS.includes(predictor)) throw new ReservedValueError(`RBLK: Predictor ${predictor} is not assigned`, at(F.predictor));
+  if (!SPATIALS.includes(spatial)) throw new ReservedValueError(`RBLK: Spatial ${spatial} is not assigned`, at(F.spatial));
+  // "Width: bytes per value of each coordinate plane: 0, 1, 2 or 4"
+  const widths = Array.from(payload.subarray(F.widths, F.widths + RBLK_PLANES));
+  widths.forEach((w, c) => {
+    if (!PLANE_WIDTHS.includes(w)) {
+      throw new CorruptError(`RBLK: plane ${c} has Width ${w}, expected ${PLANE_WIDTHS.join(", ")}`, at(F.widths + c));
+    }
+  });
+  const reserved = payload.subarray(F.reserved, F.reserved + RBLK_RESERVED_SIZE);
+  if (reserved.some((b) => b !== 0)) {
+    throw new ReservedValueError(`RBLK: Reserved bytes must be 0, found ${hexBytes(reserved)}`, at(F.reserved));
+  }
+  return { step, predictor, spatial, widths };
+}
+
+/** Where one plane lies in the decompressed data and how to undo it. */
+interface Plane {
+  data: Uint8Array;
+  dv: DataView;
+  /** Byte offset of the plane in `data`, its Width (1, 2 or 4), its index c. */
+  at: number;
+  width: number;
+  c: number;
+  predictor: number;
+  spatial: number;
+}
+
+/** Steps 1-3 of spec 15.2 for one plane of non-zero width, into q [n][N][3] (input order). */
+function decodePlane(p: Plane, vertexCount: number, n: number, sigma: Uint32Array, q: Int32Array,
+                     offset: number, firstFrame: number): void {
+  const { data, dv, width, c } = p;
+  const spatial = p.spatial === SPATIAL_PREVIOUS;
+  const prev = new Float64Array(n);   // y[e-1][0..n-1] after the running sum
+  const x = new Float64Array(n);
+  for (let e = 0; e < vertexCount; e++) {
+    // element e n + f (vertex-major in the storage order, frame-fastest), little-endian
+    for (let f = 0, b = p.at + width * e * n; f < n; f++, b += width) {
+      // 1. "y[e][f] = zigzag^-1(u[e][f])": |y| <= 2^31
+      let y = unzigzag(width === 1 ? data[b] : width === 2 ? dv.getUint16(b, true) : dv.getUint32(b, true));
+      if (spatial) {
+        // 2. "y[e][f] = y[e][f] + y[e-1][f] for e = 1 .. N-1 in this order ... every resulting
+        // |y| MUST be at most 2^30": the sum of |y| <= 2^31 and a checked |prev| <= 2^30 is
+        // below 2^32, exact in float64
+        y += prev[f];
+        if (Math.abs(y) > RESIDUAL_SUM_MAX) {
+          throw new CorruptError(`RBLK: plane ${c}: the running sum over the vertices reaches ${y}, beyond 2^${Math.log2(RESIDUAL_SUM_MAX)} ` +
+            `(storage position ${e}, vertex ${sigma[e]})`, { offset, frame: firstFrame + f, vertex: e });
+        }
+        prev[f] = y;
+      }
+      x[f] = y;
+    }
+    // 3. "q[e][0..n-1] from y[e][0..n-1] by the Predictor's rule of section 9, and every |q|
+    // MUST be at most 2^28"
+    const bad = unpredict(p.predictor, x, n);
+    if (bad >= 0) {
+      throw new CorruptError(`RBLK: plane ${c} value exceeds 2^${Math.log2(QMAX)} in magnitude ` +
+        `(storage position ${e}, vertex ${sigma[e]})`, { offset, frame: firstFrame + bad, vertex: e });
+    }
+    for (let f = 0, o = 3 * sigma[e] + c, s = 3 * vertexCount; f < n; f++, o += s) q[o] = x[f];
+  }
+}
+
+/**
+ * The RBLK payload of a block whose FBLK declares frames `firstFrame .. firstFrame + frames - 1`
+ * (spec 15.2), every constraint checked: the header in the spec's order, then the zstd frame
+ * (exactly `sum_c Width[c] N n` bytes), then each plane.
+ */
+export function parseRblk(payload: Uint8Array, offset: number, firstFrame: number, frames: number, vertexCount: number,
+                          storageOrder: Uint32Array, maxError: number, limits: Limits): BlockResidual {
+  const { step, predictor, spatial, widths } = readRblkHead(payload, offset, firstFrame, frames, maxError);
+  const perPlane = vertexCount * frames;
+  // Not in the spec's limits: the decoded block (3 N n int32 values) is held at once; bound it
+  // like a decompressed size, as stream.ts does for FBLK.
+  const decoded = perPlane * RBLK_PLANES * Int32Array.BYTES_PER_ELEMENT;
+  if (decoded > limits.maxDecompressed) {
+    throw new LimitError(`RBLK: block at frame ${firstFrame} (${frames} frames x ${vertexCount} vertices) decodes to ` +
+      `${decoded} bytes, the limit is ${limits.maxDecompressed}`, { offset, frame: firstFrame });
+  }
+  const total = widths.reduce((a, w) => a + w, 0) * perPlane;
+  const dataAt = RBLK_FIELD.data;
+  const data = decompressExact(payload.subarray(dataAt), total, offset + dataAt, `RBLK at frame ${firstFrame}`, limits);
+  const dv = new DataView(data.buffer, data.byteOffset, data.byteLength);
+  const q = new Int32Array(perPlane * RBLK_PLANES);
+  let at = 0;
+  widths.forEach((width, c) => {
+    // "A plane of width 0 holds no bytes and all its values are 0" (so are its sums and q)
+    if (width === 0) return;
+    decodePlane({ data, dv, at, width, c, predictor, spatial }, vertexCount, frames, storageOrder, q, offset, firstFrame);
+    at += width * perPlane;
+  });
+  return { step, frames, q };
+}

@@ -1,0 +1,155 @@
+// Test helper: residual archives (spec section 15) made from a 1.0 vector, with integers the
+// test chooses, so that the decoder's planes, zigzag, spatial sum, prediction and storage order
+// can be checked against known values, and single faults placed. Not an encoder: the skin part
+// is the vector's, q is given. The zstd frames hold raw blocks (RFC 8878 3.1.1.2), which every
+// zstd decoder reads.
+import { crc32 } from "../dist/src/layout.js";
+
+const enc = new TextEncoder();
+const dec = new TextDecoder();
+
+/** The chunks of an archive: [{ type, payload }] (payloads copied), and its header bytes. */
+export function chunksOf(bytes) {
+  const dv = new DataView(bytes.buffer, bytes.byteOffset, bytes.byteLength);
+  const out = [];
+  for (let o = 12; o < bytes.length;) {
+    const type = dec.decode(bytes.subarray(o, o + 4)), len = dv.getUint32(o + 4, true);
+    out.push({ type, payload: bytes.slice(o + 8, o + 8 + len) });
+    o += 12 + len;
+  }
+  return { header: bytes.slice(0, 12), chunks: out };
+}
+
+/** One zstd frame of raw blocks holding `data` (Single_Segment, 8-byte Frame_Content_Size). */
+export function rawZstd(data) {
+  const parts = [Uint8Array.of(0x28, 0xb5, 0x2f, 0xfd, 0xe0)];
+  const fcs = new Uint8Array(8);
+  new DataView(fcs.buffer).setBigUint64(0, BigInt(data.length), true);
+  parts.push(fcs);
+  const MAX = 1 << 17;
+  let at = 0;
+  do {
+    const size = Math.min(MAX, data.length - at), last = at + size >= data.length ? 1 : 0;
+    const h = last | (size << 3);
+    parts.push(Uint8Array.of(h & 0xff, (h >> 8) & 0xff, (h >> 16) & 0xff), data.subarray(at, at + size));
+    at += size;
+  } while (at < data.length);
+  return concat(parts);
+}
+
+export function concat(parts) {
+  const out = new Uint8Array(parts.reduce((a, p) => a + p.length, 0));
+  let at = 0;
+  for (const p of parts) { out.set(p, at); at += p.length; }
+  return out;
+}
+
+/** RSDL payload: f64 Max_Error, 8 reserved bytes. */
+export function rsdl(maxError, reserved = 0) {
+  const p = new Uint8Array(16);
+  new DataView(p.buffer).setFloat64(0, maxError, true);
+  p[8] = reserved;
+  return p;
+}
+
+const zigzag = (x) => (x >= 0 ? 2 * x : -2 * x - 1);
+
+/** Temporal residuals of q[0..n-1] (the inverse of the table of spec section 9). */
+function temporal(q, predictor) {
+  return q.map((v, f) => (predictor === 0 || f === 0 ? v : predictor === 1 || f === 1 ? v - q[f - 1]
+    : v - 2 * q[f - 1] + q[f - 2]));
+}
+
+/**
+ * RBLK payload of a block: `q(c, e, f)` gives the integer of coordinate c, storage position e,
+ * frame f; `head` overrides header fields ({ first, n, step, predictor, spatial, widths,
+ * reserved }); `u` overrides one stored value: { c, e, f, value } (after the coding).
+ */
+export function rblk({ first, n, vertexCount, step, predictor = 0, spatial = 0, q, widths, reserved = [0, 0, 0], u }) {
+  const planes = [];
+  for (let c = 0; c < 3; c++) {
+    const t = [];
+    for (let e = 0; e < vertexCount; e++) t.push(temporal(Array.from({ length: n }, (_, f) => q(c, e, f)), predictor));
+    const y = t.map((row, e) => (spatial === 1 && e > 0 ? row.map((v, f) => v - t[e - 1][f]) : row));
+    const us = y.flat().map(zigzag);
+    if (u && u.c === c) us[u.e * n + u.f] = u.value;
+    planes.push(us);
+  }
+  const w = widths ?? planes.map((us) => {
+    const m = us.reduce((a, v) => (v > a ? v : a), 0);
+    return m === 0 ? 0 : m < 256 ? 1 : m < 65536 ? 2 : 4;
+  });
+  const data = new Uint8Array(planes.reduce((a, us, c) => a + us.length * w[c], 0));
+  const dv = new DataView(data.buffer);
+  let at = 0;
+  planes.forEach((us, c) => {
+    if (w[c] === 0) return;
+    for (const v of us) {
+      if (w[c] === 1) dv.setUint8(at, v); else if (w[c] === 2) dv.setUint16(at, v, true); else dv.setUint32(at, v, true);
+      at += w[c];
+    }
+  });
+  const head = new Uint8Array(24);
+  const hv = new DataView(head.buffer);
+  hv.setUint32(0, first, true);
+  hv.setUint32(4, n, true);
+  hv.setFloat64(8, step, true);
+  head[16] = predictor;
+  head[17] = spatial;
+  head.set(w, 18);
+  head.set(reserved, 21);
+  return concat([head, rawZstd(data)]);
+}
+
+/** The FBLK header's First_Frame and Block_Frames. */
+export function blockFrames(fblk) {
+  const dv = new DataView(fblk.buffer, fblk.byteOffset, fblk.byteLength);
+  return { first: dv.getUint32(0, true), n: dv.getUint32(4, true) };
+}
+
+/**
+ * A residual archive from a 1.0 archive: RSDL after STRM, an RBLK after each FBLK, made by
+ * `block(b, first, n)` (returning rblk()'s options), Version_Minor 1.
+ */
+export function withResidual(bytes, { maxError, vertexCount, block }) {
+  const { header, chunks } = chunksOf(bytes);
+  const out = [];
+  let b = 0;
+  for (const ch of chunks) {
+    out.push(ch);
+    if (ch.type === "STRM") out.push({ type: "RSDL", payload: rsdl(maxError) });
+    if (ch.type === "FBLK") {
+      const { first, n } = blockFrames(ch.payload);
+      out.push({ type: "RBLK", payload: rblk({ first, n, vertexCount, ...block(b++, first, n) }) });
+    }
+  }
+  header[9] = 1;
+  return assemble(header, out);
+}
+
+/** Chunks to a file: STRM's Block_Offset entries set to where the FBLK chunks land, CRCs computed. */
+export function assemble(header, chunks) {
+  let at = 12;
+  const fblkAt = [];
+  for (const ch of chunks) {
+    if (ch.type === "FBLK") fblkAt.push(at);
+    at += 12 + ch.payload.length;
+  }
+  const parts = [header];
+  for (const ch of chunks) {
+    let payload = ch.payload;
+    if (ch.type === "STRM") {
+      payload = payload.slice();
+      const dv = new DataView(payload.buffer);
+      const count = dv.getUint32(4, true);
+      for (let b = 0; b < count && b < fblkAt.length; b++) dv.setBigUint64(36 + 16 * b, BigInt(fblkAt[b]), true);
+    }
+    const head = new Uint8Array(8);
+    head.set(enc.encode(ch.type));
+    new DataView(head.buffer).setUint32(4, payload.length, true);
+    const crc = new Uint8Array(4);
+    new DataView(crc.buffer).setUint32(0, crc32(payload, crc32(head.subarray(0, 4))), true);
+    parts.push(head, payload, crc);
+  }
+  return concat(parts);
+}
