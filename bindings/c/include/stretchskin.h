@@ -4,16 +4,18 @@
  * The format is defined by format-spec/spec.md ("the spec"); section numbers below refer to it.
  *
  * SAFETY. Every function that takes archive bytes (ssk_open_memory, ssk_open_file) and every
- * function that decodes frame blocks (ssk_decode_frames, ssk_bone_matrices, ssk_bone_motion,
- * ssk_verify) is SAFE ON UNTRUSTED INPUT: any byte sequence gives either success or one of
+ * function that decodes frame blocks (ssk_decode_frames, ssk_skin_frames, ssk_residual_frames,
+ * ssk_bone_matrices, ssk_bone_motion, ssk_verify) is SAFE ON UNTRUSTED INPUT: any byte sequence gives either success or one of
  * the negative codes below, never a crash, an out-of-bounds access, or an allocation whose
  * size comes from a header before that size was checked against the bytes present and the
  * limits (spec section 12). Memory grows with what the input actually holds, within the
  * limits: the decompressed zstd payloads (each at most ssk_limits.max_decompressed), the Draco
  * library's own allocations (which it bounds by the bitstream it is given), arrays sized by N,
  * M, K and B once those are confirmed by the decoded Draco mesh and the chunk sizes (roughly
- * 60 + 12 K bytes per vertex with the skinning plan, plus 80 bytes per vertex while opening),
- * and msgpack-c's object tree (at most about 48 bytes per META payload byte, freed at open).
+ * 60 + 12 K bytes per vertex with the skinning plan, plus 80 bytes per vertex while opening;
+ * 48 more per vertex with a residual layer, whose frames come from a cursor over the block, never
+ * from an array of N x Block_Frames), and msgpack-c's object tree (at most about 48 bytes per
+ * META payload byte, freed at open).
  *
  * Preconditions on the CALLER (violating them is undefined behaviour, not a decode error):
  *  - pointer arguments documented as "must not be NULL" are valid;
@@ -44,7 +46,7 @@ extern "C" {
 #endif
 
 #define SSK_VERSION_MAJOR 1   /* format major version this library decodes */
-#define SSK_VERSION_MINOR 0   /* format minor version it was written against (any minor decodes) */
+#define SSK_VERSION_MINOR 1   /* format minor version it was written against (any minor decodes) */
 #define SSK_LIBRARY_VERSION "0.1.0"
 
 /* ---- error codes (spec section 13, negated) ------------------------------------------- */
@@ -99,9 +101,10 @@ typedef struct ssk_archive ssk_archive;
 /* Opens an archive held in memory. Safe on untrusted input.
  *
  * Runs spec section 3 steps 1-6 over the whole file (signature, header, every chunk header,
- * the CRC of every chunk but FBLK, chunk order), then decodes and checks META, BIND, BONE,
- * SKIN and STRM (step 7) and the block index against the FBLK chunks found. FBLK payloads are
- * read, CRC-checked and decoded when a frame in them is first asked for (or by ssk_verify).
+ * the CRC of every chunk but FBLK and RBLK, chunk order), then decodes and checks META, BIND, BONE,
+ * SKIN, STRM and RSDL when present (step 7) and the block index against the FBLK chunks found.
+ * FBLK payloads, with the RBLK after each in a file with a residual layer, are read,
+ * CRC-checked and decoded when a frame in them is first asked for (or by ssk_verify).
  *
  * data:   the archive's bytes; may be NULL only when size is 0. NOT copied: it must stay valid
  *         and unchanged until ssk_close(*out).
@@ -138,6 +141,12 @@ uint32_t ssk_influence_count(const ssk_archive *archive);  /* K, influences per 
 uint32_t ssk_block_count(const ssk_archive *archive);      /* FBLK chunks */
 uint32_t ssk_version_minor(const ssk_archive *archive);    /* Version_Minor of the file */
 int ssk_scale_mode(const ssk_archive *archive);            /* STRM Scale_Mode: 0 or 1 */
+/* 1 when the file has a residual layer (an RSDL chunk, spec section 15), else 0. */
+int ssk_has_residual(const ssk_archive *archive);
+/* RSDL Max_Error (scene units, finite, > 0): every coordinate ssk_decode_frames gives is within
+ * it of the writer's input (spec section 11). 0 when the file has no residual layer, whose
+ * frames carry no bound. */
+double ssk_max_error(const ssk_archive *archive);
 uint64_t ssk_file_size(const ssk_archive *archive);
 
 /* ---- rig (pointers owned by the archive, valid until ssk_close) ------------------------- */
@@ -179,11 +188,12 @@ const char *ssk_meta_producer(const ssk_archive *archive);
 /* `unit_m` (metres per unit), or 0 when absent. */
 double ssk_meta_unit_m(const ssk_archive *archive);
 
-/* ---- frames (spec sections 9 and 10). Safe on untrusted input. --------------------------
- * A frame's block is read, CRC-checked and fully validated (every |q| <= 2^28) before any of
- * its values is used; the last block used is cached, so reading frames in increasing order
- * costs one pass over each block. Errors of a block (CHECKSUM, CORRUPT, RESERVED, LIMIT,
- * TRUNCATED when a file shrank) are returned by every call that needs it. */
+/* ---- frames (spec sections 9, 10 and 15). Safe on untrusted input. ---------------------
+ * A frame's block is read, CRC-checked and fully validated (every |q| <= 2^28; with a residual
+ * layer its RBLK too, every running sum |y| <= 2^30 and |q| <= 2^28) before any of its values is
+ * used; the last block used is cached, so reading frames in increasing order costs one pass
+ * over each block. Errors of a block (CHECKSUM, CORRUPT, RESERVED, LIMIT, TRUNCATED when a file
+ * shrank), its RBLK's included, are returned by every call that needs the block. */
 
 /* Per-bone affine matrices [A_j | t_j - A_j p_j] of one frame, float32 [B][3][4] row-major,
  * such that v'_i = sum_k w_k M_{J_k} [v_i; 1] (GPU skinning). Computed in float64 (spec 10
@@ -197,16 +207,37 @@ int ssk_bone_matrices_f64(ssk_archive *archive, uint32_t frame, double *out);
 int ssk_bone_motion(ssk_archive *archive, uint32_t frame, double *rotation, double *translation,
                     double *scale);
 
-/* CPU skinning: positions of frames first..first+count-1, float32 [count][N][3] frame-major
- * in vertex order, into out (3 N count floats). Skinning (spec 10 step 6) is done in float32
- * with the same matrices as ssk_bone_matrices. SSK_ERR_ARGUMENT if first + count > F or out is
- * NULL with count > 0. On a decode error, the frames before the failing one are written.
+/* The decoded positions of frames first..first+count-1, float32 [count][N][3] frame-major in
+ * vertex order, into out (3 N count floats).
+ *  - Without a residual layer: CPU skinning (spec 10 step 6) in float32 with the same matrices
+ *    as ssk_bone_matrices (within tau_f of the exact result, spec 10).
+ *  - With a residual layer (ssk_has_residual): the prediction P skinned in float64 with the
+ *    matrices of ssk_bone_matrices_f64, plus Step q of the block's RBLK, in float64, rounded to
+ *    float32 (spec 15.2): every coordinate within Max_Error (ssk_max_error) of the writer's input.
+ * SSK_ERR_ARGUMENT if first + count > F or out is NULL with count > 0. On a decode error, the
+ * frames before the failing one are written.
  * Cost: one block decompression per block touched (the last block stays cached), then per frame
- * O(B) for the bone transforms and O(N K) for skinning; reading a frame earlier in the cached
- * block than the previous one replays the block's predictor from its first frame. */
+ * O(B) for the bone transforms, O(N K) for skinning and O(N) for the residual; reading a frame
+ * earlier in the cached block than the previous one replays the block's predictors from its
+ * first frame. */
 int ssk_decode_frames(ssk_archive *archive, uint32_t first, uint32_t count, float *out);
 
-/* Reads and validates every frame block now (CRC, header, zstd, |q| bound). */
+/* The skinned prediction alone, without the residual (the same layout, arguments and errors as
+ * ssk_decode_frames; a residual archive's RBLK is validated too): for a file without a residual
+ * layer exactly ssk_decode_frames's values; for one with it, the prediction P of spec 10
+ * skinned in float64 and rounded to float32, what ssk_decode_frames adds Step q to. It is within
+ * tau_f of the exact skinning, not within Max_Error of the writer's input. */
+int ssk_skin_frames(ssk_archive *archive, uint32_t first, uint32_t count, float *out);
+
+/* The residual alone: Step q[c][e][f] of each vertex (spec 15.2), computed in float64 and
+ * rounded to float32, [count][N][3] frame-major in vertex order (the same layout, arguments and
+ * errors as ssk_decode_frames); all zeros for a file without a residual layer. A viewer adds it
+ * to its own (GPU, float32) skinning of ssk_bone_matrices, or to ssk_skin_frames; the sum is
+ * then within tau_f (spec 10) of ssk_decode_frames. */
+int ssk_residual_frames(ssk_archive *archive, uint32_t first, uint32_t count, float *out);
+
+/* Reads and validates every frame block now (CRC, header, zstd, |q| bound), with its RBLK in a
+ * file with a residual layer (CRC, header, zstd, running-sum and |q| bounds). */
 int ssk_verify(ssk_archive *archive);
 
 #ifdef __cplusplus

@@ -1,9 +1,9 @@
-/* archive.c - opening an archive and the public API (spec sections 2-10).
+/* archive.c - opening an archive and the public API (spec sections 2-10, 15).
  *
  * ssk_open_* scans the chunk table (reader.c), decodes everything before the first block and
- * checks it (meta.c, bindpose.cpp, bones.c, skin.c, stream.c) and the block index against the
- * FBLK chunks found; frame blocks are read, CRC-checked and decoded when a frame in them is
- * asked for (stream.c, motion.c, skinning.c).
+ * checks it (meta.c, bindpose.cpp, bones.c, skin.c, stream.c, residual.c) and the block index
+ * against the FBLK chunks found; frame blocks (with their RBLK) are read, CRC-checked and decoded
+ * when a frame in them is asked for (stream.c, residual.c, motion.c, skinning.c).
  */
 #include "internal.h"
 
@@ -47,6 +47,7 @@ void ssk_close(ssk_archive *a) {
     if (a->file) fclose(a->file);
     for (int i = 0; i < SSK_C_FBLK; i++) free(a->payload[i]);
     free(a->blocks);
+    free(a->rblocks);
     free(a->times);
     free(a->unit);
     free(a->producer);
@@ -76,16 +77,19 @@ void ssk_close(ssk_archive *a) {
     free(a->mat64);
     ZSTD_freeDCtx((ZSTD_DCtx *)a->dctx);
     ssk__skin_plan_free(a->plan);
+    ssk__residual_free(a->res);
+    free(a->pred64);
     free(a);
 }
 
 static int open_common(ssk_archive *a) {
     int rc = ssk__scan(a);
     if (rc) return rc;
-    /* payloads of META..STRM: in memory mode the scan has checked their CRCs; in file mode
-     * they are read again and re-checked (the file may have changed) */
+    /* payloads of META..STRM and RSDL: in memory mode the scan has checked their CRCs; in file
+     * mode they are read again and re-checked (the file may have changed) */
     for (int i = 0; i < SSK_C_FBLK; i++) {
         const ssk_chunk *c = &a->crit[i];
+        if (i == SSK_C_RSDL && !a->has_residual) continue;
         if (a->file) {
             if ((rc = ssk__chunk_payload(a, c, ssk__chunk_name(i), &a->pl[i], &a->payload[i])) != 0) return rc;
         } else {
@@ -98,6 +102,7 @@ static int open_common(ssk_archive *a) {
     if ((rc = ssk__parse_bones(a, PL(SSK_C_BONE))) != 0) return rc;
     if ((rc = ssk__parse_skin(a, PL(SSK_C_SKIN))) != 0) return rc;
     if ((rc = ssk__parse_strm(a, PL(SSK_C_STRM))) != 0) return rc;
+    if (a->has_residual && (rc = ssk__parse_rsdl(a, PL(SSK_C_RSDL))) != 0) return rc;
 #undef PL
     for (int i = SSK_C_BIND; i < SSK_C_FBLK; i++) {   /* keep only META's payload */
         free(a->payload[i]);
@@ -127,6 +132,7 @@ static int open_common(ssk_archive *a) {
     a->mat64 = (double *)malloc(12 * nb * sizeof(double));
     if (!a->q || !a->q1 || !a->q2 || !a->g || !a->t || !a->s || !a->a || !a->mat || !a->mat64)
         return ssk__fail(a, SSK_ERR_NO_MEMORY, -1, "cannot allocate the frame scratch");
+    if (a->has_residual && (rc = ssk__residual_open(a)) != 0) return rc;
     return ssk__skin_plan(a);
 }
 
@@ -201,6 +207,8 @@ uint32_t ssk_influence_count(const ssk_archive *a) { return a->k; }
 uint32_t ssk_block_count(const ssk_archive *a) { return a->block_count; }
 uint32_t ssk_version_minor(const ssk_archive *a) { return a->minor; }
 int ssk_scale_mode(const ssk_archive *a) { return a->scale_mode; }
+int ssk_has_residual(const ssk_archive *a) { return a->has_residual; }
+double ssk_max_error(const ssk_archive *a) { return a->has_residual ? a->max_error : 0.0; }
 uint64_t ssk_file_size(const ssk_archive *a) { return a->size; }
 
 const float *ssk_rest_positions(const ssk_archive *a) { return a->rest; }
@@ -264,15 +272,56 @@ int ssk_bone_motion(ssk_archive *a, uint32_t frame, double *rotation, double *tr
     return SSK_OK;
 }
 
-int ssk_decode_frames(ssk_archive *a, uint32_t first, uint32_t count, float *out) {
+static int check_frames(ssk_archive *a, uint32_t first, uint32_t count, const float *out) {
     if (!a) return ssk__fail(NULL, SSK_ERR_ARGUMENT, -1, "archive is NULL");
     if ((uint64_t)first + count > a->f || (count && !out))
         return ssk__fail(a, SSK_ERR_ARGUMENT, -1, "frames %u+%u outside 0:%u", first, count, a->f);
+    return SSK_OK;
+}
+
+int ssk_decode_frames(ssk_archive *a, uint32_t first, uint32_t count, float *out) {
+    int rc = check_frames(a, first, count, out);
+    if (rc) return rc;
     const size_t per = (size_t)a->n * 3;
     for (uint32_t i = 0; i < count; i++) {
-        int rc = ssk__motion(a, first + i);
-        if (rc) return rc;
-        ssk__skin(a, a->mat, out + per * i);
+        if ((rc = ssk__motion(a, first + i)) != 0) return rc;
+        if (a->has_residual) {
+            /* section 10 "With a residual layer": the prediction in float64, then section 15.2 */
+            ssk__skin64(a, a->mat64, a->pred64);
+            ssk__residual_frame(a, first + i, a->pred64, out + per * i);
+        } else {
+            ssk__skin(a, a->mat, out + per * i);
+        }
+    }
+    return SSK_OK;
+}
+
+int ssk_skin_frames(ssk_archive *a, uint32_t first, uint32_t count, float *out) {
+    int rc = check_frames(a, first, count, out);
+    if (rc) return rc;
+    const size_t per = (size_t)a->n * 3;
+    for (uint32_t i = 0; i < count; i++) {
+        if ((rc = ssk__motion(a, first + i)) != 0) return rc;
+        if (a->has_residual) {
+            ssk__skin64(a, a->mat64, a->pred64);
+            float *o = out + per * i;
+            for (size_t k = 0; k < per; k++) o[k] = (float)a->pred64[k];
+        } else {
+            ssk__skin(a, a->mat, out + per * i);
+        }
+    }
+    return SSK_OK;
+}
+
+int ssk_residual_frames(ssk_archive *a, uint32_t first, uint32_t count, float *out) {
+    int rc = check_frames(a, first, count, out);
+    if (rc) return rc;
+    const size_t per = (size_t)a->n * 3;
+    for (uint32_t i = 0; i < count; i++) {
+        const uint32_t frame = first + i;
+        if ((rc = ssk__load_block(a, ssk__block_of(a, frame))) != 0) return rc;
+        if (a->has_residual) ssk__residual_frame(a, frame, NULL, out + per * i);
+        else memset(out + per * i, 0, per * sizeof(float));
     }
     return SSK_OK;
 }

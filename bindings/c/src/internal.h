@@ -26,10 +26,11 @@ struct ssk_archive {
     uint32_t minor;
 
     /* chunk table (section 3) */
-    ssk_chunk crit[SSK_C_COUNT];       /* META..STRM, SEND */
-    uint8_t *payload[SSK_C_FBLK];      /* file mode: owned copies of META..STRM payloads */
-    const uint8_t *pl[SSK_C_FBLK];     /* CRC-checked payloads of META..STRM */
+    ssk_chunk crit[SSK_C_COUNT];       /* META..STRM, RSDL (when has_residual), SEND */
+    uint8_t *payload[SSK_C_FBLK];      /* file mode: owned copies of META..RSDL payloads */
+    const uint8_t *pl[SSK_C_FBLK];     /* CRC-checked payloads of META..RSDL */
     ssk_chunk *blocks;                 /* FBLK chunks in file order */
+    ssk_chunk *rblocks;                /* rblocks[b]: the RBLK after blocks[b] (when has_residual) */
     uint32_t nblocks;
     uint32_t cap_blocks;
 
@@ -85,6 +86,12 @@ struct ssk_archive {
 
     struct ssk_skin_plan *plan;        /* skinning.c */
 
+    /* RSDL (section 15.1) and the RBLK cache of the block in the FBLK cache (section 15.2) */
+    int has_residual;
+    double max_error;
+    struct ssk_residual *res;          /* residual.c; NULL without a residual layer */
+    double *pred64;                    /* [N][3] float64 prediction of one frame (residual archives) */
+
     /* last error */
     int err;
     int64_t err_offset;
@@ -132,10 +139,23 @@ uint32_t ssk__block_of(const ssk_archive *a, uint32_t frame);
 void ssk__advance(ssk_archive *a, uint32_t f_in_block);
 /* motion.c (section 10 steps 1-5): motion of frame `frame` into a->g/t/s/a/mat */
 int ssk__motion(ssk_archive *a, uint32_t frame);
+/* the 2^48 bound of section 10 over every frame of the block being loaded (its FBLK decoded) */
+int ssk__block_motion(ssk_archive *a, uint32_t block);
 /* skinning.c (section 10 step 6) */
 int ssk__skin_plan(ssk_archive *a);
 void ssk__skin_plan_free(struct ssk_skin_plan *p);
 void ssk__skin(const ssk_archive *a, const float *mat, float *out);
+/* float64 skinning, the prediction P of a residual archive: [N][3] in vertex order */
+void ssk__skin64(const ssk_archive *a, const double *mat64, double *out);
+/* residual.c (section 15) */
+int ssk__parse_rsdl(ssk_archive *a, const uint8_t *p, size_t n, uint64_t offset);
+int ssk__residual_open(ssk_archive *a);             /* per-vertex state, after BIND and RSDL */
+void ssk__residual_free(struct ssk_residual *r);
+int ssk__load_residual(ssk_archive *a, uint32_t block);   /* RBLK of block, after its FBLK */
+void ssk__residual_drop(ssk_archive *a);            /* forget the cached RBLK */
+/* frame `frame` of the loaded block: out[v][c] = P + Step q (float64, rounded to float32), or
+ * Step q alone when pred is NULL; pred is [N][3] in vertex order */
+void ssk__residual_frame(ssk_archive *a, uint32_t frame, const double *pred, float *out);
 
 #ifdef __cplusplus
 }

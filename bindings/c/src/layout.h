@@ -1,5 +1,5 @@
 /* layout.h - every constant of the format, for this binding: the single source, as
- * codec/src/stretchskin/container/layout.py is for the Python package (spec sections 2-10, 12).
+ * codec/src/stretchskin/container/layout.py is for the Python package (spec sections 2-12, 15).
  *
  * Signature, chunk types, the sizes and field offsets of every fixed record, the assigned
  * values of every enumerated field, and the bounds and hard limits. The decoder's files use
@@ -27,12 +27,25 @@
 #define SSK_CHUNK_OVERHEAD (SSK_CHUNK_HEAD + SSK_CHUNK_CRC)
 #define SSK_ANCILLARY_BIT 0x20u          /* bit 5 of the first type byte: 1 for ancillary chunks */
 
-/* The critical chunks in the order they must appear (FBLK repeats Block_Count times). */
-enum { SSK_C_META, SSK_C_BIND, SSK_C_BONE, SSK_C_SKIN, SSK_C_STRM, SSK_C_FBLK, SSK_C_SEND, SSK_C_COUNT };
+/* The critical chunks in the order they must appear: META..STRM once each, RSDL at most once
+ * (version 1.1), FBLK Block_Count times, each immediately followed by its RBLK exactly when RSDL
+ * is present, then SEND. */
+enum {
+    SSK_C_META, SSK_C_BIND, SSK_C_BONE, SSK_C_SKIN, SSK_C_STRM, SSK_C_RSDL, SSK_C_FBLK, SSK_C_RBLK, SSK_C_SEND,
+    SSK_C_COUNT
+};
 static inline const char *ssk__chunk_name(int kind) {
-    static const char *const names[SSK_C_COUNT] = {"META", "BIND", "BONE", "SKIN", "STRM", "FBLK", "SEND"};
+    static const char *const names[SSK_C_COUNT] = {"META", "BIND", "BONE", "SKIN", "STRM",
+                                                   "RSDL", "FBLK", "RBLK", "SEND"};
     return names[kind];
 }
+/* Step 5: "This check MUST be made before the next chunk header is read, except for FBLK
+ * chunks: a decoder MAY postpone it until it decodes the block" - the chunk kinds whose CRC the
+ * scan leaves to the block's decoding. RBLK is one of them as in the reference decoder
+ * (container/layout.py LAZY_TYPES) and as random access needs ("the bytes from Block_Offset of
+ * block b to Block_Offset of block b+1 ... hold its FBLK and ... its RBLK"), although the
+ * sentence of step 5 names FBLK alone. */
+static inline int ssk__crc_deferred(int kind) { return kind == SSK_C_FBLK || kind == SSK_C_RBLK; }
 
 /* ---- section 4: META --------------------------------------------------------------------- */
 #define SSK_DT_MIN_EXPONENT (-40)        /* dt >= 2^-40 max(|t0|, |t0 + dt (F - 1)|) */
@@ -98,6 +111,26 @@ static inline const char *ssk__chunk_name(int kind) {
 static inline int ssk__valid_width(unsigned w) { return w == 0 || w == 1 || w == 2 || w == 4; }
 #define SSK_QMAX (1LL << 28)             /* |q| <= 2^28 */
 #define SSK_MAX_LOG_SCALE 64.0           /* |Scale_Step q| <= 64 */
+
+/* ---- section 15: RSDL and RBLK, the residual layer -------------------------------------- */
+#define SSK_RSDL_SIZE 16u                /* Max_Error (f64), Reserved (8 bytes): exactly */
+#define SSK_RSDL_MAX_ERROR_AT 0u
+#define SSK_RSDL_RESERVED_AT 8u
+#define SSK_RSDL_RESERVED_SIZE 8u
+#define SSK_RBLK_HEAD 24u                /* First_Frame, Block_Frames, Step, Predictor, Spatial, Width[3], Reserved[3] */
+#define SSK_RBLK_FIRST_FRAME_AT 0u
+#define SSK_RBLK_BLOCK_FRAMES_AT 4u
+#define SSK_RBLK_STEP_AT 8u
+#define SSK_RBLK_PREDICTOR_AT 16u        /* the Predictor values of section 9 (SSK_PREDICTOR_*) */
+#define SSK_RBLK_SPATIAL_AT 17u
+#define SSK_RBLK_WIDTH_AT 18u
+#define SSK_RBLK_RESERVED_AT 21u
+#define SSK_RBLK_RESERVED_SIZE 3u
+#define SSK_RBLK_PLANES 3u               /* x, y, z of the scene axes */
+#define SSK_SPATIAL_NONE 0u              /* Spatial values; others are RESERVED */
+#define SSK_SPATIAL_PREVIOUS 1u          /* previous vertex in storage order */
+#define SSK_SPATIAL_COUNT 2u
+#define SSK_RESIDUAL_SUM_MAX (1LL << 30) /* |y| <= 2^30 after the running sum over the vertices */
 
 /* ---- sections 5 and 10: the bound of rest positions and bone-matrix entries --------------- */
 #define SSK_COORD_BOUND 281474976710656.0   /* 2^48 */

@@ -115,12 +115,8 @@ static int affine(ssk_archive *a, uint32_t j, int *bad) {
     return 0;
 }
 
-int ssk__motion(ssk_archive *a, uint32_t frame) {
-    if (a->motion_frame == (int64_t)frame) return SSK_OK;
-    uint32_t block = ssk__block_of(a, frame);
-    int rc = ssk__load_block(a, block);
-    if (rc) return rc;
-    ssk__advance(a, frame - a->first_frame[block]);
+/* Steps 1-5 for every bone of the frame the cursor holds (frame `frame` of block `block`). */
+static int bones(ssk_archive *a, uint32_t block, uint32_t frame) {
     a->motion_frame = -1;          /* the scratch is overwritten below */
     for (uint32_t j = 0; j < a->b; j++) {     /* parents come first */
         rotation(a, j);
@@ -132,6 +128,26 @@ int ssk__motion(ssk_archive *a, uint32_t frame) {
                              "bone matrix entry %g is beyond 2^48 or not finite (frame %u, bone %u)",
                              a->mat64[12 * (size_t)j + bad], frame, j);
     }
+    return SSK_OK;
+}
+
+int ssk__motion(ssk_archive *a, uint32_t frame) {
+    if (a->motion_frame == (int64_t)frame) return SSK_OK;
+    uint32_t block = ssk__block_of(a, frame);
+    int rc = ssk__load_block(a, block);
+    if (rc) return rc;
+    ssk__advance(a, frame - a->first_frame[block]);
+    if ((rc = bones(a, block, frame)) != 0) return rc;
     a->motion_frame = frame;
+    return SSK_OK;
+}
+
+int ssk__block_motion(ssk_archive *a, uint32_t block) {
+    for (uint32_t f = 0; f < a->bn; f++) {
+        ssk__advance(a, f);
+        int rc = bones(a, block, a->first_frame[block] + f);
+        if (rc) return rc;
+    }
+    a->motion_frame = -1;
     return SSK_OK;
 }

@@ -1,5 +1,6 @@
 /* predictor.h - the predictors of spec section 9 ("Prediction"): q[f] of one plane and bone
- * from x[f], q[f-1] and q[f-2], in exact integer arithmetic.
+ * (or, in an RBLK, one plane and vertex: section 15.2 step 3) from x[f], q[f-1] and q[f-2], in
+ * exact integer arithmetic; and the plane values and zigzag that feed them.
  *
  * The Predictor values and their count are in layout.h (SSK_PREDICTOR_*); a new predictor adds
  * its value there and its formula here. Callers keep every |q| <= 2^28 (SSK_QMAX), so with
@@ -11,6 +12,19 @@
 #include <stdint.h>
 
 #include "layout.h"
+
+/* "Zigzag. x = (u >> 1) XOR -(u AND 1)" (section 9; section 15.2 step 1): |x| <= 2^31. */
+static inline int64_t ssk__unzigzag(uint32_t u) { return (int64_t)(u >> 1) ^ -(int64_t)(u & 1); }
+
+/* One unsigned value of a plane of width w (0, 1, 2 or 4 bytes, little-endian); 0 for width 0. */
+static inline uint32_t ssk__plane_value(const uint8_t *p, unsigned w) {
+    switch (w) {
+    case 1: return p[0];
+    case 2: return (uint32_t)p[0] | ((uint32_t)p[1] << 8);
+    case 4: return (uint32_t)p[0] | ((uint32_t)p[1] << 8) | ((uint32_t)p[2] << 16) | ((uint32_t)p[3] << 24);
+    default: return 0;
+    }
+}
 
 /* q[f] for frame f (in the block) of a valid Predictor (< SSK_PREDICTOR_COUNT). */
 static inline int64_t ssk__predict(unsigned predictor, uint32_t f, int64_t x, int64_t q1, int64_t q2) {

@@ -1,8 +1,9 @@
 /* reader.c - bounds-checked source access and the chunk scan (spec sections 2 and 3).
  *
  * Takes the archive's source (memory or a file); gives the chunk table: the offsets and
- * lengths of META, BIND, BONE, SKIN, STRM, SEND and of every FBLK, with the CRC of every chunk
- * but FBLK checked and the payloads of META..STRM available. Runs steps 1-6 of "Reading a
+ * lengths of META, BIND, BONE, SKIN, STRM, the optional RSDL, SEND, of every FBLK and of the
+ * RBLK after each (when RSDL is present), with the CRC of every chunk but FBLK and RBLK checked
+ * (those are checked when their block is decoded). Runs steps 1-6 of "Reading a
  * chunk" over the whole file before any payload is interpreted, as the reference does.
  */
 #include "internal.h"
@@ -210,8 +211,12 @@ static int add_block(ssk_archive *a, const ssk_chunk *c) {
         ssk_chunk *nb = (ssk_chunk *)realloc(a->blocks, (size_t)cap * sizeof *nb);
         if (!nb) return ssk__fail(a, SSK_ERR_NO_MEMORY, -1, "cannot grow the block table");
         a->blocks = nb;
+        ssk_chunk *nr = (ssk_chunk *)realloc(a->rblocks, (size_t)cap * sizeof *nr);
+        if (!nr) return ssk__fail(a, SSK_ERR_NO_MEMORY, -1, "cannot grow the block table");
+        a->rblocks = nr;
         a->cap_blocks = cap;
     }
+    a->rblocks[a->nblocks] = (ssk_chunk){0, 0};
     a->blocks[a->nblocks++] = *c;
     return SSK_OK;
 }
@@ -249,40 +254,80 @@ static int chunk_head(ssk_archive *a, uint64_t offset, uint8_t type[SSK_CHUNK_TY
     return SSK_OK;
 }
 
-/* Step 6: chunk c of critical kind `kind` (-1 for none) in the critical order; *position is the
- * index of the next expected critical chunk, first says whether c is the first chunk. */
+/* Where the scan stands in the critical order (step 6). */
+typedef struct scan_state {
+    int position;        /* META..STRM: the next expected of them; SSK_C_RSDL once STRM was seen */
+    int need_rblk;       /* the previous chunk was an FBLK of a file with RSDL */
+    int first;           /* the chunk is the first of the file */
+} scan_state;
+
+/* What may come after STRM, for messages. */
+static const char *expected_after_strm(const ssk_archive *a) {
+    if (a->nblocks == 0) return a->has_residual ? "at least one FBLK" : "RSDL or at least one FBLK";
+    return "FBLK or SEND";
+}
+
+/* Step 6: chunk c of critical kind `kind` (-1 for none) in the critical order of section 3. */
 static int place_chunk(ssk_archive *a, const ssk_chunk *c, const uint8_t type[SSK_CHUNK_TYPE_SIZE], int kind,
-                       int *position, int first) {
+                       scan_state *st) {
     const int64_t offset = (int64_t)c->offset;
     if (type[0] & SSK_ANCILLARY_BIT) {
-        if (first)
+        if (st->first)
             return ssk__fail(a, SSK_ERR_CHUNK_ORDER, offset, "expected chunk META first, found ancillary %.4s",
                              (const char *)type);
+        /* "except between an FBLK and its RBLK: an RBLK MUST immediately follow its FBLK" */
+        if (st->need_rblk)
+            return ssk__fail(a, SSK_ERR_CHUNK_ORDER, offset,
+                             "expected chunk RBLK right after the FBLK of block %u, found ancillary %.4s",
+                             a->nblocks - 1, (const char *)type);
         return SSK_OK;
     }
     if (kind < 0)
         return ssk__fail(a, SSK_ERR_UNKNOWN_CRITICAL, offset, "critical chunk %.4s is not defined by format %u.%u",
                          (const char *)type, SSK_VERSION_MAJOR, a->minor);
-    if (kind == SSK_C_FBLK && *position == SSK_C_FBLK) return add_block(a, c);
-    if (kind == SSK_C_SEND && *position == SSK_C_FBLK && a->nblocks > 0) {
-        a->crit[SSK_C_SEND] = *c;
-    } else if (kind == *position && kind != SSK_C_FBLK) {
-        a->crit[kind] = *c;
-        (*position)++;
-    } else {
-        return ssk__fail(a, SSK_ERR_CHUNK_ORDER, offset, "expected chunk %s, found %.4s",
-                         *position == SSK_C_FBLK ? "at least one FBLK" : ssk__chunk_name(*position),
-                         (const char *)type);
+    if (st->need_rblk) {
+        /* "an FBLK not followed by an RBLK in a file with RSDL" is CHUNK_ORDER */
+        if (kind != SSK_C_RBLK)
+            return ssk__fail(a, SSK_ERR_CHUNK_ORDER, offset, "expected chunk RBLK right after the FBLK of block %u, found %.4s",
+                             a->nblocks - 1, (const char *)type);
+        a->rblocks[a->nblocks - 1] = *c;
+        st->need_rblk = 0;
+        return SSK_OK;
     }
-    return SSK_OK;
+    if (st->position < SSK_C_RSDL) {                 /* META..STRM, once each in this order */
+        if (kind != st->position)
+            return ssk__fail(a, SSK_ERR_CHUNK_ORDER, offset, "expected chunk %s, found %.4s",
+                             ssk__chunk_name(st->position), (const char *)type);
+        a->crit[kind] = *c;
+        st->position++;
+        return SSK_OK;
+    }
+    if (kind == SSK_C_RSDL && a->nblocks == 0 && !a->has_residual) {   /* optional, after STRM */
+        a->crit[kind] = *c;
+        a->has_residual = 1;
+        return SSK_OK;
+    }
+    if (kind == SSK_C_FBLK) {
+        st->need_rblk = a->has_residual;
+        return add_block(a, c);
+    }
+    if (kind == SSK_C_SEND && a->nblocks > 0) {
+        a->crit[kind] = *c;
+        return SSK_OK;
+    }
+    /* "an RBLK in a file without RSDL" is CHUNK_ORDER */
+    if (kind == SSK_C_RBLK && !a->has_residual)
+        return ssk__fail(a, SSK_ERR_CHUNK_ORDER, offset, "found chunk RBLK in a file without RSDL");
+    return ssk__fail(a, SSK_ERR_CHUNK_ORDER, offset, "expected chunk %s, found %.4s", expected_after_strm(a),
+                     (const char *)type);
 }
 
 int ssk__scan(ssk_archive *a) {
     int rc = read_header(a);
     if (rc) return rc;
     uint64_t offset = SSK_HEADER_SIZE;
-    int position = SSK_C_META;     /* index in the critical order of the next expected chunk */
-    for (int first = 1;; first = 0) {
+    scan_state st = {SSK_C_META, 0, 1};
+    for (;; st.first = 0) {
         uint8_t type[SSK_CHUNK_TYPE_SIZE];
         uint32_t length = 0;
         if ((rc = chunk_head(a, offset, type, &length)) != 0) return rc;
@@ -290,9 +335,9 @@ int ssk__scan(ssk_archive *a) {
         int kind = -1;
         for (int i = 0; i < SSK_C_COUNT; i++)
             if (memcmp(type, ssk__chunk_name(i), SSK_CHUNK_TYPE_SIZE) == 0) kind = i;
-        /* 5. CRC, before the next chunk header is read (FBLK: when its block is decoded) */
-        if (kind != SSK_C_FBLK && (rc = check_crc(a, &c, type, NULL)) != 0) return rc;
-        if ((rc = place_chunk(a, &c, type, kind, &position, first)) != 0) return rc;
+        /* 5. CRC, before the next chunk header is read (FBLK, RBLK: when their block is decoded) */
+        if (!(kind >= 0 && ssk__crc_deferred(kind)) && (rc = check_crc(a, &c, type, NULL)) != 0) return rc;
+        if ((rc = place_chunk(a, &c, type, kind, &st)) != 0) return rc;
         offset += SSK_CHUNK_OVERHEAD + (uint64_t)length;
         if (kind == SSK_C_SEND) {
             if (length != 0)

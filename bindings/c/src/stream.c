@@ -1,5 +1,6 @@
 /* stream.c - STRM and FBLK chunks: stream parameters, block index, quantized values
- * (spec sections 8 and 9).
+ * (spec sections 8 and 9). A block of a file with a residual layer is loaded with its RBLK
+ * (residual.c), so a block is either entirely valid or reported.
  *
  * Takes the CRC-checked STRM payload and F from META; gives the steps and the block index.
  * For a block: reads its FBLK payload, checks its CRC before using any byte of it, checks the
@@ -133,22 +134,12 @@ uint32_t ssk__block_of(const ssk_archive *a, uint32_t frame) {
     return lo;
 }
 
-static inline int64_t unzigzag(uint32_t u) { return (int64_t)(u >> 1) ^ -(int64_t)(u & 1); }
-
-static inline uint32_t value(const uint8_t *p, int w) {
-    switch (w) {
-    case 1: return p[0];
-    case 2: return ssk__u16(p);
-    case 4: return ssk__u32(p);
-    default: return 0;
-    }
-}
-
 /* x of plane c, bone j, frame f (in the cached block): "element j n + f" of the plane. */
 static inline int64_t xval(const ssk_archive *a, int c, uint32_t j, uint32_t f) {
     int w = a->width[c];
     if (!w) return 0;
-    return unzigzag(value(a->bdata + a->plane_off[c] + ((uint64_t)j * a->bn + f) * (uint64_t)w, w));
+    return ssk__unzigzag(ssk__plane_value(a->bdata + a->plane_off[c] + ((uint64_t)j * a->bn + f) * (uint64_t)w,
+                                          (unsigned)w));
 }
 
 static unsigned plane_count(const ssk_archive *a) {
@@ -249,6 +240,7 @@ int ssk__load_block(ssk_archive *a, uint32_t block) {
     a->motion_frame = -1;
     free(a->bdata);
     a->bdata = NULL;
+    ssk__residual_drop(a);
     const ssk_chunk *c = &a->blocks[block];
     const int64_t off = (int64_t)c->offset + SSK_CHUNK_HEAD;
     const uint8_t *p;
@@ -268,8 +260,13 @@ int ssk__load_block(ssk_archive *a, uint32_t block) {
     rc = ssk__zstd_exact(a, p + data_at, c->length - data_at, total, (uint64_t)off + data_at, where, &a->bdata);
     free(own);
     if (rc) return rc;
+    /* With a residual layer, the bound on the block's bone matrices (section 10) over all its
+     * frames, then its RBLK, which follows its FBLK in the file (section 15.2): the order of the
+     * reference decoder, which checks the matrices of the frames it reconstructs before it parses
+     * their RBLK (the spec orders neither). */
     a->bn = a->block_frames[block];
-    if ((rc = block_values(a, block, off)) != 0) {
+    if ((rc = block_values(a, block, off)) != 0 ||
+        (a->has_residual && ((rc = ssk__block_motion(a, block)) != 0 || (rc = ssk__load_residual(a, block)) != 0))) {
         free(a->bdata);
         a->bdata = NULL;
         return rc;

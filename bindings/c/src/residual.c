@@ -1,0 +1,302 @@
+/* residual.c - RSDL and RBLK chunks: the residual layer (spec section 15; version 1.1).
+ *
+ * Takes the CRC-checked RSDL payload (Max_Error) and, per block, its RBLK payload; gives, for
+ * each frame of the block, the integers q[c][e] of every vertex and the corrected positions
+ * "P_c + Step q[c][e][f], computed in float64 from the prediction P of section 10 ... and
+ * rounded to float32" (the float64 prediction is skinning.c's ssk__skin64).
+ *
+ * Memory is bounded by the block and by N, never by N x Block_Frames: an RBLK is validated by
+ * passes over its decompressed planes (vertex-major, frame-fastest, as stored) that keep one
+ * running sum per frame of the block, and its frames are then produced by a cursor that holds
+ * q[f] and q[f-1] of every vertex (2 x 3 x N int32, since |q| <= 2^28) and replays the block
+ * from its first frame when a caller goes back, as the FBLK cursor of stream.c does.
+ */
+#include "internal.h"
+#include "predictor.h"
+
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+struct ssk_residual {
+    int64_t cached;                     /* block whose RBLK is loaded, -1 for none */
+    uint8_t *data;                      /* decompressed Data */
+    uint64_t plane_off[SSK_RBLK_PLANES];
+    unsigned width[SSK_RBLK_PLANES];
+    double step;                        /* Step */
+    unsigned predictor, spatial;
+    uint32_t first, bn;                 /* First_Frame, Block_Frames */
+    int64_t cursor;                     /* frame (in the block) that q holds, -1 for none */
+    int32_t *q[SSK_RBLK_PLANES];        /* [N] per plane: q[c][e][cursor] */
+    int32_t *q1[SSK_RBLK_PLANES];       /* [N] per plane: q[c][e][cursor - 1] */
+};
+
+/* ---- RSDL (section 15.1) ----------------------------------------------------------------- */
+
+int ssk__parse_rsdl(ssk_archive *a, const uint8_t *p, size_t n, uint64_t offset) {
+    const int64_t off = (int64_t)offset;
+    /* "The payload length MUST be exactly 16 (CORRUPT)" */
+    if (n != SSK_RSDL_SIZE)
+        return ssk__fail(a, SSK_ERR_CORRUPT, off, "RSDL: expected %u bytes, found %zu", SSK_RSDL_SIZE, n);
+    /* "Max_Error | the bound of section 11 in scene units, finite, > 0" */
+    double max_error = ssk__f64(p + SSK_RSDL_MAX_ERROR_AT);
+    if (!(isfinite(max_error) && max_error > 0))
+        return ssk__fail(a, SSK_ERR_CORRUPT, off + SSK_RSDL_MAX_ERROR_AT,
+                         "RSDL: Max_Error must be finite and > 0, found %g", max_error);
+    /* "Reserved | MUST be 0 (RESERVED)" */
+    for (unsigned i = 0; i < SSK_RSDL_RESERVED_SIZE; i++)
+        if (p[SSK_RSDL_RESERVED_AT + i])
+            return ssk__fail(a, SSK_ERR_RESERVED, off + SSK_RSDL_RESERVED_AT + i,
+                             "RSDL: Reserved byte %u must be 0, found 0x%02x", i, p[SSK_RSDL_RESERVED_AT + i]);
+    a->max_error = max_error;
+    return SSK_OK;
+}
+
+void ssk__residual_free(struct ssk_residual *r) {
+    if (!r) return;
+    free(r->data);
+    for (unsigned c = 0; c < SSK_RBLK_PLANES; c++) {
+        free(r->q[c]);
+        free(r->q1[c]);
+    }
+    free(r);
+}
+
+/* The cursor's state, sized by N (confirmed by the bind pose). */
+int ssk__residual_open(ssk_archive *a) {
+    struct ssk_residual *r = (struct ssk_residual *)calloc(1, sizeof *r);
+    if (!r) return ssk__fail(a, SSK_ERR_NO_MEMORY, -1, "cannot allocate the residual state");
+    a->res = r;
+    r->cached = -1;
+    r->cursor = -1;
+    const size_t nv = a->n ? a->n : 1;
+    for (unsigned c = 0; c < SSK_RBLK_PLANES; c++) {
+        r->q[c] = (int32_t *)calloc(nv, sizeof(int32_t));
+        r->q1[c] = (int32_t *)calloc(nv, sizeof(int32_t));
+        if (!r->q[c] || !r->q1[c]) return ssk__fail(a, SSK_ERR_NO_MEMORY, -1, "cannot allocate the residual state");
+    }
+    a->pred64 = (double *)malloc(nv * 3 * sizeof(double));
+    if (!a->pred64) return ssk__fail(a, SSK_ERR_NO_MEMORY, -1, "cannot allocate the prediction scratch");
+    return SSK_OK;
+}
+
+void ssk__residual_drop(ssk_archive *a) {
+    struct ssk_residual *r = a->res;
+    if (!r) return;
+    free(r->data);
+    r->data = NULL;
+    r->cached = -1;
+    r->cursor = -1;
+}
+
+/* ---- RBLK (section 15.2) ----------------------------------------------------------------- */
+
+/* The header, in the order of the table, against the FBLK it follows (whose First_Frame and
+ * Block_Frames equal the index's) and RSDL; sets r's fields and *total, the bytes of Data. */
+static int rblk_header(ssk_archive *a, uint32_t block, const uint8_t *p, size_t n, int64_t off, uint64_t *total) {
+    struct ssk_residual *r = a->res;
+    const uint32_t first = a->first_frame[block], nf = a->block_frames[block];
+    if (n < SSK_RBLK_HEAD)
+        return ssk__fail(a, SSK_ERR_CORRUPT, off, "RBLK: expected at least %u bytes, found %zu (block %u)",
+                         SSK_RBLK_HEAD, n, block);
+    /* "First_Frame | MUST equal that of the FBLK it follows"; "Block_Frames | n, MUST equal ..." */
+    uint32_t rfirst = ssk__u32(p + SSK_RBLK_FIRST_FRAME_AT), rn = ssk__u32(p + SSK_RBLK_BLOCK_FRAMES_AT);
+    if (rfirst != first)
+        return ssk__fail(a, SSK_ERR_CORRUPT, off + SSK_RBLK_FIRST_FRAME_AT,
+                         "RBLK: First_Frame %u differs from that of the FBLK it follows, %u (block %u)", rfirst, first,
+                         block);
+    if (rn != nf)
+        return ssk__fail(a, SSK_ERR_CORRUPT, off + SSK_RBLK_BLOCK_FRAMES_AT,
+                         "RBLK: Block_Frames %u differs from that of the FBLK it follows, %u (block %u)", rn, nf, block);
+    /* "Step | grid step in scene units: finite, > 0, and Step / 2 <= Max_Error" */
+    double step = ssk__f64(p + SSK_RBLK_STEP_AT);
+    if (!(isfinite(step) && step > 0 && step / 2 <= a->max_error))
+        return ssk__fail(a, SSK_ERR_CORRUPT, off + SSK_RBLK_STEP_AT,
+                         "RBLK: Step must be finite, > 0 and at most 2 Max_Error = %.17g, found %.17g (block %u)",
+                         2 * a->max_error, step, block);
+    /* "Predictor | 0, 1 or 2, along frames as in section 9; other values RESERVED" */
+    unsigned predictor = p[SSK_RBLK_PREDICTOR_AT], spatial = p[SSK_RBLK_SPATIAL_AT];
+    if (predictor >= SSK_PREDICTOR_COUNT)
+        return ssk__fail(a, SSK_ERR_RESERVED, off + SSK_RBLK_PREDICTOR_AT, "RBLK: Predictor %u is not assigned (block %u)",
+                         predictor, block);
+    /* "Spatial | 0 (none) or 1 (previous vertex in storage order); other values RESERVED" */
+    if (spatial >= SSK_SPATIAL_COUNT)
+        return ssk__fail(a, SSK_ERR_RESERVED, off + SSK_RBLK_SPATIAL_AT, "RBLK: Spatial %u is not assigned (block %u)",
+                         spatial, block);
+    /* "Width | bytes per value of each coordinate plane: 0, 1, 2 or 4" */
+    const uint64_t per_plane = (uint64_t)a->n * nf;     /* <= 2^24 * 2^16 */
+    uint64_t sum = 0;
+    for (unsigned c = 0; c < SSK_RBLK_PLANES; c++) {
+        unsigned w = p[SSK_RBLK_WIDTH_AT + c];
+        if (!ssk__valid_width(w))
+            return ssk__fail(a, SSK_ERR_CORRUPT, off + SSK_RBLK_WIDTH_AT + c,
+                             "RBLK: plane %u has Width %u, expected 0, 1, 2 or 4 (block %u)", c, w, block);
+        r->width[c] = w;
+        r->plane_off[c] = sum;
+        sum += w * per_plane;                           /* <= 3 * 4 * 2^40: no overflow */
+    }
+    /* "Reserved | MUST be 0 (RESERVED)" */
+    for (unsigned i = 0; i < SSK_RBLK_RESERVED_SIZE; i++)
+        if (p[SSK_RBLK_RESERVED_AT + i])
+            return ssk__fail(a, SSK_ERR_RESERVED, off + SSK_RBLK_RESERVED_AT + i,
+                             "RBLK: Reserved byte %u must be 0, found 0x%02x (block %u)", i, p[SSK_RBLK_RESERVED_AT + i],
+                             block);
+    r->step = step;
+    r->predictor = predictor;
+    r->spatial = spatial;
+    r->first = first;
+    r->bn = nf;
+    *total = sum;
+    return SSK_OK;
+}
+
+/* x of plane c, entry e, frame f of the loaded RBLK: "at element e n + f". */
+static inline int64_t xval(const struct ssk_residual *r, unsigned c, uint32_t e, uint32_t f) {
+    const unsigned w = r->width[c];
+    return ssk__unzigzag(ssk__plane_value(r->data + r->plane_off[c] + ((uint64_t)e * r->bn + f) * w, w));
+}
+
+/* Step 2 over plane c, before any of its values is used: "every resulting |y| MUST be at most
+ * 2^30", checked as each running sum is formed (so every partial sum held is below 2^32).
+ * sum[f] is the running sum of frame f over the entries seen. */
+static int rblk_sums(ssk_archive *a, uint32_t block, int64_t off, unsigned c, int64_t *sum) {
+    const struct ssk_residual *r = a->res;
+    const uint32_t nv = a->n, nf = r->bn;
+    memset(sum, 0, (size_t)nf * sizeof *sum);
+    for (uint32_t e = 0; e < nv; e++)
+        for (uint32_t f = 0; f < nf; f++) {
+            const int64_t y = sum[f] + xval(r, c, e, f);     /* y[e][f] + y[e-1][f] */
+            if (y > SSK_RESIDUAL_SUM_MAX || y < -SSK_RESIDUAL_SUM_MAX)
+                return ssk__fail(a, SSK_ERR_CORRUPT, off,
+                                 "RBLK: plane %u: the running sum over the vertices reaches %lld at entry %u (vertex "
+                                 "%u), frame %u, beyond 2^30 (block %u)",
+                                 c, (long long)y, e, a->sigma[e], r->first + f, block);
+            sum[f] = y;
+        }
+    return SSK_OK;
+}
+
+/* Step 3 over plane c (after step 2 passed): "every |q| MUST be at most 2^28". */
+static int rblk_ints(ssk_archive *a, uint32_t block, int64_t off, unsigned c, int64_t *sum) {
+    const struct ssk_residual *r = a->res;
+    const uint32_t nv = a->n, nf = r->bn;
+    memset(sum, 0, (size_t)nf * sizeof *sum);
+    for (uint32_t e = 0; e < nv; e++) {
+        int64_t q1 = 0, q2 = 0;
+        for (uint32_t f = 0; f < nf; f++) {
+            int64_t y = xval(r, c, e, f);                      /* 1. y = zigzag^-1(u), |y| <= 2^31 */
+            if (r->spatial == SSK_SPATIAL_PREVIOUS) y = sum[f] += y;   /* 2., |y| <= 2^30 */
+            /* 3. q[e][0..n-1] from y[e][0..n-1] by the Predictor's rule of section 9 */
+            const int64_t q = ssk__predict(r->predictor, f, y, q1, q2);
+            if (q > SSK_QMAX || q < -SSK_QMAX)
+                return ssk__fail(a, SSK_ERR_CORRUPT, off,
+                                 "RBLK: plane %u value %lld exceeds 2^28 in magnitude (vertex %u, frame %u, block %u)",
+                                 c, (long long)q, a->sigma[e], r->first + f, block);
+            q2 = q1;
+            q1 = q;
+        }
+    }
+    return SSK_OK;
+}
+
+/* Steps 1-3 with their bounds over every plane, in the order of the spec (plane by plane,
+ * step 2 over the whole plane before step 3), before any value is used. */
+static int rblk_values(ssk_archive *a, uint32_t block, int64_t off, int64_t *sum) {
+    const struct ssk_residual *r = a->res;
+    for (unsigned c = 0; c < SSK_RBLK_PLANES; c++) {
+        if (!r->width[c]) continue;                     /* "all its values are 0" */
+        int rc = r->spatial == SSK_SPATIAL_PREVIOUS ? rblk_sums(a, block, off, c, sum) : SSK_OK;
+        if (rc || (rc = rblk_ints(a, block, off, c, sum)) != 0) return rc;
+    }
+    return SSK_OK;
+}
+
+int ssk__load_residual(ssk_archive *a, uint32_t block) {
+    struct ssk_residual *r = a->res;
+    if (r->cached == (int64_t)block) return SSK_OK;
+    ssk__residual_drop(a);
+    const ssk_chunk *c = &a->rblocks[block];
+    const int64_t off = (int64_t)c->offset + SSK_CHUNK_HEAD;
+    const uint8_t *p;
+    uint8_t *own;
+    /* "MUST make [the CRC check] before it uses any byte of that payload" (deferred by the scan as
+     * for FBLK, layout.h ssk__crc_deferred) */
+    int rc = ssk__chunk_payload(a, c, ssk__chunk_name(SSK_C_RBLK), &p, &own);
+    if (rc) return rc;
+    uint64_t total = 0;
+    if ((rc = rblk_header(a, block, p, c->length, off, &total)) != 0) {
+        free(own);
+        return rc;
+    }
+    /* "Data | zstd frame | decompresses to exactly sum_c Width[c] N n bytes" */
+    char where[32];
+    snprintf(where, sizeof where, "RBLK %u", block);
+    rc = ssk__zstd_exact(a, p + SSK_RBLK_HEAD, c->length - SSK_RBLK_HEAD, total, (uint64_t)off + SSK_RBLK_HEAD, where,
+                         &r->data);
+    free(own);
+    if (rc) return rc;
+    int64_t *sum = (int64_t *)malloc((size_t)r->bn * sizeof *sum);    /* Block_Frames <= 65536 */
+    if (!sum) {
+        ssk__residual_drop(a);
+        return ssk__fail(a, SSK_ERR_NO_MEMORY, -1, "cannot allocate the running sums of RBLK %u", block);
+    }
+    rc = rblk_values(a, block, off, sum);
+    free(sum);
+    if (rc) {
+        ssk__residual_drop(a);
+        return rc;
+    }
+    /* a plane of width 0 keeps q = 0 for the whole block */
+    for (unsigned k = 0; k < SSK_RBLK_PLANES; k++)
+        if (!r->width[k]) {
+            memset(r->q[k], 0, (size_t)a->n * sizeof(int32_t));
+            memset(r->q1[k], 0, (size_t)a->n * sizeof(int32_t));
+        }
+    r->cached = block;
+    r->cursor = -1;
+    return SSK_OK;
+}
+
+/* Moves the cursor to frame f of the loaded block (values validated by rblk_values). */
+static void advance(ssk_archive *a, uint32_t f) {
+    struct ssk_residual *r = a->res;
+    const uint32_t nv = a->n;
+    if (r->cursor > (int64_t)f) r->cursor = -1;         /* back: replay from the first frame */
+    while (r->cursor < (int64_t)f) {
+        const uint32_t g = (uint32_t)(r->cursor + 1);
+        for (unsigned c = 0; c < SSK_RBLK_PLANES; c++) {
+            if (!r->width[c]) continue;
+            int32_t *q = r->q[c], *q1 = r->q1[c];
+            int64_t running = 0;
+            for (uint32_t e = 0; e < nv; e++) {
+                int64_t y = xval(r, c, e, g);
+                if (r->spatial == SSK_SPATIAL_PREVIOUS) y = running += y;
+                int64_t next = ssk__predict(r->predictor, g, y, q[e], q1[e]);
+                q1[e] = q[e];
+                q[e] = (int32_t)next;                   /* |q| <= 2^28 */
+            }
+        }
+        r->cursor = g;
+    }
+}
+
+void ssk__residual_frame(ssk_archive *a, uint32_t frame, const double *pred, float *out) {
+    struct ssk_residual *r = a->res;
+    advance(a, frame - r->first);
+    const double step = r->step;
+    const int32_t *qx = r->q[0], *qy = r->q[1], *qz = r->q[2];
+    /* "Frame First_Frame + f of vertex sigma[e] then has coordinate c equal to P_c + Step q[c][e][f]" */
+    for (uint32_t e = 0; e < a->n; e++) {
+        const size_t v = a->sigma[e];
+        const double dx = step * qx[e], dy = step * qy[e], dz = step * qz[e];
+        if (pred) {
+            out[3 * v] = (float)(pred[3 * v] + dx);
+            out[3 * v + 1] = (float)(pred[3 * v + 1] + dy);
+            out[3 * v + 2] = (float)(pred[3 * v + 2] + dz);
+        } else {
+            out[3 * v] = (float)dx;
+            out[3 * v + 1] = (float)dy;
+            out[3 * v + 2] = (float)dz;
+        }
+    }
+}
