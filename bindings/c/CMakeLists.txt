@@ -71,6 +71,11 @@ if(SSK_TESTS)
   set_target_properties(ssk-meta-keys PROPERTIES LINKER_LANGUAGE CXX)
   add_test(NAME meta_keys
     COMMAND ssk-meta-keys ${CMAKE_CURRENT_SOURCE_DIR}/../../tests/vectors)
+  add_executable(ssk-residual-test tests/residual_test.c)
+  target_link_libraries(ssk-residual-test PRIVATE stretchskin PkgConfig::SSK_ZLIB PkgConfig::SSK_ZSTD m)
+  set_target_properties(ssk-residual-test PROPERTIES LINKER_LANGUAGE CXX)
+  add_test(NAME residual
+    COMMAND ssk-residual-test ${CMAKE_CURRENT_SOURCE_DIR}/../../tests/vectors ${CMAKE_CURRENT_BINARY_DIR})
 endif()
 
 add_executable(ssk-bench bench/bench.c)

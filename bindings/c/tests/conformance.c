@@ -4,8 +4,12 @@
  *
  * Valid vectors: open (from memory and from the file), decode ALL frames, compare the frames
  * listed in the manifest with NAME.expected.f32 within the spec's tolerance
- * tau_f = 1e-5 D + 1e-6 X_f (section 10); every proper prefix gives TRUNCATED (each prefix is
- * copied into a buffer of exactly its size, so a sanitizer sees any read past it).
+ * tau_f = 1e-5 D + 1e-6 (X_f + T_f) (section 10). A vector with a residual layer (an RSDL chunk,
+ * section 15) is held to tau_r = 2^-40 (V + X_f + T_f) plus one float32 ulp of the expected
+ * value in every coordinate (the float64 prediction of section 10 "With a residual layer",
+ * rounded to float32 once), and its float32 path (ssk_skin_frames + ssk_residual_frames, what a
+ * GPU viewer adds) to tau_f + tau_r + one ulp. Every proper prefix gives TRUNCATED (each prefix
+ * is copied into a buffer of exactly its size, so a sanitizer sees any read past it).
  * Invalid vectors: open + decode all frames gives exactly the manifest's code.
  * Every vector's sha256 is checked against the manifest first. The valid vectors of released
  * versions (archive/MAJOR.MINOR/manifest.tsv) are decoded and compared too.
@@ -175,7 +179,14 @@ static void check_valid(const char *dir, const char *rel, const char *frames_lis
     unsigned char *ebytes = read_all(exp, &esize);
     int ok = ebytes != NULL;
     if (!ok) snprintf(detail, sizeof detail, "cannot read %s", exp);
+    const int residual = ssk_has_residual(a);
+    double vmax = 0;                     /* V: the largest absolute rest coordinate */
+    for (size_t i = 0; i < per; i++) vmax = fmax(vmax, fabs(rest[i]));
+    uint32_t nb = ssk_bone_count(a);
+    double *mat = malloc((size_t)nb * 12 * sizeof(double));
+    float *skin = malloc(per * sizeof(float)), *res = malloc(per * sizeof(float));
     int count = 0;
+    size_t exact = 0;                    /* residual vectors: coordinates bit-equal to the expected */
     for (const char *s = frames_list; ok && *s; count++) {
         char *end;
         unsigned long f = strtoul(s, &end, 10);
@@ -186,26 +197,70 @@ static void check_valid(const char *dir, const char *rel, const char *frames_lis
             break;
         }
         const float *e = (const float *)ebytes + (size_t)count * per, *g = frames + f * per;
-        double xf = 0, worst = 0;
+        /* X_f: the largest absolute coordinate of the frame; T_f: of the columns t_j - A_j p_j */
+        double xf = 0, tf = 0;
         for (size_t i = 0; i < per; i++)
             if (fabs(e[i]) > xf) xf = fabs(e[i]);
-        double tau = 1e-5 * diag + 1e-6 * xf;
+        if (ssk_bone_matrices_f64(a, (uint32_t)f, mat) != SSK_OK) {
+            ok = 0;
+            snprintf(detail, sizeof detail, "frame %lu: ssk_bone_matrices_f64: %s", f, ssk_error_message());
+            break;
+        }
+        for (uint32_t j = 0; j < nb; j++)
+            for (int r = 0; r < 3; r++) tf = fmax(tf, fabs(mat[12 * j + 4 * r + 3]));
+        const double tau_f = 1e-5 * diag + 1e-6 * (xf + tf), tau_r = ldexp(vmax + xf + tf, -40);
+        /* ratio of each coordinate's error to its tolerance: tau_f, or tau_r + 1 ulp */
+        double worst = 0, worst_err = 0, worst_tau = 0;
         size_t at = 0;
         for (size_t i = 0; i < per; i++) {
             double d = fabs((double)g[i] - (double)e[i]);
-            if (!(d <= worst) || isnan(d)) {
-                worst = isnan(d) ? INFINITY : d;
+            double tau = residual ? tau_r + (nextafterf(fabsf(e[i]), INFINITY) - fabsf(e[i])) : tau_f;
+            double ratio = isnan(d) ? INFINITY : d / tau;
+            exact += g[i] == e[i];
+            if (!(ratio <= worst)) {
+                worst = ratio, worst_err = d, worst_tau = tau;
                 at = i;
             }
         }
-        if (!(worst <= tau)) {
+        if (!(worst <= 1)) {
             ok = 0;
-            snprintf(detail, sizeof detail, "frame %lu vertex %zu: error %.3g > tau %.3g", f, at / 3, worst, tau);
-        } else if (worst / tau > 0) {
+            snprintf(detail, sizeof detail, "frame %lu vertex %zu: error %.3g > %s %.3g", f, at / 3, worst_err,
+                     residual ? "tau_r + 1 ulp" : "tau", worst_tau);
+            break;
+        }
+        if (worst > 0) {
             char more[96];
-            snprintf(more, sizeof more, "%sf%lu %.2g", count ? ", " : "max err/tau: ", f, worst / tau);
+            snprintf(more, sizeof more, "%sf%lu %.2g", count ? ", " : residual ? "max err/(tau_r + ulp): " : "max err/tau: ",
+                     f, worst);
             if (strlen(detail) + strlen(more) < sizeof detail) strcat(detail, more);
         }
+        /* the float32 path of a residual vector: skinned in float32, plus the residual */
+        if (residual) {
+            if (ssk_skin_frames(a, (uint32_t)f, 1, skin) || ssk_residual_frames(a, (uint32_t)f, 1, res)) {
+                ok = 0;
+                snprintf(detail, sizeof detail, "frame %lu: %s", f, ssk_error_message());
+                break;
+            }
+            for (size_t i = 0; i < per && ok; i++) {
+                double d = fabs((double)(skin[i] + res[i]) - (double)e[i]);
+                double tau = tau_f + tau_r + (nextafterf(fabsf(e[i]), INFINITY) - fabsf(e[i]));
+                if (!(d <= tau)) {
+                    ok = 0;
+                    snprintf(detail, sizeof detail,
+                             "frame %lu vertex %zu: float32 skin + residual is off by %.3g > tau_f + tau_r + ulp %.3g",
+                             f, i / 3, d, tau);
+                }
+            }
+        }
+    }
+    free(mat);
+    free(skin);
+    free(res);
+    if (ok && residual) {
+        char more[160];
+        snprintf(more, sizeof more, "%sresidual layer (Max_Error %g): %zu of %zu coordinates bit-equal to the expected",
+                 *detail ? "; " : "", ssk_max_error(a), exact, (size_t)count * per);
+        if (strlen(detail) + strlen(more) < sizeof detail) strcat(detail, more);
     }
     if (ok && (size_t)count * per * 4 != esize) {
         ok = 0;

@@ -1,6 +1,7 @@
 """Differential test: the C decoder and the Python reference decoder give the same code
 (spec section 13) for structured mutations of the vectors (tools/fuzz_decoder.py's mutator,
-CRCs recomputed so damage reaches the payload parsers).
+CRCs recomputed so damage reaches the payload parsers), the residual-layer vectors (1.1) among
+them whatever their size.
 
     python bindings/c/tests/differential.py CODES_BINARY [--count N] [--seed S] [--out DIR]
 
@@ -26,10 +27,12 @@ def main():
     ap.add_argument("--count", type=int, default=2000)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--out", default=None)
-    ap.add_argument("--max-size", type=int, default=6000, help="seeds larger than this are skipped (speed)")
+    ap.add_argument("--max-size", type=int, default=6000,
+                    help="seeds larger than this are skipped (speed), except those with a residual layer")
     args = ap.parse_args()
     rng = np.random.default_rng(args.seed)
-    seeds = [s for s in fuzz_decoder.seeds() if len(s) <= args.max_size]
+    # every archive with a residual layer (an RSDL chunk, spec section 15) is a seed whatever its size
+    seeds = [s for s in fuzz_decoder.seeds() if len(s) <= args.max_size or b"RSDL" in s]
     out = Path(args.out or tempfile.mkdtemp(prefix="ssk-diff-"))
     out.mkdir(parents=True, exist_ok=True)
     paths, expect = [], {}
