@@ -71,6 +71,21 @@ run 74 "$vectors/valid/minimal.ssk" "$work/no/such/dir/x.f32"
 grep -q "No such file or directory" "$work/err" || fail "output in a missing folder: message '$(cat "$work/err")'"
 only "$out" minimal.f32
 
+# a residual archive (spec section 15): all its frames equal the expected output bit for bit;
+# --skin-only writes the prediction alone (as many bytes, other values), and is the plain output
+# for a file without a residual layer
+run 0 "$vectors/valid/residual-split.ssk" "$out/res.f32"
+cmp -s "$out/res.f32" "$vectors/valid/residual-split.expected.f32" || fail "residual-split.ssk: output differs from its expected frames"
+run 0 "$vectors/valid/residual-split.ssk" "$out/skin.f32" --skin-only
+[ "$(stat -c %s "$out/skin.f32")" = "$(stat -c %s "$out/res.f32")" ] || fail "--skin-only wrote $(stat -c %s "$out/skin.f32") bytes"
+! cmp -s "$out/skin.f32" "$out/res.f32" || fail "--skin-only wrote the residual-corrected frames"
+run 0 "$vectors/valid/minimal.ssk" "$out/skin.f32" --skin-only
+cmp -s "$out/skin.f32" "$out/minimal.f32" || fail "--skin-only changed the frames of a file without a residual layer"
+rm "$out/res.f32" "$out/skin.f32"
+run 6 "$vectors/invalid/rblk-qmax.ssk" "$out/bad.f32"
+grep -q "RBLK" "$work/err" || fail "no RBLK in the message for rblk-qmax.ssk: $(cat "$work/err")"
+only "$out" minimal.f32
+
 # usage errors
 run 64
 run 64 "$vectors/valid/minimal.ssk" "$out/x.f32" --frames 3:2

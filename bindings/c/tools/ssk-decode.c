@@ -1,8 +1,11 @@
 /* ssk-decode - decode a stretchskin archive to raw little-endian float32 frames.
  *
- *   ssk-decode IN.ssk OUT.f32 [--frames A:B]
+ *   ssk-decode IN.ssk OUT.f32 [--frames A:B] [--skin-only]
  *
- * Writes frames A..B-1 (default: all) frame-major as [B - A][N][3] float32 little-endian.
+ * Writes frames A..B-1 (default: all) frame-major as [B - A][N][3] float32 little-endian: the
+ * decoded positions (with a residual layer, spec section 15, every coordinate within the file's
+ * Max_Error of the original), or with --skin-only the skinned prediction without the residual
+ * (ssk_skin_frames; the same as without it for a file without a residual layer).
  * A:B is a half-open range; either end may be left out (":10", "5:"). Exit status: 0 on
  * success, the spec's positive error code (1..10) when the archive fails to decode (the
  * message on stderr), 64 for a usage error, 74 when the input cannot be read or the output
@@ -27,7 +30,7 @@
 
 static int usage(const char *why) {
     if (why) fprintf(stderr, "ssk-decode: %s\n", why);
-    fprintf(stderr, "usage: ssk-decode IN.ssk OUT.f32 [--frames A:B]\n");
+    fprintf(stderr, "usage: ssk-decode IN.ssk OUT.f32 [--frames A:B] [--skin-only]\n");
     return 64;
 }
 
@@ -89,9 +92,10 @@ static FILE *open_temporary(const char *path) {
     return f;
 }
 
-/* Writes frames first..stop-1 to out; returns the exit status. */
+/* Writes frames first..stop-1 to out (the skinned prediction alone with skin_only); returns the
+ * exit status. */
 static int write_frames(ssk_archive *a, const char *in, const char *outp, FILE *out, uint32_t first,
-                        uint32_t stop) {
+                        uint32_t stop, int skin_only) {
     size_t per = (size_t)ssk_vertex_count(a) * 3;
     float *buf = (float *)malloc(per * sizeof(float));
     if (!buf) {
@@ -100,7 +104,7 @@ static int write_frames(ssk_archive *a, const char *in, const char *outp, FILE *
     }
     int status = 0;
     for (uint32_t f = first; status == 0 && f < stop; f++) {
-        int rc = ssk_decode_frames(a, f, 1, buf);
+        int rc = skin_only ? ssk_skin_frames(a, f, 1, buf) : ssk_decode_frames(a, f, 1, buf);
         if (rc) {
             fprintf(stderr, "ssk-decode: %s: %s\n", in, ssk_archive_error_message(a));
             status = rc >= -10 ? -rc : 74;
@@ -127,14 +131,17 @@ static int write_frames(ssk_archive *a, const char *in, const char *outp, FILE *
 
 int main(int argc, char **argv) {
     const char *in = NULL, *outp = NULL, *range = NULL;
+    int skin_only = 0;
     for (int i = 1; i < argc; i++) {
-        if (strcmp(argv[i], "--frames") == 0) {
+        if (strcmp(argv[i], "--skin-only") == 0) {
+            skin_only = 1;
+        } else if (strcmp(argv[i], "--frames") == 0) {
             if (++i >= argc) return usage("--frames needs A:B");
             range = argv[i];
         } else if (strncmp(argv[i], "--frames=", 9) == 0) {
             range = argv[i] + 9;
         } else if (strcmp(argv[i], "-h") == 0 || strcmp(argv[i], "--help") == 0) {
-            printf("usage: ssk-decode IN.ssk OUT.f32 [--frames A:B]\n");
+            printf("usage: ssk-decode IN.ssk OUT.f32 [--frames A:B] [--skin-only]\n");
             return 0;
         } else if (!in) {
             in = argv[i];
@@ -186,7 +193,7 @@ int main(int argc, char **argv) {
         free(tmp_path);
         return 74;
     }
-    int status = write_frames(a, in, outp, out, first, stop);
+    int status = write_frames(a, in, outp, out, first, stop, skin_only);
     ssk_close(a);
     if (to_stdout) {
         if (fflush(out) != 0 && status == 0) {
