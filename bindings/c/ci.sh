@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # bindings/c/ci.sh - build libstretchskin under AddressSanitizer + UBSan, run the conformance
-# vectors, and a short fixed-seed libFuzzer pass. Exits non-zero on any failure.
+# vectors (1.0 and 1.1, residual layer included) and the residual test, and a short fixed-seed
+# libFuzzer pass. Exits non-zero on any failure.
 # Installs its Debian packages itself (apt-get, as root or through sudo) when some are missing.
 set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
@@ -56,6 +57,12 @@ echo "ci.sh: META map keys at every depth (ASan + UBSan)"
   || { grep -v '^PASS' "$build/meta-keys.log"; echo "ci.sh: META keys FAILED"; exit 1; }
 tail -1 "$build/meta-keys.log"
 
+echo "ci.sh: residual layer on archives the test writes (values, API, prefixes, one fault each; ASan + UBSan)"
+mkdir -p "$build/residual"
+"$build/asan/ssk-residual-test" "$vectors" "$build/residual" > "$build/residual.log" \
+  || { grep -v '^PASS' "$build/residual.log"; echo "ci.sh: residual test FAILED"; exit 1; }
+tail -1 "$build/residual.log"
+
 echo "ci.sh: conformance again with every vertex on the grouped skinning path (no runs)"
 cmake -S "$here" -B "$build/asan-groups" -DSSK_SANITIZE=ON -DCMAKE_BUILD_TYPE=Debug \
   -DCMAKE_C_FLAGS="-DSSK_RUN_MIN=1000000000" >/dev/null
@@ -92,6 +99,8 @@ corpus="$build/fuzz-corpus"
 rm -rf "$corpus" && mkdir -p "$corpus"
 cp "$vectors"/valid/*.ssk "$vectors"/invalid/*.ssk "$corpus"/
 [ -d "$here/fuzz/crashers" ] && cp "$here"/fuzz/crashers/* "$corpus"/ 2>/dev/null || true
+# the residual archives of ssk-residual-test that fit -max_len (the larger ones would be cut)
+find "$build/residual" -name 'residual-*.ssk' -size -32k -exec cp {} "$corpus"/ \;
 echo "ci.sh: fuzzing, -runs=$fuzz_runs -seed=1"
 "$build/fuzz/ssk-fuzz" -runs="$fuzz_runs" -seed=1 -max_len=32768 -timeout=10 -rss_limit_mb=2048 \
   -malloc_limit_mb=1024 -artifact_prefix="$build/" "$corpus" > "$build/fuzz.log" 2>&1 \
