@@ -3,11 +3,13 @@
  * first FBLK is needed once, then blocks arrive in frame order").
  *
  * `openArchiveStream(response)` reads a fetch Response, a ReadableStream or an async iterable
- * of byte chunks; it resolves as soon as META..STRM have arrived and are decoded, and keeps
- * reading in the background: `framesAvailable` grows block by block, `complete` resolves once
- * SEND has been read and checked (or rejects with the error that ended the stream). Chunks are
- * scanned with the same steps 1-6 as `openArchive`, interleaved with the payload checks as the
- * spec allows a streaming decoder.
+ * of byte chunks; it resolves as soon as META..STRM (and RSDL, for an archive with a residual
+ * layer) have arrived and are decoded, which is known at the first FBLK's chunk header, and
+ * keeps reading in the background: `framesAvailable` grows block by block (a block counts once
+ * its FBLK and, with a residual layer, its RBLK have arrived: the RBLK follows its FBLK),
+ * `complete` resolves once SEND has been read and checked (or rejects with the error that ended
+ * the stream). Chunks are scanned with the same steps 1-6 as `openArchive`, interleaved with
+ * the payload checks as the spec allows a streaming decoder.
  */
 import { Archive, OpenOptions } from "./archive.js";
 import { loadDraco } from "./bindpose.js";
@@ -90,7 +92,7 @@ interface Download {
   opts: StreamOptions;
 }
 
-/** Read until META..STRM are in (or the stream ends). */
+/** Read until META..STRM, and RSDL when there is one, are in (or the stream ends). */
 async function readHead(d: Download): Promise<void> {
   for (;;) {
     const { done, value } = await d.it.next();

@@ -15,13 +15,29 @@
  * three.js skins with 4 influences per vertex. Archives have K <= 8: with K > 4 the 4 largest
  * weights of each vertex are kept and renormalised to sum 1 (an approximation, reported in
  * `influencesDropped`); the CPU path (`archive.positions`) uses all K.
+ *
+ * **Residual layer** (format 1.1, spec section 15). For an archive with one, the mesh has a
+ * float32 vertex attribute `residual` that `setFrame` fills with the frame's `Step q`
+ * (`archive.residual(f)`), and the material's vertex shader adds it right after three.js's
+ * skinning (`transformed += residual` after `#include <skinning_vertex>`, by onBeforeCompile),
+ * so that the browser shows the archive's decoded positions, not the skin alone. This path is
+ * float32 (skinning with float32 matrices and weights, then one float32 add): spec section 10
+ * bounds it by tau_f = 1e-5 D + 1e-6 (X_f + T_f) of a conforming decoder's output, against
+ * the decoder's float64 prediction plus `Step q` rounded once (`archive.positions`, within
+ * Max_Error of the original); with K > 4 the dropped influences come on top.
  */
 import * as THREE from "three";
 import type { Archive } from "../src/archive.js";
+import { RESIDUAL_ATTRIBUTE, addResidualAfterSkinning } from "./residual.js";
+
+export { RESIDUAL_ATTRIBUTE, addResidualAfterSkinning };
 
 export interface SkinnedArchiveOptions {
-  /** Material of the mesh (default: a double-sided MeshStandardMaterial). */
+  /** Material of the mesh (default: a double-sided MeshStandardMaterial). With a residual layer
+   * its vertex shader must include three.js's `skinning_vertex` chunk (the mesh materials do). */
   material?: THREE.Material;
+  /** Add the residual after GPU skinning (default true; archives with a residual layer only). */
+  residual?: boolean;
 }
 
 /** GPU skin attributes: 4 bone indices and 4 weights per vertex from K influences. */
@@ -56,7 +72,11 @@ export class SkinnedArchive {
   readonly influencesDropped: number;
   /** The frame the bones show, -1 before the first setFrame. */
   frame = -1;
+  /** The `residual` attribute (Step q of the frame shown, float32 [N * 3]), or null for an
+   * archive without a residual layer. */
+  readonly residual: THREE.BufferAttribute | null;
   private readonly matrices: Float64Array;
+  private residualOn: boolean;
 
   constructor(readonly archive: Archive, opts: SkinnedArchiveOptions = {}) {
     const rig = archive.rig;
@@ -70,6 +90,14 @@ export class SkinnedArchive {
     this.influencesDropped = dropped;
     const material = opts.material ??
       new THREE.MeshStandardMaterial({ color: 0xd9c6a5, roughness: 0.6, metalness: 0.0, side: THREE.DoubleSide });
+    this.residualOn = opts.residual ?? true;
+    this.residual = null;
+    if (archive.hasResidual) {
+      this.residual = new THREE.BufferAttribute(new Float32Array(3 * rig.vertexCount), 3);
+      this.residual.setUsage(THREE.DynamicDrawUsage);
+      geometry.setAttribute(RESIDUAL_ATTRIBUTE, this.residual);
+      addResidualAfterSkinning(material);
+    }
     this.mesh = new THREE.SkinnedMesh(geometry, material);
     this.mesh.name = "stretchskin";
     this.mesh.frustumCulled = false;          // bounds change every frame
@@ -103,19 +131,43 @@ export class SkinnedArchive {
     }
     this.skeleton.update();
     this.frame = f;
+    this.updateResidual();
+  }
+
+  /** Whether the residual is added after skinning (an archive with a residual layer only):
+   * false shows the skinned motion alone. */
+  get residualApplied(): boolean {
+    return this.residual !== null && this.residualOn;
+  }
+
+  set residualApplied(on: boolean) {
+    this.residualOn = on;
+    this.updateResidual();
+  }
+
+  private updateResidual(): void {
+    const r = this.residual;
+    if (!r || this.frame < 0) return;
+    const values = r.array as Float32Array;
+    if (this.residualOn) this.archive.residual(this.frame, values);
+    else values.fill(0);
+    r.needsUpdate = true;
   }
 
   /**
    * Vertex positions as three.js skins them (the shader's formula evaluated on the CPU with
-   * the skeleton's boneMatrices: SkinnedMesh.applyBoneTransform), in the mesh's local space.
+   * the skeleton's boneMatrices: SkinnedMesh.applyBoneTransform), in the mesh's local space,
+   * with the residual attribute added in float32 as the shader adds it.
    */
   gpuPositions(out = new Float32Array(this.archive.rig.vertexCount * 3)): Float32Array {
     const v = new THREE.Vector3();
     const pos = this.mesh.geometry.getAttribute("position");
+    const r = this.residual?.array as Float32Array | undefined;
     for (let i = 0; i < pos.count; i++) {
       v.fromBufferAttribute(pos, i);
       this.mesh.applyBoneTransform(i, v);
       out[3 * i] = v.x; out[3 * i + 1] = v.y; out[3 * i + 2] = v.z;
+      if (r) for (let c = 3 * i; c < 3 * i + 3; c++) out[c] += r[c];     // a float32 add, as in the shader
     }
     return out;
   }

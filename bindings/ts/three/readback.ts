@@ -3,20 +3,29 @@
  * drawn as points, one pixel each, into a float render target by a shader made of three.js's
  * own skinning chunks (`skinning_pars_vertex`, `skinbase_vertex`, `skinning_vertex`, the same
  * bone texture and bind matrices the mesh is drawn with), which writes the skinned position as
- * the colour; the pixels are then read back. Needs WebGL 2 with float colour buffers.
+ * the colour; the pixels are then read back. With a residual layer the mesh's `residual`
+ * attribute is added after skinning, as the mesh's shader adds it (three/index.ts). Needs
+ * WebGL 2 with float colour buffers.
  */
 import * as THREE from "three";
 import type { SkinnedArchive } from "./index.js";
+import { RESIDUAL_ATTRIBUTE } from "./residual.js";
 
 const vertexShader = /* glsl */ `
 #include <common>
 #include <skinning_pars_vertex>
 uniform vec2 size;
 out vec3 vSkinned;
+#ifdef SSK_RESIDUAL
+attribute vec3 ${RESIDUAL_ATTRIBUTE};
+#endif
 void main() {
   vec3 transformed = vec3(position);
   #include <skinbase_vertex>
   #include <skinning_vertex>
+  #ifdef SSK_RESIDUAL
+  transformed += ${RESIDUAL_ATTRIBUTE};
+  #endif
   vSkinned = transformed;
   float id = float(gl_VertexID);
   vec2 px = vec2(mod(id, size.x), floor(id / size.x)) + 0.5;
@@ -36,13 +45,16 @@ export function readBackSkinnedPositions(renderer: THREE.WebGLRenderer, s: Skinn
     type: THREE.FloatType, format: THREE.RGBAFormat, depthBuffer: false,
     minFilter: THREE.NearestFilter, magFilter: THREE.NearestFilter,
   });
+  const src = s.mesh.geometry;
+  const names = ["position", "skinIndex", "skinWeight"];
+  if (src.getAttribute(RESIDUAL_ATTRIBUTE)) names.push(RESIDUAL_ATTRIBUTE);
   const material = new THREE.ShaderMaterial({
+    defines: names.includes(RESIDUAL_ATTRIBUTE) ? { SSK_RESIDUAL: "" } : {},
     uniforms: { size: { value: new THREE.Vector2(w, h) } },
     vertexShader, fragmentShader, depthTest: false, depthWrite: false, blending: THREE.NoBlending,
   });
-  const src = s.mesh.geometry;
   const geometry = new THREE.BufferGeometry();
-  for (const name of ["position", "skinIndex", "skinWeight"]) geometry.setAttribute(name, src.getAttribute(name).clone());
+  for (const name of names) geometry.setAttribute(name, src.getAttribute(name).clone());
   // three.js compiles and feeds skinning for objects marked isSkinnedMesh: a Points object so
   // marked, with the mesh's skeleton and bind matrices, is skinned like the mesh
   const points = new THREE.Points(geometry, material);

@@ -2,7 +2,10 @@
  * The stretchskin viewer: opens a .ssk (file picker, drag and drop, URL or ?src=), plays it
  * with GPU skinning (three/index.ts), shows frame, bytes per frame, the stretching-model
  * parameters, and overlays a ground truth (.npz or raw .f32 frames) with the per-vertex error
- * as a colour map. Test hooks live on `window.__ssk`.
+ * as a colour map. An archive with a residual layer (format 1.1) is shown exactly: the residual
+ * is added after GPU skinning (three/index.ts; a checkbox shows the skin alone), and its
+ * magnitude |Step q| per vertex can be shown as a colour map instead of the error. Test hooks
+ * live on `window.__ssk`.
  */
 import * as THREE from "three";
 import { OrbitControls } from "three/examples/jsm/controls/OrbitControls.js";
@@ -23,14 +26,22 @@ interface Hooks {
   archive?: Archive;
   player?: SkinnedArchive;
   gtMaxError?: number;
+  /** Largest |Step q| (Euclidean, per vertex) of the frame shown; undefined without a residual layer. */
+  residualMax?: number;
+  /** What the mesh colours show. */
+  colourMap: "none" | "error" | "residual";
   THREE: typeof THREE;
   bench: (n: number, opts?: { render?: boolean; pose?: boolean }) => { frames: number; ms: number; fps: number };
   setPlaying: (p: boolean) => void;
   showFrame: (f: number) => void;
+  /** Tick or untick "add the residual" / "colour by residual magnitude", as a user would. */
+  setResidualApplied: (on: boolean) => void;
+  setResidualMap: (on: boolean) => void;
 }
 const hooks: Hooks = {
-  state: "idle", frame: -1, framesShown: 0, renderedFrames: 0, fps: 0, errors: [], THREE,
+  state: "idle", frame: -1, framesShown: 0, renderedFrames: 0, fps: 0, errors: [], colourMap: "none", THREE,
   bench: () => ({ frames: 0, ms: 0, fps: 0 }), setPlaying: () => undefined, showFrame: () => undefined,
+  setResidualApplied: () => undefined, setResidualMap: () => undefined,
 };
 (window as unknown as { __ssk: Hooks }).__ssk = hooks;
 /** Skinned positions of the shown frame read back from the GPU (three/readback.ts). */
@@ -88,6 +99,7 @@ let shown = -1;
 let gt: { frames: Float32Array[]; map: Map<number, number> } | undefined;
 let gtPoints: THREE.Points | undefined;
 let cpu = new Float32Array(0);
+let residual = new Float32Array(0);
 let dracoModule: unknown;
 
 async function draco() {
@@ -110,6 +122,8 @@ function describe(a: Archive, size: number | undefined) {
     ["frames / blocks", `${a.frameCount} / ${h.blockCount}`],
     ["scale", h.scaleMode ? `per-axis, step ${h.scaleStep.toExponential(3)}` : "none"],
     ["steps (rot, trans)", `${h.rotationStep.toExponential(3)} rad, ${h.translationStep.toExponential(3)}`],
+    ["residual", a.maxError !== null ? `every coordinate within ${a.maxError.toExponential(3)} ${m.unit}`
+      : "none (skin only, no bound)"],
     ["unit", `${m.unit}${m.unit_m ? ` (${m.unit_m} m)` : ""}`],
     ["file size", size ? `${size} bytes` : "(streaming)"],
     ["producer", String(m.producer ?? "-")],
@@ -152,9 +166,15 @@ function install(a: Archive, size?: number) {
   gt = undefined;
   archive = a;
   hooks.archive = a;
-  player = new SkinnedArchive(a);
+  const applied = $<HTMLInputElement>("applyres");
+  applied.disabled = !a.hasResidual;
+  $<HTMLInputElement>("resmap").disabled = !a.hasResidual;
+  player = new SkinnedArchive(a, { residual: applied.checked });
   hooks.player = player;
   cpu = new Float32Array(a.rig.vertexCount * 3);
+  residual = new Float32Array(a.rig.vertexCount * 3);
+  hooks.residualMax = undefined;
+  $("s-res").textContent = a.hasResidual ? "-" : "(no residual layer)";
   // up axis: META up, else minus gravity, else +y
   const up = a.metadata.up ?? (a.metadata.gravity ? a.metadata.gravity.map((x) => -x) : [0, 1, 0]);
   world.quaternion.setFromUnitVectors(new THREE.Vector3(...(up as [number, number, number])).normalize(),
@@ -242,19 +262,30 @@ function colour(t: number, out: number[], at: number) {
   for (let c = 0; c < 3; c++) out[at + c] = (stops[i][c] * (1 - u) + stops[i + 1][c] * u) / 255;
 }
 
+/** The overlay of the frame shown: ground-truth points and error, residual magnitude, colours. */
 function updateOverlay() {
   if (!archive || !player) return;
-  const mat = player.mesh.material as THREE.MeshStandardMaterial;
+  const error = groundTruthError();
+  const res = residualMagnitude();
+  const map = res && $<HTMLInputElement>("resmap").checked ? res : error;
+  hooks.colourMap = map === undefined ? "none" : map === res ? "residual" : "error";
+  paint(map?.values, map?.max ?? 0);
+}
+
+/** Per-vertex |decoded - ground truth| of the frame shown (the positions the mesh shows: with
+ * the residual or the skin alone), the ground-truth points; undefined without a ground truth. */
+function groundTruthError(): { values: Float32Array; max: number } | undefined {
+  const a = archive!, geom = player!.mesh.geometry;
   const k = gt?.map.get(shown);
   if (!gt || k === undefined) {
     if (gtPoints) gtPoints.visible = false;
-    if (mat.vertexColors) { mat.vertexColors = false; mat.color.set(0xd9c6a5); mat.needsUpdate = true; }
     $("s-err").textContent = gt ? `(no ground truth for frame ${shown})` : "-";
-    return;
+    return undefined;
   }
   const truth = gt.frames[k];
-  archive.positions(shown, cpu);
-  const n = archive.rig.vertexCount;
+  if (player!.residualApplied || !a.hasResidual) a.positions(shown, cpu);
+  else a.skinPositions(shown, cpu);
+  const n = a.rig.vertexCount;
   const err = new Float32Array(n);
   let max = 0;
   for (let i = 0; i < n; i++) {
@@ -263,13 +294,6 @@ function updateOverlay() {
     if (err[i] > max) max = err[i];
   }
   hooks.gtMaxError = max;
-  const geom = player.mesh.geometry;
-  let col = geom.getAttribute("color") as THREE.BufferAttribute | undefined;
-  if (!col) { col = new THREE.BufferAttribute(new Float32Array(3 * n), 3); geom.setAttribute("color", col); }
-  const arr = col.array as unknown as number[];
-  for (let i = 0; i < n; i++) colour(max > 0 ? err[i] / max : 0, arr, 3 * i);
-  col.needsUpdate = true;
-  if (!mat.vertexColors) { mat.vertexColors = true; mat.color.set(0xffffff); mat.needsUpdate = true; }
   if (!gtPoints) {
     const g = new THREE.BufferGeometry();
     g.setAttribute("position", new THREE.BufferAttribute(new Float32Array(3 * n), 3));
@@ -282,8 +306,43 @@ function updateOverlay() {
   (gp.array as Float32Array).set(truth);
   gp.needsUpdate = true;
   gtPoints.visible = $<HTMLInputElement>("showgt").checked;
-  $("s-err").textContent = `${max.toExponential(3)} ${archive.metadata.unit}`;
+  $("s-err").textContent = `${max.toExponential(3)} ${a.metadata.unit}`;
   $("s-scale").textContent = `0 .. ${max.toExponential(2)}`;
+  return { values: err, max };
+}
+
+/** Per-vertex |Step q| of the frame shown; undefined without a residual layer. */
+function residualMagnitude(): { values: Float32Array; max: number } | undefined {
+  const a = archive!;
+  if (!a.hasResidual) return undefined;
+  a.residual(shown, residual);
+  const n = a.rig.vertexCount;
+  const mag = new Float32Array(n);
+  let max = 0;
+  for (let i = 0; i < n; i++) {
+    mag[i] = Math.hypot(residual[3 * i], residual[3 * i + 1], residual[3 * i + 2]);
+    if (mag[i] > max) max = mag[i];
+  }
+  hooks.residualMax = max;
+  $("s-res").textContent = `${max.toExponential(3)} ${a.metadata.unit}${player!.residualApplied ? "" : " (not added)"}`;
+  $("s-resscale").textContent = `0 .. ${max.toExponential(2)}`;
+  return { values: mag, max };
+}
+
+/** Vertex colours from `values` on the colour map scaled to 0 .. max; the plain colour without. */
+function paint(values: Float32Array | undefined, max: number) {
+  const mat = player!.mesh.material as THREE.MeshStandardMaterial;
+  if (!values) {
+    if (mat.vertexColors) { mat.vertexColors = false; mat.color.set(0xd9c6a5); mat.needsUpdate = true; }
+    return;
+  }
+  const geom = player!.mesh.geometry, n = values.length;
+  let col = geom.getAttribute("color") as THREE.BufferAttribute | undefined;
+  if (!col) { col = new THREE.BufferAttribute(new Float32Array(3 * n), 3); geom.setAttribute("color", col); }
+  const arr = col.array as unknown as number[];
+  for (let i = 0; i < n; i++) colour(max > 0 ? values[i] / max : 0, arr, 3 * i);
+  col.needsUpdate = true;
+  if (!mat.vertexColors) { mat.vertexColors = true; mat.color.set(0xffffff); mat.needsUpdate = true; }
 }
 
 function loadGroundTruth(name: string, bytes: Uint8Array) {
@@ -317,6 +376,18 @@ hooks.setPlaying = setPlaying;
 $("play").addEventListener("click", () => setPlaying(!playing));
 $("scrub").addEventListener("input", () => hooks.showFrame(Number($<HTMLInputElement>("scrub").value)));
 $("showgt").addEventListener("change", () => updateOverlay());
+$("applyres").addEventListener("change", () => {
+  if (player) player.residualApplied = $<HTMLInputElement>("applyres").checked;
+  updateOverlay();
+});
+$("resmap").addEventListener("change", () => updateOverlay());
+/** Set a checkbox as a click would, firing its change handler. */
+function setCheckbox(id: string, on: boolean) {
+  const box = $<HTMLInputElement>(id);
+  if (box.checked !== on) { box.checked = on; box.dispatchEvent(new Event("change")); }
+}
+hooks.setResidualApplied = (on) => setCheckbox("applyres", on);
+hooks.setResidualMap = (on) => setCheckbox("resmap", on);
 $("file").addEventListener("change", async () => {
   const f = $<HTMLInputElement>("file").files?.[0];
   if (f) openBytes(new Uint8Array(await f.arrayBuffer())).catch(fail);

@@ -1,7 +1,10 @@
 // The viewer in a real browser: Debian's headless Chromium through playwright-core, software
 // WebGL (SwiftShader). Opens the viewer on tests/vectors/valid/worm-100.ssk, checks that frames
 // advance with no console error, that the skinned positions match the expected (Python
-// decoder) positions within tau_f, and saves test-results/viewer.png.
+// decoder) positions within tau_f, and saves test-results/viewer.png. Archives with a residual
+// layer (tests/vectors/valid/residual-*.ssk): the GPU read-back, with the residual attribute
+// added after skinning, matches the Python decoder's positions within tau_f, the skin alone does
+// not, and test-results/viewer-residual.png shows the residual magnitude as a colour map.
 //
 // Which positions are checked, each against the expected (Python decoder) positions:
 // (a) read back from the GPU: three/readback.ts draws the vertices as points with three.js's
@@ -18,7 +21,7 @@ import { join, dirname } from "node:path";
 import { fileURLToPath } from "node:url";
 import { launch, webglRenderer } from "./chromium.mjs";
 import { build, serve } from "../../viewer/serve.mjs";
-import { bboxDiagonal, frameError, manifest, readExpected } from "../vectors.mjs";
+import { bboxDiagonal, frameError, largestTranslation, manifest, readExpected } from "../vectors.mjs";
 
 const here = dirname(fileURLToPath(import.meta.url));
 const results = join(here, "..", "..", "test-results");
@@ -110,6 +113,77 @@ test("GPU skinning with per-bone scale (worm-scaled) reads back the expected pos
     assert.ok(err <= tau, `frame ${f}: GPU read-back error ${err} > tau ${tau}`);
   }
   console.log(`# worm-scaled GPU read-back: worst max error / tau = ${worst.toExponential(2)}`);
+  assert.deepEqual(consoleErrors, [], "no console error");
+});
+
+/** Open `row` in the viewer, paused, and wait until it is ready. */
+async function openPaused(row) {
+  await page.goto(`${base}?src=/vectors/${row.path}&autoplay=0`);
+  await page.waitForFunction(() => window.__ssk.state === "ready" || window.__ssk.state === "error", null, { timeout: 60000 });
+  assert.equal(await page.evaluate(() => window.__ssk.state), "ready", consoleErrors.join("\n"));
+}
+
+const residualRows = manifest().filter((r) => r.expect === "ok" && r.path.startsWith("valid/residual-"));
+
+test("residual archives: the GPU shows skin + residual, as the Python decoder decodes them", async () => {
+  assert.ok(residualRows.length >= 3, `${residualRows.length} residual vectors`);
+  for (const row of residualRows) {
+    await openPaused(row);
+    const expected = readExpected(row);
+    const { rest, maxError } = await page.evaluate(() => ({
+      rest: Array.from(window.__ssk.archive.rig.vertices), maxError: window.__ssk.archive.maxError,
+    }));
+    const D = bboxDiagonal(rest), per = rest.length;
+    let worst = 0, skinWorst = 0;
+    for (const [k, f] of row.frames.entries()) {
+      const got = await page.evaluate((f) => {
+        window.__ssk.showFrame(f);
+        window.__ssk.setResidualApplied(true);
+        const full = Array.from(window.__ssk.gpuReadback());
+        window.__ssk.setResidualApplied(false);
+        const skin = Array.from(window.__ssk.gpuReadback());
+        window.__ssk.setResidualApplied(true);
+        return { full, skin, m: Array.from(window.__ssk.archive.boneMatrices(f)) };
+      }, f);
+      const want = expected.subarray(k * per, (k + 1) * per), T = largestTranslation(got.m);
+      const r = frameError(got.full, want, D, T), s = frameError(got.skin, want, D, T);
+      worst = Math.max(worst, r.err / r.tau);
+      skinWorst = Math.max(skinWorst, s.err);
+      assert.ok(r.err <= r.tau, `${row.path} frame ${f}: GPU read-back with the residual ${r.err} > tau_f ${r.tau}`);
+    }
+    // the skin alone misses the Python decoder's positions by more than the file's bound
+    assert.ok(skinWorst > maxError, `${row.path}: skin-only read-back error ${skinWorst}, Max_Error ${maxError}`);
+    console.log(`# ${row.path}: GPU read-back with residual, worst max error / tau_f = ${worst.toExponential(2)}; ` +
+      `skin alone ${skinWorst.toExponential(2)} (Max_Error ${maxError})`);
+  }
+  assert.deepEqual(consoleErrors, [], "no console error");
+});
+
+test("the residual colour map (screenshot)", async () => {
+  const row = residualRows.find((r) => r.path === "valid/residual-scaled.ssk");
+  await openPaused(row);
+  const f = row.frames[row.frames.length - 1];
+  const state = await page.evaluate((f) => {
+    window.__ssk.showFrame(f);
+    window.__ssk.setResidualMap(true);
+    const col = window.__ssk.player.mesh.geometry.getAttribute("color").array;
+    const r = window.__ssk.archive.residual(f);
+    let max = 0;
+    for (let i = 0; i < r.length; i += 3) max = Math.max(max, Math.hypot(r[i], r[i + 1], r[i + 2]));
+    const distinct = new Set(Array.from(col, (v) => v.toFixed(2))).size;
+    return { map: window.__ssk.colourMap, shownMax: window.__ssk.residualMax, max, distinct,
+      text: document.getElementById("s-res").textContent };
+  }, f);
+  assert.equal(state.map, "residual");
+  assert.ok(state.max > 0 && Math.abs(state.shownMax - state.max) <= 1e-6 * state.max, JSON.stringify(state));
+  assert.ok(state.distinct > 20, `${state.distinct} distinct colour values`);
+  assert.match(state.text, /^\d\.\d{3}e[-+]\d+ /);
+  await page.evaluate(() => document.getElementById("s-res").scrollIntoView({ block: "center" }));   // the panel's residual rows
+  await page.waitForTimeout(300);
+  mkdirSync(results, { recursive: true });
+  await page.screenshot({ path: join(results, "viewer-residual.png") });
+  // unticked, the plain colour comes back
+  assert.equal(await page.evaluate(() => { window.__ssk.setResidualMap(false); return window.__ssk.colourMap; }), "none");
   assert.deepEqual(consoleErrors, [], "no console error");
 });
 
