@@ -16,9 +16,12 @@ from . import FRAMES_INPUT, add_force, check_frames_input
 
 DESCRIPTION = """\
 Encode particle frames (or any animated triangle mesh with fixed connectivity) into a
-stretch-skinned archive: a rig of bones fitted to the motion, skinning weights, and per frame
-the quantized bone transforms (a rotation, a pivot position and, with stretching, per-axis
-scales). The error that quantization adds to any vertex is bounded (--max-error).
+stretch-skinned archive: a rig of bones fitted to the motion, skinning weights, per frame the
+quantized bone transforms (a rotation, a pivot position and, with stretching, per-axis scales),
+and the residual: what the skin gets wrong, coded so that every coordinate of every particle in
+every frame is within the bound (--max-error, --max-error-rel; default 0.002 of the first frame's
+bounding-box diagonal), like SZ3 and zfp. With --residual none the archive holds the skin alone:
+smaller, played by any glTF viewer, but with no bound on its error.
 
 INPUT is
   an .npz with positions [F, N, 3] and faces [M, 3] (optional: times [F] in seconds, up [3],
@@ -82,9 +85,13 @@ def register(subparsers) -> None:
                    help="frames per stream block, the unit of random access (default: %(default)s)")
     err = p.add_mutually_exclusive_group()
     err.add_argument("--max-error", type=float, default=None, metavar="E",
-                     help="the most that quantization may add to any vertex, in scene units")
+                     help="the bound on every coordinate of every particle, in scene units (with --residual "
+                          "none: the most that quantization may add)")
     err.add_argument("--max-error-rel", type=float, default=None, metavar="R",
                      help="the same as a fraction of the first frame's bounding-box diagonal (default: 0.002)")
+    p.add_argument("--residual", choices=("bound", "none"), default="bound",
+                   help="bound: code the residual, so the archive keeps the bound (default); none: the skin "
+                        "alone, no bound on the result")
     p.add_argument("--bind-bits", type=int, default=None, metavar="BITS",
                    help="Draco position bits of the rest pose (default: from the error bound)")
     p.add_argument("--scene-unit", type=float, default=None, metavar="M",
@@ -118,6 +125,7 @@ def run(args) -> int:
     opts = {k: getattr(args, k) for k in ("bones", "skeleton", "stretch", "refine_weights", "influences",
                                            "block_frames", "max_error", "max_error_rel", "bind_bits",
                                            "scene_unit", "calibrate")}
+    opts["residual"] = args.residual == "bound"
     if args.E is not None:
         opts["E"] = args.E
     options = EncodeOptions(**opts).check()               # bad options before any work
@@ -136,4 +144,15 @@ def run(args) -> int:
               f"{rep['ratio']:.1f}x smaller than float32 frames, {rep['bits_per_frame_vertex']:.3f} bits/frame/vertex; "
               f"RMSE {rep['rmse']:.4g}, max {rep['max_error']:.4g}, KG {rep['kg']:.3f}; {rep['seconds']:.1f} s",
               file=sys.stdout)
+        if rep.get("residual"):
+            outliers = rep["outlier_vertices"]
+            print(f"  bound {rep['bound']:.4g} per coordinate ({rep['bound_rel']:.3g} of the diagonal): largest error "
+                  f"{rep['max_abs_error']:.4g}; the skin alone left up to {rep['skin_max_abs_error']:.4g}, the residual "
+                  f"takes {rep['residual_bytes']} bytes"
+                  + (f"; {len(outliers)} particle(s) the skin does not follow, carried by the residual: "
+                     f"{outliers[:10]}{' ...' if len(outliers) > 10 else ''}" if outliers else ""),
+                  file=sys.stdout)
+        else:
+            print("  no residual layer (--residual none): the error above is what the skin leaves, with no bound",
+                  file=sys.stdout)
     return 0

@@ -1,24 +1,30 @@
 """``stretchskin verify IN.ssk ORIGINAL [--json]``: compare an archive with the frames it came from.
 
 Prints the raw size (float32 frames), the archive size, their ratio, bits per frame per vertex,
-the RMSE and the largest vertex error (also relative to the bbox diagonal of the first original
-frame) and the KG error ``100 ||A - A'||_F / ||A - per-frame centroid||_F``. ORIGINAL is anything
+the largest error of one coordinate, the largest vertex (Euclidean) error, the RMSE (all also
+relative to the bbox diagonal of the first original frame) and the KG error
+``100 ||A - A'||_F / ||A - per-frame centroid||_F``. For an archive with a residual layer it
+checks the bound the archive states and exits 1 if any coordinate breaks it. ORIGINAL is anything
 ``stretchskin encode`` reads; frames are compared chunk by chunk.
 """
 from __future__ import annotations
 
 import json
 import os
+import sys
 
 from ..errors import InputError
 from . import FRAMES_INPUT, check_frames_input, open_archive
 
 DESCRIPTION = """\
 Compare an archive with the frames it was made from. Prints the raw size (float32 frames), the
-archive's size, their ratio, bits per frame per vertex, the RMSE and the largest vertex error
-(also relative to the bounding-box diagonal of the first original frame) and the KG error,
-100 ||A - A'|| / ||A - per-frame centroid|| (Frobenius norms over all frames). ORIGINAL is
-anything "stretchskin encode" reads; it is read a chunk of frames at a time."""
+archive's size, their ratio, bits per frame per vertex, the largest error of one coordinate
+(max |x - x'|, the convention of SZ3 and zfp), the largest vertex error (Euclidean), the RMSE
+(all also relative to the bounding-box diagonal of the first original frame) and the KG error,
+100 ||A - A'|| / ||A - per-frame centroid|| (Frobenius norms over all frames). An archive with a
+residual layer states a bound on every coordinate: verify checks it and exits 1 if it is broken.
+An archive without one (encoded with --residual none) promises no bound. ORIGINAL is anything
+"stretchskin encode" reads; it is read a chunk of frames at a time."""
 
 
 def register(subparsers) -> None:
@@ -53,21 +59,34 @@ def verify(archive_path, original_path, chunk: int = 64) -> dict:
             "bits_per_frame_vertex": 8.0 * size / (source.frame_count * source.vertex_count),
             "rmse": acc.rmse, "max_error": acc.max_error, "bbox_diagonal": diag,
             "rmse_rel": acc.rmse / diag if diag else float("nan"),
-            "max_error_rel": acc.max_error / diag if diag else float("nan"), "kg": acc.kg}
+            "max_error_rel": acc.max_error / diag if diag else float("nan"), "kg": acc.kg,
+            "max_abs_error": acc.max_abs, "max_abs_error_rel": acc.max_abs / diag if diag else float("nan"),
+            "bound": archive.max_error, "bound_kept": None if archive.max_error is None else acc.max_abs <= archive.max_error}
 
 
 def run(args) -> int:
     r = verify(args.archive, args.original)
+    broken = r["bound_kept"] is False
     if args.json:
         print(json.dumps(r, indent=2))
-        return 0
+        return 1 if broken else 0
     print(f"archive        {r['archive']}")
     print(f"original       {r['original']} ({r['frames']} frames x {r['vertices']} vertices)")
     print(f"raw bytes      {r['raw_bytes']}")
     print(f"archive bytes  {r['archive_bytes']}")
     print(f"ratio          {r['ratio']:.2f}")
     print(f"bits/frame/vtx {r['bits_per_frame_vertex']:.4f}")
-    print(f"RMSE           {r['rmse']:.6g} ({r['rmse_rel']:.3e} of the bbox diagonal {r['bbox_diagonal']:.6g})")
-    print(f"max error      {r['max_error']:.6g} ({r['max_error_rel']:.3e} of the bbox diagonal)")
+    print(f"max coordinate {r['max_abs_error']:.6g} ({r['max_abs_error_rel']:.3e} of the bbox diagonal "
+          f"{r['bbox_diagonal']:.6g})")
+    print(f"max vertex     {r['max_error']:.6g} ({r['max_error_rel']:.3e} of the bbox diagonal)")
+    print(f"RMSE           {r['rmse']:.6g} ({r['rmse_rel']:.3e} of the bbox diagonal)")
     print(f"KG error       {r['kg']:.4f}")
-    return 0
+    if r["bound"] is None:
+        print("bound          none (the archive has no residual layer: its error is what the skin leaves)")
+    else:
+        verdict = "kept" if r["bound_kept"] else "BROKEN"
+        print(f"bound          {r['bound']:.6g} per coordinate: {verdict}")
+    if broken:
+        print(f"stretchskin verify: a coordinate is {r['max_abs_error']:.6g} from the original, beyond the "
+              f"archive's bound {r['bound']:.6g}", file=sys.stderr)
+    return 1 if broken else 0

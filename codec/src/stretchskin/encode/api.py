@@ -42,6 +42,7 @@ from . import stretch as st
 from . import transforms as tf
 from . import weights as wt
 from .bindpose import encode_bind_pose
+from .outliers import Cleaner
 from .writer import ArchiveWriter
 
 
@@ -162,7 +163,8 @@ def prepare_rest(first_frame, faces, opts: EncodeOptions) -> RestPose:
     """Draco-encode the rest pose; bits from the bind share of ``max_error`` unless given."""
     max_error, diag = resolve_max_error(opts, first_frame)
     skin_error = qz.skin_error_for(max_error, diag, opts.residual, opts.skin_error)
-    bits = opts.bind_bits if opts.bind_bits is not None else qz.bind_bits(first_frame, skin_error)
+    bind_error = qz.bind_error_for(max_error, diag, opts.residual, opts.skin_error)
+    bits = opts.bind_bits if opts.bind_bits is not None else qz.bind_bits(first_frame, bind_error)
     bind = encode_bind_pose(first_frame, faces, int(bits))
     return RestPose(np.asarray(bind.vertices, dtype=np.float32), np.asarray(faces), bind, max_error, diag,
                     skin_error)
@@ -455,6 +457,20 @@ def _residual_report(coder, rest: RestPose, measured: bool) -> dict:
     return out
 
 
+def _cleaned(source: Source, cleaner: Cleaner) -> Source:
+    """``source`` with its outliers replaced (:mod:`.outliers`), for the fitting stages."""
+    reader = source.reader
+    iterator = source.iterator
+
+    def read(a, b):
+        return cleaner(reader(a, b))[0]
+
+    def iterate(a, b, size):
+        for s0, block in iterator(a, b, size):
+            yield s0, cleaner(block)[0]
+    return replace(source, reader=read, iterator=None if iterator is None else iterate)
+
+
 def _up_hint(source: Source, opts: EncodeOptions):
     """The up direction the caller or the input gives (``up``, else minus ``gravity``), or None."""
     up = opts.up if opts.up is not None else source.metadata.get("up")
@@ -475,15 +491,18 @@ def encode_source(source: Source, path=None, options: EncodeOptions | None = Non
     frame_times = _frame_times(source, times)
     bar = _Progress(progress, source.frame_count)
     try:
-        # stages 1-3: rest pose, rig, stretching model
-        rest = prepare_rest(source.frame(0), source.faces, opts)
-        _, sample = source.sample(opts.sample_frames)
+        # stages 1-3: rest pose, rig, stretching model, on frames whose outliers (particles the
+        # skin cannot follow) are replaced by their neighbours' median: they are the residual's
+        cleaner = Cleaner(source.frame(0), source.faces)
+        fitting = _cleaned(source, cleaner)
+        rest = prepare_rest(fitting.frame(0), source.faces, opts)
+        _, sample = fitting.sample(opts.sample_frames)
         rb = build_rig(rest, sample, opts, _up_hint(source, opts))
         t_rig = time.perf_counter()
         scene_unit = float(opts.scene_unit or source.metadata.get("unit_m", 1.0))
         curvature_pass = rb.skeleton.kind == "chain" and opts.stretch == "physical"
         bar.passes(2 if curvature_pass else 1, "stretching model" if curvature_pass else "fitting")
-        plan = plan_stretch(source, rb, opts, scene_unit, sample, bar)
+        plan = plan_stretch(fitting, rb, opts, scene_unit, sample, bar)
         # stage 4 and the writer: fit each chunk of frames, quantize it in closed loop
         bar.stage("fitting")
         steps = qz.steps_for_error(rb.rig, rest.skin_error, None if plan.mode == "none" else plan.max_scale)
@@ -497,7 +516,7 @@ def encode_source(source: Source, path=None, options: EncodeOptions | None = Non
         fit_seconds = 0.0
         for s0, block in source.chunks(opts.chunk_frames):
             t0 = time.perf_counter()
-            motion = fit_chunk(rb, plan, s0, block, frame_times[s0:s0 + len(block)], opts)
+            motion = fit_chunk(rb, plan, s0, cleaner(block)[0], frame_times[s0:s0 + len(block)], opts)
             fit_seconds += time.perf_counter() - t0
             decoded = writer.add(motion, positions=block if opts.residual else None)
             if measured is not None:

@@ -29,10 +29,13 @@ DEFAULT_MAX_ERROR_REL = 2e-3
 BIND_SHARE = 0.25
 SPLIT_SCALED = {"bind": BIND_SHARE, "rotation": 0.35, "translation": 0.20, "scale": 0.20}
 SPLIT_RIGID = {"bind": BIND_SHARE, "rotation": 0.45, "translation": 0.30, "scale": 0.0}
-#: With a residual layer the skin is only a prediction: its quantization error is corrected like
-#: its fit error, so it is quantized no finer than this fraction of the bbox diagonal (rate control
-#: measured in tools/measure_residual.py --skin).
-SKIN_ERROR_REL_FLOOR = 2e-3
+#: With a residual layer the skin is only a prediction and every error it has is corrected. The
+#: bind pose's rounding is the same in every frame (it moves with the bones, so the residual's
+#: prediction in time removes it): it is quantized no finer than this fraction of the bbox
+#: diagonal. The bones' rounding differs from frame to frame: it is quantized at the bound, so
+#: that it does not add to what the residual's prediction in time leaves (measured in
+#: tools/measure_residual.py --skin: a floor on the bones' steps too costs 13% at 1e-4).
+BIND_ERROR_REL_FLOOR = 0.0
 #: Draco position bits when the steps are given explicitly (no maximum error to split).
 DEFAULT_BIND_BITS = 14
 #: Draco position bits chosen from an error share are kept in this range.
@@ -67,14 +70,17 @@ def max_error_for(vertices, max_error: float | None = None, max_error_rel: float
 
 
 def skin_error_for(max_error: float, diagonal: float, residual: bool, skin_error: float | None = None) -> float:
-    """The error budget of the skin's quantization (bind pose, bones): ``max_error`` without a
-    residual layer (it is then all the file promises); with one, ``skin_error`` if given, else
-    ``max_error`` but no finer than :data:`SKIN_ERROR_REL_FLOOR` of the diagonal."""
-    if not residual:
-        return float(max_error)
-    if skin_error is not None:
-        return float(skin_error)
-    return float(max(max_error, SKIN_ERROR_REL_FLOOR * diagonal))
+    """The error budget of the bones' quantization: ``skin_error`` if given, else ``max_error``
+    (without a residual layer it is all the file promises; with one, see
+    :data:`BIND_ERROR_REL_FLOOR`)."""
+    return float(max_error if skin_error is None else skin_error)
+
+
+def bind_error_for(max_error: float, diagonal: float, residual: bool, skin_error: float | None = None) -> float:
+    """The error budget of the bind pose's quantization: the bones' budget, but with a residual
+    layer no finer than :data:`BIND_ERROR_REL_FLOOR` of the diagonal."""
+    e = skin_error_for(max_error, diagonal, residual, skin_error)
+    return float(max(e, BIND_ERROR_REL_FLOOR * diagonal)) if residual else e
 
 
 def bind_bits(vertices, max_error: float, max_scale: float = 1.0) -> int:
