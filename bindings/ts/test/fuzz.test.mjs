@@ -1,5 +1,5 @@
 // Untrusted input: random damage to the valid vectors, with every chunk's CRC recomputed so
-// that the damage reaches the payload parsers (META, Draco, zstd, FBLK), must give a
+// that the damage reaches the payload parsers (META, Draco, zstd, FBLK, RSDL, RBLK), must give a
 // StretchSkinError or a clean decode, never another exception. Deterministic (seeded).
 import { test } from "node:test";
 import assert from "node:assert/strict";
