@@ -96,7 +96,7 @@ def unspatial(y: np.ndarray, spatial: int, offset: int = 0, first: int = 0) -> n
     |y| MUST be at most 2^30" (CORRUPT). Sums of |y| < 2^32 over N <= 2^24 vertices fit int64."""
     if spatial == SPATIAL_PREVIOUS:
         y = np.cumsum(y, axis=-2)
-    if np.abs(y).max(initial=0) > RESIDUAL_SUM_MAX:
+    if y.size and (y.max() > RESIDUAL_SUM_MAX or y.min() < -RESIDUAL_SUM_MAX):
         idx = np.unravel_index(int(np.argmax(np.abs(y) > RESIDUAL_SUM_MAX)), y.shape)
         raise CorruptError(f"RBLK: a running sum over the vertices reaches {int(y[idx])}, beyond 2^30",
                            offset=offset, frame=first + int(idx[-1]))

@@ -82,12 +82,16 @@ class Archive:
                        weight_indices=idx, weight_values=wq.astype(np.float64) / wmax)
         self._pivots = pivots
         self._orient = quat_to_matrix(ori)
-        self._skinner = Skinner(bp.vertices, idx, wq.astype(np.float64) / wmax, b)
         self.max_error = None
         self._skinner64 = None
+        self._residual_cache = (None, None)
         if table.has_residual:
             self.max_error = parse_rsdl(payload(layout.RSDL), c[layout.RSDL].payload_offset)
             self._skinner64 = Skinner(bp.vertices, idx, wq.astype(np.float64) / wmax, b, dtype=np.float64)
+            self._input_order = np.empty_like(bp.storage_order)          # vertex i is element _input_order[i]
+            self._input_order[bp.storage_order] = np.arange(len(bp.storage_order))
+        else:
+            self._skinner = Skinner(bp.vertices, idx, wq.astype(np.float64) / wmax, b)
         self.frame_count = f
         self.times = frame_times(self.metadata)
         self._cache = (None, None)
@@ -109,10 +113,14 @@ class Archive:
 
     def _block_residual(self, i: int) -> tuple[float, np.ndarray]:
         """(Step, q int64 [3, N, n]) of block ``i`` (storage order)."""
+        if self._residual_cache[0] == i:
+            return self._residual_cache[1]
         ref = self._table.residuals[i]
         h = self.header
-        return parse_rblk(read_payload(self._src, ref), ref.payload_offset, int(h.first_frames[i]),
-                          int(h.block_frames[i]), self.rig.vertex_count, self.max_error, self.limits)
+        result = parse_rblk(read_payload(self._src, ref), ref.payload_offset, int(h.first_frames[i]),
+                            int(h.block_frames[i]), self.rig.vertex_count, self.max_error, self.limits)
+        self._residual_cache = (i, result)
+        return result
 
     def _block_motion(self, i: int):
         if self._cache[0] == i:
@@ -175,34 +183,39 @@ class Archive:
         ``residual=False`` gives the skinned prediction alone (what GPU skinning shows)."""
         start, stop = self._range(start, stop)
         out = np.empty((stop - start, self.rig.vertex_count, 3), dtype=np.float32)
-        if self.has_residual:
-            for i, lo, hi, first in self._blocks_in(start, stop):
-                self._residual_frames(i, lo, hi, first, out[first - start:first - start + hi - lo], residual)
-            return out
         h = self.header
         batch, at = [], start
-        for i, lo, hi, first in self._blocks_in(start, stop):
-            batch.append(self._block_ints(i)[lo:hi])
+        for part in self._blocks_in(start, stop):
+            i, lo, hi, first = part
+            batch.append(part)
             # reconstruction is per frame, so blocks are batched into one product of <= 256 frames
-            if sum(len(b) for b in batch) >= 256 or first + (hi - lo) == stop:
-                q = np.concatenate(batch)
+            if sum(p[2] - p[1] for p in batch) >= 256 or first + (hi - lo) == stop:
+                q = np.concatenate([self._block_ints(p[0])[p[1]:p[2]] for p in batch])
                 _, t, _, a = reconstruct(q, self.rig.parents, self._pivots, self._orient, h.rotation_step,
                                          h.translation_step, h.scale_step, h.scale_mode == layout.SCALE_AXIS)
-                self._skinner.positions(affine(a, t, self._pivots, at), out=out[at - start:at - start + len(q)])
+                m = affine(a, t, self._pivots, at)
+                rows = out[at - start:at - start + len(q)]
+                if self.has_residual:
+                    self._predict_and_correct(m, batch, at, rows, residual)
+                else:
+                    self._skinner.positions(m, out=rows)
                 at += len(q)
                 batch = []
         return out
 
-    def _residual_frames(self, i, lo, hi, first, out, residual: bool):
-        """Frames ``lo:hi`` of block ``i``: the float64 prediction (spec 10) plus Step q, rounded
-        once to float32 (spec 15.2)."""
-        _, t, _, a = self._block_motion(i)
-        p = self._skinner64.positions(affine(a[lo:hi], t[lo:hi], self._pivots, first))        # n, N, 3 float64
+    def _predict_and_correct(self, m, batch, at, rows, residual: bool):
+        """Spec 15.2: the float64 prediction (spec 10) plus Step q of each block, rounded once
+        to float32 into ``rows``."""
+        p = self._skinner64.positions(m)                                  # n, N, 3 float64
         if residual:
-            step, q = self._block_residual(i)
-            sigma = self.bind_pose.storage_order
-            p[:, sigma, :] += step * q[:, :, lo:hi].transpose(2, 1, 0)
-        out[...] = p
+            k = 0
+            for i, lo, hi, _ in batch:
+                step, q = self._block_residual(i)
+                q = q[:, self._input_order, lo:hi]                        # storage -> input order, one gather
+                view = p[k:k + hi - lo].transpose(2, 1, 0)                # [3, N, n] like q
+                view += step * q
+                k += hi - lo
+        rows[...] = p
 
     def residuals(self, start: int = 0, stop: int | None = None) -> np.ndarray:
         """The decoded residual ``Step q`` float32 [stop - start, N, 3] in the input's vertex order
@@ -210,10 +223,11 @@ class Archive:
         start, stop = self._range(start, stop)
         out = np.zeros((stop - start, self.rig.vertex_count, 3), dtype=np.float32)
         if self.has_residual:
-            sigma = self.bind_pose.storage_order
             for i, lo, hi, first in self._blocks_in(start, stop):
                 step, q = self._block_residual(i)
-                out[first - start:first - start + hi - lo][:, sigma, :] = step * q[:, :, lo:hi].transpose(2, 1, 0)
+                q = q[:, self._input_order, lo:hi]
+                for c in range(3):
+                    out[first - start:first - start + hi - lo, :, c] = step * q[c].T
         return out
 
     def frame(self, i: int) -> np.ndarray:

@@ -63,5 +63,5 @@ def parse_rblk(payload, offset: int, first_frame: int, frame_count: int, vertex_
         if w:
             q[c] = unzigzag(np.frombuffer(data, dtype=f"<u{w}", count=per_plane, offset=at).reshape(vertex_count, n))
             at += w * per_plane
-    q = unspatial(q, spatial, offset, first)
-    return step, unpredict(q, predictor, offset, first, "RBLK")
+    q = unpredict(unspatial(q, spatial, offset, first), predictor, offset, first, "RBLK")
+    return step, q.astype(np.int32)             # |q| <= 2^28, checked
