@@ -262,6 +262,8 @@ def residual_invalid(res: bytes):
          replace_payload(res, layout.RSDL, struct.pack("<d", 0.0) + rsdl[8:])),
         ("rsdl-max-error-nan", "CORRUPT", "RSDL Max_Error = NaN",
          replace_payload(res, layout.RSDL, struct.pack("<d", float("nan")) + rsdl[8:])),
+        ("rsdl-max-error-huge", "CORRUPT", "RSDL Max_Error = 2^49 (decoded positions could overflow float32)",
+         replace_payload(res, layout.RSDL, struct.pack("<d", 2.0 ** 49) + rsdl[8:])),
         ("rsdl-reserved", "RESERVED", "RSDL Reserved byte = 1", replace_payload(res, layout.RSDL, rsdl[:15] + b"\x01")),
         ("rsdl-missing", "CHUNK_ORDER", "RBLK chunks without RSDL",
          reindex(res[:offs] + res[offs + 12 + lens:])),

@@ -11,6 +11,7 @@
  */
 import { CorruptError, LimitError, ReservedValueError } from "./errors.js";
 import {
+  MAX_MAGNITUDE,
   Limits, PLANE_WIDTHS, PREDICTORS, QMAX, RBLK_FIELD, RBLK_HEAD_SIZE, RBLK_PLANES, RBLK_RESERVED_SIZE,
   RESIDUAL_SUM_MAX, RSDL_FIELD, RSDL_RESERVED_SIZE, RSDL_SIZE, SPATIALS, SPATIAL_PREVIOUS, view,
 } from "./layout.js";
@@ -35,9 +36,9 @@ export function parseRsdl(payload: Uint8Array, offset: number): number {
     throw new CorruptError(`RSDL: expected ${RSDL_SIZE} bytes, found ${payload.length}`, { offset });
   }
   const maxError = view(payload).getFloat64(RSDL_FIELD.maxError, true);
-  // "Max_Error: the bound of section 11 in scene units, finite, > 0"
-  if (!(Number.isFinite(maxError) && maxError > 0)) {
-    throw new CorruptError(`RSDL: Max_Error must be finite and > 0, found ${maxError}`, { offset: offset + RSDL_FIELD.maxError });
+  // "Max_Error: the bound of section 11 in scene units, finite, > 0 and at most 2^48"
+  if (!(Number.isFinite(maxError) && maxError > 0 && maxError <= MAX_MAGNITUDE)) {
+    throw new CorruptError(`RSDL: Max_Error must be finite, > 0 and at most 2^48, found ${maxError}`, { offset: offset + RSDL_FIELD.maxError });
   }
   // "Reserved: MUST be 0 (RESERVED)"
   const reserved = payload.subarray(RSDL_FIELD.reserved, RSDL_FIELD.reserved + RSDL_RESERVED_SIZE);

@@ -21,8 +21,9 @@ def parse_rsdl(payload, offset: int) -> float:
     if len(payload) != layout.RSDL_PAYLOAD.size:
         raise CorruptError(f"RSDL: expected {layout.RSDL_PAYLOAD.size} bytes, found {len(payload)}", offset=offset)
     max_error, reserved = layout.RSDL_PAYLOAD.unpack(payload)
-    if not (math.isfinite(max_error) and max_error > 0):
-        raise CorruptError(f"RSDL: Max_Error must be finite and > 0, found {max_error!r}", offset=offset)
+    # "Max_Error: finite, > 0 and at most 2^48"
+    if not (math.isfinite(max_error) and 0 < max_error <= layout.MAX_MAGNITUDE):
+        raise CorruptError(f"RSDL: Max_Error must be finite, > 0 and at most 2^48, found {max_error!r}", offset=offset)
     if reserved != bytes(len(reserved)):
         raise ReservedValueError(f"RSDL: Reserved bytes must be 0, found {reserved.hex()}", offset=offset + 8)
     return max_error

@@ -77,8 +77,8 @@ class ResidualCoder:
     prediction ``p`` (float64, the reference decoder's) in the input's vertex order."""
 
     def __init__(self, max_error: float, storage_order: np.ndarray, rest_magnitude: float):
-        if not (math.isfinite(max_error) and max_error > 0):
-            raise InputError(f"max_error must be a finite number > 0, got {max_error!r}")
+        if not (math.isfinite(max_error) and 0 < max_error <= layout.MAX_MAGNITUDE):
+            raise InputError(f"max_error must be a finite number > 0 and at most 2^48, got {max_error!r}")
         self.max_error = float(max_error)
         self.sigma = np.asarray(storage_order)
         self.rest_magnitude = float(rest_magnitude)
