@@ -13,7 +13,7 @@
  * library's own allocations (which it bounds by the bitstream it is given), arrays sized by N,
  * M, K and B once those are confirmed by the decoded Draco mesh and the chunk sizes (roughly
  * 60 + 12 K bytes per vertex with the skinning plan, plus 80 bytes per vertex while opening;
- * 48 more per vertex with a residual layer, whose frames come from a cursor over the block, never
+ * 56 + 8 K more per vertex with a residual layer, whose frames come from a cursor over the block, never
  * from an array of N x Block_Frames), and msgpack-c's object tree (at most about 48 bytes per
  * META payload byte, freed at open).
  *

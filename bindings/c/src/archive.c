@@ -79,6 +79,7 @@ void ssk_close(ssk_archive *a) {
     ssk__skin_plan_free(a->plan);
     ssk__residual_free(a->res);
     free(a->pred64);
+    free(a->w64);
     free(a);
 }
 

@@ -91,6 +91,7 @@ struct ssk_archive {
     double max_error;
     struct ssk_residual *res;          /* residual.c; NULL without a residual layer */
     double *pred64;                    /* [N][3] float64 prediction of one frame (residual archives) */
+    double *w64;                       /* [N][K] W / W_max in float64 (residual archives) */
 
     /* last error */
     int err;

@@ -113,7 +113,7 @@ static inline int ssk__valid_width(unsigned w) { return w == 0 || w == 1 || w ==
 #define SSK_MAX_LOG_SCALE 64.0           /* |Scale_Step q| <= 64 */
 
 /* ---- section 15: RSDL and RBLK, the residual layer -------------------------------------- */
-#define SSK_RSDL_SIZE 16u                /* Max_Error (f64), Reserved (8 bytes): exactly */
+#define SSK_RSDL_SIZE 16u                /* Max_Error (f64, <= SSK_COORD_BOUND), Reserved (8 bytes): exactly */
 #define SSK_RSDL_MAX_ERROR_AT 0u
 #define SSK_RSDL_RESERVED_AT 8u
 #define SSK_RSDL_RESERVED_SIZE 8u
@@ -130,9 +130,9 @@ static inline int ssk__valid_width(unsigned w) { return w == 0 || w == 1 || w ==
 #define SSK_SPATIAL_NONE 0u              /* Spatial values; others are RESERVED */
 #define SSK_SPATIAL_PREVIOUS 1u          /* previous vertex in storage order */
 #define SSK_SPATIAL_COUNT 2u
-#define SSK_RESIDUAL_SUM_MAX (1LL << 30) /* |y| <= 2^30 after the running sum over the vertices */
+#define SSK_RESIDUAL_SUM_MAX (1LL << 30) /* |y| <= 2^30 after step 2 (the running sum with Spatial 1) */
 
-/* ---- sections 5 and 10: the bound of rest positions and bone-matrix entries --------------- */
+/* ---- sections 5, 10 and 15.1: the bound of rest positions, bone-matrix entries and Max_Error */
 #define SSK_COORD_BOUND 281474976710656.0   /* 2^48 */
 
 /* ---- section 12: hard limits --------------------------------------------------------------- */

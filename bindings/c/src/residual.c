@@ -6,10 +6,11 @@
  * rounded to float32" (the float64 prediction is skinning.c's ssk__skin64).
  *
  * Memory is bounded by the block and by N, never by N x Block_Frames: an RBLK is validated by
- * passes over its decompressed planes (vertex-major, frame-fastest, as stored) that keep one
- * running sum per frame of the block, and its frames are then produced by a cursor that holds
- * q[f] and q[f-1] of every vertex (2 x 3 x N int32, since |q| <= 2^28) and replays the block
- * from its first frame when a caller goes back, as the FBLK cursor of stream.c does.
+ * one pass over each of its decompressed planes (vertex-major, frame-fastest, as stored) that
+ * keeps one running sum per frame of the block, and its frames are then produced by a cursor
+ * that holds q[f] and q[f-1] of every vertex (2 x 3 x N int32, since |q| <= 2^28, and one
+ * frame's y of one plane, N int64) and replays the block from its first frame when a caller
+ * goes back, as the FBLK cursor of stream.c does.
  */
 #include "internal.h"
 #include "predictor.h"
@@ -29,6 +30,7 @@ struct ssk_residual {
     int64_t cursor;                     /* frame (in the block) that q holds, -1 for none */
     int32_t *q[SSK_RBLK_PLANES];        /* [N] per plane: q[c][e][cursor] */
     int32_t *q1[SSK_RBLK_PLANES];       /* [N] per plane: q[c][e][cursor - 1] */
+    int64_t *y;                         /* [N] scratch: one frame's y of one plane */
 };
 
 /* ---- RSDL (section 15.1) ----------------------------------------------------------------- */
@@ -38,11 +40,12 @@ int ssk__parse_rsdl(ssk_archive *a, const uint8_t *p, size_t n, uint64_t offset)
     /* "The payload length MUST be exactly 16 (CORRUPT)" */
     if (n != SSK_RSDL_SIZE)
         return ssk__fail(a, SSK_ERR_CORRUPT, off, "RSDL: expected %u bytes, found %zu", SSK_RSDL_SIZE, n);
-    /* "Max_Error | the bound of section 11 in scene units, finite, > 0" */
+    /* "Max_Error | the bound of section 11 in scene units, finite, > 0 and at most 2^48 (so that
+     * decoded positions stay finite in float32)" */
     double max_error = ssk__f64(p + SSK_RSDL_MAX_ERROR_AT);
-    if (!(isfinite(max_error) && max_error > 0))
+    if (!(isfinite(max_error) && max_error > 0 && max_error <= SSK_COORD_BOUND))
         return ssk__fail(a, SSK_ERR_CORRUPT, off + SSK_RSDL_MAX_ERROR_AT,
-                         "RSDL: Max_Error must be finite and > 0, found %g", max_error);
+                         "RSDL: Max_Error must be finite, > 0 and at most 2^48, found %g", max_error);
     /* "Reserved | MUST be 0 (RESERVED)" */
     for (unsigned i = 0; i < SSK_RSDL_RESERVED_SIZE; i++)
         if (p[SSK_RSDL_RESERVED_AT + i])
@@ -59,6 +62,7 @@ void ssk__residual_free(struct ssk_residual *r) {
         free(r->q[c]);
         free(r->q1[c]);
     }
+    free(r->y);
     free(r);
 }
 
@@ -75,8 +79,12 @@ int ssk__residual_open(ssk_archive *a) {
         r->q1[c] = (int32_t *)calloc(nv, sizeof(int32_t));
         if (!r->q[c] || !r->q1[c]) return ssk__fail(a, SSK_ERR_NO_MEMORY, -1, "cannot allocate the residual state");
     }
+    r->y = (int64_t *)malloc(nv * sizeof(int64_t));
     a->pred64 = (double *)malloc(nv * 3 * sizeof(double));
-    if (!a->pred64) return ssk__fail(a, SSK_ERR_NO_MEMORY, -1, "cannot allocate the prediction scratch");
+    a->w64 = (double *)malloc(nv * a->k * sizeof(double));
+    if (!r->y || !a->pred64 || !a->w64)
+        return ssk__fail(a, SSK_ERR_NO_MEMORY, -1, "cannot allocate the prediction scratch");
+    for (size_t i = 0; i < nv * a->k; i++) a->w64[i] = a->wq[i] / (double)a->wmax;   /* W_k / W_max */
     return SSK_OK;
 }
 
@@ -150,63 +158,72 @@ static int rblk_header(ssk_archive *a, uint32_t block, const uint8_t *p, size_t 
     return SSK_OK;
 }
 
-/* x of plane c, entry e, frame f of the loaded RBLK: "at element e n + f". */
-static inline int64_t xval(const struct ssk_residual *r, unsigned c, uint32_t e, uint32_t f) {
+/* x[f] = zigzag^-1(u[c][e][f]) for f = 0..n-1 of plane c, entry e ("at element e n + f"; step 1,
+ * |x| <= 2^31), with the width constant in each loop. */
+static void plane_row(const struct ssk_residual *r, unsigned c, uint32_t e, int64_t *x) {
     const unsigned w = r->width[c];
-    return ssk__unzigzag(ssk__plane_value(r->data + r->plane_off[c] + ((uint64_t)e * r->bn + f) * w, w));
+    const uint32_t nf = r->bn;
+    const uint8_t *u = r->data + r->plane_off[c] + (uint64_t)e * nf * w;
+    switch (w) {
+    case 1: for (uint32_t f = 0; f < nf; f++) x[f] = ssk__unzigzag(ssk__plane_value(u + f, 1)); break;
+    case 2: for (uint32_t f = 0; f < nf; f++) x[f] = ssk__unzigzag(ssk__plane_value(u + 2 * f, 2)); break;
+    default: for (uint32_t f = 0; f < nf; f++) x[f] = ssk__unzigzag(ssk__plane_value(u + 4 * (size_t)f, 4)); break;
+    }
 }
 
-/* Step 2 over plane c, before any of its values is used: "every resulting |y| MUST be at most
- * 2^30", checked as each running sum is formed (so every partial sum held is below 2^32).
- * sum[f] is the running sum of frame f over the entries seen. */
-static int rblk_sums(ssk_archive *a, uint32_t block, int64_t off, unsigned c, int64_t *sum) {
+/* Steps 1-3 over plane c with their bounds, before any of its values is used, in one pass that
+ * reports what the spec's order (step 2 over the whole plane, then step 3) reports:
+ * - step 2: "with Spatial 1, y[e][f] = y[e][f] + y[e-1][f] ...; with Spatial 0, y stays as it is.
+ *   Every |y| MUST then be at most 2^30", checked as each running sum is formed (so every
+ *   partial sum held is below 2^32); sum[f] is the running sum of frame f over the entries seen;
+ * - step 3: "every |q| MUST be at most 2^28"; the first violation is reported only once every
+ *   y of the plane is known to be within its bound.
+ * y is scratch for one entry's n values. */
+static int rblk_plane(ssk_archive *a, uint32_t block, int64_t off, unsigned c, int64_t *sum, int64_t *y) {
     const struct ssk_residual *r = a->res;
     const uint32_t nv = a->n, nf = r->bn;
-    memset(sum, 0, (size_t)nf * sizeof *sum);
-    for (uint32_t e = 0; e < nv; e++)
-        for (uint32_t f = 0; f < nf; f++) {
-            const int64_t y = sum[f] + xval(r, c, e, f);     /* y[e][f] + y[e-1][f] */
-            if (y > SSK_RESIDUAL_SUM_MAX || y < -SSK_RESIDUAL_SUM_MAX)
-                return ssk__fail(a, SSK_ERR_CORRUPT, off,
-                                 "RBLK: plane %u: the running sum over the vertices reaches %lld at entry %u (vertex "
-                                 "%u), frame %u, beyond 2^30 (block %u)",
-                                 c, (long long)y, e, a->sigma[e], r->first + f, block);
-            sum[f] = y;
-        }
-    return SSK_OK;
-}
-
-/* Step 3 over plane c (after step 2 passed): "every |q| MUST be at most 2^28". */
-static int rblk_ints(ssk_archive *a, uint32_t block, int64_t off, unsigned c, int64_t *sum) {
-    const struct ssk_residual *r = a->res;
-    const uint32_t nv = a->n, nf = r->bn;
+    const int spatial = r->spatial == SSK_SPATIAL_PREVIOUS;
+    int64_t bad_q = 0;                                  /* the first |q| beyond 2^28, if any */
+    uint32_t bad_e = 0, bad_f = 0;
     memset(sum, 0, (size_t)nf * sizeof *sum);
     for (uint32_t e = 0; e < nv; e++) {
+        plane_row(r, c, e, y);                          /* 1. y = zigzag^-1(u), |y| <= 2^31 */
+        for (uint32_t f = 0; f < nf; f++) {
+            const int64_t s = spatial ? sum[f] + y[f] : y[f];   /* 2. y[e][f] + y[e-1][f] */
+            if (s > SSK_RESIDUAL_SUM_MAX || s < -SSK_RESIDUAL_SUM_MAX)
+                return ssk__fail(a, SSK_ERR_CORRUPT, off,
+                                 "RBLK: plane %u: %s %lld at entry %u (vertex %u), frame %u, beyond 2^30 (block %u)",
+                                 c, spatial ? "the running sum over the vertices reaches" : "a value is", (long long)s,
+                                 e, a->sigma[e], r->first + f, block);
+            y[f] = sum[f] = s;
+        }
+        if (bad_q) continue;
+        /* 3. q[e][0..n-1] from y[e][0..n-1] by the Predictor's rule of section 9 */
         int64_t q1 = 0, q2 = 0;
         for (uint32_t f = 0; f < nf; f++) {
-            int64_t y = xval(r, c, e, f);                      /* 1. y = zigzag^-1(u), |y| <= 2^31 */
-            if (r->spatial == SSK_SPATIAL_PREVIOUS) y = sum[f] += y;   /* 2., |y| <= 2^30 */
-            /* 3. q[e][0..n-1] from y[e][0..n-1] by the Predictor's rule of section 9 */
-            const int64_t q = ssk__predict(r->predictor, f, y, q1, q2);
-            if (q > SSK_QMAX || q < -SSK_QMAX)
-                return ssk__fail(a, SSK_ERR_CORRUPT, off,
-                                 "RBLK: plane %u value %lld exceeds 2^28 in magnitude (vertex %u, frame %u, block %u)",
-                                 c, (long long)q, a->sigma[e], r->first + f, block);
+            const int64_t q = ssk__predict(r->predictor, f, y[f], q1, q2);
+            if (q > SSK_QMAX || q < -SSK_QMAX) {
+                bad_q = q, bad_e = e, bad_f = f;
+                break;
+            }
             q2 = q1;
             q1 = q;
         }
     }
+    if (bad_q)
+        return ssk__fail(a, SSK_ERR_CORRUPT, off,
+                         "RBLK: plane %u value %lld exceeds 2^28 in magnitude (vertex %u, frame %u, block %u)", c,
+                         (long long)bad_q, a->sigma[bad_e], r->first + bad_f, block);
     return SSK_OK;
 }
 
-/* Steps 1-3 with their bounds over every plane, in the order of the spec (plane by plane,
- * step 2 over the whole plane before step 3), before any value is used. */
-static int rblk_values(ssk_archive *a, uint32_t block, int64_t off, int64_t *sum) {
+/* Steps 1-3 over every plane, plane by plane. scratch holds 2 n int64. */
+static int rblk_values(ssk_archive *a, uint32_t block, int64_t off, int64_t *scratch) {
     const struct ssk_residual *r = a->res;
     for (unsigned c = 0; c < SSK_RBLK_PLANES; c++) {
         if (!r->width[c]) continue;                     /* "all its values are 0" */
-        int rc = r->spatial == SSK_SPATIAL_PREVIOUS ? rblk_sums(a, block, off, c, sum) : SSK_OK;
-        if (rc || (rc = rblk_ints(a, block, off, c, sum)) != 0) return rc;
+        int rc = rblk_plane(a, block, off, c, scratch, scratch + r->bn);
+        if (rc) return rc;
     }
     return SSK_OK;
 }
@@ -235,7 +252,7 @@ int ssk__load_residual(ssk_archive *a, uint32_t block) {
                          &r->data);
     free(own);
     if (rc) return rc;
-    int64_t *sum = (int64_t *)malloc((size_t)r->bn * sizeof *sum);    /* Block_Frames <= 65536 */
+    int64_t *sum = (int64_t *)malloc(2 * (size_t)r->bn * sizeof *sum);    /* Block_Frames <= 65536 */
     if (!sum) {
         ssk__residual_drop(a);
         return ssk__fail(a, SSK_ERR_NO_MEMORY, -1, "cannot allocate the running sums of RBLK %u", block);
@@ -257,32 +274,50 @@ int ssk__load_residual(ssk_archive *a, uint32_t block) {
     return SSK_OK;
 }
 
-/* Moves the cursor to frame f of the loaded block (values validated by rblk_values). */
-static void advance(ssk_archive *a, uint32_t f) {
+/* y[e][g] of plane c for every entry e (steps 1-2) into y, the plane's bytes read with a
+ * constant width W. */
+#define PLANE_YS(W)                                                                                                 \
+    for (uint32_t e = 0; e < nv; e++, u += stride) {                                                                \
+        int64_t x = ssk__unzigzag(ssk__plane_value(u, W));                                                          \
+        y[e] = spatial ? (running += x) : x;                                                                        \
+    }
+
+/* Moves the cursor to frame f of the loaded block (values validated by rblk_values). y is
+ * scratch for N int64. */
+static void advance(ssk_archive *a, uint32_t f, int64_t *y) {
     struct ssk_residual *r = a->res;
     const uint32_t nv = a->n;
+    const int spatial = r->spatial == SSK_SPATIAL_PREVIOUS;
     if (r->cursor > (int64_t)f) r->cursor = -1;         /* back: replay from the first frame */
     while (r->cursor < (int64_t)f) {
         const uint32_t g = (uint32_t)(r->cursor + 1);
         for (unsigned c = 0; c < SSK_RBLK_PLANES; c++) {
-            if (!r->width[c]) continue;
-            int32_t *q = r->q[c], *q1 = r->q1[c];
+            const unsigned w = r->width[c];
+            if (!w) continue;
+            /* "at element e n + f": entry e of frame g, then every n-th value */
+            const uint8_t *u = r->data + r->plane_off[c] + (uint64_t)g * w;
+            const size_t stride = (size_t)r->bn * w;
             int64_t running = 0;
-            for (uint32_t e = 0; e < nv; e++) {
-                int64_t y = xval(r, c, e, g);
-                if (r->spatial == SSK_SPATIAL_PREVIOUS) y = running += y;
-                int64_t next = ssk__predict(r->predictor, g, y, q[e], q1[e]);
+            switch (w) {
+            case 1: PLANE_YS(1) break;
+            case 2: PLANE_YS(2) break;
+            default: PLANE_YS(4) break;
+            }
+            int32_t *q = r->q[c], *q1 = r->q1[c];
+            for (uint32_t e = 0; e < nv; e++) {         /* step 3, |q| <= 2^28 */
+                const int32_t next = (int32_t)ssk__predict(r->predictor, g, y[e], q[e], q1[e]);
                 q1[e] = q[e];
-                q[e] = (int32_t)next;                   /* |q| <= 2^28 */
+                q[e] = next;
             }
         }
         r->cursor = g;
     }
 }
+#undef PLANE_YS
 
 void ssk__residual_frame(ssk_archive *a, uint32_t frame, const double *pred, float *out) {
     struct ssk_residual *r = a->res;
-    advance(a, frame - r->first);
+    advance(a, frame - r->first, r->y);
     const double step = r->step;
     const int32_t *qx = r->q[0], *qy = r->q[1], *qz = r->q[2];
     /* "Frame First_Frame + f of vertex sigma[e] then has coordinate c equal to P_c + Step q[c][e][f]" */
