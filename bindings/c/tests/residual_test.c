@@ -361,15 +361,20 @@ static int within_ulp(float got, float want) {
     return got == nextafterf(want, INFINITY) || got == nextafterf(want, -INFINITY);
 }
 
-/* Open + decode every frame (memory), the code. */
-static int decode_code(const uint8_t *d, size_t n, const ssk_limits *lim) {
+/* Open + decode every frame (memory), the code; *nonfinite (if not NULL) counts the decoded
+ * coordinates that are not finite. */
+static int decode_count(const uint8_t *d, size_t n, const ssk_limits *lim, size_t *nonfinite) {
     uint8_t *copy = malloc(n ? n : 1);
     memcpy(copy, d, n);
     ssk_archive *a;
     int rc = ssk_open_memory(n ? copy : NULL, n, lim, &a);
     if (rc == SSK_OK) {
         float *out = malloc(sizeof(float) * 3 * ssk_vertex_count(a));
-        for (uint32_t f = 0; f < ssk_frame_count(a) && rc == SSK_OK; f++) rc = ssk_decode_frames(a, f, 1, out);
+        for (uint32_t f = 0; f < ssk_frame_count(a) && rc == SSK_OK; f++) {
+            rc = ssk_decode_frames(a, f, 1, out);
+            for (size_t i = 0; rc == SSK_OK && nonfinite && i < 3 * (size_t)ssk_vertex_count(a); i++)
+                *nonfinite += !isfinite(out[i]);
+        }
         free(out);
         ssk_close(a);
     }
@@ -514,7 +519,7 @@ static void check_prefixes(residual_case *rc, const bytes *data, int sample) {
         for (int i = 0; i < nb && !near; i++) near = len + 16 >= boundaries[i] && len <= boundaries[i] + 16;
         if (!near && len % 97 != 0 && len + 64 < data->n) continue;
         tried++;
-        int code = decode_code(data->p, len, NULL);
+        int code = decode_count(data->p, len, NULL, NULL);
         if (code != SSK_ERR_TRUNCATED && !bad++) {
             first_bad = len;
             bad_code = code;
@@ -606,11 +611,11 @@ static void e_rblk_garbage(residual_case *rc, file *f) {
 }
 
 /* Replaces block 0's RBLK by one coded from d, which `poke` edits first. */
-static void replace_rblk0(residual_case *rc, file *f, void (*poke)(int64_t *d, const residual_case *rc)) {
-    /* recoded as Predictor 0, Spatial 1, so that y (the running sum over the entries) is q */
+static void recode_rblk0(residual_case *rc, file *f, unsigned spatial, void (*poke)(int64_t *d, const residual_case *rc)) {
+    /* recoded as Predictor 0, so that y (with Spatial 1 the running sum over the entries) is q */
     block_plan bp = rc->plan[0];
     bp.predictor = 0;
-    bp.spatial = 1;
+    bp.spatial = spatial;
     int64_t *d = residual_ints(rc->q, rc->nv, rc->nframes, &bp);
     poke(d, rc);
     bytes p = rblk_payload(&bp, d, rc->nv);
@@ -633,17 +638,29 @@ static void poke_sum(int64_t *d, const residual_case *rc) {
     set_y(d, rc, 0, 0, 0, 1LL << 28);
     set_y(d, rc, 0, 1, 0, (1LL << 30) + 1);
 }
+/* plane 0, frame 0: q = 2^28 + 1 at entry 2, then the running sum 2^30 + 1 at entry 10 */
+static void poke_q_then_sum(int64_t *d, const residual_case *rc) {
+    set_y(d, rc, 0, 2, 0, (1LL << 28) + 1);
+    set_y(d, rc, 0, 10, 0, (1LL << 30) + 1);
+}
 /* plane 2, entry 5, frame 0: q = 2^28 + 1 */
 static void poke_q(int64_t *d, const residual_case *rc) { set_y(d, rc, 2, 5, 0, (1LL << 28) + 1); }
 /* plane 1, entry 3, frame 1: q = -2^28 exactly (valid) */
 static void poke_q_edge(int64_t *d, const residual_case *rc) { set_y(d, rc, 1, 3, 1, -(1LL << 28)); }
-static void e_sum_bound(residual_case *rc, file *f) { replace_rblk0(rc, f, poke_sum); }
-static void e_q_bound(residual_case *rc, file *f) { replace_rblk0(rc, f, poke_q); }
-static void e_q_edge(residual_case *rc, file *f) { replace_rblk0(rc, f, poke_q_edge); }
+/* With Spatial 0: plane 1, entry 4, frame 2: y = 2^30 + 1 */
+static void poke_y(int64_t *d, const residual_case *rc) { d[((size_t)rc->nv + 4) * rc->plan[0].n + 2] = (1LL << 30) + 1; }
+static void e_sum_bound(residual_case *rc, file *f) { recode_rblk0(rc, f, 1, poke_sum); }
+static void e_q_bound(residual_case *rc, file *f) { recode_rblk0(rc, f, 1, poke_q); }
+static void e_q_edge(residual_case *rc, file *f) { recode_rblk0(rc, f, 1, poke_q_edge); }
+static void e_q_then_sum(residual_case *rc, file *f) { recode_rblk0(rc, f, 1, poke_q_then_sum); }
+static void e_y_bound(residual_case *rc, file *f) { recode_rblk0(rc, f, 0, poke_y); }
 static void e_minor_0(residual_case *rc, file *f) { f->header[9] = 0; }
-static void e_huge_step(residual_case *rc, file *f) {
-    set_f64(f->c[find(f, "RSDL", 0)].data.p, 1e300);
-    set_f64(rblk(f, 0)->data.p + 8, 2e300);
+static void e_max_error_2_48(residual_case *rc, file *f) {
+    set_f64(f->c[find(f, "RSDL", 0)].data.p, 0x1p48);
+    set_f64(rblk(f, 0)->data.p + 8, 0x1p49);
+}
+static void e_max_error_beyond(residual_case *rc, file *f) {
+    set_f64(f->c[find(f, "RSDL", 0)].data.p, nextafter(0x1p48, INFINITY));
 }
 
 typedef struct fault {
@@ -651,6 +668,7 @@ typedef struct fault {
     edit_fn edit;
     int code;
     const char *message;    /* a part of the message that names the check, or NULL */
+    int finite;             /* valid, and every decoded coordinate must be finite */
 } fault;
 
 static const fault FAULTS[] = {
@@ -686,12 +704,15 @@ static const fault FAULTS[] = {
     {"RBLK zstd garbage", e_rblk_garbage, SSK_ERR_CORRUPT},
     {"running sum 2^30 + 1", e_sum_bound, SSK_ERR_CORRUPT, "running sum"},
     {"|q| = 2^28 + 1", e_q_bound, SSK_ERR_CORRUPT, "exceeds 2^28"},
+    {"|q| = 2^28 + 1 at an entry before a running sum 2^30 + 1 (step 2 over the plane comes first)", e_q_then_sum,
+     SSK_ERR_CORRUPT, "running sum"},
     {"|q| = 2^28 (valid)", e_q_edge, SSK_OK},
     {"ancillary chunk after an RBLK (valid)", e_ancillary_after_rblk, SSK_OK},
     {"ancillary chunks around RSDL (valid)", e_ancillary_around_rsdl, SSK_OK},
     {"Version_Minor 0 with RSDL (valid: any minor decodes)", e_minor_0, SSK_OK},
-    {"Max_Error 1e300, Step q beyond float32 (valid: spec 15.2 bounds neither; infinite coordinates)", e_huge_step,
-     SSK_OK},
+    {"Max_Error 2^48, Step 2^49 (valid, every coordinate finite)", e_max_error_2_48, SSK_OK, NULL, 1},
+    {"Max_Error beyond 2^48 by one ulp", e_max_error_beyond, SSK_ERR_CORRUPT, "2^48"},
+    {"Spatial 0, |y| = 2^30 + 1", e_y_bound, SSK_ERR_CORRUPT, "beyond 2^30"},
 };
 
 static void check_faults(residual_case *rc) {
@@ -700,14 +721,20 @@ static void check_faults(residual_case *rc) {
         copy_file(&rc->f, &f);
         FAULTS[i].edit(rc, &f);
         bytes d = serialize(&f);
-        int code = decode_code(d.p, d.n, NULL);
-        const int ok = code == FAULTS[i].code && (!FAULTS[i].message || strstr(ssk_error_message(), FAULTS[i].message));
+        size_t nonfinite = 0;
+        int code = decode_count(d.p, d.n, NULL, &nonfinite);
+        const int ok = code == FAULTS[i].code && (!FAULTS[i].message || strstr(ssk_error_message(), FAULTS[i].message)) &&
+                       (!FAULTS[i].finite || nonfinite == 0);
         char what[160], detail[512];
         snprintf(what, sizeof what, "%s %s: %s", FAULTS[i].code ? "invalid" : "valid", rc->name, FAULTS[i].what);
         snprintf(detail, sizeof detail, "%s%s%s", code == FAULTS[i].code ? "" : "expected ",
                  code == FAULTS[i].code ? "" : ssk_error_name(FAULTS[i].code), code == FAULTS[i].code ? "" : ", got ");
         size_t len = strlen(detail);
         snprintf(detail + len, sizeof detail - len, "%s", code ? ssk_error_message() : "OK");
+        if (FAULTS[i].finite) {
+            len = strlen(detail);
+            snprintf(detail + len, sizeof detail - len, ", %zu coordinates not finite", nonfinite);
+        }
         result(ok, what, detail);
         free(d.p);
         free_file(&f);
@@ -717,7 +744,7 @@ static void check_faults(residual_case *rc) {
     ssk_limits lim;
     ssk_limits_default(&lim);
     lim.max_decompressed = 100000;
-    int code = decode_code(d.p, d.n, &lim);
+    int code = decode_count(d.p, d.n, &lim, NULL);
     char what[160];
     snprintf(what, sizeof what, "invalid %s: RBLK beyond the caller's max_decompressed", rc->name);
     result(code == SSK_ERR_LIMIT && strstr(ssk_error_message(), "RBLK"), what, ssk_error_message());
