@@ -238,7 +238,8 @@ def rblk_with(data: bytes, values: np.ndarray, *, predictor=0, spatial=0, width=
     u = ((values.astype(np.int64) << 1) ^ (values.astype(np.int64) >> 63)).astype(f"<u{width}")
     head = layout.RBLK_HEAD.pack(first, n, old_step if step is None else step, predictor, spatial,
                                  bytes([width, 0, 0]), b"\0\0\0")
-    return replace_payload(data, layout.RBLK, head + zstd(u.tobytes()), nth)
+    planes = np.ascontiguousarray(u.view(np.uint8).reshape(-1, width).T)      # byte planes (spec 15.2)
+    return replace_payload(data, layout.RBLK, head + zstd(planes.tobytes()), nth)
 
 
 def residual_invalid(res: bytes):

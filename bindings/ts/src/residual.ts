@@ -95,7 +95,6 @@ function readRblkHead(payload: Uint8Array, offset: number, firstFrame: number, f
 /** Where one plane lies in the decompressed data and how to undo it. */
 interface Plane {
   data: Uint8Array;
-  dv: DataView;
   /** Byte offset of the plane in `data`, its Width (1, 2 or 4), its index c. */
   at: number;
   width: number;
@@ -107,15 +106,20 @@ interface Plane {
 /** Steps 1-3 of spec 15.2 for one plane of non-zero width, into q [n][N][3] (input order). */
 function decodePlane(p: Plane, vertexCount: number, n: number, sigma: Uint32Array, q: Int32Array,
                      offset: number, firstFrame: number): void {
-  const { data, dv, width, c } = p;
+  const { data, width, c } = p;
   const spatial = p.spatial === SPATIAL_PREVIOUS;
+  // "Width[c] byte planes of N n bytes each: byte plane k holds byte k (value 256^k) of every
+  // element, in element order"
+  const perPlane = vertexCount * n;
   const prev = new Float64Array(n);   // y[e-1][0..n-1] after the running sum
   const x = new Float64Array(n);
   for (let e = 0; e < vertexCount; e++) {
-    // element e n + f (vertex-major in the storage order, frame-fastest), little-endian
-    for (let f = 0, b = p.at + width * e * n; f < n; f++, b += width) {
+    // element e n + f (vertex-major in the storage order, frame-fastest)
+    for (let f = 0, b = p.at + e * n; f < n; f++, b++) {
+      let u = data[b];
+      for (let k = 1, m = 1; k < width; k++) { m *= 0x100; u += data[b + k * perPlane] * m; }   // byte k: 256^k
       // 1. "y[e][f] = zigzag^-1(u[e][f])": |y| <= 2^31
-      let y = unzigzag(width === 1 ? data[b] : width === 2 ? dv.getUint16(b, true) : dv.getUint32(b, true));
+      let y = unzigzag(u);
       if (spatial) {
         // 2. "y[e][f] = y[e][f] + y[e-1][f] for e = 1 .. N-1 in this order ... every resulting
         // |y| MUST be at most 2^30": the sum of |y| <= 2^31 and a checked |prev| <= 2^30 is
@@ -159,13 +163,12 @@ export function parseRblk(payload: Uint8Array, offset: number, firstFrame: numbe
   const total = widths.reduce((a, w) => a + w, 0) * perPlane;
   const dataAt = RBLK_FIELD.data;
   const data = decompressExact(payload.subarray(dataAt), total, offset + dataAt, `RBLK at frame ${firstFrame}`, limits);
-  const dv = new DataView(data.buffer, data.byteOffset, data.byteLength);
   const q = new Int32Array(perPlane * RBLK_PLANES);
   let at = 0;
   widths.forEach((width, c) => {
     // "A plane of width 0 holds no bytes and all its values are 0" (so are its sums and q)
     if (width === 0) return;
-    decodePlane({ data, dv, at, width, c, predictor, spatial }, vertexCount, frames, storageOrder, q, offset, firstFrame);
+    decodePlane({ data, at, width, c, predictor, spatial }, vertexCount, frames, storageOrder, q, offset, firstFrame);
     at += width * perPlane;
   });
   return { step, frames, q };

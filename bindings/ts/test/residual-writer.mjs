@@ -80,14 +80,14 @@ export function rblk({ first, n, vertexCount, step, predictor = 0, spatial = 0, 
     return m === 0 ? 0 : m < 256 ? 1 : m < 65536 ? 2 : 4;
   });
   const data = new Uint8Array(planes.reduce((a, us, c) => a + us.length * w[c], 0));
-  const dv = new DataView(data.buffer);
   let at = 0;
   planes.forEach((us, c) => {
     if (w[c] === 0) return;
-    for (const v of us) {
-      if (w[c] === 1) dv.setUint8(at, v); else if (w[c] === 2) dv.setUint16(at, v, true); else dv.setUint32(at, v, true);
-      at += w[c];
+    // spec 15.2: Width[c] byte planes, byte plane k holding byte k of every element
+    for (let k = 0; k < w[c]; k++) {
+      us.forEach((v, e) => { data[at + k * us.length + e] = Math.floor(v / 256 ** k) % 256; });
     }
+    at += us.length * w[c];
   });
   const head = new Uint8Array(24);
   const hv = new DataView(head.buffer);

@@ -62,7 +62,10 @@ def parse_rblk(payload, offset: int, first_frame: int, frame_count: int, vertex_
     at = 0
     for c, w in enumerate(widths):
         if w:
-            q[c] = unzigzag(np.frombuffer(data, dtype=f"<u{w}", count=per_plane, offset=at).reshape(vertex_count, n))
+            # "Width[c] byte planes of N n bytes each: byte plane k holds byte k of every element"
+            planes = np.frombuffer(data, dtype=np.uint8, count=w * per_plane, offset=at).reshape(w, per_plane)
+            u = np.ascontiguousarray(planes.T).view(f"<u{w}").reshape(vertex_count, n)
+            q[c] = unzigzag(u)
             at += w * per_plane
     q = unpredict(unspatial(q, spatial, offset, first), predictor, offset, first, "RBLK")
     return step, q.astype(np.int32)             # |q| <= 2^28, checked

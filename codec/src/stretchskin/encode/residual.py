@@ -42,14 +42,16 @@ def _width(top: int) -> int:
 
 
 def _planes(q3: np.ndarray, predictor: int, spatial: int) -> tuple[list[int], bytes]:
-    """Widths and the concatenated planes of the integers [3, N, n] under one mode."""
+    """Widths and the concatenated planes of the integers [3, N, n] under one mode, each plane
+    split into its byte planes (spec 15.2; measured in tools/measure_residual.py)."""
     u = zigzag(spatial_residuals(residuals(q3, predictor), spatial))
     widths, data = [], []
     for plane in u:
         w = _width(int(plane.max(initial=0)))
         widths.append(w)
         if w:
-            data.append(np.ascontiguousarray(plane).astype(f"<u{w}").tobytes())
+            values = np.ascontiguousarray(plane).astype(f"<u{w}").reshape(-1)
+            data.append(np.ascontiguousarray(values.view(np.uint8).reshape(-1, w).T).tobytes())
     return widths, b"".join(data)
 
 

@@ -1,0 +1,139 @@
+"""Measure the residual layer's options (spec section 15): the predictor in time, the spatial
+predictor, the plane layout and a float prediction in time, on the shared data.
+
+    python tools/measure_residual.py                 # print the table
+    python tools/measure_residual.py --update-spec   # and write it into format-spec/spec.md
+
+For each data set the prediction is the default skin (``stretchskin.encode`` with ``residual=False``
+skips nothing: the residual is taken against the float64 prediction a decoder computes); the
+residual is quantized with Step = 2 E and coded per block of 32 frames with zstd level 19, as
+the writer does. Columns give the bytes of all blocks (smaller is better):
+
+  P0/S0 .. P2/S1   Predictor 0, 1, 2 along frames; Spatial 0 (none) or 1 (previous vertex in
+                   storage order); vertex-major planes, little-endian values (the format's layout)
+  best per block   the smallest of the six for each block (what the encoder does)
+  frame-major      P1/S1 with the planes frame-major (element f N + e) instead
+  byte planes      P1/S1 with each value's bytes split into byte planes
+  input order      P1/S1 with the vertices in input order instead of Draco's storage order
+  float transport  the previous frame's decoded residual carried along by its main bone's rotation
+                   change as a float prediction in time (closed loop), then Spatial 1
+"""
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+from pathlib import Path
+
+import numpy as np
+import zstandard
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED = ROOT.parent / "shared" / "data"
+sys.path.insert(0, str(ROOT / "codec" / "src"))
+
+import stretchskin  # noqa: E402
+from stretchskin.common.predict import residuals, spatial_residuals, zigzag  # noqa: E402
+from stretchskin.geometry import quat_to_matrix  # noqa: E402
+
+DATA = {"worm": SHARED / "sibernetic" / "worm-alone-halfres.npz",
+        "horse-gallop": SHARED / "mesh-animations" / "horse-gallop.npz"}
+BOUNDS = (1e-3, 1e-4, 1e-5)
+BLOCK = 32
+MODES = [(p, s) for p in (0, 1, 2) for s in (0, 1)]
+
+
+def _width(u) -> int:
+    top = int(u.max(initial=0))
+    return next(w for w in (0, 1, 2, 4) if top < 1 << (8 * w))
+
+
+def coded(y3: np.ndarray, *, byte_planes: bool = False, frame_major: bool = False) -> int:
+    """zstd-19 bytes of integers [3, N, n] (already predicted), zigzag, per-plane widths."""
+    data = []
+    for plane in zigzag(y3):
+        w = _width(plane)
+        if not w:
+            continue
+        if frame_major:
+            plane = plane.T
+        a = np.ascontiguousarray(plane).astype(f"<u{w}")
+        data.append(a.view(np.uint8).reshape(-1, w).T.tobytes() if byte_planes and w > 1 else a.tobytes())
+    return len(zstandard.ZstdCompressor(level=19).compress(b"".join(data)))
+
+
+def transport(x, p, rot, main, sigma, step):
+    """Closed-loop float prediction in time along the main bone's rotation, then Spatial 1."""
+    total = 0
+    for b0 in range(0, len(x), BLOCK):
+        b1 = min(len(x), b0 + BLOCK)
+        qs, rhat = [], np.zeros(x.shape[1:])
+        for f in range(b0, b1):
+            pred = p[f] if f == b0 else p[f] + np.einsum("nij,nj->ni", np.einsum("bij,bkj->bik", rot[f], rot[f - 1])[main], rhat)
+            q = np.rint((x[f] - pred) / step)
+            rhat = pred + step * q - p[f]
+            qs.append(q.astype(np.int64))
+        q3 = np.stack(qs)[:, sigma].transpose(2, 1, 0)
+        total += coded(spatial_residuals(q3, 1))
+    return total
+
+
+def measure(name: str) -> list[dict]:
+    with np.load(DATA[name]) as d:
+        x, faces = d["positions"].astype(np.float64), d["faces"]
+    a = stretchskin.open(stretchskin.encode(x.astype(np.float32), faces, residual=False))
+    p = a.frames().astype(np.float64)          # the prediction (float32 here: the options compare alike)
+    sigma = a.bind_pose.storage_order
+    rot = quat_to_matrix(a.motion().rotations)
+    main = a.rig.weight_indices[:, 0]
+    diag = float(np.linalg.norm(x[0].max(0) - x[0].min(0)))
+    rows = []
+    for rel in BOUNDS:
+        step = 2 * rel * diag
+        row = {"data": name, "bound": rel, **{f"P{m[0]}/S{m[1]}": 0 for m in MODES},
+               "best per block": 0, "frame-major": 0, "byte planes": 0, "input order": 0}
+        for b0 in range(0, len(x), BLOCK):
+            q = np.rint((x[b0:b0 + BLOCK] - p[b0:b0 + BLOCK]) / step).astype(np.int64)
+            q3 = q[:, sigma].transpose(2, 1, 0)
+            sizes = {m: coded(spatial_residuals(residuals(q3, m[0]), m[1])) for m in MODES}
+            for m, v in sizes.items():
+                row[f"P{m[0]}/S{m[1]}"] += v
+            row["best per block"] += min(sizes.values())
+            y = spatial_residuals(residuals(q3, 1), 1)
+            row["frame-major"] += coded(y, frame_major=True)
+            row["byte planes"] += coded(y, byte_planes=True)
+            row["input order"] += coded(spatial_residuals(residuals(q.transpose(2, 1, 0), 1), 1))
+        row["float transport"] = transport(x, p, rot, main, sigma, step)
+        rows.append(row)
+        print(row, flush=True)
+    return rows
+
+
+def table(rows) -> str:
+    cols = [k for k in rows[0] if k not in ("data", "bound")]
+    out = ["| data | bound / diag | " + " | ".join(cols) + " |", "|---" * (len(cols) + 2) + "|"]
+    for r in rows:
+        best = min(r[c] for c in cols if c != "best per block")
+        cells = [(f"**{r[c]:,}**" if r[c] == best else f"{r[c]:,}") for c in cols]
+        out.append(f"| {r['data']} | {r['bound']:g} | " + " | ".join(cells) + " |")
+    return "\n".join(out)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--update-spec", action="store_true", help="write the table into format-spec/spec.md")
+    args = ap.parse_args(argv)
+    rows = [r for name in DATA for r in measure(name)]
+    text = table(rows)
+    print(text)
+    if args.update_spec:
+        spec = ROOT / "format-spec" / "spec.md"
+        s = spec.read_text()
+        s = re.sub(r"(<!-- residual-table:begin -->\n).*?(\n<!-- residual-table:end -->)",
+                   lambda m: m.group(1) + text + m.group(2), s, flags=re.S)
+        spec.write_text(s)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
