@@ -39,12 +39,9 @@ static inline const char *ssk__chunk_name(int kind) {
                                                    "RSDL", "FBLK", "RBLK", "SEND"};
     return names[kind];
 }
-/* Step 5: "This check MUST be made before the next chunk header is read, except for FBLK
- * chunks: a decoder MAY postpone it until it decodes the block" - the chunk kinds whose CRC the
- * scan leaves to the block's decoding. RBLK is one of them as in the reference decoder
- * (container/layout.py LAZY_TYPES) and as random access needs ("the bytes from Block_Offset of
- * block b to Block_Offset of block b+1 ... hold its FBLK and ... its RBLK"), although the
- * sentence of step 5 names FBLK alone. */
+/* Step 5: "This check MUST be made before the next chunk header is read, except for FBLK and
+ * RBLK chunks: a decoder MAY postpone it until it decodes the block" - the chunk kinds whose CRC
+ * the scan leaves to the block's decoding. */
 static inline int ssk__crc_deferred(int kind) { return kind == SSK_C_FBLK || kind == SSK_C_RBLK; }
 
 /* ---- section 4: META --------------------------------------------------------------------- */

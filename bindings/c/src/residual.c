@@ -5,6 +5,8 @@
  * "P_c + Step q[c][e][f], computed in float64 from the prediction P of section 10 ... and
  * rounded to float32" (the float64 prediction is skinning.c's ssk__skin64).
  *
+ * A plane of width w is w byte planes of N n bytes (byte k of every value, in element order).
+ *
  * Memory is bounded by the block and by N, never by N x Block_Frames: an RBLK is validated by
  * one pass over each of its decompressed planes (vertex-major, frame-fastest, as stored) that
  * keeps one running sum per frame of the block, and its frames are then produced by a cursor
@@ -27,6 +29,7 @@ struct ssk_residual {
     double step;                        /* Step */
     unsigned predictor, spatial;
     uint32_t first, bn;                 /* First_Frame, Block_Frames */
+    size_t plane_elements;              /* N n: the bytes of one byte plane */
     int64_t cursor;                     /* frame (in the block) that q holds, -1 for none */
     int32_t *q[SSK_RBLK_PLANES];        /* [N] per plane: q[c][e][cursor] */
     int32_t *q1[SSK_RBLK_PLANES];       /* [N] per plane: q[c][e][cursor - 1] */
@@ -154,8 +157,18 @@ static int rblk_header(ssk_archive *a, uint32_t block, const uint8_t *p, size_t 
     r->spatial = spatial;
     r->first = first;
     r->bn = nf;
+    r->plane_elements = (size_t)per_plane;
     *total = sum;
     return SSK_OK;
+}
+
+/* Element i of a plane of width w stored as byte planes of pn bytes each: "byte plane k holds
+ * byte k (value 256^k) of every element, in element order, so u = sum_k B[k][e n + f] 256^k". */
+static inline uint32_t byte_planes_value(const uint8_t *b, size_t i, size_t pn, unsigned w) {
+    uint32_t u = b[i];
+    if (w >= 2) u |= (uint32_t)b[pn + i] << 8;
+    if (w == 4) u |= (uint32_t)b[2 * pn + i] << 16 | (uint32_t)b[3 * pn + i] << 24;
+    return u;
 }
 
 /* x[f] = zigzag^-1(u[c][e][f]) for f = 0..n-1 of plane c, entry e ("at element e n + f"; step 1,
@@ -163,11 +176,12 @@ static int rblk_header(ssk_archive *a, uint32_t block, const uint8_t *p, size_t 
 static void plane_row(const struct ssk_residual *r, unsigned c, uint32_t e, int64_t *x) {
     const unsigned w = r->width[c];
     const uint32_t nf = r->bn;
-    const uint8_t *u = r->data + r->plane_off[c] + (uint64_t)e * nf * w;
+    const size_t pn = r->plane_elements, at = (size_t)e * nf;
+    const uint8_t *b = r->data + r->plane_off[c];
     switch (w) {
-    case 1: for (uint32_t f = 0; f < nf; f++) x[f] = ssk__unzigzag(ssk__plane_value(u + f, 1)); break;
-    case 2: for (uint32_t f = 0; f < nf; f++) x[f] = ssk__unzigzag(ssk__plane_value(u + 2 * f, 2)); break;
-    default: for (uint32_t f = 0; f < nf; f++) x[f] = ssk__unzigzag(ssk__plane_value(u + 4 * (size_t)f, 4)); break;
+    case 1: for (uint32_t f = 0; f < nf; f++) x[f] = ssk__unzigzag(byte_planes_value(b, at + f, pn, 1)); break;
+    case 2: for (uint32_t f = 0; f < nf; f++) x[f] = ssk__unzigzag(byte_planes_value(b, at + f, pn, 2)); break;
+    default: for (uint32_t f = 0; f < nf; f++) x[f] = ssk__unzigzag(byte_planes_value(b, at + f, pn, 4)); break;
     }
 }
 
@@ -277,8 +291,8 @@ int ssk__load_residual(ssk_archive *a, uint32_t block) {
 /* y[e][g] of plane c for every entry e (steps 1-2) into y, the plane's bytes read with a
  * constant width W. */
 #define PLANE_YS(W)                                                                                                 \
-    for (uint32_t e = 0; e < nv; e++, u += stride) {                                                                \
-        int64_t x = ssk__unzigzag(ssk__plane_value(u, W));                                                          \
+    for (uint32_t e = 0; e < nv; e++, i += stride) {                                                                \
+        int64_t x = ssk__unzigzag(byte_planes_value(b, i, pn, W));                                                  \
         y[e] = spatial ? (running += x) : x;                                                                        \
     }
 
@@ -294,9 +308,10 @@ static void advance(ssk_archive *a, uint32_t f, int64_t *y) {
         for (unsigned c = 0; c < SSK_RBLK_PLANES; c++) {
             const unsigned w = r->width[c];
             if (!w) continue;
-            /* "at element e n + f": entry e of frame g, then every n-th value */
-            const uint8_t *u = r->data + r->plane_off[c] + (uint64_t)g * w;
-            const size_t stride = (size_t)r->bn * w;
+            /* "at element e n + f": entry 0 of frame g, then every n-th element */
+            const uint8_t *b = r->data + r->plane_off[c];
+            const size_t pn = r->plane_elements, stride = r->bn;
+            size_t i = g;
             int64_t running = 0;
             switch (w) {
             case 1: PLANE_YS(1) break;

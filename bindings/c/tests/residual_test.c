@@ -226,7 +226,8 @@ static int64_t *residual_ints(const int64_t *q, uint32_t nv, uint32_t nframes, c
     return d;
 }
 
-/* An RBLK payload from d[c][e][f]: the narrowest width per plane, zstd level 3. */
+/* An RBLK payload from d[c][e][f]: the narrowest width per plane, each plane as byte planes,
+ * zstd level 3. */
 static bytes rblk_payload(const block_plan *bp, const int64_t *d, uint32_t nv) {
     const size_t per = (size_t)nv * bp->n;
     unsigned width[3];
@@ -236,10 +237,8 @@ static bytes rblk_payload(const block_plan *bp, const int64_t *d, uint32_t nv) {
         for (size_t i = 0; i < per; i++)
             if (zigzag(d[c * per + i]) > mx) mx = zigzag(d[c * per + i]);
         width[c] = mx == 0 ? 0 : mx < 256 ? 1 : mx < 65536 ? 2 : 4;
-        for (size_t i = 0; i < per && width[c]; i++) {
-            uint32_t u = zigzag(d[c * per + i]);
-            for (unsigned k = 0; k < width[c]; k++) put_u8(&planes, (u >> (8 * k)) & 0xff);
-        }
+        for (unsigned k = 0; k < width[c]; k++)          /* byte plane k: byte k of every value */
+            for (size_t i = 0; i < per; i++) put_u8(&planes, (zigzag(d[c * per + i]) >> (8 * k)) & 0xff);
     }
     bytes out = {0};
     put_u32(&out, bp->first);
