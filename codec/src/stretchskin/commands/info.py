@@ -66,8 +66,10 @@ def run(args) -> int:
             "steps": {"rotation_rad": a.header.rotation_step, "translation": a.header.translation_step,
                       "scale_log": a.header.scale_step},
             "bytes": {"total": s.total, "header": s.header, "meta": s.meta, "bind_pose": s.bind, "bones": s.bones,
-                      "weights": s.skin, "stream_index": s.stream_index, "frame_blocks": s.blocks, "other": s.other},
-            "bytes_per_frame": s.blocks / f, "raw_float32_bytes": raw, "ratio": raw / s.total,
+                      "weights": s.skin, "stream_index": s.stream_index, "frame_blocks": s.blocks,
+                      "residual": s.residual, "other": s.other},
+            "max_error": a.max_error,
+            "bytes_per_frame": (s.blocks + s.residual) / f, "raw_float32_bytes": raw, "ratio": raw / s.total,
             "bits_per_frame_per_vertex": 8 * s.total / (f * n),
             "metadata": {k: v for k, v in a.metadata.items() if k not in ("source_ids", "source_id_runs", "times")},
         })
@@ -86,7 +88,12 @@ def run(args) -> int:
     print(f"  {report['vertices']} vertices, {report['faces']} faces, {report['bones']} bones x {report['influences']} "
           f"influences, {report['frames']} frames in {report['blocks']} blocks, scale: {'yes' if report['scale'] else 'no'}")
     print(f"  bytes: total {b['total']} = bind pose {b['bind_pose']} + weights {b['weights']} + bones {b['bones']} "
-          f"+ meta {b['meta']} + index {b['stream_index']} + blocks {b['frame_blocks']} + other {b['other'] + b['header']}")
+          f"+ meta {b['meta']} + index {b['stream_index']} + blocks {b['frame_blocks']} + residual {b['residual']} "
+          f"+ other {b['other'] + b['header']}")
+    if report["max_error"] is None:
+        print("  no residual layer: no bound on the error (what the skin leaves)")
+    else:
+        print(f"  residual layer: every coordinate within {report['max_error']:.6g} of the original")
     print(f"  {report['bytes_per_frame']:.1f} bytes per frame, ratio {report['ratio']:.1f} against raw float32, "
           f"{report['bits_per_frame_per_vertex']:.3f} bits per frame per vertex")
     return status

@@ -37,6 +37,7 @@ class SectionSizes:
     blocks: int
     other: int
     total: int
+    residual: int = 0      # RSDL and the RBLK chunks (spec section 15)
 
 
 class Archive:
@@ -258,7 +259,8 @@ class Archive:
         return self._src.size
 
     def section_sizes(self) -> SectionSizes:
-        size = {t: 0 for t in (layout.META, layout.BIND, layout.BONE, layout.SKIN, layout.STRM, layout.FBLK)}
+        size = {t: 0 for t in (layout.META, layout.BIND, layout.BONE, layout.SKIN, layout.STRM, layout.FBLK,
+                               layout.RSDL, layout.RBLK)}
         other = 0
         for ref in self.chunks:
             n = layout.CHUNK_OVERHEAD + ref.length
@@ -267,7 +269,8 @@ class Archive:
             else:
                 other += n
         return SectionSizes(layout.HEADER_SIZE, size[layout.META], size[layout.BIND], size[layout.BONE],
-                            size[layout.SKIN], size[layout.STRM], size[layout.FBLK], other, self._src.size)
+                            size[layout.SKIN], size[layout.STRM], size[layout.FBLK], other, self._src.size,
+                            size[layout.RSDL] + size[layout.RBLK])
 
     def close(self):
         self._src.close()
