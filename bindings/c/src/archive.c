@@ -103,13 +103,7 @@ static int open_common(ssk_archive *a) {
     if ((rc = ssk__parse_bones(a, PL(SSK_C_BONE))) != 0) return rc;
     if ((rc = ssk__parse_skin(a, PL(SSK_C_SKIN))) != 0) return rc;
     if ((rc = ssk__parse_strm(a, PL(SSK_C_STRM))) != 0) return rc;
-    if (a->has_residual && (rc = ssk__parse_rsdl(a, PL(SSK_C_RSDL))) != 0) return rc;
-#undef PL
-    for (int i = SSK_C_BIND; i < SSK_C_FBLK; i++) {   /* keep only META's payload */
-        free(a->payload[i]);
-        a->payload[i] = NULL;
-        a->pl[i] = NULL;
-    }
+    /* STRM's index against the FBLK chunks found, then RSDL, which follows STRM */
     const int64_t strm = (int64_t)a->crit[SSK_C_STRM].offset + SSK_CHUNK_HEAD;
     if (a->nblocks != a->block_count)
         return ssk__fail(a, SSK_ERR_CORRUPT, strm + SSK_STRM_BLOCK_COUNT_AT,
@@ -120,6 +114,13 @@ static int open_common(ssk_archive *a) {
             return ssk__fail(a, SSK_ERR_CORRUPT, strm + SSK_STRM_ENTRY_AT((int64_t)b),
                              "STRM: Block_Offset of block %u is %llu, the FBLK chunk is at %llu", b,
                              (unsigned long long)a->block_offset[b], (unsigned long long)a->blocks[b].offset);
+    if (a->has_residual && (rc = ssk__parse_rsdl(a, PL(SSK_C_RSDL))) != 0) return rc;
+#undef PL
+    for (int i = SSK_C_BIND; i < SSK_C_FBLK; i++) {   /* keep only META's payload */
+        free(a->payload[i]);
+        a->payload[i] = NULL;
+        a->pl[i] = NULL;
+    }
     /* per-frame scratch, sized by B (checked against BONE's payload) */
     const size_t nb = a->b;
     a->q = (int64_t *)calloc(SSK_MAX_PLANES * nb, sizeof(int64_t));

@@ -19,6 +19,25 @@ sys.path.insert(0, str(ROOT / "tools"))
 sys.path.insert(0, str(ROOT / "codec" / "src"))
 import numpy as np  # noqa: E402
 import fuzz_decoder  # noqa: E402
+import stretchskin  # noqa: E402
+
+
+def decode_blockwise(data: bytes) -> int:
+    """The reference decoder's code for open, every frame and the motion, with the frames asked
+    for block by block, as ssk-codes decodes them (frame by frame): each block's FBLK, bone
+    matrices and RBLK before the next block's, in file order (spec section 3 step 7). Asked for
+    all at once, the reference reads the FBLKs of up to 256 frames before their RBLKs, so an input
+    with faults in two blocks would be compared by the order of the reads, not by the format."""
+    try:
+        a = stretchskin.open(data, limits=fuzz_decoder.FUZZ_LIMITS)
+        h = a.header
+        for b in range(h.block_count):
+            first = int(h.first_frames[b])
+            a.frames(first, first + int(h.block_frames[b]))
+        a.motion()
+        return 0
+    except stretchskin.StretchSkinError as exc:
+        return exc.code
 
 
 def main():
@@ -41,7 +60,7 @@ def main():
         p = out / f"m{i:06d}.ssk"
         p.write_bytes(data)
         paths.append(p)
-        expect[str(p)] = fuzz_decoder.decode_all(data)
+        expect[str(p)] = decode_blockwise(data)
     got = {}
     for k in range(0, len(paths), 500):
         res = subprocess.run([args.codes] + [str(p) for p in paths[k:k + 500]], capture_output=True, text=True,
