@@ -81,8 +81,9 @@ def register(subparsers) -> None:
                    help="keep the weights computed from the rest pose")
     p.add_argument("--influences", type=int, default=None,
                    help="bones per vertex, 1 to 8 (default: 2 for a chain, 4 for clusters)")
-    p.add_argument("--block-frames", type=int, default=32,
-                   help="frames per stream block, the unit of random access (default: %(default)s)")
+    p.add_argument("--block-frames", type=int, default=None,
+                   help="frames per stream block, the unit of random access (default: 128 with the residual, "
+                        "32 without)")
     err = p.add_mutually_exclusive_group()
     err.add_argument("--max-error", type=float, default=None, metavar="E",
                      help="the bound on every coordinate of every particle, in scene units (with --residual "

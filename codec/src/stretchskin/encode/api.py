@@ -64,7 +64,7 @@ class EncodeOptions:
     max_error_rel: float | None = None     # fraction of the first frame's bbox diagonal
     residual: bool = True                  # code the residual: every coordinate within max_error
     skin_error: float | None = None        # the skin's quantization budget (scene units); None: rate control
-    block_frames: int = 32
+    block_frames: int | None = None        # None: 128 with a residual layer, 32 without (see docs/encoder.md)
     weight_bits: int = 8
     bind_bits: int | None = None           # Draco position bits; None: from max_error
     scene_unit: float | None = None        # metres per scene unit; None: from the input, else 1
@@ -98,7 +98,8 @@ class EncodeOptions:
             if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 bad(f"{name} (expected a number > 0)", v)
         max_block = layout.HARD_LIMITS.max_block_frames
-        if not isinstance(self.block_frames, (int, np.integer)) or not 1 <= self.block_frames <= max_block:
+        if self.block_frames is not None and (not isinstance(self.block_frames, (int, np.integer))
+                                              or not 1 <= self.block_frames <= max_block):
             bad(f"block_frames (expected an integer 1..{max_block})", self.block_frames)
         if self.up is not None and (np.shape(self.up) != (3,) or np.linalg.norm(self.up) == 0):
             bad("up (expected 3 numbers, not all zero)", self.up)
@@ -508,7 +509,8 @@ def encode_source(source: Source, path=None, options: EncodeOptions | None = Non
         steps = qz.steps_for_error(rb.rig, rest.skin_error, None if plan.mode == "none" else plan.max_scale)
         writer = ArchiveWriter(rb.rig, steps, has_scale=plan.mode != "none",
                                metadata=_metadata(source, opts, rb, plan, rest, scene_unit, metadata),
-                               block_frames=int(opts.block_frames), weight_bits=opts.weight_bits, bind_pose=rest.bind,
+                               block_frames=qz.block_frames_for(opts.block_frames, opts.residual),
+                               weight_bits=opts.weight_bits, bind_pose=rest.bind,
                                max_error=rest.max_error if opts.residual else None)
         if measure and writer.residual is not None:
             writer.residual.measure = metrics.ErrorAccumulator()
@@ -544,7 +546,7 @@ def encode(positions, faces, path=None, *, times=None, metadata=None, progress: 
     Returns the archive's bytes, or the :class:`~pathlib.Path` written when ``path`` is given.
     Options are the fields of :class:`EncodeOptions` (``bones=30, skeleton="auto",
     stretch="physical", refine_weights=None, influences=4, max_error=None, max_error_rel=None,
-    block_frames=32, scene_unit=None, up=None, ...``).
+    block_frames=None, scene_unit=None, up=None, ...``).
 
     Examples
     --------

@@ -69,6 +69,19 @@ def max_error_for(vertices, max_error: float | None = None, max_error_rel: float
     return float(rel * diag) if diag > 0 else float(rel)
 
 
+#: Frames per block. With a residual layer longer blocks pay: each block's first frame has no
+#: prediction in time and zstd finds more of the residual's repetition in a longer block
+#: (measured, worm at 1e-4 of the diagonal: 6.31 / 5.45 / 5.20 bits per frame and vertex with
+#: 32 / 64 / 128 frames per block; horse-gallop, a 48-frame gallop cycle, at 1e-5: 14.1 / 8.6
+#: with 32 / 48 or more); random access then decodes up to 128 frames for one.
+BLOCK_FRAMES = {False: 32, True: 128}
+
+
+def block_frames_for(block_frames: int | None, residual: bool) -> int:
+    """Frames per block: ``block_frames`` if given, else :data:`BLOCK_FRAMES`."""
+    return int(block_frames) if block_frames is not None else BLOCK_FRAMES[bool(residual)]
+
+
 def skin_error_for(max_error: float, diagonal: float, residual: bool, skin_error: float | None = None) -> float:
     """The error budget of the bones' quantization: ``skin_error`` if given, else ``max_error``
     (without a residual layer it is all the file promises; with one, see
