@@ -25,7 +25,7 @@ WORM = ROOT.parent / "shared" / "data" / "sibernetic" / "worm-alone-halfres.npz"
 
 # every method of the sweep, by record name; the first three need the bench extra
 EXTRA_METHODS = {"fpzip": "fpzip", "sz3": "pysz", "zfp": "zfpy"}
-BASE_METHODS = {"raw-f32", "zstd-f32", "quant-delta-zstd", "draco", "pca-f16", "stretchskin"}
+BASE_METHODS = {"raw-f32", "zstd-f32", "quant-delta-zstd", "quant-delta-bound", "draco", "pca-f16", "stretchskin"}
 
 
 def _run(cmd, cwd, env, timeout=120):
@@ -102,12 +102,15 @@ def test_the_wheel_runs_the_quick_benchmark_and_its_plots_outside_the_checkout(i
     assert {r["method"] for r in runs} == BASE_METHODS | set(EXTRA_METHODS)
     assert all(r["status"] == "ok" for r in runs), [(r["method"], r.get("error")) for r in runs]
     # every run was decoded for real and held to its method's promise
-    kinds = {r["method"]: r["check"].split("<=")[0] for r in runs}
-    assert kinds["stretchskin"] == "reference" and kinds["raw-f32"] == kinds["fpzip"] == "exact"
-    assert kinds["sz3"] == kinds["draco"] == "max_abs" and kinds["pca-f16"] == "digest"
+    kinds = {r["curve"]: r["check"].split("<=")[0] for r in runs}
+    assert kinds["stretchskin-fitted"] == "reference" and kinds["raw-f32"] == kinds["fpzip"] == "exact"
+    assert kinds["stretchskin-bound"] == kinds["quant-delta-bound"] == "max_abs"
+    assert kinds["sz3"] == kinds["zfp"] == kinds["draco-perm"] == "max_abs" and kinds["pca-f16"] == "digest"
     assert f"{len(runs)} runs: {len(runs)} ok" in r.stdout
+    assert "bounds, worm-alone-halfres" in r.stdout
     assert (out / "rd-worm-alone-halfres.png").stat().st_size > 1000
-    assert "| stretchskin-" in (out / "summary.md").read_text()
+    summary = (out / "summary.md").read_text()
+    assert "| stretchskin-" in summary and "| bound / diag | stretchskin-bound | sz3 | zfp |" in summary
 
 
 def test_a_plain_install_runs_stretchskin_and_the_base_baselines_and_names_the_extra(installed):

@@ -9,11 +9,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import zstandard
 
 from stretchskin.bench import datasets, measures, report, runner
 from stretchskin.bench.measures import Check, RoundTripError, check_round_trip
-from stretchskin.bench.methods import (PCA, SZ3, DracoFrames, Fpzip, QuantDeltaZstd, RawFloat32,
-                                       StretchSkin, ZstdFloat32, Zfp)
+from stretchskin.bench.methods import (PCA, SZ3, DracoFrames, Fpzip, QuantDeltaBound, QuantDeltaZstd,
+                                       RawFloat32, StretchSkin, StretchSkinBound, ZstdFloat32, Zfp)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -50,6 +51,19 @@ def test_max_error_is_the_largest_single_vertex():
     b[1, 2] += [0, 0, 0.5]
     assert measures.max_error(a, b) == pytest.approx(0.5)
     assert measures.rmse(a, b) == pytest.approx(math.sqrt(0.25 / 8))
+
+
+def test_max_abs_is_the_largest_single_coordinate():
+    a = _frames(TET_V, TET_V)
+    b = a.copy()
+    b[0, 1] += [0.3, -0.4, 0.0]                       # Euclidean 0.5, largest coordinate 0.4
+    b[1, 3, 2] -= 0.45
+    assert measures.max_abs(a, b) == pytest.approx(0.45)
+    m = measures.error_measures(a, b, TET_F, diag=2.0)
+    assert m["max_abs"] == pytest.approx(0.45) and m["max_abs_rel"] == pytest.approx(0.225)
+    assert m["max_err"] == pytest.approx(0.5)
+    with pytest.raises(ValueError, match="shapes differ"):
+        measures.max_abs(a, b[:1])
 
 
 def test_rate_measures():
@@ -150,7 +164,8 @@ def _methods():
     """One setting of every method: those of the bench extra too (the set-up installs it; a
     missing library fails here, with the message that names it)."""
     return [RawFloat32(), ZstdFloat32(3), QuantDeltaZstd(12), DracoFrames(12, "perm"), DracoFrames(10, "preserve"),
-            PCA(2), Fpzip(), SZ3(0.05), Zfp(0.05), StretchSkin("fitted", 8)]
+            PCA(2), Fpzip(), SZ3(0.05), Zfp(0.05), StretchSkin("fitted", 8),
+            QuantDeltaBound(0.2), StretchSkinBound(0.2)]   # 0.2: about 1e-3 of the worm's diagonal
 
 
 @pytest.mark.parametrize("method", _methods(), ids=repr)
@@ -177,7 +192,7 @@ def test_every_method_round_trips_and_a_corrupted_decode_is_caught(method, monke
 
 def test_corrupted_bytes_fail_cleanly_or_are_caught():
     ds = _small_slice()
-    methods = [ZstdFloat32(3), QuantDeltaZstd(12), PCA(2), DracoFrames(12, "perm"),
+    methods = [ZstdFloat32(3), QuantDeltaZstd(12), QuantDeltaBound(0.2), PCA(2), DracoFrames(12, "perm"),
                StretchSkin("none", 8)]                  # the archive's checksums must say so
     for method in methods:
         enc = method.encode(ds.positions, ds.faces)
@@ -185,6 +200,155 @@ def test_corrupted_bytes_fail_cleanly_or_are_caught():
         data[len(data) // 2] ^= 0xFF
         with pytest.raises(Exception):  # a decode error or a round-trip error, never silence
             check_round_trip(ds.positions, method.decode(bytes(data)), enc.check)
+
+
+# --- the bounded methods ---------------------------------------------------------------------------
+
+def _moved_beyond(method, ds, bound, monkeypatch):
+    """Make ``method.decode`` give one coordinate 1.001 x ``bound`` from the original."""
+    real_decode = method.decode
+
+    def moved(data):
+        out = real_decode(data).copy()
+        f, v = len(out) // 2, 11
+        out[f, v, 2] = ds.positions[f, v, 2] + np.float32(1.001 * bound)
+        return out
+
+    monkeypatch.setattr(method, "decode", moved)
+
+
+def test_stretchskin_bound_keeps_the_bound_it_states(monkeypatch):
+    ds = _small_slice()
+    ctx = runner.DatasetContext(ds)
+    bound = 1e-3 * ctx.diag
+    method = StretchSkinBound(bound, bound_rel=1e-3)
+    rec = runner.run_one(ctx, method)
+    assert rec["status"] == "ok", rec.get("error")
+    assert rec["curve"] == "stretchskin-bound" and rec["setting"] == "bound=0.001*diag" and rec["bound_rel"] == 1e-3
+    assert rec["info"]["max_error"] == bound and rec["check"] == f"max_abs<={bound:.3g}"
+    assert 0.5 * bound < rec["max_abs"] <= bound          # measured here, against the original frames
+    _moved_beyond(method, ds, bound, monkeypatch)
+    with pytest.raises(RoundTripError, match="exceeds the promised bound"):
+        runner.run_one(ctx, method)
+
+
+def test_stretchskin_bound_refuses_an_archive_stating_another_bound(monkeypatch):
+    from stretchskin.bench.methods import stretchskin_codec
+
+    ds = _small_slice(4)
+    real = stretchskin_codec._encode_fn()
+
+    def looser(*args, **kw):
+        return real(*args, **{**kw, "max_error": 2 * kw["max_error"]})
+
+    monkeypatch.setattr(stretchskin_codec, "_encode_fn", lambda: looser)
+    bound = 1e-3 * measures.bbox_diagonal(ds.positions[0])
+    with pytest.raises(RoundTripError, match="states Max_Error .* expected the requested bound"):
+        StretchSkinBound(bound).encode(ds.positions, ds.faces)
+
+
+def test_quant_delta_bound_decodes_within_the_bound_and_a_moved_coordinate_fails(monkeypatch):
+    ds = _small_slice()
+    ctx = runner.DatasetContext(ds)
+    for rel in (1e-2, 1e-5):
+        bound = rel * ctx.diag
+        method = QuantDeltaBound(bound, bound_rel=rel)
+        enc = method.encode(ds.positions, ds.faces)
+        assert enc.check.kind == "max_abs" and enc.check.tolerance == bound     # no slack
+        assert 0.98 * 2 * bound < enc.info["step"] < 2 * bound                  # the grid is 2E, barely less
+        out = method.decode(enc.data)
+        err = measures.max_abs(ds.positions, out)
+        assert 0.9 * bound < err <= bound
+    rec = runner.run_one(ctx, method)
+    assert rec["status"] == "ok" and rec["bound_rel"] == 1e-5 and rec["max_abs"] <= bound
+    _moved_beyond(method, ds, bound, monkeypatch)
+    with pytest.raises(RoundTripError, match="exceeds the promised bound"):
+        runner.run_one(ctx, method)
+
+
+def test_quant_delta_bound_holds_after_float32_rounding_and_refuses_a_bound_below_it():
+    rng = np.random.default_rng(7)
+    x = (1000 + rng.random((4, 5000, 3))).astype(np.float32)   # float32 ulp 6.1e-5 here
+    bound = 3e-4                                               # about 5 ulps
+    method = QuantDeltaBound(bound)
+    enc = method.encode(x, TET_F)
+    check_round_trip(x, method.decode(enc.data), enc.check)
+    # the plain grid of step 2E breaks the bound once its values are rounded to float32
+    naive = (np.rint(x.astype(np.float64) / (2 * bound)) * (2 * bound)).astype(np.float32)
+    assert measures.max_abs(x, naive) > bound
+    with pytest.raises(ValueError, match="float32 ulps"):
+        QuantDeltaBound(1e-4).encode(x, TET_F)
+    data = bytearray(enc.data)
+    data[12 + 8] = 7                                           # the layout byte
+    with pytest.raises(ValueError, match="layout 7"):
+        method.decode(bytes(data))
+    with pytest.raises(ValueError, match="bytes, expected"):
+        method.decode(enc.data[:21] + zstandard.ZstdCompressor().compress(b"too short"))
+
+
+def test_zfp_and_sz3_are_held_to_the_bound():
+    ds = _small_slice(4)
+    bound = 1e-3 * measures.bbox_diagonal(ds.positions[0])
+    zfp = Zfp(bound, bound_rel=1e-3)
+    enc = zfp.encode(ds.positions, ds.faces)
+    assert enc.check.kind == "max_abs" and enc.check.tolerance == bound        # exactly E
+    assert measures.max_abs(ds.positions, zfp.decode(enc.data)) <= bound
+    assert zfp.setting == "tol=0.001*diag" and zfp.bound_rel == 1e-3
+    sz3 = SZ3(bound, bound_rel=1e-3)
+    assert sz3.setting == "tol=0.001*diag" and sz3.bound_rel == 1e-3
+
+
+def test_the_sweep_runs_the_bounded_methods_side_by_side():
+    from stretchskin.bench.methods import BOUNDS, QUICK_BOUNDS, sweep
+
+    pos = np.stack([TET_V, TET_V + 0.1]).astype(np.float32)
+    diag = measures.bbox_diagonal(pos[0])
+    for quick, bounds in ((False, BOUNDS), (True, QUICK_BOUNDS)):
+        runs = sweep(pos, TET_F, quick=quick)
+        for curve in report.BOUND_CURVES:
+            at = {m.bound_rel: m for m in runs if m.curve == curve}
+            assert set(bounds) <= set(at), (curve, quick, sorted(at))
+            for rel in bounds:
+                assert at[rel].tolerance == pytest.approx(rel * diag, rel=1e-12)
+    assert BOUNDS == (1e-2, 3e-3, 1e-3, 1e-4, 1e-5)
+
+
+def _rec(curve, bound, bpfv, worst=0.99, dataset="d", method=None):
+    return {"type": "run", "status": "ok", "dataset": dataset, "curve": curve, "method": method or curve,
+            "bound_rel": bound, "bpfv": bpfv, "max_abs_rel": None if worst is None else worst * (bound or 1)}
+
+
+def test_bounds_table_from_hand_made_records():
+    runs = [_rec("stretchskin-bound", 1e-2, 1.0, method="stretchskin"), _rec("sz3", 1e-2, 4.0),
+            _rec("zfp", 1e-2, 16.0), _rec("quant-delta-bound", 1e-2, 2.5, worst=0.5),
+            _rec("stretchskin-bound", 1e-4, 9.0, method="stretchskin"), _rec("sz3", 1e-4, 18.0, worst=1.0),
+            _rec("quant-delta-bound", 1e-4, 15.0),
+            {**_rec("zfp", 1e-4, 1.0), "status": "failed"},                 # not counted
+            _rec("sz3", 3e-4, 14.0),                                        # a tolerance with no stretchskin run
+            _rec("stretchskin-fitted", None, 0.5, method="stretchskin"),    # skin only: no bound
+            _rec("sz3", 1e-2, 0.1, dataset="other")]
+    for r in runs:
+        if r["max_abs_rel"] is None:
+            del r["max_abs_rel"]
+    rows = report.bounds_rows(runs, "d")
+    assert [r["bound"] for r in rows] == [1e-2, 3e-4, 1e-4]
+    top, mid, low = rows
+    assert top["bpfv"] == {"stretchskin-bound": 1.0, "sz3": 4.0, "zfp": 16.0, "quant-delta-bound": 2.5}
+    assert top["best_baseline"] == "quant-delta-bound" and top["ratio"] == pytest.approx(0.4)
+    assert top["worst"] == pytest.approx(0.99)
+    assert mid["ratio"] is None and mid["best_baseline"] == "sz3"
+    assert low["bpfv"] == {"stretchskin-bound": 9.0, "sz3": 18.0, "quant-delta-bound": 15.0}
+    assert low["best_baseline"] == "quant-delta-bound" and low["ratio"] == pytest.approx(0.6)
+    assert low["worst"] == pytest.approx(1.0)
+    lines = report.bounds_table(runs, "d").splitlines()
+    assert lines[0].startswith("| bound / diag | stretchskin-bound | sz3 | zfp | quant-delta-bound | best baseline")
+    assert lines[2] == "| 0.01 | 1 | 4 | 16 | 2.5 | quant-delta-bound | 0.40 | 0.9900 |"
+    assert lines[4] == "| 0.0001 | 9 | 18 | - | 15 | quant-delta-bound | 0.60 | 1.0000 |"
+    overview = report.bounds_overview(runs)
+    assert "| d | 0.40 (1 / 2.5) | - | 0.60 (9 / 15) |" in overview and "| other |" in overview
+    broken = runs + [_rec("zfp", 1e-4, 30.0, worst=1.5)]
+    assert "1.500000 (broken)" in report.bounds_table(broken, "d")
+    assert report.bounds_table(runs, "nothing") == "No bounded runs."
 
 
 def test_smoke_runner_and_report(tmp_path):

@@ -1,9 +1,12 @@
 """Every measure the benchmark reports, and the round-trip check.
 
 Takes the original frames ``a`` and the decoded frames ``b`` (float [F, N, 3]) and the faces;
-gives a dict of measures. RMSE, max error, KG error and the bounding-box diagonal are
-:mod:`stretchskin.metrics` (one implementation for ``verify``, the tests and the benchmark);
-this module adds STED and the rate measures.
+gives a dict of measures. RMSE, max error (per vertex, Euclidean), KG error and the
+bounding-box diagonal are :mod:`stretchskin.metrics` (one implementation for ``verify``, the
+tests and the benchmark); this module adds STED, the rate measures and the largest error of one
+coordinate (:func:`max_abs`, the bound that SZ3, zfp and stretchskin's residual layer promise),
+computed here from the two arrays alone so that the benchmark's check of that promise shares no
+code with the codec.
 
 STED (Vasa & Skala 2011, "A perception correlated comparison method for dynamic meshes"), as
 the benchmark computes it:
@@ -39,7 +42,7 @@ STED_FRAME_DISTANCE = 0.0003
 STED_SPEED_WINDOW = 5
 STED_TEMPORAL_WEIGHT = 9.144e-5
 
-__all__ = ["rmse", "max_error", "kg_error", "bbox_diagonal", "largest_distance", "edges_of",
+__all__ = ["rmse", "max_error", "max_abs", "kg_error", "bbox_diagonal", "largest_distance", "edges_of",
            "sted", "sted_spatial", "sted_temporal", "rate_measures", "error_measures",
            "Check", "RoundTripError", "check_round_trip", "digest"]
 
@@ -154,6 +157,15 @@ def sted(a, b, faces, scale: float | None = None, *, dt: float = STED_FRAME_DIST
 
 # --- the per-run measures -------------------------------------------------------------------
 
+def max_abs(a, b) -> float:
+    """Largest error of one coordinate, ``max |a - b|`` in float64 (0 for empty arrays)."""
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    if a.shape != b.shape:
+        raise ValueError(f"shapes differ: {a.shape} vs {b.shape}")
+    return float(np.max(np.abs(a - b), initial=0.0))
+
+
 def rate_measures(nbytes: int, frames: int, vertices: int) -> dict:
     raw = frames * vertices * 3 * 4
     return {"bytes": int(nbytes), "raw_bytes": raw, "ratio": raw / nbytes if nbytes else float("inf"),
@@ -164,9 +176,9 @@ def error_measures(a, b, faces, diag: float | None = None, scale: float | None =
     """All distortion measures of decoded ``b`` against original ``a``."""
     if diag is None:
         diag = bbox_diagonal(a[0])
-    r, m = rmse(a, b), max_error(a, b)
+    r, m, c = rmse(a, b), max_error(a, b), max_abs(a, b)
     out = {"diag": diag, "rmse": r, "max_err": m, "rmse_rel": r / diag, "max_rel": m / diag,
-           "kg": kg_error(a, b)}
+           "max_abs": c, "max_abs_rel": c / diag, "kg": kg_error(a, b)}
     out.update(sted(a, b, faces, scale))
     return out
 

@@ -6,8 +6,11 @@
 * :func:`read_jsonl` - records back from a file;
 * :func:`plot` - rate-distortion PNGs (error vs bits per frame per vertex, log axes, one curve
   per method), one file per dataset;
-* :func:`pareto`, :func:`markdown` - the Pareto front of every dataset and the "who is ahead at
-  which error" table, as Markdown.
+* :func:`pareto`, :func:`markdown` - the Pareto fronts of every dataset (against RMSE, the
+  largest coordinate error, KG and STED) and the "who is ahead at which error" tables, as
+  Markdown;
+* :func:`bounds_rows`, :func:`bounds_table`, :func:`bounds_overview` - the methods that bound
+  every coordinate, side by side at each bound (records with ``bound_rel``).
 """
 from __future__ import annotations
 
@@ -31,7 +34,8 @@ LIBRARIES = ("stretchskin", "numpy", "scipy", "zstandard", "DracoPy", "fpzip", "
 
 _COLS = [("dataset", 18, "s"), ("method", 22, "s"), ("setting", 32, "s"), ("bytes", 10, "d"),
          ("ratio", 8, ".2f"), ("bpfv", 8, ".3f"), ("rmse/diag", 9, ".2e"), ("max/diag", 9, ".2e"),
-         ("KG", 8, ".3g"), ("STED", 9, ".2e"), ("enc s", 7, ".2f"), ("dec fps", 9, ".0f")]
+         ("maxc/diag", 9, ".2e"), ("KG", 8, ".3g"), ("STED", 9, ".2e"), ("enc s", 7, ".2f"),
+         ("dec fps", 9, ".0f")]
 
 
 def header_line() -> str:
@@ -47,8 +51,8 @@ def format_line(rec: dict) -> str:
     out = " ".join(f"{v:<{w}}" for v, (_, w, _) in zip(head, _COLS))
     if rec.get("status") != "ok":
         return f"{out} {rec.get('status', '?').upper()}: {rec.get('error', '')}"
-    vals = [rec["bytes"], rec["ratio"], rec["bpfv"], rec["rmse_rel"], rec["max_rel"], rec["kg"],
-            rec["sted"], rec["encode_s"], rec["decode_fps"]]
+    vals = [rec["bytes"], rec["ratio"], rec["bpfv"], rec["rmse_rel"], rec["max_rel"],
+            rec.get("max_abs_rel", float("nan")), rec["kg"], rec["sted"], rec["encode_s"], rec["decode_fps"]]
     return out + " " + " ".join(f"{v:>{w}{fmt}}" for v, (_, w, fmt) in zip(vals, _COLS[3:]))
 
 
@@ -150,8 +154,8 @@ def read_jsonl(path) -> tuple[list[dict], list[dict]]:
 
 # --- Pareto fronts and tables -------------------------------------------------------------------
 
-ERRORS = {"rmse_rel": "RMSE / bbox diagonal", "max_rel": "max error / bbox diagonal",
-          "kg": "KG error (%)", "sted": "STED"}
+ERRORS = {"rmse_rel": "RMSE / bbox diagonal", "max_abs_rel": "max coordinate error / bbox diagonal",
+          "max_rel": "max vertex error (Euclidean) / bbox diagonal", "kg": "KG error (%)", "sted": "STED"}
 
 
 def ok_runs(runs, dataset=None):
@@ -181,24 +185,31 @@ def _fmt(v, spec):
     return format(v, spec) if isinstance(v, (int, float)) else str(v)
 
 
+def _measured(runs, error: str):
+    """The runs that have ``error`` (records written before a measure was added lack it)."""
+    return [r for r in runs if isinstance(r.get(error), (int, float))]
+
+
 def pareto_table(runs, dataset: str, error: str = "rmse_rel") -> str:
-    rows = ["| method | setting | bytes | ratio | bpfv | RMSE/diag | max/diag | KG | STED | enc s | dec fps |",
-            "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
-    for r in pareto(ok_runs(runs, dataset), error):
+    rows = ["| method | setting | bytes | ratio | bpfv | RMSE/diag | max coord/diag | max vertex/diag | KG | STED "
+            "| enc s | dec fps |",
+            "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for r in pareto(_measured(ok_runs(runs, dataset), error), error):
         rows.append(f"| {r['curve']} | {r['setting']} | {r['bytes']} | {r['ratio']:.1f} | {r['bpfv']:.3f} | "
-                    f"{r['rmse_rel']:.2e} | {r['max_rel']:.2e} | {r['kg']:.3g} | {r['sted']:.2e} | "
-                    f"{r['encode_s']:.2f} | {_fmt(r['decode_fps'], '.0f')} |")
+                    f"{r['rmse_rel']:.2e} | {_fmt(r.get('max_abs_rel', '-'), '.2e')} | {r['max_rel']:.2e} | "
+                    f"{r['kg']:.3g} | {r['sted']:.2e} | {r['encode_s']:.2f} | {_fmt(r['decode_fps'], '.0f')} |")
     return "\n".join(rows)
 
 
 LEVELS = {"rmse_rel": (3e-2, 1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 0.0),
           "max_rel": (1e-1, 3e-2, 1e-2, 3e-3, 1e-3, 1e-4, 0.0),
+          "max_abs_rel": (1e-1, 3e-2, 1e-2, 3e-3, 1e-3, 1e-4, 1e-5, 0.0),
           "kg": (10.0, 3.0, 1.0, 0.5, 0.3, 0.1, 0.03, 0.0)}
 
 
 def leader_table(runs, dataset: str, error: str = "rmse_rel", levels=None) -> str:
     """For each error level: the smallest stream of any method, and of stretchskin, at or below it."""
-    rs = ok_runs(runs, dataset)
+    rs = _measured(ok_runs(runs, dataset), error)
     levels = LEVELS[error] if levels is None else levels
     rows = [f"| {ERRORS[error]} at most | best method (bpfv) | best other than stretchskin (bpfv) | "
             "best stretchskin (bpfv) | stretchskin ahead? |", "|---:|---|---|---|---|"]
@@ -217,6 +228,73 @@ def leader_table(runs, dataset: str, error: str = "rmse_rel", levels=None) -> st
                                         f"no ({s['bpfv'] / o['bpfv']:.2f}x the bits)")
         rows.append(f"| {lev:g} | {cell(b)} | {cell(o)} | {cell(s)} | {ahead} |")
     return "\n".join(rows)
+
+
+# --- the bounded methods side by side -----------------------------------------------------------
+
+BOUND_CURVES = ("stretchskin-bound", "sz3", "zfp", "quant-delta-bound")
+"""The curves that promise every coordinate within ``bound_rel x diagonal``: stretchskin with its
+residual layer first, then the baselines."""
+
+
+def bounds_rows(runs, dataset: str) -> list[dict]:
+    """One row per bound (largest first) among ``dataset``'s runs of :data:`BOUND_CURVES`.
+
+    Each row: ``bound`` (x diagonal), ``bpfv`` {curve: bits per frame per vertex} of the curves
+    that ran, ``best_baseline`` (the smallest baseline's curve, or None), ``ratio`` (stretchskin's
+    bpfv / that baseline's, or None when either is missing) and ``worst`` (the largest
+    achieved per-coordinate error / bound over the row's runs: at most 1 when every run kept it).
+    """
+    rs = [r for r in ok_runs(runs, dataset) if r.get("bound_rel") and r["curve"] in BOUND_CURVES]
+    rows = []
+    for b in sorted({r["bound_rel"] for r in rs}, reverse=True):
+        at = {r["curve"]: r for r in rs if r["bound_rel"] == b}
+        bpfv = {c: at[c]["bpfv"] for c in BOUND_CURVES if c in at}
+        base = [c for c in BOUND_CURVES[1:] if c in bpfv]
+        best = min(base, key=lambda c: bpfv[c]) if base else None
+        ss = bpfv.get(BOUND_CURVES[0])
+        ratio = ss / bpfv[best] if ss is not None and best is not None and bpfv[best] > 0 else None
+        worst = max((r["max_abs_rel"] / b for r in at.values() if "max_abs_rel" in r), default=None)
+        rows.append({"bound": b, "bpfv": bpfv, "best_baseline": best, "ratio": ratio, "worst": worst})
+    return rows
+
+
+def bounds_table(runs, dataset: str) -> str:
+    """Markdown: bpfv of every bounded method at each bound, and stretchskin / the best baseline."""
+    rows = bounds_rows(runs, dataset)
+    if not rows:
+        return "No bounded runs."
+    out = ["| bound / diag | " + " | ".join(BOUND_CURVES) + " | best baseline | stretchskin / best | "
+           "max coord error / bound |", "|---:|" + "---:|" * len(BOUND_CURVES) + "---|---:|---:|"]
+    for row in rows:
+        cells = [f"{row['bpfv'][c]:.3g}" if c in row["bpfv"] else "-" for c in BOUND_CURVES]
+        ratio = f"{row['ratio']:.2f}" if row["ratio"] is not None else "-"
+        worst = "-" if row["worst"] is None else (f"{math.floor(row['worst'] * 1e4 + 1e-6) / 1e4:.4f}" if row["worst"] <= 1
+                                                  else f"{row['worst']:.6f} (broken)")
+        out.append(f"| {row['bound']:g} | " + " | ".join(cells) + f" | {row['best_baseline'] or '-'} | {ratio} | "
+                   f"{worst} |")
+    return "\n".join(out)
+
+
+def bounds_overview(runs) -> str:
+    """Markdown: stretchskin-bound / the best baseline, one row per dataset, one column per bound."""
+    table = {ds: {row["bound"]: row for row in bounds_rows(runs, ds)} for ds in datasets_of(runs)}
+    table = {ds: rows for ds, rows in table.items() if rows}
+    if not table:
+        return "No bounded runs."
+    bounds = sorted({b for rows in table.values() for b in rows}, reverse=True)
+    out = ["| dataset | " + " | ".join(f"{b:g}" for b in bounds) + " |", "|---|" + "---:|" * len(bounds)]
+    for ds, rows in table.items():
+        cells = []
+        for b in bounds:
+            row = rows.get(b)
+            if row is None or row["ratio"] is None:
+                cells.append("-")
+            else:
+                cells.append(f"{row['ratio']:.2f} ({row['bpfv'][BOUND_CURVES[0]]:.3g} / "
+                             f"{row['bpfv'][row['best_baseline']]:.3g})")
+        out.append(f"| {ds} | " + " | ".join(cells) + " |")
+    return "\n".join(out)
 
 
 def failures_table(runs) -> str:
@@ -241,6 +319,10 @@ def markdown(runs, envs=(), plots: dict | None = None) -> str:
                 f"`{(e.get('git_commit') or '?')[:12]}`{' (+ uncommitted changes)' if e.get('git_dirty') else ''}"
                 f"{', quick mode' if e.get('quick') else ''}"
                 f"{'; the whole run took %.0f s' % e['done']['wall_s'] if e.get('done') else ''}; {libs}.", ""]
+    if any(r.get("bound_rel") for r in ok_runs(runs)):
+        out += ["Every coordinate within the bound (x the first frame's bbox diagonal, columns): bits of "
+                "stretchskin with its residual / bits of the best of SZ3, zfp and quantization + delta at "
+                "the same bound (bpfv in brackets):", "", bounds_overview(runs), ""]
     for ds in datasets_of(runs):
         rs = ok_runs(runs, ds)
         if not rs:
@@ -250,9 +332,13 @@ def markdown(runs, envs=(), plots: dict | None = None) -> str:
                 f"raw float32 {r0['raw_bytes']} bytes; bbox diagonal {r0['diag']:.4g}.", ""]
         if plots and ds in plots:
             out += [f"![rate-distortion, {ds}]({plots[ds]})", ""]
-        out += ["Pareto front (bits per frame per vertex vs RMSE / bbox diagonal):", "",
-                pareto_table(runs, ds), ""]
-        for err in ("rmse_rel", "kg", "max_rel"):
+        out += ["Every coordinate within the bound x the diagonal: bits per frame per vertex of each method "
+                "that promises it, and stretchskin (with its residual) / the best baseline:", "",
+                bounds_table(runs, ds), ""]
+        for err in PARETO_ERRORS:
+            out += [f"Pareto front (bits per frame per vertex vs {ERRORS[err]}):", "",
+                    pareto_table(runs, ds, err), ""]
+        for err in ("rmse_rel", "max_abs_rel", "kg"):
             out += [f"Smallest stream at each level of {ERRORS[err]}:", "", leader_table(runs, ds, err), ""]
     out += ["## Runs that did not complete", "", failures_table(runs), ""]
     return "\n".join(out)
@@ -260,12 +346,15 @@ def markdown(runs, envs=(), plots: dict | None = None) -> str:
 
 # --- plots ------------------------------------------------------------------------------------
 
-_SS_COLOURS = ("#d62728", "#ff7f0e", "#e377c2", "#a50026", "#f4a582", "#8c2d04")
+_SS_COLOURS = ("#ff7f0e", "#e377c2", "#a50026", "#f4a582", "#8c2d04", "#fdae61")
 _BASE_COLOURS = ("#1f77b4", "#2ca02c", "#9467bd", "#17becf", "#7f7f7f", "#bcbd22", "#08306b", "#006d2c")
 
 
 def _style(curve: str, index: int):
-    """stretchskin curves in warm colours and thick lines, every baseline in cool colours."""
+    """stretchskin curves in warm colours and thick lines (the bounded archive in red, with stars),
+    every baseline in cool colours."""
+    if curve == BOUND_CURVES[0]:
+        return {"color": "#d62728", "marker": "*", "linewidth": 2.8, "markersize": 10, "zorder": 5}
     if curve.startswith("stretchskin"):
         return {"color": _SS_COLOURS[index % len(_SS_COLOURS)], "marker": "o", "linewidth": 2.2, "markersize": 5}
     return {"color": _BASE_COLOURS[index % len(_BASE_COLOURS)], "marker": "s^vD<>ph*"[index % 9], "linewidth": 1.2,
@@ -286,8 +375,12 @@ def require_plotting():
     return matplotlib
 
 
-def plot(runs, out_dir, errors=("rmse_rel", "max_rel", "kg", "sted")) -> dict:
-    """One PNG per dataset (a panel per error measure); gives {dataset: file name}."""
+PARETO_ERRORS = ("rmse_rel", "max_abs_rel", "kg", "sted")
+
+
+def plot(runs, out_dir, errors=("rmse_rel", "max_abs_rel", "max_rel", "kg", "sted")) -> dict:
+    """One PNG per dataset (a panel per error measure, and one for the legend); gives
+    {dataset: file name}."""
     require_plotting()
     import matplotlib.pyplot as plt
 
@@ -304,12 +397,14 @@ def plot(runs, out_dir, errors=("rmse_rel", "max_rel", "kg", "sted")) -> dict:
                 curves.append(r["curve"])
         lossy = [c for c in curves if not all(r["lossless"] for r in rs if r["curve"] == c)]
         other = [c for c in curves if c not in lossy]
-        ss_index = {c: i for i, c in enumerate(c for c in lossy if c.startswith("stretchskin"))}
+        ss_index = {c: i for i, c in enumerate(c for c in lossy if c.startswith("stretchskin") and c != BOUND_CURVES[0])}
+        ss_index[BOUND_CURVES[0]] = 0
         base_index = {c: i for i, c in enumerate(c for c in lossy if not c.startswith("stretchskin"))}
-        fig, axes = plt.subplots(2, 2, figsize=(13, 10))
+        ncols = (len(errors) + 2) // 2
+        fig, axes = plt.subplots(2, ncols, figsize=(6.2 * ncols, 10))
         for ax, err in zip(axes.flat, errors):
             for c in lossy:
-                pts = [r for r in rs if r["curve"] == c and r[err] > 0]
+                pts = [r for r in _measured(rs, err) if r["curve"] == c and r[err] > 0]
                 if not pts:
                     continue
                 st = _style(c, ss_index[c] if c in ss_index else base_index[c])
@@ -329,7 +424,12 @@ def plot(runs, out_dir, errors=("rmse_rel", "max_rel", "kg", "sted")) -> dict:
             ax.set_xlabel("bits per frame per vertex (all-inclusive)")
             ax.set_ylabel(ERRORS[err])
             ax.grid(True, which="both", alpha=0.25)
-        axes.flat[0].legend(fontsize=7, loc="best", ncol=2)
+        handles, labels = axes.flat[0].get_legend_handles_labels()
+        for ax in list(axes.flat)[len(errors):]:
+            ax.axis("off")
+        legend_ax = axes.flat[len(errors)] if len(errors) < axes.size else axes.flat[0]
+        legend_ax.legend(handles, labels, fontsize=8, loc="center" if legend_ax is not axes.flat[0] else "best",
+                         ncol=2, title="curves (warm: stretchskin)")
         r0 = rs[0]
         fig.suptitle(f"{ds}: {r0['frames']} frames x {r0['vertices']} vertices "
                      "(lines: each method's Pareto front; dots: its other settings)")

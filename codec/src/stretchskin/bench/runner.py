@@ -39,7 +39,7 @@ def _base_record(ctx: DatasetContext, method: Method) -> dict:
     return {"type": "run", "dataset": ds.name, "frames": ds.frame_count, "vertices": ds.vertex_count,
             "faces": int(len(ds.faces)), "method": method.name, "curve": method.curve,
             "setting": method.setting, "params": {k: v for k, v in method.params.items()},
-            "lossless": bool(method.lossless)}
+            "lossless": bool(method.lossless), "bound_rel": method.bound_rel}
 
 
 def time_decode(method: Method, data: bytes) -> tuple[np.ndarray, float, int]:

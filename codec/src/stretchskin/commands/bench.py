@@ -5,7 +5,9 @@ baselines on the base dependencies run with the plain install; fpzip, zfp, SZ3 a
 need the ``bench`` extra (``pip install 'stretchskin[bench]'``), and a missing one is named.
 
 * ``stretchskin bench ../shared/data --out benchmarks/results --plot`` runs every method on every
-  dataset, prints one line per run, writes ``results.jsonl``, the plots and ``summary.md``;
+  dataset, prints one line per run and, at the end, each dataset's bounds table (the methods
+  that bound every coordinate, side by side at each bound), writes ``results.jsonl``, the plots
+  and ``summary.md``;
 * ``--quick``: the first frames of each dataset and a few settings per method (what CI runs);
 * ``stretchskin bench --plot --out DIR`` (no INPUT): redraw the plots and tables from
   ``DIR/results.jsonl`` alone (or from the ``.jsonl`` files given as INPUT).
@@ -128,6 +130,10 @@ def run(args) -> int:
     skipped = f" ({', '.join(sorted(told))})" if told else ""
     print(f"{len(records)} runs: {counts['ok']} ok (round trip checked: {', '.join(checks) or 'none'}), "
           f"{counts['failed']} failed, {counts['skipped']} skipped{skipped}; records in {jsonl}")
+    for name in report.datasets_of(records):
+        if report.bounds_rows(records, name):
+            print(f"\nbounds, {name} (bpfv; every coordinate within bound x diagonal):")
+            print(report.bounds_table(records, name))
     if args.plot:
         _plot_reports(report, jsonl, out, args.readme)
     return 1 if counts["failed"] else 0

@@ -31,11 +31,15 @@ class Method:
 
     ``requires``: the modules of the ``bench`` extra the method imports; a method without any
     runs with the plain install (numpy, zstandard, DracoPy, scipy and stretchskin itself).
+    ``bound_rel``: for a run that promises every coordinate within a bound set as a fraction of
+    the first frame's bbox diagonal, that fraction (the record keeps it, and the bounds table
+    puts the runs of one fraction side by side); None otherwise.
     """
 
     name = "method"
     lossless = False
     requires: tuple[str, ...] = ()
+    bound_rel: float | None = None
 
     def __init__(self, **params):
         self.params = params

@@ -1,9 +1,17 @@
-"""Per-axis uniform quantization to ``bits`` bits + temporal delta + zstd.
+"""Uniform quantization + previous-frame delta + zigzag + byte planes + zstd, two ways.
 
-Each axis is quantized over its range in the whole animation (``step = range / (2^bits - 1)``),
-so every coordinate is within ``step / 2`` of the original. Frame 0 is stored as is, every later
-frame as its difference from the previous quantized frame (exact integer arithmetic); the
-differences are zigzag-mapped, split into byte planes and compressed with zstd.
+* :class:`QuantDeltaZstd` (``quant-delta-zstd``, set by bits): each axis is quantized over its
+  range in the whole animation (``step = range / (2^bits - 1)``), so every coordinate is within
+  ``step / 2`` of the original.
+* :class:`QuantDeltaBound` (``quant-delta-bound``, set by a bound ``E``): one grid of step
+  ``2E`` for every coordinate, ``q = round(x / 2E)``, so every coordinate is within ``E``: the
+  simplest coder that keeps the per-coordinate bound of SZ3, zfp and stretchskin's residual
+  layer. The step is made smaller than ``2E`` by one float32 ulp of the largest coordinate on
+  each side, so that the decoded float32 values keep the bound too.
+
+In both, frame 0 is stored as is and every later frame as its difference from the previous
+quantized frame (exact integer arithmetic); the differences are zigzag-mapped, split into byte
+planes and compressed with zstd -19.
 """
 from __future__ import annotations
 
@@ -67,3 +75,76 @@ class QuantDeltaZstd(Method):
         if q.min() < 0 or q.max() > (1 << bits) - 1:
             raise ValueError("quantized values outside 0..2^bits-1: corrupt stream")
         return dequantize(q, lo, step)
+
+
+_BOUND = struct.Struct("<dB")   # step, layout
+_LAYOUTS = ((2, 0, 1), (2, 1, 0))   # [F, N, 3] -> [axis, frame, vertex] or [axis, vertex, frame]
+_MAX_DELTA = (1 << 31) - 1
+
+
+class QuantDeltaBound(Method):
+    """Every coordinate within ``tolerance`` (scene units) on a grid of step (about) ``2 tolerance``.
+
+    The zigzagged differences are laid out by coordinate plane, each plane (x, y, z) by frame
+    then vertex or by vertex then frame, whichever zstd makes smaller (the two differ by up to
+    20% either way on the shared sets: the chicken prefers vertex then frame, the horse and the
+    worm frame then vertex); then split into 4 byte planes, as :class:`QuantDeltaZstd` does.
+    """
+
+    name = "quant-delta-bound"
+
+    def __init__(self, tolerance: float, label: str | None = None, bound_rel: float | None = None,
+                 level: int = 19):
+        if label is None:
+            label = f"{bound_rel:g}*diag" if bound_rel is not None else f"{tolerance:.3g}"
+        super().__init__(bound=label)
+        if not (np.isfinite(tolerance) and tolerance > 0):
+            raise ValueError(f"tolerance must be a number > 0, got {tolerance!r}")
+        self.tolerance, self.bound_rel, self.level = float(tolerance), bound_rel, level
+
+    def step_for(self, positions) -> float:
+        """``2 (E - u)``, ``u`` one float32 ulp of the largest |coordinate| plus ``E``: the grid's
+        half step plus the float32 rounding of the decoded value stays within ``E``."""
+        top = float(np.abs(positions).max(initial=0.0)) + self.tolerance
+        ulp = float(np.spacing(np.float32(top)))
+        if self.tolerance <= 2 * ulp:
+            raise ValueError(f"bound {self.tolerance:.6g} is within 2 float32 ulps ({ulp:.3g}) of the "
+                             f"coordinates (up to {top:.6g}): no grid can keep it")
+        return 2.0 * (self.tolerance - ulp)
+
+    def encode(self, positions, faces, **hints):
+        step = self.step_for(positions)
+        q = np.rint(np.asarray(positions, dtype=np.float64) / step).astype(np.int64)
+        d = np.diff(q, axis=0, prepend=np.zeros_like(q[:1]))
+        if d.size and int(np.abs(d).max()) > _MAX_DELTA:
+            raise ValueError(f"bound {self.tolerance:.6g} too small for these coordinates: a grid index "
+                             f"or its change between frames exceeds 2^31 - 1")
+        u = ((d << 1) ^ (d >> 63)).astype(np.uint32)
+        zc = zstandard.ZstdCompressor(level=self.level)
+        best = None
+        for layout, axes in enumerate(_LAYOUTS):
+            planes = np.ascontiguousarray(np.transpose(u, axes)).view(np.uint8).reshape(-1, 4).T
+            body = zc.compress(np.ascontiguousarray(planes).tobytes())
+            if best is None or len(body) < len(best[1]):
+                best = (layout, body)
+        layout, body = best
+        data = pack_header(b"QDB0", positions.shape) + _BOUND.pack(step, layout) + body
+        return Encoded(data, Check("max_abs", self.tolerance), {"step": step, "layout": "3FN" if layout == 0 else "3NF"})
+
+    def decode(self, data):
+        f, n, body = unpack_header(b"QDB0", data)
+        if len(body) < _BOUND.size:
+            raise ValueError(f"stream ends inside its {_BOUND.size}-byte parameters")
+        step, layout = _BOUND.unpack_from(body)
+        if layout >= len(_LAYOUTS) or not (np.isfinite(step) and step > 0):
+            raise ValueError(f"layout {layout} (expected 0 or 1), step {step!r} (expected > 0): corrupt stream")
+        count = f * n * 3
+        raw = zstandard.ZstdDecompressor().decompress(bytes(body[_BOUND.size:]), max_output_size=count * 4)
+        if len(raw) != count * 4:
+            raise ValueError(f"quantized body holds {len(raw)} bytes, expected {count * 4}")
+        u = np.frombuffer(raw, np.uint8).reshape(4, count).T.copy().view(np.uint32)
+        axes = _LAYOUTS[layout]
+        shape = tuple((f, n, 3)[a] for a in axes)
+        d = np.transpose(_unzigzag(u).reshape(shape).astype(np.int64), np.argsort(axes))
+        q = np.cumsum(d, axis=0)
+        return (q.astype(np.float64) * step).astype(np.float32)

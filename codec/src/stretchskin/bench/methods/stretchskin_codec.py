@@ -1,10 +1,18 @@
-"""stretchskin itself, behind the same interface as the baselines.
+"""stretchskin itself, behind the same interface as the baselines, in two kinds of run.
 
 ``encode`` calls :func:`stretchskin.encode` and keeps the archive bytes (everything included:
-header, bind pose, faces, weights, bones, motion); ``decode`` is ``stretchskin.open(data)
+header, bind pose, faces, weights, bones, motion, residual); ``decode`` is ``stretchskin.open(data)
 .frames(0, n)``.
 
-The round trip is checked against a reconstruction made here, independently of the decoder's
+* :class:`StretchSkinBound` (curve ``stretchskin-bound``): the archive with its residual layer
+  (spec section 15) at a bound ``E`` in scene units, every other option the encoder's default.
+  The archive must state ``Max_Error == E`` (checked at encode) and every decoded coordinate
+  must be within it of the original (``Check("max_abs", archive.max_error)``, measured by the
+  benchmark against the original frames, with no code of the codec).
+* :class:`StretchSkin` (curves ``stretchskin-<stretch>[+refine]``): the skin alone
+  (``residual=False``), which states no bound; these curves measure the skinning model.
+
+The skin-only round trip is checked against a reconstruction made here, independently of the decoder's
 skinning code: the archive's decoded rig (rest positions, weights, pivots, orientations) and
 motion (rotations, pivot positions, scales) skinned in float64 by the data model's formula
 ``v'_i = sum_k w_ik (R_j S_j (v_i - p_j) + t_j)``, ``S_j = O_j diag(s_j) O_j^T``; every decoded
@@ -15,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..measures import Check
+from ..measures import Check, RoundTripError
 from .base import Encoded, Method
 
 
@@ -111,6 +119,48 @@ class StretchSkin(Method):
             except Exception:  # noqa: BLE001 - sizes are informative only
                 pass
         return Encoded(data, Check("reference", reference=reference, frame_tolerance=tau), info)
+
+    def decode(self, data):
+        ss = _stretchskin()
+        with ss.open(data) as archive:
+            return archive.frames(0, archive.frame_count)
+
+
+class StretchSkinBound(Method):
+    """The archive with a residual at ``tolerance`` (scene units): every coordinate within it."""
+
+    name = "stretchskin"
+
+    def __init__(self, tolerance: float, label: str | None = None, bound_rel: float | None = None, **options):
+        if label is None:
+            label = f"{bound_rel:g}*diag" if bound_rel is not None else f"{tolerance:.3g}"
+        super().__init__(bound=label)
+        self.tolerance, self.bound_rel = float(tolerance), bound_rel
+        self.options = dict(options, residual=True, max_error=self.tolerance)
+
+    @property
+    def curve(self) -> str:
+        return "stretchskin-bound"
+
+    def encode(self, positions, faces, **hints):
+        ss = _stretchskin()
+        kw = {k: hints[k] for k in ("times", "metadata") if hints.get(k) is not None}
+        data = _encode_fn()(positions, faces, None, **kw, **self.options)
+        if not isinstance(data, (bytes, bytearray)):
+            raise TypeError(f"stretchskin.encode returned {type(data).__name__}, expected bytes")
+        data = bytes(data)
+        with ss.open(data) as archive:
+            stated = archive.max_error
+            info = {"bones_used": int(archive.rig.bone_count), "max_error": stated}
+            try:
+                sizes = archive.section_sizes()
+                info["sections"] = {k: int(v) for k, v in vars(sizes).items()}
+            except Exception:  # noqa: BLE001 - sizes are informative only
+                pass
+        if stated is None or stated != self.tolerance:
+            raise RoundTripError(f"archive states Max_Error {stated!r}, expected the requested bound "
+                                 f"{self.tolerance!r}")
+        return Encoded(data, Check("max_abs", float(stated)), info)
 
     def decode(self, data):
         ss = _stretchskin()

@@ -20,9 +20,12 @@ class SZ3(Method):
     name = "sz3"
     requires = ("pysz",)
 
-    def __init__(self, tolerance: float, label: str | None = None):
-        super().__init__(tol=label if label is not None else f"{tolerance:.3g}")
+    def __init__(self, tolerance: float, label: str | None = None, bound_rel: float | None = None):
+        if label is None:
+            label = f"{bound_rel:g}*diag" if bound_rel is not None else f"{tolerance:.3g}"
+        super().__init__(tol=label)
         self.tolerance = float(tolerance)
+        self.bound_rel = bound_rel
 
     def encode(self, positions, faces, **hints):
         pysz = _pysz()
