@@ -224,7 +224,8 @@ def test_clusters_with_refined_weights_on_a_horse_slice(shared):
     with np.load(shared / "mesh-animations" / "horse-gallop.npz") as d:
         x = d["positions"][:48:6]
         faces = d["faces"]
-    result = api.encode_source(api.from_arrays(x, faces), None, api.EncodeOptions(bones=12, refine_iterations=3))
+    result = api.encode_source(api.from_arrays(x, faces), None,
+                               api.EncodeOptions(bones=12, refine_iterations=3, residual=False))
     rep = result.report
     assert rep["skeleton"] == "clusters" and rep["stretch"] == "none"      # physical needs a chain
     assert result.rig.influences == 4 and np.all(result.rig.parents == -1)
@@ -235,7 +236,7 @@ def test_clusters_with_refined_weights_on_a_horse_slice(shared):
     assert kg == pytest.approx(rep["kg"], rel=1e-5)
     assert kg < 3.0
     rigid = api.encode_source(api.from_arrays(x, faces), None,
-                              api.EncodeOptions(bones=12, refine_weights=False)).report["kg"]
+                              api.EncodeOptions(bones=12, refine_weights=False, residual=False)).report["kg"]
     assert kg < rigid
 
 
@@ -293,3 +294,21 @@ def test_frames_are_read_in_chunks(slice12):
     assert max(asked) <= 16
     assert sum(asked) <= 3 * len(long) + 16                         # curvature pass, fit pass, sample
     assert stretchskin.open(result.data).frame_count == 96
+
+
+def test_the_skin_for_a_residual_is_chosen_by_its_size(shared):
+    """With a residual layer, cluster skeletons try rigid and blended weights on the first frames
+    and keep the smaller archive; given influences are kept as they are."""
+    with np.load(shared / "mesh-animations" / "horse-gallop.npz") as d:
+        x = d["positions"][:40:2]
+        faces = d["faces"]
+    chosen = api.encode_source(api.from_arrays(x, faces), None, api.EncodeOptions(bones=12, max_error_rel=1e-2))
+    trial = chosen.report["influences_trial_bytes"]
+    assert set(trial) == {"1", "4"}
+    best = min(trial, key=trial.get)
+    assert chosen.rig.influences == int(best)
+    other = api.encode_source(api.from_arrays(x, faces), None,
+                              api.EncodeOptions(bones=12, max_error_rel=1e-2, influences=5 - int(best) if best == "1" else 1))
+    assert "influences_trial_bytes" not in other.report
+    assert len(chosen.data) <= len(other.data)                 # the trial's choice is the smaller archive
+

@@ -3,6 +3,11 @@ predictor, the plane layout and a float prediction in time, on the shared data.
 
     python tools/measure_residual.py                 # print the table
     python tools/measure_residual.py --update-spec   # and write it into format-spec/spec.md
+    python tools/measure_residual.py --rate          # the encoder's choices (docs/encoder.md)
+
+``--rate`` measures the whole archive (bits per frame and vertex) for the encoder's rate-control
+choices with a residual layer: the bones' and the bind pose's quantization at the bound or no
+finer than 2e-3 of the diagonal, and blocks of 32, 64 or 128 frames.
 
 For each data set the prediction is the default skin (``stretchskin.encode`` with ``residual=False``
 skips nothing: the residual is taken against the float64 prediction a decoder computes); the
@@ -119,10 +124,46 @@ def table(rows) -> str:
     return "\n".join(out)
 
 
+def rate() -> None:
+    """Whole-archive bits per frame and vertex for the rate-control choices (docs/encoder.md)."""
+    from stretchskin.encode import quantize as qz
+    from stretchskin.encode.api import EncodeOptions, encode_source
+    from stretchskin.ingest import from_arrays
+    floor = 2e-3
+    variants = {
+        "chosen (bones and bind pose at the bound, 128-frame blocks)": ({}, {}),
+        f"bones no finer than {floor:g} of the diagonal": ({"skin": floor}, {}),
+        f"bind pose no finer than {floor:g} of the diagonal": ({"bind": floor}, {}),
+        "32-frame blocks": ({}, {"block_frames": 32}),
+        "64-frame blocks": ({}, {"block_frames": 64}),
+    }
+    real_skin = qz.skin_error_for
+    for name in DATA:
+        with np.load(DATA[name]) as d:
+            x, faces = d["positions"].astype(np.float32), d["faces"]
+        for rel in (1e-4, 1e-5):
+            for label, (floors, options) in variants.items():
+                qz.BIND_ERROR_REL_FLOOR = floors.get("bind", 0.0)
+                skin_floor = floors.get("skin", 0.0)
+                qz.skin_error_for = (lambda e, diag, residual, given=None, f=skin_floor:
+                                     max(real_skin(e, diag, residual, given), f * diag))
+                try:
+                    r = encode_source(from_arrays(x, faces), None, EncodeOptions(max_error_rel=rel, **options),
+                                      measure=False)
+                finally:
+                    qz.skin_error_for, qz.BIND_ERROR_REL_FLOOR = real_skin, 0.0
+                bpfv = 8 * len(r.data) / (x.shape[0] * x.shape[1])
+                print(f"{name:13} {rel:7g}  {bpfv:6.2f}  {label}", flush=True)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--update-spec", action="store_true", help="write the table into format-spec/spec.md")
+    ap.add_argument("--rate", action="store_true", help="measure the encoder's rate-control choices instead")
     args = ap.parse_args(argv)
+    if args.rate:
+        rate()
+        return 0
     rows = [r for name in DATA for r in measure(name)]
     text = table(rows)
     print(text)

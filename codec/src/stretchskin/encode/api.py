@@ -199,8 +199,8 @@ def _fit(rest, frames, weights: wt.Weights, skel: sk.Skeleton, mode: str, scales
     return fit
 
 
-def build_rig(rest: RestPose, sample, opts: EncodeOptions, up=None) -> RigBuild:
-    """Skeleton, weights and (optionally) their refit against ``sample`` frames [S, N, 3]."""
+def build_rig(rest: RestPose, sample, opts: EncodeOptions, up=None, skeleton: sk.Skeleton | None = None) -> RigBuild:
+    """Skeleton (unless given), weights and (optionally) their refit against ``sample`` frames [S, N, 3]."""
     t0 = time.perf_counter()
     v = rest.vertices.astype(np.float64)
     x = np.asarray(sample, dtype=np.float64)
@@ -209,7 +209,8 @@ def build_rig(rest: RestPose, sample, opts: EncodeOptions, up=None) -> RigBuild:
     up = np.asarray(up, dtype=np.float64) / np.linalg.norm(up)
     n = len(v)
     bones = int(min(opts.bones, max(1, n // 3)))
-    skel = sk.build_skeleton(v, rest.faces, x[:: max(1, len(x) // 24)], bones=bones, kind=opts.skeleton, up=up)
+    skel = skeleton if skeleton is not None else sk.build_skeleton(v, rest.faces, x[:: max(1, len(x) // 24)],
+                                                                  bones=bones, kind=opts.skeleton, up=up)
     k = opts.influences or (2 if skel.kind == "chain" else 4)
     weights = wt.geodesic_weights(v, rest.faces, skel, influences=k, power=opts.weight_power)
     refine = opts.refine_weights if opts.refine_weights is not None else skel.kind == "clusters"
@@ -458,6 +459,41 @@ def _residual_report(coder, rest: RestPose, measured: bool) -> dict:
     return out
 
 
+#: Frames of the trial encodes that choose between skins (the first ones of the input).
+TRIAL_FRAMES = 32
+
+
+def _trial_size(rb: RigBuild, rest: RestPose, clean, raw, times, opts: EncodeOptions, frame_count: int) -> float:
+    """The archive's size with this rig, estimated from encoding ``raw`` (its first frames; the
+    fit sees ``clean``): the static chunks once, the blocks scaled to ``frame_count`` frames."""
+    steps = qz.steps_for_error(rb.rig, rest.skin_error, None)
+    writer = ArchiveWriter(rb.rig, steps, has_scale=False, block_frames=len(raw), weight_bits=opts.weight_bits,
+                           bind_pose=rest.bind, max_error=rest.max_error)
+    writer.add(fit_chunk(rb, StretchPlan("none"), 0, clean, times, opts), positions=raw)
+    total = len(writer.finish())
+    static = len(writer._bind.payload) + len(writer._skin) + len(writer._bone)
+    return static + (total - static) * frame_count / len(raw)
+
+
+def choose_influences(rb: RigBuild, rest: RestPose, fitting: Source, source: Source, sample, times,
+                      opts: EncodeOptions, up) -> tuple[RigBuild, dict]:
+    """Rate control of the skin with a residual layer: rigid (1 influence) or blended weights,
+    whichever makes the smaller archive on a trial encode of the first frames. Measured on the
+    shared data: 1 influence wins on a horse at 1e-2 of the diagonal (0.54 against 0.88 bits per
+    frame and vertex) and on chickenCrossing at every bound, blended weights on pcow at 1e-2, so
+    the choice is made per input. For cluster skeletons whose influences were not given (a chain
+    keeps the paper's 2: the physical stretch needs them)."""
+    if not opts.residual or opts.influences is not None or rb.skeleton.kind != "clusters" or rb.rig.influences == 1:
+        return rb, {}
+    n = min(TRIAL_FRAMES, source.frame_count)
+    raw = source.frames(0, n)
+    clean = fitting.frames(0, n)
+    candidates = {rb.rig.influences: rb, 1: build_rig(rest, sample, replace(opts, influences=1), up, rb.skeleton)}
+    sizes = {k: _trial_size(c, rest, clean, raw, times[:n], opts, source.frame_count) for k, c in candidates.items()}
+    best = min(sizes, key=lambda k: (sizes[k], -k))
+    return candidates[best], {"influences_trial_bytes": {str(k): round(v) for k, v in sizes.items()}}
+
+
 def _cleaned(source: Source, cleaner: Cleaner) -> Source:
     """``source`` with its outliers replaced (:mod:`.outliers`), for the fitting stages."""
     reader = source.reader
@@ -498,7 +534,9 @@ def encode_source(source: Source, path=None, options: EncodeOptions | None = Non
         fitting = _cleaned(source, cleaner)
         rest = prepare_rest(fitting.frame(0), source.faces, opts)
         _, sample = fitting.sample(opts.sample_frames)
-        rb = build_rig(rest, sample, opts, _up_hint(source, opts))
+        up = _up_hint(source, opts)
+        rb = build_rig(rest, sample, opts, up)
+        rb, trial = choose_influences(rb, rest, fitting, source, sample, frame_times, opts, up)
         t_rig = time.perf_counter()
         scene_unit = float(opts.scene_unit or source.metadata.get("unit_m", 1.0))
         curvature_pass = rb.skeleton.kind == "chain" and opts.stretch == "physical"
@@ -532,6 +570,7 @@ def encode_source(source: Source, path=None, options: EncodeOptions | None = Non
         bar.close()
     seconds = {"total": time.perf_counter() - t_start, "setup": t_rig - t_start, "fit": fit_seconds}
     report = _report(source, rb, plan, rest, len(data), seconds)
+    report.update(trial, influences=rb.rig.influences)
     if measured is not None:
         report.update(measured.report(rest.bbox_diagonal))
     if writer.residual is not None:

@@ -34,7 +34,7 @@ SPLIT_RIGID = {"bind": BIND_SHARE, "rotation": 0.45, "translation": 0.30, "scale
 #: prediction in time removes it): it is quantized no finer than this fraction of the bbox
 #: diagonal. The bones' rounding differs from frame to frame: it is quantized at the bound, so
 #: that it does not add to what the residual's prediction in time leaves (measured in
-#: tools/measure_residual.py --skin: a floor on the bones' steps too costs 13% at 1e-4).
+#: tools/measure_residual.py --rate: a floor on the bones' steps too costs 13% at 1e-4).
 BIND_ERROR_REL_FLOOR = 0.0
 #: Draco position bits when the steps are given explicitly (no maximum error to split).
 DEFAULT_BIND_BITS = 14
