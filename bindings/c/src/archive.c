@@ -281,38 +281,36 @@ static int check_frames(ssk_archive *a, uint32_t first, uint32_t count, const fl
     return SSK_OK;
 }
 
-int ssk_decode_frames(ssk_archive *a, uint32_t first, uint32_t count, float *out) {
+/* Frames first..first+count-1 skinned (section 10) and, for a file with a residual layer and
+ * `residual` set, corrected (section 15.2); the skin alone is rounded once from float64 then. */
+static int skinned_frames(ssk_archive *a, uint32_t first, uint32_t count, float *out, int residual) {
     int rc = check_frames(a, first, count, out);
     if (rc) return rc;
     const size_t per = (size_t)a->n * 3;
     for (uint32_t i = 0; i < count; i++) {
+        float *o = out + per * i;
         if ((rc = ssk__motion(a, first + i)) != 0) return rc;
-        if (a->has_residual) {
-            /* section 10 "With a residual layer": the prediction in float64, then section 15.2 */
-            ssk__skin64(a, a->mat64, a->pred64);
-            ssk__residual_frame(a, first + i, a->pred64, out + per * i);
+        if (!a->has_residual) {
+            ssk__skin(a, a->mat, o);
+            continue;
+        }
+        /* section 10 "With a residual layer": the prediction in float64, then section 15.2 */
+        ssk__skin64(a, a->mat64, a->pred64);
+        if (residual) {
+            ssk__residual_frame(a, first + i, a->pred64, o);
         } else {
-            ssk__skin(a, a->mat, out + per * i);
+            for (size_t k = 0; k < per; k++) o[k] = (float)a->pred64[k];
         }
     }
     return SSK_OK;
 }
 
+int ssk_decode_frames(ssk_archive *a, uint32_t first, uint32_t count, float *out) {
+    return skinned_frames(a, first, count, out, 1);
+}
+
 int ssk_skin_frames(ssk_archive *a, uint32_t first, uint32_t count, float *out) {
-    int rc = check_frames(a, first, count, out);
-    if (rc) return rc;
-    const size_t per = (size_t)a->n * 3;
-    for (uint32_t i = 0; i < count; i++) {
-        if ((rc = ssk__motion(a, first + i)) != 0) return rc;
-        if (a->has_residual) {
-            ssk__skin64(a, a->mat64, a->pred64);
-            float *o = out + per * i;
-            for (size_t k = 0; k < per; k++) o[k] = (float)a->pred64[k];
-        } else {
-            ssk__skin(a, a->mat, out + per * i);
-        }
-    }
-    return SSK_OK;
+    return skinned_frames(a, first, count, out, 0);
 }
 
 int ssk_residual_frames(ssk_archive *a, uint32_t first, uint32_t count, float *out) {

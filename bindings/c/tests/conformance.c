@@ -24,6 +24,7 @@
 #include <dirent.h>
 
 #include "stretchskin.h"
+#include "read_file.h"
 
 static int passed, failed;
 static const char *label = "";   /* "archive/1.0/" while an archived manifest runs */
@@ -75,22 +76,6 @@ static void result(int ok, const char *fmt, const char *name, const char *detail
     if (ok) passed++;
     else failed++;
     printf("%s %s %s%s%s%s\n", ok ? "PASS" : "FAIL", fmt, label, name, detail && *detail ? ": " : "", detail ? detail : "");
-}
-
-static unsigned char *read_all(const char *path, size_t *size) {
-    FILE *f = fopen(path, "rb");
-    if (!f) return NULL;
-    size_t cap = 1 << 16, n = 0;
-    unsigned char *buf = malloc(cap);
-    for (;;) {
-        if (n == cap) buf = realloc(buf, cap *= 2);
-        size_t got = fread(buf + n, 1, cap - n, f);
-        n += got;
-        if (got == 0) break;
-    }
-    fclose(f);
-    *size = n;
-    return buf;
 }
 
 /* Opens from memory and decodes all frames; returns the first failure code or 0. *frames

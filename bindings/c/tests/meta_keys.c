@@ -17,6 +17,7 @@
 #include <zlib.h>
 
 #include "stretchskin.h"
+#include "read_file.h"
 
 #define META_AT 12        /* META is the first chunk of minimal.ssk */
 
@@ -47,22 +48,6 @@ static const key_case CASES[] = {
     {"array", {0x91, 0x01}, 2, SSK_ERR_CORRUPT},
     {"map", {0x81, 0x01, 0x01}, 3, SSK_ERR_CORRUPT},
 };
-
-static unsigned char *read_all(const char *path, size_t *size) {
-    FILE *f = fopen(path, "rb");
-    if (!f) return NULL;
-    fseek(f, 0, SEEK_END);
-    long n = ftell(f);
-    fseek(f, 0, SEEK_SET);
-    unsigned char *d = malloc(n > 0 ? (size_t)n : 1);
-    if (d && fread(d, 1, (size_t)n, f) != (size_t)n) {
-        free(d);
-        d = NULL;
-    }
-    fclose(f);
-    *size = (size_t)n;
-    return d;
-}
 
 static unsigned char *find(unsigned char *hay, size_t n, const unsigned char *needle, size_t k) {
     for (size_t i = 0; i + k <= n; i++)

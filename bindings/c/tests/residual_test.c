@@ -32,6 +32,7 @@
 #include <zstd.h>
 
 #include "stretchskin.h"
+#include "read_file.h"
 
 static int passed, failed;
 
@@ -80,22 +81,6 @@ static void set_f64(uint8_t *p, double d) {
     uint64_t u;
     memcpy(&u, &d, 8);
     for (int i = 0; i < 8; i++) p[i] = (uint8_t)(u >> (8 * i));
-}
-
-static unsigned char *read_all(const char *path, size_t *size) {
-    FILE *f = fopen(path, "rb");
-    if (!f) return NULL;
-    fseek(f, 0, SEEK_END);
-    long n = ftell(f);
-    fseek(f, 0, SEEK_SET);
-    unsigned char *d = malloc(n > 0 ? (size_t)n : 1);
-    if (d && fread(d, 1, (size_t)n, f) != (size_t)n) {
-        free(d);
-        d = NULL;
-    }
-    fclose(f);
-    *size = (size_t)n;
-    return d;
 }
 
 /* ---- an archive as a list of chunks ------------------------------------------------------ */
