@@ -1,5 +1,7 @@
 """Golden encoder outputs: sha256 and size of the archives the encoder writes for a few settings
-on a 16-frame slice of the bundled Sibernetic example (tests/test_golden.py checks them).
+on a 16-frame slice of the bundled Sibernetic example, and the bytes of one of them
+(tests/golden/none-30.ssk), so that a failing test can show which chunk changed
+(tests/test_golden.py checks them).
 
     python tools/make_golden.py --update     # after an intended change of the encoder's output
     python tools/make_golden.py --check
@@ -17,11 +19,14 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 GOLDEN = ROOT / "tests" / "golden" / "encoder.tsv"
+GOLDEN_BYTES = {"none-30": ROOT / "tests" / "golden" / "none-30.ssk"}
 SETTINGS = {
     "none-30": dict(stretch="none"),
     "physical-30": dict(stretch="physical"),
     "fitted-12-k4": dict(stretch="fitted", bones=12, influences=4, block_frames=5),
     "clusters-8": dict(stretch="none", skeleton="clusters", bones=8, max_error_rel=1e-2),
+    "residual-1e-5": dict(stretch="physical", max_error_rel=1e-5, block_frames=8),
+    "skin-only-physical-30": dict(stretch="physical", residual=False),
 }
 
 
@@ -47,6 +52,9 @@ def main(argv=None) -> int:
     if args.update:
         GOLDEN.parent.mkdir(parents=True, exist_ok=True)
         GOLDEN.write_text(text)
+        outs = outputs()
+        for name, path in GOLDEN_BYTES.items():
+            path.write_bytes(outs[name])
         print(text, end="")
         return 0
     same = GOLDEN.exists() and GOLDEN.read_text() == text
