@@ -29,12 +29,12 @@ DEFAULT_MAX_ERROR_REL = 2e-3
 BIND_SHARE = 0.25
 SPLIT_SCALED = {"bind": BIND_SHARE, "rotation": 0.35, "translation": 0.20, "scale": 0.20}
 SPLIT_RIGID = {"bind": BIND_SHARE, "rotation": 0.45, "translation": 0.30, "scale": 0.0}
-#: With a residual layer the skin is only a prediction and every error it has is corrected. The
-#: bind pose's rounding is the same in every frame (it moves with the bones, so the residual's
-#: prediction in time removes it): it is quantized no finer than this fraction of the bbox
-#: diagonal. The bones' rounding differs from frame to frame: it is quantized at the bound, so
-#: that it does not add to what the residual's prediction in time leaves (measured in
-#: tools/measure_residual.py --rate: a floor on the bones' steps too costs 13% at 1e-4).
+#: With a residual layer the skin is only a prediction and every error it has is corrected, yet
+#: quantizing it coarser than the bound does not pay: the bones' rounding differs from frame to
+#: frame and the bind pose's turns with the bones, and the residual's prediction in time removes
+#: neither (tools/measure_residual.py --rate: a floor of 2e-3 of the diagonal on the bones' steps
+#: costs 14% on the horse at 1e-4, on the bind pose 8%). The floor on the bind pose's error is
+#: therefore 0; it stays a parameter for that measurement.
 BIND_ERROR_REL_FLOOR = 0.0
 #: Draco position bits when the steps are given explicitly (no maximum error to split).
 DEFAULT_BIND_BITS = 14
@@ -71,9 +71,9 @@ def max_error_for(vertices, max_error: float | None = None, max_error_rel: float
 
 #: Frames per block. With a residual layer longer blocks pay: each block's first frame has no
 #: prediction in time and zstd finds more of the residual's repetition in a longer block
-#: (measured, worm at 1e-4 of the diagonal: 6.31 / 5.45 / 5.20 bits per frame and vertex with
-#: 32 / 64 / 128 frames per block; horse-gallop, a 48-frame gallop cycle, at 1e-5: 14.1 / 8.6
-#: with 32 / 48 or more); random access then decodes up to 128 frames for one.
+#: (tools/measure_residual.py --rate, worm at 1e-4 of the diagonal: 5.71 / 5.45 / 5.20 bits per
+#: frame and vertex with 32 / 64 / 128 frames per block; horse-gallop, 48 frames, at 1e-5:
+#: 12.15 / 8.57 with 32 / 48 or more); random access then decodes up to 128 frames for one.
 BLOCK_FRAMES = {False: 32, True: 128}
 
 
