@@ -459,8 +459,9 @@ def _residual_report(coder, rest: RestPose, measured: bool) -> dict:
     return out
 
 
-#: Frames of the trial encodes that choose between skins (the first ones of the input).
-TRIAL_FRAMES = 32
+#: Frames of the trial encodes that choose between skins (the first ones of the input; 16 and 32
+#: choose alike on the shared data).
+TRIAL_FRAMES = 16
 
 
 def _trial_size(rb: RigBuild, rest: RestPose, clean, raw, times, opts: EncodeOptions, frame_count: int) -> float:
