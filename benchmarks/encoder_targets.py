@@ -26,7 +26,7 @@ import numpy as np
 
 import stretchskin
 from stretchskin import metrics
-from stretchskin.encode import api
+from stretchskin.encoder import api
 from stretchskin.ingest import from_arrays, open_input
 
 ROOT = Path(__file__).resolve().parents[1]

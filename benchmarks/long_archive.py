@@ -26,7 +26,7 @@ SHARED = ROOT.parent / "shared" / "data"
 
 CHILD = textwrap.dedent("""
     import json, resource, sys, time
-    from stretchskin.encode.api import EncodeOptions, encode_source
+    from stretchskin.encoder.api import EncodeOptions, encode_source
     from stretchskin.ingest import open_input
     t = time.perf_counter()
     result = encode_source(open_input(sys.argv[1]), sys.argv[2], EncodeOptions(), measure=False)

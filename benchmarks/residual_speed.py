@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 import stretchskin
-from stretchskin.encode.api import EncodeOptions, encode_source
+from stretchskin.encoder.api import EncodeOptions, encode_source
 from stretchskin.ingest import from_arrays
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"

@@ -68,15 +68,15 @@ def test_imports_follow_the_rules():
 def test_the_key_rules_are_in_the_table():
     """container/ is framing only; the decoder never reaches the encoder."""
     rules = allowed_imports()
-    assert not rules["container"] & {"encode", "decode", "common", "ingest"}
-    assert "encode" not in rules["decode"] and "encode" not in rules["common"]
-    assert "encode" not in rules["gltf"]
+    assert not rules["container"] & {"encoder", "decode", "common", "ingest"}
+    assert "encoder" not in rules["decode"] and "encoder" not in rules["common"]
+    assert "encoder" not in rules["gltf"]
 
 
 def test_a_rule_breach_is_found():
     """The checker itself: a decode module importing the encoder, in each spelling, is reported."""
     probe = PACKAGE / "decode" / "probe.py"
-    for source in ("from ..encode import writer\n", "from ..encode.writer import x\n",
-                   "import stretchskin.encode.writer\n", "from stretchskin.encode import api\n", "from .. import encode\n"):
-        assert "encode" in imported_rooms(probe, source), source
+    for source in ("from ..encoder import writer\n", "from ..encoder.writer import x\n",
+                   "import stretchskin.encoder.writer\n", "from stretchskin.encoder import api\n", "from .. import encoder\n"):
+        assert "encoder" in imported_rooms(probe, source), source
     assert imported_rooms(probe, "from .stream import parse_block\n") == {"decode"}

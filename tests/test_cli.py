@@ -115,7 +115,7 @@ def test_replaced_output_keeps_its_mode(tmp_path):
 
 KILLED_ENCODE = textwrap.dedent("""
     import sys, time
-    from stretchskin.encode import api
+    from stretchskin.encoder import api
     def stuck(*args, **kwargs):          # the encode is under way, its temporary file open
         print("encoding", flush=True)
         time.sleep(120)

@@ -8,8 +8,8 @@ import pytest
 
 import stretchskin
 from stretchskin.container import layout
-from stretchskin.encode.quantize import Steps, error_bound, quantize_weights
-from stretchskin.encode.writer import encode_archive, quantize_motion
+from stretchskin.encoder.quantize import Steps, error_bound, quantize_weights
+from stretchskin.encoder.writer import encode_archive, quantize_motion
 from stretchskin.decode.skinning import positions_exact
 from stretchskin.model import bone_matrices
 from openworm_rig import load_motion, load_rig
@@ -146,7 +146,7 @@ def test_the_decoder_never_imports_the_encoder():
     import sys
     from conftest import VECTORS
     code = ("import sys, stretchskin; a = stretchskin.open(sys.argv[1]); a.frames(); a.motion(); "
-            "bad = [m for m in sys.modules if m.startswith(('stretchskin.encode', 'stretchskin.ingest', "
+            "bad = [m for m in sys.modules if m.startswith(('stretchskin.encoder', 'stretchskin.ingest', "
             "'stretchskin.bench', 'stretchskin.gltf', 'scipy', 'trimesh'))]; print(bad)")
     out = subprocess.run([sys.executable, "-c", code, str(VECTORS / "valid" / "worm-scaled.ssk")],
                          capture_output=True, text=True, check=True).stdout.strip()

@@ -10,7 +10,7 @@ import pytest
 import stretchskin
 from stretchskin import metrics
 from stretchskin.cli import main
-from stretchskin.encode import api
+from stretchskin.encoder import api
 from stretchskin.errors import InputError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -194,7 +194,7 @@ def test_interrupted_write_leaves_no_file(tmp_path, slice12, monkeypatch):
     pos, faces, times = slice12
     out_dir = tmp_path / "out"
     out_dir.mkdir()
-    from stretchskin.encode import writer
+    from stretchskin.encoder import writer
 
     def boom(self):
         raise KeyboardInterrupt

@@ -15,7 +15,7 @@ import pytest
 
 import stretchskin
 from stretchskin.container import atomic
-from stretchskin.encode import payloads
+from stretchskin.encoder import payloads
 from openworm_rig import load_motion, load_rig
 
 OLD = b"an earlier archive that must survive"
@@ -94,7 +94,7 @@ SLOW_ENCODE = textwrap.dedent("""
     signal.signal(signal.SIGINT, signal.default_int_handler)   # even when started with SIGINT ignored
     sys.path.insert(0, {tools!r})
     import numpy as np, stretchskin
-    from stretchskin.encode import payloads
+    from stretchskin.encoder import payloads
     from openworm_rig import load_motion, load_rig
     rig = load_rig()
     motion = load_motion(slice(0, 4000))

@@ -1,4 +1,4 @@
-"""The encoder's one geometry back-end, libigl's AABB tree (stretchskin.encode.skeleton.first_hits):
+"""The encoder's one geometry back-end, libigl's AABB tree (stretchskin.encoder.skeleton.first_hits):
 exact on shapes whose answer is known, equal to a brute-force cast on a real mesh, and the only
 one: the encoder gives the same bytes when trimesh's ray module, embreex, pyembree and rtree
 cannot be imported, and never tries to import them; without libigl it says so.
@@ -12,7 +12,7 @@ import sys
 import numpy as np
 import pytest
 
-from stretchskin.encode import skeleton as sk
+from stretchskin.encoder import skeleton as sk
 from stretchskin.errors import InputError
 
 from conftest import ROOT

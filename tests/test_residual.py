@@ -12,7 +12,7 @@ import pytest
 import stretchskin
 from stretchskin import metrics
 from stretchskin.container import layout
-from stretchskin.encode.api import EncodeOptions, encode_source
+from stretchskin.encoder.api import EncodeOptions, encode_source
 from stretchskin.errors import InputError, UnknownCriticalChunkError
 from stretchskin.ingest import from_arrays
 

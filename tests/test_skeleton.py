@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from stretchskin.encode import skeleton as sk
+from stretchskin.encoder import skeleton as sk
 from stretchskin.geometry import quat_to_matrix
 
 

@@ -6,10 +6,10 @@ import math
 import numpy as np
 import pytest
 
-from stretchskin.encode import skeleton as sk
-from stretchskin.encode import stretch as st
-from stretchskin.encode import transforms as tf
-from stretchskin.encode import weights as wt
+from stretchskin.encoder import skeleton as sk
+from stretchskin.encoder import stretch as st
+from stretchskin.encoder import transforms as tf
+from stretchskin.encoder import weights as wt
 
 
 def test_eq6_with_table1_in_si_units_is_9_29e_9_m():
@@ -81,7 +81,7 @@ def test_stored_scales_are_reproduced_from_the_metadata():
     from pathlib import Path
 
     import stretchskin
-    from stretchskin.encode import api
+    from stretchskin.encoder import api
     with np.load(Path(__file__).resolve().parents[1] / "examples" / "worm-slice.npz") as d:
         pos, faces, times = d["positions"][:16], d["faces"], d["times"][:16]
     arc = stretchskin.open(api.encode(pos, faces, times=times, stretch="physical"))

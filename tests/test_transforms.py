@@ -6,9 +6,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from stretchskin.encode import skeleton as sk
-from stretchskin.encode import transforms as tf
-from stretchskin.encode import weights as wt
+from stretchskin.encoder import skeleton as sk
+from stretchskin.encoder import transforms as tf
+from stretchskin.encoder import weights as wt
 from stretchskin.geometry import quat_to_matrix, rotvec_to_quat
 from stretchskin.model import Motion, bone_matrices
 

@@ -29,7 +29,7 @@ import stretchskin  # noqa: E402
 from stretchskin import Motion, Rig  # noqa: E402
 from stretchskin.container import layout  # noqa: E402
 from stretchskin.container.chunks import chunk  # noqa: E402
-from stretchskin.encode.writer import encode_archive  # noqa: E402
+from stretchskin.encoder.writer import encode_archive  # noqa: E402
 from stretchskin.decode.skinning import positions_exact  # noqa: E402
 from stretchskin.geometry import rotvec_to_quat  # noqa: E402
 

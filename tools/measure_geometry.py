@@ -13,7 +13,7 @@ whole ``stretchskin encode`` under ``/usr/bin/time -v`` (wall time, maximum resi
 the archive's size and errors). It exits 1 when an encode takes more than 30 s or 1.5 GB.
 
 The shape diameter casts 7 rays per vertex with libigl's AABB tree (``libigl==2.6.3``, a base
-dependency and the encoder's one geometry back-end, see ``stretchskin.encode.skeleton.first_hits``),
+dependency and the encoder's one geometry back-end, see ``stretchskin.encoder.skeleton.first_hits``),
 built once per mesh; time and memory grow like rays x log(triangles), never rays x triangles.
 
 Measured on this project's 2-core x86_64 machine (load average about 2 from the other sessions),
@@ -90,7 +90,7 @@ def make_inputs(work: Path, data: Path) -> dict[str, Path]:
 
 
 def sdf_line(name: str, path: Path) -> str:
-    from stretchskin.encode.skeleton import shape_diameter
+    from stretchskin.encoder.skeleton import shape_diameter
     with np.load(path) as d:
         v, f = d["positions"][0].astype(np.float64), d["faces"]
     tracemalloc.start()

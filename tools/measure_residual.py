@@ -126,8 +126,8 @@ def table(rows) -> str:
 
 def rate() -> None:
     """Whole-archive bits per frame and vertex for the rate-control choices (docs/encoder.md)."""
-    from stretchskin.encode import quantize as qz
-    from stretchskin.encode.api import EncodeOptions, encode_source
+    from stretchskin.encoder import quantize as qz
+    from stretchskin.encoder.api import EncodeOptions, encode_source
     from stretchskin.ingest import from_arrays
     floor = 2e-3
     variants = {

@@ -25,14 +25,14 @@ def open(source, **kwargs):  # noqa: A001 - mirrors the builtin on purpose
 
 
 def write(path, rig, motion, metadata=None, **quantization):
-    """Write ``rig`` and ``motion`` to ``path`` atomically. See :mod:`stretchskin.encode.writer`."""
-    from .encode.writer import write_archive
+    """Write ``rig`` and ``motion`` to ``path`` atomically. See :mod:`stretchskin.encoder.writer`."""
+    from .encoder.writer import write_archive
     return write_archive(path, rig, motion, metadata=metadata, **quantization)
 
 
 def encode(positions, faces, path=None, **options):
-    """Encode particle frames into an archive. See :mod:`stretchskin.encode.api`."""
-    from .encode.api import encode as _encode
+    """Encode particle frames into an archive. See :mod:`stretchskin.encoder.api`."""
+    from .encoder.api import encode as _encode
     return _encode(positions, faces, path, **options)
 
 

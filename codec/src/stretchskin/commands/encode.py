@@ -62,7 +62,7 @@ def _positive(text):
 
 
 def register(subparsers) -> None:
-    from ..encode.stretch import TABLE1
+    from ..encoder.stretch import TABLE1
     p = subparsers.add_parser("encode", help="encode particle frames or a mesh animation into an archive",
                               description=DESCRIPTION, epilog=EXAMPLES)
     p.add_argument("input", metavar="INPUT", help=FRAMES_INPUT)
@@ -121,7 +121,7 @@ def run(args) -> int:
     import json
 
     from ..container.atomic import atomic_output
-    from ..encode.api import EncodeOptions, encode_source
+    from ..encoder.api import EncodeOptions, encode_source
     from ..ingest import open_input, with_conventions
     opts = {k: getattr(args, k) for k in ("bones", "skeleton", "stretch", "refine_weights", "influences",
                                            "block_frames", "max_error", "max_error_rel", "bind_bits",

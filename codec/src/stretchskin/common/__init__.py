@@ -5,5 +5,5 @@
 - :mod:`.draco`: Draco attribute codes and the position grid (spec sections 5 and 11).
 
 This package imports only :mod:`stretchskin.container.layout`, :mod:`stretchskin.errors` and
-:mod:`stretchskin.geometry`; ``decode/`` and ``encode/`` both import it (docs/architecture.md).
+:mod:`stretchskin.geometry`; ``decode/`` and ``encoder/`` both import it (docs/architecture.md).
 """

@@ -3,7 +3,7 @@
 A block is reconstructed in four phases: local rotations of all bones (vectorised), the rotation
 chain (a loop over bones, parents first), the linear parts ``A_j = R_j S_j`` (vectorised), and
 the pivot chain (a loop over bones). The decoder (:mod:`stretchskin.decode.motion`) and the
-encoder's closed-loop quantizer (:mod:`stretchskin.encode.quantize`) call these same functions on
+encoder's closed-loop quantizer (:mod:`stretchskin.encoder.quantize`) call these same functions on
 the same values, so what the encoder stores decodes to exactly the float64 motion it computed.
 """
 from __future__ import annotations

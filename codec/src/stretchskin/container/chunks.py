@@ -1,6 +1,6 @@
 """Writing the container: the file header, chunks with their CRCs, and the archive's assembly
 from payloads (spec sections 2, 3 and 8). Framing only: what the payloads hold is the
-encoder's business (:mod:`stretchskin.encode.payloads`).
+encoder's business (:mod:`stretchskin.encoder.payloads`).
 """
 from __future__ import annotations
 

@@ -33,13 +33,12 @@ def _stretchskin():
 
 
 def _encode_fn():
-    """``stretchskin.encode.api.encode``, which ``stretchskin.encode(...)`` forwards to.
+    """``stretchskin.encoder.api.encode``, which ``stretchskin.encode(...)`` forwards to.
 
-    Taken from its module, so that the benchmark does not depend on how the package makes the
-    name ``stretchskin.encode`` (also the encoder subpackage) callable. The encoder is part of
+    Taken from its module, so that an import error names the encoder. The encoder is part of
     the plain install: an import error here is a failed run, never a skipped one.
     """
-    from stretchskin.encode.api import encode
+    from stretchskin.encoder.api import encode
     return encode
 
 

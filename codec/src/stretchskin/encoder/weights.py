@@ -1,6 +1,6 @@
 """Skinning weights (encoder stage 2; the paper's Section 4.2).
 
-Takes the rest pose, its faces and a :class:`~stretchskin.encode.skeleton.Skeleton`; gives
+Takes the rest pose, its faces and a :class:`~stretchskin.encoder.skeleton.Skeleton`; gives
 :class:`Weights`: for every vertex the ``k`` most influential bones and their weights
 (non-negative, summing to one).
 

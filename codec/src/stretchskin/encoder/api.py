@@ -13,7 +13,7 @@ same stages, each a pure function of the previous stage's frozen result:
    cheap pass over all frames (joints only: length and curvature of the skeleton);
 4. :func:`fit_chunk` - per chunk of frames: weighted Kabsch per bone (:mod:`.transforms`),
    then least-squares sweeps of the blended skin;
-5. the archive writer (:class:`stretchskin.encode.writer.ArchiveWriter`) quantizes the motion
+5. the archive writer (:class:`stretchskin.encoder.writer.ArchiveWriter`) quantizes the motion
    in closed loop; rate control turns ``max_error`` (scene units) or ``max_error_rel`` (fraction of
    the first frame's bbox diagonal) into quantization steps (spec section 11).
 

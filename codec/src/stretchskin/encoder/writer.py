@@ -4,10 +4,10 @@
 atomically (:mod:`stretchskin.container.atomic`). ``ArchiveWriter`` takes the motion in chunks of
 frames so that memory does not grow with the archive's length (only compressed blocks are kept).
 Given a bound ``max_error`` and the input positions with each chunk, it also writes the residual
-layer (:mod:`stretchskin.encode.residual`, spec section 15) against the float64 prediction that
+layer (:mod:`stretchskin.encoder.residual`, spec section 15) against the float64 prediction that
 the reference decoder computes, with that decoder's own code.
-Rate control is :func:`stretchskin.encode.quantize.plan`; the payloads are
-:mod:`stretchskin.encode.payloads`; the framing is :mod:`stretchskin.container.chunks`.
+Rate control is :func:`stretchskin.encoder.quantize.plan`; the payloads are
+:mod:`stretchskin.encoder.payloads`; the framing is :mod:`stretchskin.container.chunks`.
 """
 from __future__ import annotations
 

@@ -35,7 +35,7 @@ Takes the skeleton, the rest pose and per-frame measurements of the body; gives 
     by :func:`physical_scales` (before quantization). ``calibrate=False`` uses ``E`` as given (Table 1 by default).
 ``fitted`` (beyond the paper)
     Per bone and frame the least-squares scale along the bone's rest axes
-    (:func:`stretchskin.encode.transforms.fit_transforms` with ``scale_mode="fitted"``).
+    (:func:`stretchskin.encoder.transforms.fit_transforms` with ``scale_mode="fitted"``).
 """
 from __future__ import annotations
 
