@@ -325,27 +325,32 @@ def test_bounds_table_from_hand_made_records():
             _rec("quant-delta-bound", 1e-4, 15.0),
             {**_rec("zfp", 1e-4, 1.0), "status": "failed"},                 # not counted
             _rec("sz3", 3e-4, 14.0),                                        # a tolerance with no stretchskin run
+            {**_rec("stretchskin-bound", 1e-5, 20.0, method="stretchskin"), "status": "failed"},
+            _rec("sz3", 1e-5, 30.0),
             _rec("stretchskin-fitted", None, 0.5, method="stretchskin"),    # skin only: no bound
             _rec("sz3", 1e-2, 0.1, dataset="other")]
     for r in runs:
         if r["max_abs_rel"] is None:
             del r["max_abs_rel"]
     rows = report.bounds_rows(runs, "d")
-    assert [r["bound"] for r in rows] == [1e-2, 3e-4, 1e-4]
-    top, mid, low = rows
+    assert [r["bound"] for r in rows] == [1e-2, 1e-4, 1e-5]     # the bounds stretchskin ran at
+    top, low, failed = rows
     assert top["bpfv"] == {"stretchskin-bound": 1.0, "sz3": 4.0, "zfp": 16.0, "quant-delta-bound": 2.5}
     assert top["best_baseline"] == "quant-delta-bound" and top["ratio"] == pytest.approx(0.4)
     assert top["worst"] == pytest.approx(0.99)
-    assert mid["ratio"] is None and mid["best_baseline"] == "sz3"
+    assert failed["bpfv"] == {"sz3": 30.0} and failed["ratio"] is None and failed["best_baseline"] == "sz3"
     assert low["bpfv"] == {"stretchskin-bound": 9.0, "sz3": 18.0, "quant-delta-bound": 15.0}
     assert low["best_baseline"] == "quant-delta-bound" and low["ratio"] == pytest.approx(0.6)
     assert low["worst"] == pytest.approx(1.0)
     lines = report.bounds_table(runs, "d").splitlines()
     assert lines[0].startswith("| bound / diag | stretchskin-bound | sz3 | zfp | quant-delta-bound | best baseline")
     assert lines[2] == "| 0.01 | 1 | 4 | 16 | 2.5 | quant-delta-bound | 0.40 | 0.9900 |"
-    assert lines[4] == "| 0.0001 | 9 | 18 | - | 15 | quant-delta-bound | 0.60 | 1.0000 |"
+    assert lines[3] == "| 0.0001 | 9 | 18 | - | 15 | quant-delta-bound | 0.60 | 1.0000 |"
+    assert lines[4] == "| 1e-05 | - | 30 | - | - | sz3 | - | 0.9900 |" and len(lines) == 5
     overview = report.bounds_overview(runs)
-    assert "| d | 0.40 (1 / 2.5) | - | 0.60 (9 / 15) |" in overview and "| other |" in overview
+    assert "| d | 0.40 (1 / 2.5) | 0.60 (9 / 15) | - |" in overview and "| other | - | - | - |" in overview
+    only_baselines = [r for r in runs if r["curve"] != "stretchskin-bound"]
+    assert [r["bound"] for r in report.bounds_rows(only_baselines, "d")] == [1e-2, 3e-4, 1e-4, 1e-5]
     broken = runs + [_rec("zfp", 1e-4, 30.0, worst=1.5)]
     assert "1.500000 (broken)" in report.bounds_table(broken, "d")
     assert report.bounds_table(runs, "nothing") == "No bounded runs."

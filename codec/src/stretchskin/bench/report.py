@@ -238,7 +238,9 @@ residual layer first, then the baselines."""
 
 
 def bounds_rows(runs, dataset: str) -> list[dict]:
-    """One row per bound (largest first) among ``dataset``'s runs of :data:`BOUND_CURVES`.
+    """One row per bound (largest first) at which ``dataset`` has a ``stretchskin-bound`` record
+    (of any status: a failed one leaves its cell empty), or, without any, at which one of
+    :data:`BOUND_CURVES` ran (a baseline's extra tolerances get no row of their own).
 
     Each row: ``bound`` (x diagonal), ``bpfv`` {curve: bits per frame per vertex} of the curves
     that ran, ``best_baseline`` (the smallest baseline's curve, or None), ``ratio`` (stretchskin's
@@ -246,8 +248,10 @@ def bounds_rows(runs, dataset: str) -> list[dict]:
     achieved per-coordinate error / bound over the row's runs: at most 1 when every run kept it).
     """
     rs = [r for r in ok_runs(runs, dataset) if r.get("bound_rel") and r["curve"] in BOUND_CURVES]
+    own = {r["bound_rel"] for r in runs if r.get("dataset") == dataset and r.get("curve") == BOUND_CURVES[0]
+           and r.get("bound_rel")}
     rows = []
-    for b in sorted({r["bound_rel"] for r in rs}, reverse=True):
+    for b in sorted(own or {r["bound_rel"] for r in rs}, reverse=True):
         at = {r["curve"]: r for r in rs if r["bound_rel"] == b}
         bpfv = {c: at[c]["bpfv"] for c in BOUND_CURVES if c in at}
         base = [c for c in BOUND_CURVES[1:] if c in bpfv]
