@@ -36,7 +36,7 @@ tail -n 1 $logs/python.log > $logs/python.last
 record python $s "$(count '[0-9]+ passed' $logs/python.last)" "$(count '[0-9]+ (failed|errors?)' $logs/python.last)"
 
 suite bench .venv/bin/stretchskin bench ../shared/data --quick --out out/bench-quick; s=$?
-record bench $s "$(count '[0-9]+ ok,' $logs/bench.log)" "$(count '[0-9]+ failed;' $logs/bench.log)"
+record bench $s "$(count ' [0-9]+ ok[ ,]' $logs/bench.log)" "$(count ' [0-9]+ failed[,;]' $logs/bench.log)"
 
 if [ -f bindings/c/ci.sh ]; then
   suite c bash bindings/c/ci.sh; s=$?
