@@ -16,8 +16,8 @@ The shape diameter casts 7 rays per vertex with libigl's AABB tree (``libigl==2.
 dependency and the encoder's one geometry back-end, see ``stretchskin.encoder.skeleton.first_hits``),
 built once per mesh; time and memory grow like rays x log(triangles), never rays x triangles.
 
-Measured on this project's 2-core x86_64 machine (load average about 2 from the other sessions),
-in a fresh venv of the plain install (no extras; the committed tree at the libigl change)::
+Measured on this project's 2-core x86_64 machine, in a fresh venv of the plain install (no
+extras), with format 1.1's default residual layer (bound 2e-3 of the diagonal)::
 
     python3 -m venv /tmp/plain2 && /tmp/plain2/bin/pip install ./codec
     /usr/bin/time -v /tmp/plain2/bin/stretchskin encode ../shared/data/mesh-animations/horse-gallop.npz /tmp/h.ssk --quiet
@@ -25,11 +25,11 @@ in a fresh venv of the plain install (no extras; the committed tree at the libig
 
 giving::
 
-    /usr/bin/time -v .../stretchskin encode horse-gallop.npz /tmp/h.ssk: 2.9 s, max RSS 152 MB
-    horse-gallop   sdf     vertices   8431 triangles  16843 rays  59017    0.27 s  traced peak     11 MB
-    horse-gallop   encode    48 x   8431     5.0 s  max RSS    156 MB  clusters    47457 B  ratio  102.3
-    pcow-sub-200   sdf     vertices  11610 triangles  23216 rays  81270    0.41 s  traced peak     15 MB
-    pcow-sub-200   encode   200 x  11610     8.4 s  max RSS    217 MB  clusters   108674 B  ratio  256.4
+    /usr/bin/time -v .../stretchskin encode horse-gallop.npz /tmp/h.ssk: 4.4 s, max RSS 236 MB
+    horse-gallop   sdf     vertices   8431 triangles  16843 rays  59017    0.15 s  traced peak     11 MB
+    horse-gallop   encode    48 x   8431     4.4 s  max RSS    242 MB  clusters    65305 B  ratio   74.4
+    pcow-sub-200   sdf     vertices  11610 triangles  23216 rays  81270    0.18 s  traced peak     15 MB
+    pcow-sub-200   encode   200 x  11610    14.5 s  max RSS    520 MB  clusters   644256 B  ratio   43.2
 
 (the sdf lines include the first import of igl). The rays alone, libigl against the hand-written
 numpy BVH it replaced (same process, same rays)::
