@@ -37,9 +37,9 @@ def zigzag(x: np.ndarray) -> np.ndarray:
     return ((x << 1) ^ (x >> 63)).astype(np.uint64)
 
 
-def unzigzag(u: np.ndarray) -> np.ndarray:
-    """Spec 9: "x = (u >> 1) XOR -(u AND 1)"."""
-    u = u.astype(np.int64)
+def unzigzag(u: np.ndarray, dtype=np.int64) -> np.ndarray:
+    """Spec 9: "x = (u >> 1) XOR -(u AND 1)" (``dtype`` int32 only for values below 2^31)."""
+    u = u.astype(dtype)
     return (u >> 1) ^ -(u & 1)
 
 

@@ -58,14 +58,17 @@ def parse_rblk(payload, offset: int, first_frame: int, frame_count: int, vertex_
     per_plane = vertex_count * n
     data = decompress_exact(payload[h.size:], sum(widths) * per_plane, offset + h.size, f"RBLK at frame {first}",
                             limits)
-    q = np.zeros((3, vertex_count, n), dtype=np.int64)
+    # int32 holds every partial sum that the checks of steps 2 and 3 can meet when values have
+    # at most 2 bytes: a sum leaves [-2^30, 2^30] by less than 2^16 first, and is reported there
+    dtype = np.int32 if max(widths) <= 2 else np.int64
+    q = np.zeros((3, vertex_count, n), dtype=dtype)
     at = 0
     for c, w in enumerate(widths):
         if w:
             # "Width[c] byte planes of N n bytes each: byte plane k holds byte k of every element"
             planes = np.frombuffer(data, dtype=np.uint8, count=w * per_plane, offset=at).reshape(w, per_plane)
             u = np.ascontiguousarray(planes.T).view(f"<u{w}").reshape(vertex_count, n)
-            q[c] = unzigzag(u)
+            q[c] = unzigzag(u, dtype)
             at += w * per_plane
     q = unpredict(unspatial(q, spatial, offset, first), predictor, offset, first, "RBLK")
     return step, q.astype(np.int32)             # |q| <= 2^28, checked
