@@ -65,6 +65,22 @@ class Method:
         return f"{self.name}({self.setting})"
 
 
+class BoundedMethod(Method):
+    """A method that promises every coordinate within ``tolerance`` (scene units); ``bound_rel``
+    is that bound as a fraction of the first frame's bbox diagonal, when it was set so. The
+    setting is named ``param`` (``tol`` or ``bound``)."""
+
+    param = "tol"
+
+    def __init__(self, tolerance: float, label: str | None = None, bound_rel: float | None = None):
+        if label is None:
+            label = f"{bound_rel:g}*diag" if bound_rel is not None else f"{tolerance:.3g}"
+        super().__init__(**{self.param: label})
+        if not (np.isfinite(tolerance) and tolerance > 0):
+            raise ValueError(f"tolerance must be a number > 0, got {tolerance!r}")
+        self.tolerance, self.bound_rel = float(tolerance), bound_rel
+
+
 class MethodUnavailable(RuntimeError):
     """The library a method needs is not installed; the runner skips it and says so."""
 

@@ -21,7 +21,7 @@ import numpy as np
 import zstandard
 
 from ..measures import Check
-from .base import Encoded, Method, pack_header, unpack_header
+from .base import BoundedMethod, Encoded, Method, pack_header, unpack_header
 
 _PARAMS = struct.Struct("<B3d3d")   # bits, per-axis minimum, per-axis step
 
@@ -82,7 +82,7 @@ _LAYOUTS = ((2, 0, 1), (2, 1, 0))   # [F, N, 3] -> [axis, frame, vertex] or [axi
 _MAX_DELTA = (1 << 31) - 1
 
 
-class QuantDeltaBound(Method):
+class QuantDeltaBound(BoundedMethod):
     """Every coordinate within ``tolerance`` (scene units) on a grid of step (about) ``2 tolerance``.
 
     The zigzagged differences are laid out by coordinate plane, each plane (x, y, z) by frame
@@ -93,14 +93,12 @@ class QuantDeltaBound(Method):
 
     name = "quant-delta-bound"
 
+    param = "bound"
+
     def __init__(self, tolerance: float, label: str | None = None, bound_rel: float | None = None,
                  level: int = 19):
-        if label is None:
-            label = f"{bound_rel:g}*diag" if bound_rel is not None else f"{tolerance:.3g}"
-        super().__init__(bound=label)
-        if not (np.isfinite(tolerance) and tolerance > 0):
-            raise ValueError(f"tolerance must be a number > 0, got {tolerance!r}")
-        self.tolerance, self.bound_rel, self.level = float(tolerance), bound_rel, level
+        super().__init__(tolerance, label, bound_rel)
+        self.level = level
 
     def step_for(self, positions) -> float:
         """``2 (E - u)``, ``u`` one float32 ulp of the largest |coordinate| plus ``E``: the grid's

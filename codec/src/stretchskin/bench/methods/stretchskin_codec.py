@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..measures import Check, RoundTripError
-from .base import Encoded, Method
+from .base import BoundedMethod, Encoded, Method
 
 
 def _stretchskin():
@@ -40,6 +40,15 @@ def _encode_fn():
     """
     from stretchskin.encoder.api import encode
     return encode
+
+
+def _encode_bytes(positions, faces, hints: dict, options: dict) -> bytes:
+    """``stretchskin.encode`` with the dataset's times and metadata, checked to give bytes."""
+    kw = {k: hints[k] for k in ("times", "metadata") if hints.get(k) is not None}
+    data = _encode_fn()(positions, faces, None, **kw, **options)
+    if not isinstance(data, (bytes, bytearray)):
+        raise TypeError(f"stretchskin.encode returned {type(data).__name__}, expected bytes")
+    return bytes(data)
 
 
 def quat_matrix(q: np.ndarray) -> np.ndarray:
@@ -101,11 +110,7 @@ class StretchSkin(Method):
 
     def encode(self, positions, faces, **hints):
         ss = _stretchskin()
-        kw = {k: hints[k] for k in ("times", "metadata") if hints.get(k) is not None}
-        data = _encode_fn()(positions, faces, None, **kw, **self.options)
-        if not isinstance(data, (bytes, bytearray)):
-            raise TypeError(f"stretchskin.encode returned {type(data).__name__}, expected bytes")
-        data = bytes(data)
+        data = _encode_bytes(positions, faces, hints, self.options)
         with ss.open(data) as archive:
             reference = reskin(archive.rig, archive.motion(0, archive.frame_count))
             rest = np.asarray(archive.rig.vertices, dtype=np.float64)
@@ -125,16 +130,14 @@ class StretchSkin(Method):
             return archive.frames(0, archive.frame_count)
 
 
-class StretchSkinBound(Method):
+class StretchSkinBound(BoundedMethod):
     """The archive with a residual at ``tolerance`` (scene units): every coordinate within it."""
 
     name = "stretchskin"
+    param = "bound"
 
     def __init__(self, tolerance: float, label: str | None = None, bound_rel: float | None = None, **options):
-        if label is None:
-            label = f"{bound_rel:g}*diag" if bound_rel is not None else f"{tolerance:.3g}"
-        super().__init__(bound=label)
-        self.tolerance, self.bound_rel = float(tolerance), bound_rel
+        super().__init__(tolerance, label, bound_rel)
         self.options = dict(options, residual=True, max_error=self.tolerance)
 
     @property
@@ -143,11 +146,7 @@ class StretchSkinBound(Method):
 
     def encode(self, positions, faces, **hints):
         ss = _stretchskin()
-        kw = {k: hints[k] for k in ("times", "metadata") if hints.get(k) is not None}
-        data = _encode_fn()(positions, faces, None, **kw, **self.options)
-        if not isinstance(data, (bytes, bytearray)):
-            raise TypeError(f"stretchskin.encode returned {type(data).__name__}, expected bytes")
-        data = bytes(data)
+        data = _encode_bytes(positions, faces, hints, self.options)
         with ss.open(data) as archive:
             stated = archive.max_error
             info = {"bones_used": int(archive.rig.bone_count), "max_error": stated}

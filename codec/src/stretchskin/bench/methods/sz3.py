@@ -9,23 +9,16 @@ from __future__ import annotations
 import numpy as np
 
 from ..measures import Check
-from .base import Encoded, Method, optional_import, pack_header, unpack_header
+from .base import BoundedMethod, Encoded, optional_import, pack_header, unpack_header
 
 
 def _pysz():
     return optional_import("pysz")
 
 
-class SZ3(Method):
+class SZ3(BoundedMethod):
     name = "sz3"
     requires = ("pysz",)
-
-    def __init__(self, tolerance: float, label: str | None = None, bound_rel: float | None = None):
-        if label is None:
-            label = f"{bound_rel:g}*diag" if bound_rel is not None else f"{tolerance:.3g}"
-        super().__init__(tol=label)
-        self.tolerance = float(tolerance)
-        self.bound_rel = bound_rel
 
     def encode(self, positions, faces, **hints):
         pysz = _pysz()

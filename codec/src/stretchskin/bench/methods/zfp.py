@@ -17,23 +17,16 @@ from __future__ import annotations
 import numpy as np
 
 from ..measures import Check
-from .base import Encoded, Method, optional_import
+from .base import BoundedMethod, Encoded, optional_import
 
 
 def _zfpy():
     return optional_import("zfpy")
 
 
-class Zfp(Method):
+class Zfp(BoundedMethod):
     name = "zfp"
     requires = ("zfpy",)
-
-    def __init__(self, tolerance: float, label: str | None = None, bound_rel: float | None = None):
-        if label is None:
-            label = f"{bound_rel:g}*diag" if bound_rel is not None else f"{tolerance:.3g}"
-        super().__init__(tol=label)
-        self.tolerance = float(tolerance)
-        self.bound_rel = bound_rel
 
     def encode(self, positions, faces, **hints):
         f, n, _ = positions.shape
