@@ -63,6 +63,6 @@ fi
 
 # 5. The main job on bundled data
 mkdir -p out
-.venv/bin/stretchskin encode examples/worm-slice.npz out/worm-slice.ssk
+.venv/bin/stretchskin encode examples/worm-slice.npz out/worm-slice.ssk -f      # -f: a re-run replaces the last one
 .venv/bin/stretchskin verify out/worm-slice.ssk examples/worm-slice.npz
 .venv/bin/stretchskin info out/worm-slice.ssk
