@@ -1,7 +1,6 @@
 """Skeleton: SDF, the chain along the worm, joints followed through frames, clusters for a horse."""
 from __future__ import annotations
 
-from pathlib import Path
 
 import numpy as np
 import pytest

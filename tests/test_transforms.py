@@ -1,7 +1,6 @@
 """Per-frame bone transforms: weighted Kabsch, scales along rest axes, the blended LS update."""
 from __future__ import annotations
 
-from pathlib import Path
 
 import numpy as np
 import pytest

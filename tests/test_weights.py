@@ -1,7 +1,6 @@
 """Skinning weights: inverse geodesic distance, and the least-squares refit."""
 from __future__ import annotations
 
-from pathlib import Path
 
 import numpy as np
 import pytest

@@ -250,7 +250,6 @@ def residual_invalid(res: bytes):
     first, n, step, *_ = layout.RBLK_HEAD.unpack_from(rblk)
     _, off1, len1 = find(res, layout.RBLK, 1)
     _, offs, lens = find(res, layout.RSDL)
-    fblk1 = find(res, layout.FBLK, 1)
     sum_over = np.zeros(n_vertices * n, dtype=np.int64)
     sum_over[::n][:3] = (1 << 30)                 # the running sum over vertices reaches 2^31
     q_over = np.zeros(n_vertices * n, dtype=np.int64)

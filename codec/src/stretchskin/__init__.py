@@ -15,7 +15,7 @@ from .errors import (StretchSkinError, NotAnArchiveError, UnsupportedVersionErro
                      UnknownCriticalChunkError, ChunkOrderError, BindPoseError, InputError)
 from .model import Rig, Motion
 
-from ._version import __version__
+from ._version import __version__  # noqa: F401 - the package version, stretchskin.__version__
 
 
 def open(source, **kwargs):  # noqa: A001 - mirrors the builtin on purpose
