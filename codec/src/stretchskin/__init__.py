@@ -15,7 +15,7 @@ from .errors import (StretchSkinError, NotAnArchiveError, UnsupportedVersionErro
                      UnknownCriticalChunkError, ChunkOrderError, BindPoseError, InputError)
 from .model import Rig, Motion
 
-from ._version import __version__  # noqa: F401 - the package version, stretchskin.__version__
+from ._version import __version__
 
 
 def open(source, **kwargs):  # noqa: A001 - mirrors the builtin on purpose
@@ -36,7 +36,7 @@ def encode(positions, faces, path=None, **options):
     return _encode(positions, faces, path, **options)
 
 
-__all__ = ["open", "write", "encode", "Rig", "Motion", "StretchSkinError", "NotAnArchiveError",
+__all__ = ["__version__", "open", "write", "encode", "Rig", "Motion", "StretchSkinError", "NotAnArchiveError",
            "UnsupportedVersionError", "ReservedValueError", "TruncatedError", "ChecksumError",
            "CorruptError", "LimitError", "UnknownCriticalChunkError", "ChunkOrderError",
            "BindPoseError", "InputError"]
