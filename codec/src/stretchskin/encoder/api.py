@@ -476,7 +476,7 @@ def _trial_size(rb: RigBuild, rest: RestPose, clean, raw, times, opts: EncodeOpt
     return static + (total - static) * frame_count / len(raw)
 
 
-def choose_influences(rb: RigBuild, rest: RestPose, fitting: Source, source: Source, sample, times,
+def choose_influences(rb: RigBuild, rest: RestPose, cleaner: Cleaner, source: Source, sample, times,
                       opts: EncodeOptions, up) -> tuple[RigBuild, dict]:
     """Rate control of the skin with a residual layer: rigid (1 influence) or blended weights,
     whichever makes the smaller archive on a trial encode of the first frames. Measured on the
@@ -488,7 +488,7 @@ def choose_influences(rb: RigBuild, rest: RestPose, fitting: Source, source: Sou
         return rb, {}
     n = min(TRIAL_FRAMES, source.frame_count)
     raw = source.frames(0, n)
-    clean = fitting.frames(0, n)
+    clean = cleaner(raw)[0]
     candidates = {rb.rig.influences: rb, 1: build_rig(rest, sample, replace(opts, influences=1), up, rb.skeleton)}
     sizes = {k: _trial_size(c, rest, clean, raw, times[:n], opts, source.frame_count) for k, c in candidates.items()}
     best = min(sizes, key=lambda k: (sizes[k], -k))
@@ -531,13 +531,14 @@ def encode_source(source: Source, path=None, options: EncodeOptions | None = Non
     try:
         # stages 1-3: rest pose, rig, stretching model, on frames whose outliers (particles the
         # skin cannot follow) are replaced by their neighbours' median: they are the residual's
-        cleaner = Cleaner(source.frame(0), source.faces)
+        first = source.frame(0)
+        cleaner = Cleaner(first, source.faces)
         fitting = _cleaned(source, cleaner)
-        rest = prepare_rest(fitting.frame(0), source.faces, opts)
+        rest = prepare_rest(cleaner(first[None])[0][0], source.faces, opts)
         _, sample = fitting.sample(opts.sample_frames)
         up = _up_hint(source, opts)
         rb = build_rig(rest, sample, opts, up)
-        rb, trial = choose_influences(rb, rest, fitting, source, sample, frame_times, opts, up)
+        rb, trial = choose_influences(rb, rest, cleaner, source, sample, frame_times, opts, up)
         t_rig = time.perf_counter()
         scene_unit = float(opts.scene_unit or source.metadata.get("unit_m", 1.0))
         curvature_pass = rb.skeleton.kind == "chain" and opts.stretch == "physical"
