@@ -80,11 +80,10 @@ class ArchiveWriter:
     def _init_residual(self, max_error: float):
         """The prediction as the reference decoder makes it: rest positions, bones and the
         quantized weights parsed back from this writer's own payloads."""
-        parents, pivots, ori = parse_bones(memoryview(self._bone), 0, self.rig.bone_count)
         n = self.rig.vertex_count
         idx, wq, wmax = parse_skin(memoryview(self._skin), 0, n, self.rig.bone_count, self._bind.storage_order,
                                    layout.HARD_LIMITS)
-        self._pivots, self._orient = pivots, quat_to_matrix(ori)
+        self._pivots, self._orient = self._quantize.pivots, self._quantize.orient      # parsed from BONE
         self._skinner = Skinner(self.rig.vertices, idx, wq.astype(np.float64) / wmax, self.rig.bone_count,
                                 dtype=np.float64)
         rest = float(np.abs(self.rig.vertices.astype(np.float64)).max())
