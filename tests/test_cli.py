@@ -552,3 +552,15 @@ def test_license_in_the_wheel_and_the_sdist(tmp_path):
         member = t.getmember(f"{sdist.name[:-len('.tar.gz')]}/LICENSE")
         assert member.isfile()                                              # the file, not a link
         assert t.extractfile(member).read() == license_text
+
+
+def test_a_missing_dependency_is_named_not_a_traceback(tmp_path, example, monkeypatch, capsys):
+    """A broken installation (libigl, the encoder's geometry back-end, missing) says which package."""
+    from stretchskin.cli import main
+    np.savez(tmp_path / "in.npz", positions=example["positions"][:4], faces=example["faces"])
+    monkeypatch.setitem(sys.modules, "igl", None)
+    rc = main(["encode", str(tmp_path / "in.npz"), str(tmp_path / "out.ssk"), "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 69 and "'igl'" in err and "Traceback" not in err
+    assert not (tmp_path / "out.ssk").exists()
+

@@ -22,6 +22,7 @@ frames, export an animated glTF, inspect, verify against the original."""
 EXIT_USAGE = 64          # as the C and TypeScript ssk-decode (sysexits EX_USAGE)
 EXIT_EXISTS = 73         # sysexits EX_CANTCREAT
 EXIT_IO = 74             # as the C ssk-decode (sysexits EX_IOERR)
+EXIT_MISSING_DEPENDENCY = 69   # sysexits EX_UNAVAILABLE: the installation lacks a required package
 EXIT_INTERRUPTED = 130   # 128 + SIGINT
 EXIT_BROKEN_PIPE = 141   # 128 + SIGPIPE, what a tool killed by SIGPIPE reports
 
@@ -38,6 +39,8 @@ exit status:
   {EXIT_EXISTS}      the output exists and -f/--force was not given (it is left untouched)
   {EXIT_IO}      an input cannot be read (missing, a folder, no permission) or an output cannot be
           written (read-only folder, disk full, the path is a folder)
+  {EXIT_MISSING_DEPENDENCY}      a package stretchskin needs is not installed (a broken installation; the message
+          names it)
   {EXIT_INTERRUPTED}     interrupted (Ctrl-C, SIGTERM); no partial output is left
   {EXIT_BROKEN_PIPE}     standard output was closed early (e.g. piped into head); nothing is printed
 
@@ -106,6 +109,10 @@ def main(argv=None) -> int:
     except OSError as exc:
         print(f"{prog}: error: {_os_error_message(exc)}", file=sys.stderr)
         return EXIT_IO
+    except ModuleNotFoundError as exc:
+        print(f"{prog}: error: the package {exc.name!r} that stretchskin needs is not installed "
+              f"({exc}); reinstall stretchskin (pip install stretchskin) in this environment", file=sys.stderr)
+        return EXIT_MISSING_DEPENDENCY
     except KeyboardInterrupt:
         print(f"{prog}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
