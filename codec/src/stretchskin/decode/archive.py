@@ -211,12 +211,16 @@ class Archive:
         if residual:
             k = 0
             for i, lo, hi, _ in batch:
-                step, q = self._block_residual(i)
-                q = q[:, self._input_order, lo:hi]                        # storage -> input order, one gather
-                view = p[k:k + hi - lo].transpose(2, 1, 0)                # [3, N, n] like q
-                view += step * q
+                view = p[k:k + hi - lo].transpose(2, 1, 0)                # [3, N, n] like the residual
+                view += self._residual_rows(i, lo, hi)
                 k += hi - lo
         rows[...] = p
+
+    def _residual_rows(self, i: int, lo: int, hi: int) -> np.ndarray:
+        """``Step q`` of frames ``lo:hi`` of block ``i``, float64 [3, N, n] in input vertex order
+        (storage to input order in one gather)."""
+        step, q = self._block_residual(i)
+        return step * q[:, self._input_order, lo:hi]
 
     def residuals(self, start: int = 0, stop: int | None = None) -> np.ndarray:
         """The decoded residual ``Step q`` float32 [stop - start, N, 3] in the input's vertex order
@@ -225,10 +229,7 @@ class Archive:
         out = np.zeros((stop - start, self.rig.vertex_count, 3), dtype=np.float32)
         if self.has_residual:
             for i, lo, hi, first in self._blocks_in(start, stop):
-                step, q = self._block_residual(i)
-                q = q[:, self._input_order, lo:hi]
-                for c in range(3):
-                    out[first - start:first - start + hi - lo, :, c] = step * q[c].T
+                out[first - start:first - start + hi - lo] = self._residual_rows(i, lo, hi).transpose(2, 1, 0)
         return out
 
     def frame(self, i: int) -> np.ndarray:

@@ -471,8 +471,7 @@ def _trial_size(rb: RigBuild, rest: RestPose, clean, raw, times, opts: EncodeOpt
     writer = ArchiveWriter(rb.rig, steps, has_scale=False, block_frames=len(raw), weight_bits=opts.weight_bits,
                            bind_pose=rest.bind, max_error=rest.max_error)
     writer.add(fit_chunk(rb, StretchPlan("none"), 0, clean, times, opts), positions=raw)
-    total = len(writer.finish())
-    static = len(writer._bind.payload) + len(writer._skin) + len(writer._bone)
+    total, static = len(writer.finish()), writer.static_bytes
     return static + (total - static) * frame_count / len(raw)
 
 

@@ -89,6 +89,11 @@ class ArchiveWriter:
         rest = float(np.abs(self.rig.vertices.astype(np.float64)).max())
         self.residual = ResidualCoder(max_error, self._bind.storage_order, rest)
 
+    @property
+    def static_bytes(self) -> int:
+        """Payload bytes stored once whatever the frame count: bind pose, bones, weights."""
+        return len(self._bind.payload) + len(self._bone) + len(self._skin)
+
     def add(self, motion: Motion, positions=None) -> Motion:
         """Quantize and store frames; returns their decoded motion. With a residual layer,
         ``positions`` [n, N, 3] are the input frames the motion was fitted to."""
