@@ -137,21 +137,18 @@ def rate() -> None:
         "32-frame blocks": ({}, {"block_frames": 32}),
         "64-frame blocks": ({}, {"block_frames": 64}),
     }
-    real_skin = qz.skin_error_for
     for name in DATA:
         with np.load(DATA[name]) as d:
             x, faces = d["positions"].astype(np.float32), d["faces"]
         for rel in (1e-4, 1e-5):
             for label, (floors, options) in variants.items():
+                qz.SKIN_ERROR_REL_FLOOR = floors.get("skin", 0.0)
                 qz.BIND_ERROR_REL_FLOOR = floors.get("bind", 0.0)
-                skin_floor = floors.get("skin", 0.0)
-                qz.skin_error_for = (lambda e, diag, residual, given=None, f=skin_floor:
-                                     max(real_skin(e, diag, residual, given), f * diag))
                 try:
                     r = encode_source(from_arrays(x, faces), None, EncodeOptions(max_error_rel=rel, **options),
                                       measure=False)
                 finally:
-                    qz.skin_error_for, qz.BIND_ERROR_REL_FLOOR = real_skin, 0.0
+                    qz.SKIN_ERROR_REL_FLOOR = qz.BIND_ERROR_REL_FLOOR = 0.0
                 bpfv = 8 * len(r.data) / (x.shape[0] * x.shape[1])
                 print(f"{name:13} {rel:7g}  {bpfv:6.2f}  {label}", flush=True)
 

@@ -444,12 +444,12 @@ def _report(source: Source, rb: RigBuild, plan: StretchPlan, rest: RestPose, siz
     return report
 
 
-def _residual_report(coder, rest: RestPose, measured: bool) -> dict:
+def _residual_report(coder, rest: RestPose, measured: bool, outliers: list[int]) -> dict:
     """The bound and what the archive decodes to; the skin's own errors move to ``skin_*``."""
     st = coder.stats
     out = {"residual": True, "bound": coder.max_error, "bound_rel": coder.max_error / rest.bbox_diagonal,
            "skin_error_setting": rest.skin_error, "residual_bytes": st.bytes,
-           "skin_max_abs_error": st.max_abs_residual, "outlier_vertices": st.outlier_vertices,
+           "skin_max_abs_error": st.max_abs_residual, "outlier_vertices": outliers,
            "residual_modes": {f"{p}/{s}": n for (p, s), n in sorted(st.modes.items())}}
     if measured:
         acc = coder.measure
@@ -575,7 +575,7 @@ def encode_source(source: Source, path=None, options: EncodeOptions | None = Non
     if measured is not None:
         report.update(measured.report(rest.bbox_diagonal))
     if writer.residual is not None:
-        report.update(_residual_report(writer.residual, rest, measured is not None))
+        report.update(_residual_report(writer.residual, rest, measured is not None, sorted(cleaner.flagged)))
     return EncodeResult(None if path is not None else data, Path(path) if path is not None else None, rb.rig, report)
 
 

@@ -55,6 +55,7 @@ class Cleaner:
         self.mean = csr_matrix((1.0 / np.maximum(degree[rows], 1), (rows, cols)), shape=(n, n))
         self.rest_distance = self._distance(v[None])[0]
         self.rest_mean_distance = self._mean_distance(v[None])[0]
+        self.flagged: set[int] = set()          # every vertex replaced in some frame so far
 
     def _mean_distance(self, x: np.ndarray) -> np.ndarray:
         """|x_i - mean of the neighbours of i| [n, N] (vertices without neighbours: |x_i|)."""
@@ -94,6 +95,7 @@ class Cleaner:
             d = np.linalg.norm(x[f, i] - median, axis=-1)
             bad = d > np.maximum(FACTOR * np.maximum(scale[f, 0], self.rest_distance[i]), 1e-300)
             mask[f[bad], i[bad]] = True
+            self.flagged.update(int(v) for v in np.unique(i[bad]))
         if not mask.any():
             return np.asarray(frames, dtype=np.float32), mask
         out = x.copy()

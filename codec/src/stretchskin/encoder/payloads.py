@@ -91,7 +91,7 @@ def rsdl_payload(max_error: float) -> bytes:
     return layout.RSDL_PAYLOAD.pack(float(max_error), bytes(8))
 
 
-def _width(top: int) -> int:
+def plane_width(top: int) -> int:
     """The narrowest of :data:`layout.PLANE_WIDTHS` that holds ``top``."""
     return next(w for w in layout.PLANE_WIDTHS if top < 1 << (8 * w))
 
@@ -105,7 +105,7 @@ def block_payload(q: np.ndarray, first_frame: int) -> bytes:
         u = zigzag(residuals(planes_q, predictor))
         widths, data = [], []
         for plane in u:
-            w = _width(int(plane.max(initial=0)))
+            w = plane_width(int(plane.max(initial=0)))
             widths.append(w)
             if w:
                 data.append(np.ascontiguousarray(plane).astype(f"<u{w}").tobytes())

@@ -33,8 +33,9 @@ SPLIT_RIGID = {"bind": BIND_SHARE, "rotation": 0.45, "translation": 0.30, "scale
 #: quantizing it coarser than the bound does not pay: the bones' rounding differs from frame to
 #: frame and the bind pose's turns with the bones, and the residual's prediction in time removes
 #: neither (tools/measure_residual.py --rate: a floor of 2e-3 of the diagonal on the bones' steps
-#: costs 14% on the horse at 1e-4, on the bind pose 8%). The floor on the bind pose's error is
-#: therefore 0; it stays a parameter for that measurement.
+#: costs 14% on the horse at 1e-4, on the bind pose 8%). Both floors are therefore 0; they stay
+#: parameters, as fractions of the bbox diagonal, for that measurement.
+SKIN_ERROR_REL_FLOOR = 0.0
 BIND_ERROR_REL_FLOOR = 0.0
 #: Draco position bits when the steps are given explicitly (no maximum error to split).
 DEFAULT_BIND_BITS = 14
@@ -82,18 +83,22 @@ def block_frames_for(block_frames: int | None, residual: bool) -> int:
     return int(block_frames) if block_frames is not None else BLOCK_FRAMES[bool(residual)]
 
 
+def _budget(max_error: float, diagonal: float, residual: bool, skin_error: float | None, floor: float) -> float:
+    e = float(max_error if skin_error is None else skin_error)
+    return max(e, floor * diagonal) if residual and skin_error is None else e
+
+
 def skin_error_for(max_error: float, diagonal: float, residual: bool, skin_error: float | None = None) -> float:
     """The error budget of the bones' quantization: ``skin_error`` if given, else ``max_error``
-    (without a residual layer it is all the file promises; with one, see
-    :data:`BIND_ERROR_REL_FLOOR`)."""
-    return float(max_error if skin_error is None else skin_error)
+    (without a residual layer it is all the file promises), with a residual layer no finer than
+    :data:`SKIN_ERROR_REL_FLOOR` of the diagonal."""
+    return _budget(max_error, diagonal, residual, skin_error, SKIN_ERROR_REL_FLOOR)
 
 
 def bind_error_for(max_error: float, diagonal: float, residual: bool, skin_error: float | None = None) -> float:
-    """The error budget of the bind pose's quantization: the bones' budget, but with a residual
+    """The error budget of the bind pose's quantization: as the bones', but with a residual
     layer no finer than :data:`BIND_ERROR_REL_FLOOR` of the diagonal."""
-    e = skin_error_for(max_error, diagonal, residual, skin_error)
-    return float(max(e, BIND_ERROR_REL_FLOOR * diagonal)) if residual else e
+    return _budget(max_error, diagonal, residual, skin_error, BIND_ERROR_REL_FLOOR)
 
 
 def bind_bits(vertices, max_error: float, max_scale: float = 1.0) -> int:

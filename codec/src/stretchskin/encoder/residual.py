@@ -17,6 +17,7 @@ from ..common.predict import residuals, spatial_residuals, zigzag
 from ..container import layout
 from ..container.chunks import zstd_compressor
 from ..errors import InputError
+from .payloads import plane_width
 
 #: zstd level used to compare the predictor combinations (the chosen one is coded at the writer's level)
 TRIAL_LEVEL = 3
@@ -37,17 +38,13 @@ def step_for(max_error: float, rest_magnitude: float, positions_magnitude: float
     return step
 
 
-def _width(top: int) -> int:
-    return next(w for w in layout.PLANE_WIDTHS if top < 1 << (8 * w))
-
-
 def _planes(q3: np.ndarray, predictor: int, spatial: int) -> tuple[list[int], bytes]:
     """Widths and the concatenated planes of the integers [3, N, n] under one mode, each plane
     split into its byte planes (spec 15.2; measured in tools/measure_residual.py)."""
     u = zigzag(spatial_residuals(residuals(q3, predictor), spatial))
     widths, data = [], []
     for plane in u:
-        w = _width(int(plane.max(initial=0)))
+        w = plane_width(int(plane.max(initial=0)))
         widths.append(w)
         if w:
             values = np.ascontiguousarray(plane).astype(f"<u{w}").reshape(-1)
@@ -55,23 +52,13 @@ def _planes(q3: np.ndarray, predictor: int, spatial: int) -> tuple[list[int], by
     return widths, b"".join(data)
 
 
-#: A vertex is an outlier in a frame when its residual is this many times the frame's 99th
-#: percentile and more than this many times the bound: the skin does not follow it.
-OUTLIER_FACTOR = 10.0
-
-
 @dataclass
 class ResidualStats:
     """What the residual layer carried, over the blocks coded so far."""
 
     max_abs_residual: float = 0.0          # the largest |x - P| (the skin's error, per coordinate)
-    outliers: set = field(default_factory=set)     # vertices the skin does not follow (OUTLIER_FACTOR)
     bytes: int = 0
     modes: dict = field(default_factory=dict)
-
-    @property
-    def outlier_vertices(self) -> list[int]:
-        return sorted(self.outliers)
 
 
 class ResidualCoder:
@@ -113,9 +100,6 @@ class ResidualCoder:
                    + zstd_compressor().compress(data))
         st = self.stats
         st.max_abs_residual = max(st.max_abs_residual, float(np.abs(r).max(initial=0)))
-        norm = np.linalg.norm(r, axis=-1)                                       # n, N
-        limit = np.maximum(OUTLIER_FACTOR * np.percentile(norm, 99, axis=1, keepdims=True), OUTLIER_FACTOR * e)
-        st.outliers.update(int(i) for i in np.unique(np.nonzero(norm > limit)[1]))
         if self.measure is not None:
             self.measure.add(x64, decoded)
         st.bytes += len(payload)
