@@ -33,7 +33,7 @@ SPLIT_RIGID = {"bind": BIND_SHARE, "rotation": 0.45, "translation": 0.30, "scale
 #: quantizing it coarser than the bound does not pay: the bones' rounding differs from frame to
 #: frame and the bind pose's turns with the bones, and the residual's prediction in time removes
 #: neither (tools/measure_residual.py --rate: a floor of 2e-3 of the diagonal on the bones' steps
-#: costs 14% on the horse at 1e-4, on the bind pose 8%). Both floors are therefore 0; they stay
+#: costs 15% on the horse at 1e-4, on the bind pose 8%). Both floors are therefore 0; they stay
 #: parameters, as fractions of the bbox diagonal, for that measurement.
 SKIN_ERROR_REL_FLOOR = 0.0
 BIND_ERROR_REL_FLOOR = 0.0
