@@ -1,19 +1,28 @@
 """Bounds-checked chunk reader (spec sections 2 and 3).
 
-Takes bytes, a path or a seekable binary file; scans the signature, header and every chunk
-header without reading block payloads, so opening an archive touches only the chunks before
-the first FBLK plus 8 bytes per block. Every length is checked against the bytes left and the
-limits before anything is allocated.
+Takes bytes, a path or a seekable binary file (:class:`Source`); :func:`scan` reads the
+signature, header and every chunk header without reading block payloads, so opening an archive
+touches only the chunks before the first FBLK plus 8 bytes per block. Every length is checked
+against the bytes left and the limits before anything is allocated.
+
+A URL (``https://``, ``s3://``, ``gs://``, ... through fsspec and the user's back-ends) is a
+:class:`RangeSource`: :func:`scan_indexed` reads only what lies before block 0 and the SEND
+chunk, and locates block ``b`` through the STRM block index, fetching and checking its bytes
+(Block_Offset[b] to Block_Offset[b+1], or to SEND) when it is first used: the random-access
+reader of spec section 3. A file whose chunks disagree with its index is scanned in full, so
+that it is reported with the code that :func:`scan` gives.
 """
 from __future__ import annotations
 
 import io
 import os
-from dataclasses import dataclass
+import re
+from collections import OrderedDict
+from dataclasses import dataclass, field
 
 from . import layout
 from ..errors import (ChecksumError, ChunkOrderError, CorruptError, LimitError, NotAnArchiveError,
-                      ReservedValueError, TruncatedError, UnknownCriticalChunkError,
+                      ReservedValueError, StretchSkinError, TruncatedError, UnknownCriticalChunkError,
                       UnsupportedVersionError)
 
 
@@ -138,6 +147,11 @@ class ChunkTable:
     def has_residual(self) -> bool:
         return layout.RSDL in self.critical
 
+    @property
+    def block_offsets(self) -> list[int]:
+        """File offset of each FBLK chunk, in file order (what STRM's Block_Offset must say)."""
+        return [ref.offset for ref in self.blocks]
+
 
 def _expected(position: int, blocks: list, residual: bool) -> str:
     if position < len(layout.FIXED_ORDER):
@@ -147,59 +161,344 @@ def _expected(position: int, blocks: list, residual: bool) -> str:
     return "FBLK or SEND"
 
 
-def scan(src: Source, limits: layout.Limits, *, on_ancillary=None) -> ChunkTable:
-    """Steps 1-6 of spec section 3 for every chunk, in file order. The CRC of every chunk but
-    FBLK and RBLK is checked here (those payloads are read only when their block is decoded);
-    ancillary payloads are passed to ``on_ancillary(ref, payload)`` when it is given.
+class _Order:
+    """Step 6 of spec section 3, one chunk at a time in file order: the chunks of
+    ``FIXED_ORDER`` once each, an optional RSDL, then FBLK chunks, each immediately followed by
+    its RBLK when RSDL is present, then SEND; ancillary chunks anywhere after META except
+    between an FBLK and its RBLK."""
 
-    Order: the chunks of ``FIXED_ORDER`` once each, an optional RSDL, then FBLK chunks, each
-    immediately followed by its RBLK when RSDL is present, then SEND."""
-    _, minor = read_header(src)
-    offset = layout.HEADER_SIZE
-    chunks, critical, blocks, residuals, payloads = [], {}, [], [], {}
-    position = 0                        # how many of FIXED_ORDER have been seen
-    need_rblk = False                   # the previous chunk was an FBLK of a file with RSDL
-    while True:
-        ref = read_chunk_head(src, offset, limits)
-        chunks.append(ref)
-        payload = None if ref.type in layout.LAZY_TYPES else read_payload(src, ref)
+    def __init__(self, minor: int):
+        self.minor = minor
+        self.chunks, self.critical, self.blocks, self.residuals, self.payloads = [], {}, [], [], {}
+        self.position = 0                   # how many of FIXED_ORDER have been seen
+        self.need_rblk = False              # the previous chunk was an FBLK of a file with RSDL
+
+    def accept(self, ref: ChunkRef, payload, on_ancillary=None) -> None:
+        self.chunks.append(ref)
+        critical = self.critical
         residual = layout.RSDL in critical
+        fixed = len(layout.FIXED_ORDER)
         if not layout.is_critical(ref.type):
-            if not chunks[:-1]:
+            if not self.chunks[:-1]:
                 raise ChunkOrderError(f"expected chunk META first, found ancillary {ref.name}", offset=ref.offset)
-            if need_rblk:
+            if self.need_rblk:
                 raise ChunkOrderError(f"expected chunk RBLK right after its FBLK, found ancillary {ref.name}",
                                       offset=ref.offset)
             if on_ancillary is not None:
                 on_ancillary(ref, payload)
         elif ref.type not in layout.CRITICAL_TYPES:
-            raise UnknownCriticalChunkError(f"critical chunk {ref.name} is not defined by format 1.{minor}",
+            raise UnknownCriticalChunkError(f"critical chunk {ref.name} is not defined by format 1.{self.minor}",
                                             offset=ref.offset)
-        elif need_rblk:
+        elif self.need_rblk:
             if ref.type != layout.RBLK:
                 raise ChunkOrderError(f"expected chunk RBLK right after its FBLK, found {ref.name}", offset=ref.offset)
-            residuals.append(ref)
-            need_rblk = False
-        elif position < len(layout.FIXED_ORDER) and ref.type == layout.FIXED_ORDER[position]:
+            self.residuals.append(ref)
+            self.need_rblk = False
+        elif self.position < fixed and ref.type == layout.FIXED_ORDER[self.position]:
             critical[ref.type] = ref
-            payloads[ref.type] = payload
-            position += 1
-        elif position == len(layout.FIXED_ORDER) and ref.type == layout.RSDL and not blocks and not residual:
+            self.payloads[ref.type] = payload
+            self.position += 1
+        elif self.position == fixed and ref.type == layout.RSDL and not self.blocks and not residual:
             critical[ref.type] = ref
-            payloads[ref.type] = payload
-        elif position == len(layout.FIXED_ORDER) and ref.type == layout.FBLK:
-            blocks.append(ref)
-            need_rblk = residual
-        elif ref.type == layout.SEND and blocks:
+            self.payloads[ref.type] = payload
+        elif self.position == fixed and ref.type == layout.FBLK:
+            self.blocks.append(ref)
+            self.need_rblk = residual
+        elif ref.type == layout.SEND and self.blocks:
             critical[ref.type] = ref
         else:
-            raise ChunkOrderError(f"expected chunk {_expected(position, blocks, residual)}, found {ref.name}",
+            raise ChunkOrderError(f"expected chunk {_expected(self.position, self.blocks, residual)}, found {ref.name}",
                                   offset=ref.offset)
+
+    def table(self) -> ChunkTable:
+        return ChunkTable(self.chunks, self.critical, self.blocks, self.minor, self.payloads, self.residuals)
+
+
+def _check_send(src: Source, ref: ChunkRef) -> None:
+    if ref.length != 0:
+        raise CorruptError(f"chunk SEND must be empty, it declares {ref.length} bytes", offset=ref.offset + 4)
+    if ref.end != src.size:
+        raise CorruptError(f"expected the end of the file after SEND, found {src.size - ref.end} more bytes",
+                           offset=ref.end)
+
+
+def scan(src: Source, limits: layout.Limits, *, on_ancillary=None) -> ChunkTable:
+    """Steps 1-6 of spec section 3 for every chunk, in file order. The CRC of every chunk but
+    FBLK and RBLK is checked here (those payloads are read only when their block is decoded);
+    ancillary payloads are passed to ``on_ancillary(ref, payload)`` when it is given."""
+    _, minor = read_header(src)
+    order = _Order(minor)
+    offset = layout.HEADER_SIZE
+    while True:
+        ref = read_chunk_head(src, offset, limits)
+        payload = None if ref.type in layout.LAZY_TYPES else read_payload(src, ref)
+        order.accept(ref, payload, on_ancillary)
         offset = ref.end
         if ref.type == layout.SEND:
-            if ref.length != 0:
-                raise CorruptError(f"chunk SEND must be empty, it declares {ref.length} bytes", offset=ref.offset + 4)
-            if offset != src.size:
-                raise CorruptError(f"expected the end of the file after SEND, found {src.size - offset} more bytes",
-                                   offset=offset)
-            return ChunkTable(chunks, critical, blocks, minor, payloads, residuals)
+            _check_send(src, ref)
+            return order.table()
+
+
+# --------------------------------------------------------------------------------------------- remote
+#: Bytes of fetched blocks a :class:`RangeSource` keeps (least recently used first out; at least
+#: the block in use is always kept).
+DEFAULT_CACHE_BYTES = 64 << 20
+#: Bytes fetched per request while a remote file is scanned in full (only for a file whose
+#: chunks disagree with its block index).
+FALLBACK_READ_BYTES = 1 << 20
+_URL = re.compile(r"[A-Za-z][A-Za-z0-9+.\-]+://")
+
+
+def is_url(source) -> bool:
+    """A string that starts with a URL scheme (``https://``, ``s3://``, ``file://``, ...)."""
+    return isinstance(source, str) and _URL.match(source) is not None
+
+
+class RangeSource(Source):
+    """The bytes of a remote file, fetched by range: ``fetch(start, end)`` returns bytes
+    ``start:end``. Fetched ranges are kept in a least-recently-used cache of ``cache_bytes``;
+    :attr:`bytes_read` counts the bytes fetched and :attr:`requests` the range requests."""
+
+    def __init__(self, fetch, size: int, name: str, cache_bytes: int = DEFAULT_CACHE_BYTES):
+        self._fetch = fetch
+        self._owned = None
+        self._buf = self._file = None
+        self.size = int(size)
+        self.name = name
+        self.cache_bytes = int(cache_bytes)
+        self.readahead = 0
+        self.bytes_read = 0
+        self.requests = 0
+        self._windows: OrderedDict[int, bytes] = OrderedDict()
+        self._cached = 0
+
+    def fetch(self, offset: int, length: int) -> None:
+        """Fetch ``length`` bytes at ``offset`` (fewer at the end of the file) in one request
+        and keep them."""
+        n = max(0, min(length, self.size - offset))
+        if n == 0 or self.holds(offset, n):
+            return
+        data = bytes(self._fetch(offset, offset + n))
+        self.requests += 1
+        self.bytes_read += len(data)
+        if len(data) != n:
+            if len(data) == self.size and n < self.size:
+                raise OSError(f"{self.name}: the server sent the whole file for a request of bytes "
+                              f"{offset}..{offset + n}: random access needs HTTP range requests")
+            raise TruncatedError(f"expected {n} bytes at {offset} of {self.name}, the server gave {len(data)}",
+                                 offset=offset)
+        old = self._windows.pop(offset, None)
+        self._cached += len(data) - (0 if old is None else len(old))
+        self._windows[offset] = data
+        while self._cached > self.cache_bytes and len(self._windows) > 1:
+            _, dropped = self._windows.popitem(last=False)
+            self._cached -= len(dropped)
+
+    def _find(self, offset: int, length: int):
+        for start in reversed(self._windows):
+            data = self._windows[start]
+            if start <= offset and offset + length <= start + len(data):
+                self._windows.move_to_end(start)
+                return memoryview(data)[offset - start:offset - start + length]
+        return None
+
+    def holds(self, offset: int, length: int) -> bool:
+        return self._find(offset, length) is not None
+
+    def read(self, offset: int, length: int) -> memoryview:
+        assert 0 <= offset and offset + length <= self.size
+        if length == 0:
+            return memoryview(b"")
+        view = self._find(offset, length)
+        if view is None:
+            self.fetch(offset, max(length, self.readahead))
+            view = self._find(offset, length)
+        return view
+
+    def close(self):
+        self._windows.clear()
+        self._cached = 0
+
+
+def open_url(url: str, *, storage_options: dict | None = None, cache_bytes: int = DEFAULT_CACHE_BYTES) -> RangeSource:
+    """A :class:`RangeSource` over ``url`` through fsspec (``http(s)://`` needs aiohttp,
+    ``s3://`` s3fs, ``gs://`` gcsfs; ``storage_options`` go to the file system). A missing file
+    raises ``FileNotFoundError``, as a local one does."""
+    try:
+        import fsspec
+        fs, path = fsspec.core.url_to_fs(url, **(storage_options or {}))
+    except ImportError as exc:
+        name = getattr(exc, "name", None) or "fsspec"
+        err = ModuleNotFoundError(f"opening {url} needs fsspec and its back-end for this scheme ({exc}); "
+                                  "install them: pip install 'stretchskin[scale]' (s3:// also s3fs, gs:// gcsfs)",
+                                  name=name)
+        err.install = "pip install 'stretchskin[scale]'"
+        raise err from None
+    size = fs.size(path)
+    if size is None:
+        raise OSError(f"{url}: the server does not say how large the file is (no Content-Length); random access "
+                      "needs it")
+
+    def fetch(start: int, end: int) -> bytes:
+        return fs.cat_file(path, start=start, end=end)
+    return RangeSource(fetch, size, url, cache_bytes)
+
+
+@dataclass
+class IndexedTable(ChunkTable):
+    """The chunk table of a random-access reader (:func:`scan_indexed`): ``chunks`` lists the
+    chunks before block 0 and SEND; ``blocks`` and ``residuals`` locate block ``b``'s chunks
+    when indexed, fetching and checking its bytes then."""
+
+    index: "_BlockIndex" = field(default=None)
+
+    @property
+    def block_offsets(self) -> list[int]:
+        return list(self.index.offsets)
+
+
+class _BlockIndex:
+    """Block ``b``'s bytes, Block_Offset[b] to Block_Offset[b+1] (or to SEND), fetched in one
+    request on first use and checked: an FBLK chunk at Block_Offset[b], its RBLK right after
+    when the file has RSDL, then only ancillary chunks (CRC checked) up to the next block."""
+
+    def __init__(self, src: RangeSource, limits: layout.Limits, offsets: list[int], residual: bool):
+        self.src, self.limits, self.offsets, self.residual = src, limits, offsets, residual
+        self.end = src.size - layout.CHUNK_OVERHEAD                # where SEND starts
+        self.refs: dict[int, tuple] = {}
+
+    def range(self, b: int) -> tuple[int, int]:
+        return self.offsets[b], self.offsets[b + 1] if b + 1 < len(self.offsets) else self.end
+
+    def locate(self, b: int) -> tuple:
+        """(FBLK ref, RBLK ref or None) of block ``b``, its bytes in the source's cache."""
+        lo, hi = self.range(b)
+        self.src.fetch(lo, hi - lo)
+        if b not in self.refs:
+            try:
+                refs = self._walk(lo, hi)
+            except StretchSkinError:
+                refs = None
+            if refs is None:
+                self._disagree()
+            self.refs[b] = refs
+        return self.refs[b]
+
+    def _walk(self, lo: int, hi: int):
+        src, limits = self.src, self.limits
+        fblk = read_chunk_head(src, lo, limits)
+        if fblk.type != layout.FBLK or fblk.end > hi:
+            return None
+        at, rblk = fblk.end, None
+        if self.residual:
+            rblk = read_chunk_head(src, at, limits)
+            if rblk.type != layout.RBLK or rblk.end > hi:
+                return None
+            at = rblk.end
+        while at < hi:
+            ref = read_chunk_head(src, at, limits)
+            if layout.is_critical(ref.type) or ref.end > hi:
+                return None
+            read_payload(src, ref)
+            at = ref.end
+        return fblk, rblk
+
+    def _disagree(self):
+        """The chunks and the index disagree: the whole file is scanned, as a local file is,
+        so that the error is the one :func:`scan` and the index check give."""
+        table = _scan_in_full(self.src, self.limits)
+        found = table.block_offsets
+        if len(found) != len(self.offsets):
+            raise CorruptError(f"STRM lists {len(self.offsets)} blocks, the file has {len(found)} FBLK chunks")
+        for i, (listed, actual) in enumerate(zip(self.offsets, found)):
+            if listed != actual:
+                raise CorruptError(f"STRM: Block_Offset of block {i} is {listed}, the FBLK chunk is at {actual}")
+        raise CorruptError("the block index and the chunks disagree")
+
+
+class _IndexedRefs:
+    """``table.blocks`` (``which`` 0) or ``table.residuals`` (1) of an :class:`IndexedTable`."""
+
+    def __init__(self, index: _BlockIndex, which: int):
+        self.index, self.which = index, which
+
+    def __len__(self) -> int:
+        return len(self.index.offsets)
+
+    def __getitem__(self, b: int) -> ChunkRef:
+        if not 0 <= b < len(self):
+            raise IndexError(b)
+        return self.index.locate(b)[self.which]
+
+
+def _scan_in_full(src: RangeSource, limits: layout.Limits) -> ChunkTable:
+    src.readahead = FALLBACK_READ_BYTES
+    try:
+        return scan(src, limits)
+    finally:
+        src.readahead = 0
+
+
+def _block_offsets(strm, strm_end: int, size: int) -> list[int] | None:
+    """Block_Offset of every block from the STRM payload (spec 8), or None unless they tile the
+    file plausibly: Block_Count >= 1, the payload exactly 36 + 16 Block_Count bytes, offsets
+    strictly increasing from the end of the chunks before block 0 and each leaving room for an
+    FBLK chunk before SEND. (The payload's other constraints are the decoder's.)"""
+    if len(strm) < layout.STRM_HEAD.size:
+        return None
+    _, count = layout.STRM_HEAD.unpack_from(strm)[:2]
+    if count < 1 or len(strm) != layout.strm_entry_offset(count):
+        return None
+    offsets = [layout.STRM_ENTRY.unpack_from(strm, layout.strm_entry_offset(b))[0] for b in range(count)]
+    if offsets[0] < strm_end or offsets[-1] + layout.CHUNK_OVERHEAD > size - layout.CHUNK_OVERHEAD:
+        return None
+    if any(b <= a for a, b in zip(offsets, offsets[1:])):
+        return None
+    return offsets
+
+
+SEND_CHUNK = layout.CHUNK_HEAD.pack(layout.SEND, 0) + layout.CHUNK_CRC.pack(layout.crc32(layout.SEND, b""))
+
+
+def scan_indexed(src: RangeSource, limits: layout.Limits) -> ChunkTable:
+    """The random-access reader's open (spec section 3): steps 1-6 for every chunk before block
+    0 (each payload fetched with its CRC and the next chunk head, one request a chunk, up to
+    STRM; then the rest up to Block_Offset[0] in one request), and the SEND chunk (the file's
+    last 12 bytes, one request). Block ``b`` is fetched and checked when ``table.blocks[b]`` is
+    first asked for. A file whose index is implausible, whose chunks before block 0 do not end
+    at Block_Offset[0], or that does not end with SEND is scanned in full (:func:`scan`)."""
+    src.fetch(0, layout.HEADER_SIZE + layout.CHUNK_HEAD.size)
+    _, minor = read_header(src)
+    order = _Order(minor)
+    offset = layout.HEADER_SIZE
+    while True:
+        ref = read_chunk_head(src, offset, limits)
+        if ref.type not in layout.LAZY_TYPES:
+            look = 0 if ref.type == layout.STRM else layout.CHUNK_HEAD.size
+            src.fetch(ref.payload_offset, ref.length + layout.CHUNK_CRC.size + look)
+        payload = None if ref.type in layout.LAZY_TYPES else read_payload(src, ref)
+        order.accept(ref, payload)                      # (it refuses FBLK, RBLK and SEND before STRM)
+        offset = ref.end
+        if ref.type == layout.STRM:
+            break
+    offsets = _block_offsets(payload, offset, src.size)
+    if offsets is None:
+        return _scan_in_full(src, limits)
+    src.fetch(offset, offsets[0] - offset)
+    while offset < offsets[0]:
+        ref = read_chunk_head(src, offset, limits)
+        if ref.type in layout.LAZY_TYPES or ref.type == layout.SEND or ref.end > offsets[0]:
+            return _scan_in_full(src, limits)
+        order.accept(ref, read_payload(src, ref))
+        offset = ref.end
+    if offset != offsets[0]:
+        return _scan_in_full(src, limits)
+    send = src.size - layout.CHUNK_OVERHEAD
+    src.fetch(send, layout.CHUNK_OVERHEAD)
+    if bytes(src.read(send, layout.CHUNK_OVERHEAD)) != SEND_CHUNK:
+        return _scan_in_full(src, limits)
+    index = _BlockIndex(src, limits, offsets, layout.RSDL in order.critical)
+    send_ref = ChunkRef(layout.SEND, send, 0)
+    order.critical[layout.SEND] = send_ref
+    return IndexedTable(order.chunks + [send_ref], order.critical, _IndexedRefs(index, 0), minor, order.payloads,
+                        _IndexedRefs(index, 1) if index.residual else [], index)

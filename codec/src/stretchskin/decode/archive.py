@@ -1,7 +1,9 @@
 """Opening an archive: the reference decoder's public object (spec sections 2-10).
 
 ``open_archive`` scans the chunk table, decodes everything before the first block and checks
-it; frame blocks are read, CRC-checked and decoded only when a frame in them is asked for.
+it; frame blocks are read, CRC-checked and decoded only when a frame in them is asked for. A URL
+is read by range (:func:`stretchskin.container.reader.scan_indexed`): the chunks before block 0,
+the SEND chunk, then each block when it is first used, located by the STRM block index.
 """
 from __future__ import annotations
 
@@ -10,7 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..container import layout
-from ..container.reader import ChunkTable, Source, read_payload, scan
+from ..container.reader import (DEFAULT_CACHE_BYTES, ChunkTable, RangeSource, Source, is_url, open_url,
+                                read_payload, scan, scan_indexed)
 from ..errors import CorruptError
 from ..geometry import quat_to_matrix
 from ..model import Motion, Rig
@@ -52,7 +55,7 @@ class Archive:
     def __init__(self, src: Source, limits: layout.Limits, verify: bool):
         self._src = src
         self.limits = limits
-        table: ChunkTable = scan(src, limits)
+        table: ChunkTable = scan_indexed(src, limits) if isinstance(src, RangeSource) else scan(src, limits)
         self.version = (layout.VERSION_MAJOR, table.minor)
         self.chunks = table.chunks
         self._table = table
@@ -72,10 +75,10 @@ class Archive:
         if len(blocks) != self.header.block_count:
             raise CorruptError(f"STRM lists {self.header.block_count} blocks, the file has {len(blocks)} FBLK chunks",
                                offset=c[layout.STRM].payload_offset + 4)
-        for i, ref in enumerate(blocks):
-            if ref.offset != self.header.block_offsets[i]:
+        for i, at in enumerate(table.block_offsets):       # a remote table: checked as each block is used
+            if at != self.header.block_offsets[i]:
                 raise CorruptError(f"STRM: Block_Offset of block {i} is {self.header.block_offsets[i]}, "
-                                   f"the FBLK chunk is at {ref.offset}", offset=c[layout.STRM].payload_offset + layout.strm_entry_offset(i))
+                                   f"the FBLK chunk is at {at}", offset=c[layout.STRM].payload_offset + layout.strm_entry_offset(i))
         self.bind_pose = bp
         self.quantized_weights = wq
         self.weight_max = wmax
@@ -290,23 +293,33 @@ class Archive:
                 f"{self.rig.bone_count} bones, {self._src.size} bytes>")
 
 
-def open_archive(source, *, limits: layout.Limits | None = None, verify: bool = False) -> Archive:
-    """Open an archive from bytes, a path or a seekable binary file.
+def open_archive(source, *, limits: layout.Limits | None = None, verify: bool = False,
+                 storage_options: dict | None = None, cache_bytes: int = DEFAULT_CACHE_BYTES) -> Archive:
+    """Open an archive from bytes, a path, a seekable binary file or a URL.
 
     Parameters
     ----------
-    source : bytes, str, os.PathLike or binary file
+    source : bytes, str, os.PathLike, binary file or URL
+        A string with a scheme (``https://...``, ``s3://bucket/key``, ``gs://...``) is read
+        through fsspec by range requests (the ``scale`` extra; ``s3://`` needs s3fs, ``gs://``
+        gcsfs): opening fetches everything before block 0 and the last 12 bytes (SEND), and
+        ``frames(a, b)`` fetches the blocks it needs, one request each.
     limits : Limits, optional
         Lower limits than the format's hard ones (spec section 12).
     verify : bool
         Also read and check every frame block now (otherwise blocks are checked when used).
+    storage_options : dict, optional
+        For a URL: options of the fsspec file system (e.g. ``{"anon": True}`` for public S3).
+    cache_bytes : int
+        For a URL: the bytes of fetched blocks kept, least recently used dropped first.
 
     Raises
     ------
     StretchSkinError
-        A subclass with the stable code of spec section 13.
+        A subclass with the stable code of spec section 13 (the same for a URL as for the
+        same bytes in a local file).
     """
-    src = Source(source)
+    src = open_url(source, storage_options=storage_options, cache_bytes=cache_bytes) if is_url(source) else Source(source)
     try:
         return Archive(src, limits or layout.HARD_LIMITS, verify)
     except BaseException:
