@@ -41,11 +41,12 @@ if ! clang -fsanitize=fuzzer,address,undefined "$probe/f.c" -o "$probe/f" 2>"$pr
 fi
 rm -rf "$probe"
 
-# 2. Python: a virtual environment with the package and its test, glTF and benchmark extras
+# 2. Python: a virtual environment with the package and its test, glTF, benchmark and scale
+#    (dask.distributed, fsspec) extras
 PY=${PYTHON:-python3}
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip "setuptools>=77" wheel
-.venv/bin/python -m pip install -q -e "codec[test,gltf,bench]"
+.venv/bin/python -m pip install -q -e "codec[test,gltf,bench,scale]"
 
 # 3. Node packages (TypeScript decoder, viewer, glTF validator), from the committed lock files
 for d in bindings/ts tests/gltf; do
