@@ -78,6 +78,16 @@ export interface FrameMotion {
   matrices: Float64Array;
 }
 
+/** The chunks of one frame block and bytes that hold them. */
+export interface BlockChunks {
+  fblk: ChunkRef;
+  /** Its RBLK, with a residual layer. */
+  rblk?: ChunkRef;
+  /** Bytes holding both chunks: `bytes[0]` is the byte at file offset `base`. */
+  bytes: Uint8Array;
+  base: number;
+}
+
 /** A decoded stretchskin archive; see {@link openArchive}. */
 export class Archive {
   readonly metadata: Metadata;
@@ -175,9 +185,9 @@ export class Archive {
    * residual layer) over its frame count; NaN before the block has arrived. */
   bytesPerFrame(f: number): number {
     const b = this.blockOf(f);
-    const ref = this.scanner.blocks[b], res = this.scanner.residuals[b];
-    let size = b < this.checkedBlocks ? ref.length + CHUNK_OVERHEAD : NaN;
-    if (this.hasResidual) size += res ? res.length + CHUNK_OVERHEAD : NaN;
+    const c = this.blockChunks(b);
+    if (!c) return NaN;
+    const size = c.fblk.length + CHUNK_OVERHEAD + (c.rblk ? c.rblk.length + CHUNK_OVERHEAD : 0);
     return size / this.stream.blockFrames[b];
   }
 
@@ -192,19 +202,29 @@ export class Archive {
     return f;
   }
 
-  private arrived(block: number): void {
-    if (block >= this.checkedBlocks) {
-      throw new RangeError(`block ${block} has not arrived yet (${this.checkedBlocks} of ${this.stream.blockCount})`);
-    }
+  /** Block `block`'s chunks, or undefined while its bytes are not at hand (not arrived yet). */
+  protected blockChunks(block: number): BlockChunks | undefined {
+    if (block >= this.checkedBlocks) return undefined;
+    return { fblk: this.scanner.blocks[block], rblk: this.scanner.residuals[block], bytes: this.bytes(), base: 0 };
+  }
+
+  /** The error for a block whose bytes are not at hand. */
+  protected notAtHand(block: number): Error {
+    return new RangeError(`block ${block} has not arrived yet (${this.checkedBlocks} of ${this.stream.blockCount})`);
+  }
+
+  private chunksAtHand(block: number): BlockChunks {
+    const c = this.blockChunks(block);
+    if (!c) throw this.notAtHand(block);
+    return c;
   }
 
   /** Decoded motion of a block (the last one is cached). */
   blockMotion(block: number): BlockMotion {
     if (this.cache?.block === block) return this.cache.motion;
-    this.arrived(block);
-    const ref = this.scanner.blocks[block];
+    const c = this.chunksAtHand(block), ref = c.fblk;
     // "MUST make it [the CRC check] before it uses any byte of that payload"
-    const payload = readPayload(this.bytes(), ref);
+    const payload = readPayload(c.bytes, ref, c.base);
     const q = parseBlock(payload, payloadOffset(ref), this.stream, block, this.rig.boneCount, this.limits);
     const motion = reconstruct(q, this.stream.blockFrames[block], this.rig.parents, this.rig.pivots, this.orient,
       this.stream, this.stream.firstFrames[block]);
@@ -217,10 +237,9 @@ export class Archive {
   blockResidual(block: number): BlockResidual {
     if (this.residualCache?.block === block) return this.residualCache.residual;
     if (this.maxError === null) throw new RangeError("this archive has no residual layer (RSDL)");
-    this.arrived(block);
-    const ref = this.scanner.residuals[block];
+    const c = this.chunksAtHand(block), ref = c.rblk!;
     // "MUST make it [the CRC check] before it uses any byte of that payload"
-    const payload = readPayload(this.bytes(), ref);
+    const payload = readPayload(c.bytes, ref, c.base);
     const h = this.stream;
     const residual = parseRblk(payload, payloadOffset(ref), h.firstFrames[block], h.blockFrames[block],
       this.rig.vertexCount, this.rig.storageOrder, this.maxError, this.limits);
@@ -314,10 +333,15 @@ export class Archive {
     return this.range(start, stop, (f, out) => this.residual(f, out));
   }
 
-  private range(start: number, stop: number, one: (f: number, out: Float32Array) => Float32Array): Float32Array {
+  /** A RangeError unless `start..stop-1` are frames of the archive. */
+  protected checkRange(start: number, stop: number): void {
     if (!(Number.isInteger(start) && Number.isInteger(stop) && 0 <= start && start <= stop && stop <= this.frameCount)) {
       throw new RangeError(`frame range ${start}:${stop} is outside 0:${this.frameCount}`);
     }
+  }
+
+  private range(start: number, stop: number, one: (f: number, out: Float32Array) => Float32Array): Float32Array {
+    this.checkRange(start, stop);
     const per = this.rig.vertexCount * 3;
     const out = new Float32Array((stop - start) * per);
     for (let f = start; f < stop; f++) one(f, out.subarray((f - start) * per, (f - start + 1) * per));

@@ -8,12 +8,18 @@
  * a.frameCount; a.rig; a.motion(i).matrices; a.positions(i);
  * a.maxError;            // the bound of every coordinate (residual layer), or null
  * a.skinPositions(i);    // the skinned motion alone; a.residual(i): what the residual adds
+ *
+ * const r = await openArchiveUrl(url);   // range requests: the part before block 0 now,
+ * await r.load(i); r.positions(i);       // a block when one of its frames is loaded
  * ```
  */
 export * from "./errors.js";
 export { HARD_LIMITS, type Limits } from "./layout.js";
 export { Archive, openArchive, type FrameMotion, type OpenOptions, type Rig } from "./archive.js";
 export { StreamingArchive, openArchiveStream, type ByteSource, type StreamOptions } from "./streaming.js";
+export {
+  RemoteArchive, RemoteSourceError, openArchiveUrl, type RemoteFailure, type RemoteOptions,
+} from "./remote.js";
 export { loadDraco, type DracoOptions } from "./bindpose.js";
 export { type Metadata, sourceIds } from "./meta.js";
 export { type StreamHeader } from "./stream.js";

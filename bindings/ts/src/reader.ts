@@ -13,6 +13,12 @@
  * The scanner is incremental: `advance(bytes, final)` goes as far as the bytes allow and says
  * whether it reached SEND. With `final` false a structure cut off by the end of the bytes
  * means "wait for more"; with `final` true it is TRUNCATED.
+ *
+ * Random access (remote.ts) scans the part before the first block with `stopAtBlock` (the scan
+ * halts at the first FBLK's chunk header, having read its type and Length: steps 1-3), then
+ * scans each block's bytes alone with a scanner from `forBlock`, which goes on in the state the
+ * file has between blocks; `advance(bytes, false, base)` then takes bytes that start at file
+ * offset `base`.
  */
 import {
   ChecksumError, ChunkOrderError, CorruptError, LimitError, NotAnArchiveError, ReservedValueError,
@@ -39,12 +45,12 @@ function isLetter(c: number): boolean {
   return (c >= 65 && c <= 90) || (c >= 97 && c <= 122);
 }
 
-/** The payload of `ref` after checking its CRC (step 5). */
-export function readPayload(bytes: Uint8Array, ref: ChunkRef): Uint8Array {
+/** The payload of `ref` after checking its CRC (step 5); `bytes[0]` is file offset `base`. */
+export function readPayload(bytes: Uint8Array, ref: ChunkRef, base = 0): Uint8Array {
   const at = payloadOffset(ref);
-  const payload = bytes.subarray(at, at + ref.length);
-  const stored = view(bytes).getUint32(at + ref.length, true);
-  const typeBytes = bytes.subarray(ref.offset, ref.offset + CHUNK_TYPE_SIZE);
+  const payload = bytes.subarray(at - base, at - base + ref.length);
+  const stored = view(bytes).getUint32(at - base + ref.length, true);
+  const typeBytes = bytes.subarray(ref.offset - base, ref.offset - base + CHUNK_TYPE_SIZE);
   const actual = crc32(payload, crc32(typeBytes));
   if (stored !== actual) {
     throw new ChecksumError(
@@ -77,20 +83,57 @@ export class ChunkScanner {
   private position = 0;          // how many of FIXED_ORDER have been seen
   private needRblk = false;      // the last chunk was an FBLK of a file with RSDL
   private pending = "";          // type of a chunk whose header is in but not yet the rest of it
+  private pendingLength = -1;    // and its Length
+  private blocksBefore = 0;      // blocks of the file before the first one this scanner sees
 
-  constructor(private readonly limits: Limits) {}
+  /** With `stopAtBlock`, the scan halts at the first FBLK's chunk header (see {@link atBlock}). */
+  constructor(private readonly limits: Limits, private readonly stopAtBlock = false) {}
 
-  /** Scan as far as `bytes` (the file's first bytes, or all of it when `final`) allows. */
-  advance(bytes: Uint8Array, final: boolean): boolean {
+  /**
+   * A scanner of the chunks from file offset `at`, the start of block `block` (Block_Offset of
+   * STRM), in the state that the file has there: this scanner's, stopped at the first FBLK.
+   */
+  forBlock(block: number, at: number): ChunkScanner {
+    const s = new ChunkScanner(this.limits);
+    s.minor = this.minor;
+    s.position = this.position;
+    s.offset = at;
+    s.blocksBefore = block;
+    for (const [k, v] of this.critical) s.critical.set(k, v);
+    return s;
+  }
+
+  /** File offset of the next chunk to scan (of the chunk whose header is in, when one is). */
+  get next(): number {
+    return this.offset;
+  }
+
+  /** The bytes the scan needs to go on: the file's first `wanted` bytes (for a chunk whose
+   * header is in, the whole chunk and the next chunk's header). */
+  get wanted(): number {
+    if (this.minor < 0) return HEADER_SIZE + CHUNK_HEAD_SIZE;
+    if (this.pending) return this.offset + CHUNK_OVERHEAD + this.pendingLength + CHUNK_HEAD_SIZE;
+    return this.offset + CHUNK_HEAD_SIZE;
+  }
+
+  /** True once a `stopAtBlock` scan has halted at the first FBLK's chunk header, at {@link next}. */
+  get atBlock(): boolean {
+    return this.stopAtBlock && this.pending === FBLK && this.position === FIXED_ORDER.length && this.blocks.length === 0;
+  }
+
+  /** Scan as far as `bytes` (the file's first bytes, or all of it when `final`) allows; with
+   * `base`, `bytes` are the file's bytes from offset `base` on (a block's, for random access). */
+  advance(bytes: Uint8Array, final: boolean, base = 0): boolean {
+    const end = base + bytes.length;
     if (this.done) {
-      if (bytes.length > this.offset) this.trailing(bytes.length);
+      if (end > this.offset) this.trailing(end);
       return true;
     }
     if (this.minor < 0 && !this.header(bytes, final)) return false;
     const dv = view(bytes);
     for (;;) {
       const offset = this.offset;
-      const left = bytes.length - offset;
+      const left = end - offset;
       // Step 1: fewer than 8 bytes left.
       if (left < CHUNK_HEAD_SIZE) {
         if (!final) return false;
@@ -98,23 +141,25 @@ export class ChunkScanner {
           `expected a chunk header of 8 bytes, ${left} bytes left (the archive ends before SEND)`, { offset });
       }
       // Step 2: "a type byte that is not an ASCII letter: CORRUPT".
-      const t = bytes.subarray(offset, offset + CHUNK_TYPE_SIZE);
+      const t = bytes.subarray(offset - base, offset - base + CHUNK_TYPE_SIZE);
       if (!t.every(isLetter)) {
         throw new CorruptError(
           `expected a chunk type of four ASCII letters, found bytes ${hexBytes(t)}`,
           { offset });
       }
       const type = String.fromCharCode(t[0], t[1], t[2], t[3]);
-      const length = dv.getUint32(offset + CHUNK_LENGTH_AT, true);
+      const length = dv.getUint32(offset - base + CHUNK_LENGTH_AT, true);
       // Step 3: "Length greater than 2^30 or than the caller's limit: LIMIT".
       if (length > this.limits.maxChunkLength) {
         throw new LimitError(
           `chunk ${type} declares ${length} payload bytes, the limit is ${this.limits.maxChunkLength}`,
           { offset: offset + CHUNK_LENGTH_AT });
       }
+      this.pending = type;
+      this.pendingLength = length;
+      if (this.atBlock) return false;            // a stopAtBlock scan ends here
       // Step 4: "fewer than Length + 4 bytes left: TRUNCATED".
       if (length + CHUNK_CRC_SIZE > left - CHUNK_HEAD_SIZE) {
-        this.pending = type;
         if (!final) return false;
         throw new TruncatedError(
           `chunk ${type} declares ${length} payload bytes + ${CHUNK_CRC_SIZE} CRC bytes, ${left - CHUNK_HEAD_SIZE} bytes left`,
@@ -124,7 +169,7 @@ export class ChunkScanner {
       this.pending = "";
       // Step 5: the CRC "MUST be made before the next chunk header is read, except for FBLK
       // and RBLK chunks".
-      const payload = LAZY_TYPES.includes(type) ? undefined : readPayload(bytes, ref);
+      const payload = LAZY_TYPES.includes(type) ? undefined : readPayload(bytes, ref, base);
       // Step 6: order.
       this.order(ref, payload);
       this.chunks.push(ref);
@@ -135,7 +180,7 @@ export class ChunkScanner {
           throw new CorruptError(`chunk SEND must be empty, it declares ${length} bytes`, { offset: offset + CHUNK_LENGTH_AT });
         }
         this.done = true;
-        if (bytes.length > this.offset) this.trailing(bytes.length);
+        if (end > this.offset) this.trailing(end);
         return true;
       }
     }
@@ -200,13 +245,13 @@ export class ChunkScanner {
       this.critical.set(type, ref);
       this.payloads.set(type, payload!);
       this.position++;
-    } else if (this.position === fixed && type === RSDL && this.blocks.length === 0 && !this.hasResidual) {
+    } else if (this.position === fixed && type === RSDL && this.blockCount === 0 && !this.hasResidual) {
       this.critical.set(type, ref);
       this.payloads.set(type, payload!);
     } else if (this.position === fixed && type === FBLK) {
       this.blocks.push(ref);
       this.needRblk = this.hasResidual;
-    } else if (type === SEND && this.blocks.length > 0) {
+    } else if (type === SEND && this.blockCount > 0) {
       this.critical.set(type, ref);
     } else {
       // an RBLK in a file without RSDL, a second RSDL, RSDL after an FBLK, ... included
@@ -217,8 +262,13 @@ export class ChunkScanner {
   /** What the order allows next, for messages. */
   private expected(): string {
     if (this.position < FIXED_ORDER.length) return FIXED_ORDER[this.position];
-    if (this.blocks.length === 0) return this.hasResidual ? "FBLK" : "RSDL or FBLK";
+    if (this.blockCount === 0) return this.hasResidual ? "FBLK" : "RSDL or FBLK";
     return "FBLK or SEND";
+  }
+
+  /** FBLK chunks of the file up to here (those before a {@link forBlock} scanner's start included). */
+  private get blockCount(): number {
+    return this.blocksBefore + this.blocks.length;
   }
 
   /** True when the file has an RSDL chunk (seen so far: it comes before the first FBLK). */

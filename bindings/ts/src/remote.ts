@@ -1,0 +1,411 @@
+/**
+ * Random access to a remote archive over HTTP range requests (spec section 3, informative: "The
+ * block index in STRM gives random access (for example with HTTP range requests): the bytes
+ * from Block_Offset of block b to Block_Offset of block b+1 (or to SEND) hold its FBLK and, with
+ * a residual layer, its RBLK").
+ *
+ * `openArchiveUrl(url)` fetches, with `Range: bytes=a-b` requests, everything before block 0
+ * (signature, header, META, BIND, BONE, SKIN, STRM with the block index, RSDL, ancillary
+ * chunks) and the file's last 12 bytes, and gives a {@link RemoteArchive}: the same object as
+ * `openArchive`'s, whose `load(f)` fetches the one block that holds frame `f`. It never walks
+ * the chunk heads of the blocks (that would be one request per block): the index says where
+ * each block lies.
+ *
+ * Checks, with the codes of the local decoder (spec section 13):
+ * - at open: the signature and header; steps 1-6 of "Reading a chunk" for every chunk before
+ *   block 0 (CRCs included); the payloads of META .. RSDL and the index (section 8), with
+ *   Block_Offset of block 0 where the first FBLK's chunk header is (`CORRUPT`); the SEND chunk
+ *   as the last 12 bytes, with every Block_Offset before it (`CORRUPT`). When the last 12 bytes
+ *   are not SEND, the last block is fetched and scanned to the end of the file, which gives the
+ *   local decoder's code (`TRUNCATED` for a file cut off, `CORRUPT` for bytes after SEND, ...);
+ * - at the first use of a block: steps 1-6 over its bytes alone (its FBLK at Block_Offset, its
+ *   RBLK right after with a residual layer, ancillary chunks after them; a chunk running past the
+ *   block's end, or a second FBLK in it, is `CORRUPT`), then the CRCs of FBLK and RBLK and their
+ *   payloads (sections 9 and 15), all before `load` resolves.
+ * A server that does not answer with exactly the bytes asked for (HTTP 200 for a ranged request,
+ * another status, a Content-Range or a body that is not the range asked for, a file that changed
+ * between requests) gives a {@link RemoteSourceError}, never a wrong frame.
+ *
+ * The blocks' bytes are cached, the `cacheBlocks` least recently used ones kept.
+ */
+import { Archive, BlockChunks, OpenOptions } from "./archive.js";
+import { DracoDecoderModule, loadDraco } from "./bindpose.js";
+import { ChunkOrderError, CorruptError, TruncatedError } from "./errors.js";
+import {
+  CHUNK_HEAD_SIZE, CHUNK_OVERHEAD, CHUNK_TYPE_SIZE, Limits, SEND, STRM, STRM_ENTRY_FIELD, crc32, resolveLimits, strmEntryOffset, view,
+} from "./layout.js";
+import { ChunkScanner, payloadOffset } from "./reader.js";
+import { loadZstd } from "./zstd.js";
+
+export interface RemoteOptions extends OpenOptions {
+  /** The fetch to use (default: the global one). */
+  fetch?: typeof fetch;
+  /** Headers sent with every request (e.g. Authorization); Range is set per request. */
+  headers?: Record<string, string>;
+  signal?: AbortSignal;
+  /** Bytes asked for by the first request, which also gives the file size (default 64 KiB);
+   * what the chunks before block 0 need beyond it is asked for chunk by chunk. */
+  firstRequestBytes?: number;
+  /** Blocks whose bytes are kept, least recently used dropped first (default 8, at least 1). */
+  cacheBlocks?: number;
+}
+
+/** What was wrong with a server's answer. */
+export type RemoteFailure = "no-range" | "status" | "range" | "length" | "changed" | "network";
+
+/** The server's answer is not the bytes asked for; `reason` says how. Not a fault of the file:
+ * file faults are {@link StretchSkinError}s. */
+export class RemoteSourceError extends Error {
+  constructor(readonly reason: RemoteFailure, message: string, readonly url: string,
+              /** The bytes asked for, `start..end-1`. */
+              readonly range: readonly [number, number], readonly status?: number, options?: { cause?: unknown }) {
+    super(`${url}: bytes ${range[0]}-${range[1] - 1}: ${message}`, options);
+    this.name = "RemoteSourceError";
+  }
+}
+
+const DEFAULT_FIRST_REQUEST = 64 << 10;
+const DEFAULT_CACHE_BLOCKS = 8;
+const CONTENT_RANGE = /^bytes (\d+)-(\d+)\/(\d+|\*)$/;
+const UNSATISFIED_RANGE = /^bytes \*\/(\d+)$/;
+const HTTP_PARTIAL = 206;
+const HTTP_UNSATISFIABLE = 416;
+
+/** Ranges of one URL, each answer checked; the first one gives the file size. */
+export class RangeSource {
+  /** File size, -1 before the first answer. */
+  size = -1;
+  /** Body bytes received and requests made. */
+  bytesReceived = 0;
+  requests = 0;
+  private etag: string | null = null;
+
+  constructor(readonly url: string, private readonly fetchFn: typeof fetch,
+              private readonly headers: Record<string, string> = {}, private readonly signal?: AbortSignal) {}
+
+  /** Bytes `start..end-1` of the file; the first request may get fewer when the file is shorter. */
+  async get(start: number, end: number): Promise<Uint8Array> {
+    const range: [number, number] = [start, end];
+    const fail = (reason: RemoteFailure, m: string, status?: number, cause?: unknown) =>
+      new RemoteSourceError(reason, m, this.url, range, status, { cause });
+    let res: Response;
+    this.requests++;
+    try {
+      res = await this.fetchFn(this.url, {
+        headers: { ...this.headers, range: `bytes=${start}-${end - 1}`, "accept-encoding": "identity" },
+        signal: this.signal,
+      });
+    } catch (e) {
+      throw fail("network", `the request failed: ${e instanceof Error ? e.message : String(e)}`, undefined, e);
+    }
+    if (res.status !== HTTP_PARTIAL) {
+      await res.body?.cancel().catch(() => undefined);
+      if (res.status === HTTP_UNSATISFIABLE && this.size < 0) {
+        // an empty file: `bytes */0`
+        const m = UNSATISFIED_RANGE.exec(res.headers.get("content-range") ?? "");
+        if (m && Number(m[1]) <= start) { this.size = Number(m[1]); return new Uint8Array(0); }
+      }
+      if (res.ok) {
+        throw fail("no-range", `asked for a range, the server sent HTTP ${res.status} (the whole file): it does not ` +
+          "support range requests", res.status);
+      }
+      throw fail("status", `HTTP ${res.status} ${res.statusText}`, res.status);
+    }
+    const expect = this.checkHeaders(res, start, end, fail);
+    const body = await readBody(res, expect, fail);
+    this.bytesReceived += body.length;
+    return body;
+  }
+
+  /** The length that a 206 answer's body must have, after its Content-Range, ETag and Content-Length. */
+  private checkHeaders(res: Response, start: number, end: number,
+                       fail: (r: RemoteFailure, m: string) => RemoteSourceError): number {
+    const header = res.headers.get("content-range");
+    const m = CONTENT_RANGE.exec(header ?? "");
+    if (!m || m[3] === "*") {
+      throw fail("range", `HTTP 206 with Content-Range ${JSON.stringify(header)}, expected "bytes A-B/SIZE"` +
+        (header === null ? " (cross-origin: the server must list Content-Range in Access-Control-Expose-Headers)" : ""));
+    }
+    const total = Number(m[3]), etag = res.headers.get("etag");
+    if (this.size < 0) {
+      this.size = total;
+      this.etag = etag;
+    } else if (total !== this.size || (etag !== null && this.etag !== null && etag !== this.etag)) {
+      throw fail("changed", `the file changed since it was opened (size ${this.size} -> ${total}, ETag ` +
+        `${this.etag} -> ${etag})`);
+    }
+    const last = Math.min(end, this.size) - 1;
+    if (Number(m[1]) !== start || Number(m[2]) !== last) {
+      throw fail("range", `expected Content-Range bytes ${start}-${last}/${this.size}, found ${header}`);
+    }
+    const expect = last + 1 - start, length = res.headers.get("content-length");
+    if (length !== null && Number(length) !== expect) {
+      throw fail("length", `expected ${expect} bytes, Content-Length says ${length}`);
+    }
+    return expect;
+  }
+}
+
+/** The body of `res`, which must be exactly `expect` bytes (read no further than that). */
+async function readBody(res: Response, expect: number,
+                        fail: (r: RemoteFailure, m: string, s?: number, cause?: unknown) => RemoteSourceError) {
+  const out = new Uint8Array(expect);
+  let at = 0;
+  if (!res.body) throw fail("length", `expected ${expect} bytes, the answer has no body`);
+  const reader = res.body.getReader();
+  try {
+    for (;;) {
+      const { done, value } = await reader.read();
+      if (done) break;
+      if (at + value.length > expect) {
+        await reader.cancel().catch(() => undefined);
+        throw fail("length", `expected ${expect} bytes, the server sent more`);
+      }
+      out.set(value, at);
+      at += value.length;
+    }
+  } catch (e) {
+    if (e instanceof RemoteSourceError) throw e;
+    throw fail("network", `the answer broke off after ${at} of ${expect} bytes`, undefined, e);
+  }
+  if (at !== expect) throw fail("length", `expected ${expect} bytes, the server sent ${at}`);
+  return out;
+}
+
+function concat(a: Uint8Array, b: Uint8Array): Uint8Array {
+  const out = new Uint8Array(a.length + b.length);
+  out.set(a);
+  out.set(b, a.length);
+  return out;
+}
+
+/** Once the first entry of STRM's index is in `bytes`, where it puts block 0, unchecked
+ * (parseStrm and the archive check it), with the FBLK's chunk header: how far to fetch, when
+ * that is at most `most` bytes beyond what the scan needs anyway; else 0. */
+function blockZeroHint(scanner: ChunkScanner, bytes: Uint8Array, most: number): number {
+  const ref = scanner.critical.get(STRM);
+  const at = ref ? payloadOffset(ref) : String.fromCharCode(...bytes.subarray(scanner.next, scanner.next + CHUNK_TYPE_SIZE))
+    === STRM ? scanner.next + CHUNK_HEAD_SIZE : -1;
+  const entry = at + strmEntryOffset(0) + STRM_ENTRY_FIELD.blockOffset;
+  if (at < 0 || entry + STRM_ENTRY_FIELD.firstFrame > bytes.length) return 0;
+  const end = Number(view(bytes).getBigUint64(entry, true)) + CHUNK_HEAD_SIZE;
+  return end > scanner.wanted && end - scanner.wanted <= most ? end : 0;
+}
+
+/** The file's first bytes up to the first FBLK's chunk header, scanned (steps 1-6): `first`
+ * bytes, then what the chunks need, all the way to block 0 once STRM is in. */
+async function readHead(src: RangeSource, limits: Limits, first: number) {
+  let bytes = await src.get(0, first);
+  const scanner = new ChunkScanner(limits, true);
+  for (;;) {
+    // with the whole file in, a structure that the end cuts off is TRUNCATED, as for openArchive
+    scanner.advance(bytes, bytes.length === src.size);
+    if (scanner.atBlock) return { bytes, scanner };
+    const hint = blockZeroHint(scanner, bytes, first);
+    const want = Math.min(src.size, Math.max(scanner.wanted, hint, bytes.length + 1));
+    bytes = concat(bytes, await src.get(bytes.length, want));
+  }
+}
+
+/** The SEND chunk: type, Length 0, the CRC of its type ("SEND ... Length MUST be 0"). */
+const SEND_CHUNK = (() => {
+  const c = new Uint8Array(CHUNK_OVERHEAD), type = new TextEncoder().encode(SEND);
+  c.set(type);
+  view(c).setUint32(CHUNK_HEAD_SIZE, crc32(type), true);
+  return c;
+})();
+
+/** An archive read through range requests; see {@link openArchiveUrl}. */
+export class RemoteArchive extends Archive {
+  /** File size. */
+  readonly size: number;
+  private readonly cached = new Map<number, BlockChunks>();
+  private readonly inFlight = new Map<number, Promise<void>>();
+
+  /** @internal Built by {@link openArchiveUrl}. */
+  constructor(draco: DracoDecoderModule, scanner: ChunkScanner, private readonly head: Uint8Array, limits: Limits,
+              private readonly source: RangeSource, private readonly sendAt: number,
+              private readonly cacheBlocks: number) {
+    super(draco, scanner, () => head, limits);
+    this.size = source.size;
+    const h = this.stream, at = payloadOffset(scanner.critical.get(STRM)!);
+    const entry = (b: number) => ({ offset: at + strmEntryOffset(b) + STRM_ENTRY_FIELD.blockOffset });
+    // "the b-th FBLK chunk of the file starts at Block_Offset of block b"
+    if (h.blockOffsets[0] !== scanner.next) {
+      throw new CorruptError(`STRM: Block_Offset of block 0 is ${h.blockOffsets[0]}, the FBLK chunk is at ${scanner.next}`,
+        entry(0));
+    }
+  }
+
+  /**
+   * @internal The file's last 12 bytes are the SEND chunk, and every block starts before it.
+   * When they are not, the last block is scanned to the end of the file, as `openArchive` scans
+   * it, for the same code (TRUNCATED for a file cut off, CORRUPT for bytes after SEND, ...).
+   */
+  async _checkEnd(): Promise<void> {
+    const size = this.size, at = this.sendAt, h = this.stream, last = h.blockCount - 1, start = h.blockOffsets[last];
+    const bytesFrom = (from: number) => (size <= this.head.length ? Promise.resolve(this.head.subarray(from))
+      : this.source.get(from, size));
+    const tail = await bytesFrom(at);
+    if (tail.every((c, i) => c === SEND_CHUNK[i])) {
+      if (start + CHUNK_HEAD_SIZE <= at) return;
+      const strmAt = payloadOffset(this.scanner.critical.get(STRM)!);
+      throw new CorruptError(`STRM: Block_Offset of block ${last} is ${start}, the SEND chunk is at ${at}`,
+        { offset: strmAt + strmEntryOffset(last) + STRM_ENTRY_FIELD.blockOffset });
+    }
+    if (start >= size) {
+      throw new TruncatedError(`the file ends at ${size}, before block ${last} (Block_Offset ${start})`, { offset: size });
+    }
+    this.scanner.forBlock(last, start).advance(await bytesFrom(start), true, start);
+    throw new TruncatedError(`expected the file to end with the ${CHUNK_OVERHEAD}-byte SEND chunk`, { offset: at });
+  }
+
+  /** The URL read. */
+  get url(): string {
+    return this.source.url;
+  }
+
+  /** Body bytes received so far (the head, SEND and every block fetched). */
+  get bytesReceived(): number {
+    return this.source.bytesReceived;
+  }
+
+  /** Range requests made so far. */
+  get requests(): number {
+    return this.source.requests;
+  }
+
+  /** Every frame: {@link load} fetches the block of any of them. */
+  override get framesAvailable(): number {
+    return this.frameCount;
+  }
+
+  /** File offsets `start..end-1` of block `b`'s bytes: from its Block_Offset to the next one or SEND. */
+  blockRange(b: number): [number, number] {
+    const o = this.stream.blockOffsets;
+    return [o[b], b + 1 < o.length ? o[b + 1] : this.sendAt];
+  }
+
+  /** True when frame `f` can be decoded now, without a request (its block's bytes are at hand). */
+  isLoaded(f: number): boolean {
+    const b = this.blockOf(f);
+    return this.cached.has(b) || this.blockRange(b)[1] <= this.head.length;
+  }
+
+  /** Fetch (unless at hand) and check the block that holds frame `f`; then its frames decode. */
+  load(f: number): Promise<void> {
+    return this.loadBlock(this.blockOf(f));
+  }
+
+  /** Fetch (unless at hand) and check block `b`: its chunks, CRCs and payloads. */
+  loadBlock(b: number): Promise<void> {
+    if (!(Number.isInteger(b) && b >= 0 && b < this.stream.blockCount)) {
+      throw new RangeError(`block ${b} is outside 0..${this.stream.blockCount - 1}`);
+    }
+    let p = this.inFlight.get(b);
+    if (!p) {
+      p = this.fetchBlock(b).finally(() => this.inFlight.delete(b));
+      this.inFlight.set(b, p);
+    }
+    return p;
+  }
+
+  /** Frames `start..stop-1` of {@link positions}, fetching their blocks one after another. */
+  async loadFrames(start = 0, stop = this.frameCount): Promise<Float32Array> {
+    this.checkRange(start, stop);
+    const per = this.rig.vertexCount * 3, out = new Float32Array((stop - start) * per);
+    for (let f = start; f < stop;) {
+      const b = this.blockOf(f), end = Math.min(stop, this.stream.firstFrames[b] + this.stream.blockFrames[b]);
+      await this.loadBlock(b);
+      for (; f < end; f++) this.positions(f, out.subarray((f - start) * per, (f - start + 1) * per));
+    }
+    return out;
+  }
+
+  private async fetchBlock(b: number): Promise<void> {
+    if (!this.blockChunks(b)) {
+      const [start, end] = this.blockRange(b);
+      this.keep(b, this.scanBlock(b, await this.source.get(start, end), start, end));
+    }
+    try {
+      this.blockMotion(b);
+      if (this.hasResidual) this.blockResidual(b);
+    } catch (e) {
+      this.cached.delete(b);
+      throw e;
+    }
+  }
+
+  protected override blockChunks(block: number): BlockChunks | undefined {
+    const c = this.cached.get(block);
+    if (c) {
+      this.cached.delete(block);          // most recently used last
+      this.cached.set(block, c);
+      return c;
+    }
+    const [start, end] = this.blockRange(block);
+    if (end > this.head.length) return undefined;
+    return this.keep(block, this.scanBlock(block, this.head.subarray(start, end), start, end));
+  }
+
+  protected override notAtHand(block: number): Error {
+    return new RangeError(`block ${block} is not loaded: await archive.load(frame) first`);
+  }
+
+  private keep(block: number, c: BlockChunks): BlockChunks {
+    this.cached.set(block, c);
+    for (const old of this.cached.keys()) {
+      if (this.cached.size <= this.cacheBlocks) break;
+      this.cached.delete(old);
+    }
+    return c;
+  }
+
+  /** Steps 1-6 over block `b`'s bytes `start..end-1` alone: one FBLK at its start, then its RBLK
+   * with a residual layer, then only ancillary chunks, the last one ending at `end`. */
+  private scanBlock(b: number, bytes: Uint8Array, start: number, end: number): BlockChunks {
+    const s = this.scanner.forBlock(b, start);
+    if (s.advance(bytes, false, start)) {
+      // SEND before the end of the block: "any byte after SEND is CORRUPT"
+      throw new CorruptError(`expected the end of the file after SEND, found ${this.size - end} more bytes`, { offset: end });
+    }
+    const whose = b + 1 < this.stream.blockCount ? `block ${b + 1}` : "SEND";
+    if (s.next !== end) {
+      throw new CorruptError(`block ${b}: the chunk at ${s.next} runs past the block's end, where ${whose} starts (${end})`,
+        { offset: s.next });
+    }
+    const fblk = s.blocks[0], strmAt = payloadOffset(this.scanner.critical.get(STRM)!);
+    if (!fblk || fblk.offset !== start) {
+      throw new CorruptError(`STRM: Block_Offset of block ${b} is ${start}, ` +
+        (fblk ? `the FBLK chunk is at ${fblk.offset}` : "no FBLK chunk starts there"),
+        { offset: strmAt + strmEntryOffset(b) + STRM_ENTRY_FIELD.blockOffset });
+    }
+    if (s.blocks.length > 1) {
+      throw new CorruptError(`block ${b}: a second FBLK chunk at ${s.blocks[1].offset}, before ${whose} at ${end}`,
+        { offset: s.blocks[1].offset });
+    }
+    if (this.hasResidual && s.residuals.length === 0) {
+      throw new ChunkOrderError(`expected chunk RBLK right after its FBLK, found ${whose}`, { offset: end });
+    }
+    return { fblk, rblk: s.residuals[0], bytes, base: start };
+  }
+}
+
+/**
+ * Open an archive at `url` through HTTP range requests: everything before block 0 and the last
+ * 12 bytes now, a block when one of its frames is loaded.
+ *
+ * @throws StretchSkinError with the stable code of spec section 13 for a fault of the file;
+ *   RemoteSourceError when the server's answers are not the bytes asked for.
+ */
+export async function openArchiveUrl(url: string, opts: RemoteOptions = {}): Promise<RemoteArchive> {
+  const limits = resolveLimits(opts.limits);
+  const cacheBlocks = Math.max(1, opts.cacheBlocks ?? DEFAULT_CACHE_BLOCKS);
+  const src = new RangeSource(url, opts.fetch ?? globalThis.fetch.bind(globalThis), opts.headers, opts.signal);
+  const [draco] = await Promise.all([loadDraco(opts), loadZstd()]);
+  const { bytes, scanner } = await readHead(src, limits, Math.max(1, opts.firstRequestBytes ?? DEFAULT_FIRST_REQUEST));
+  const a = new RemoteArchive(draco, scanner, bytes, limits, src, src.size - CHUNK_OVERHEAD, cacheBlocks);
+  await a._checkEnd();
+  if (opts.verify) for (let b = 0; b < a.stream.blockCount; b++) await a.loadBlock(b);
+  return a;
+}
