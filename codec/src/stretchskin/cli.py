@@ -39,8 +39,8 @@ exit status:
   {EXIT_EXISTS}      the output exists and -f/--force was not given (it is left untouched)
   {EXIT_IO}      an input cannot be read (missing, a folder, no permission) or an output cannot be
           written (read-only folder, disk full, the path is a folder)
-  {EXIT_MISSING_DEPENDENCY}      a package stretchskin needs is not installed (a broken installation; the message
-          names it)
+  {EXIT_MISSING_DEPENDENCY}      a package stretchskin needs is not installed (a broken installation, or an
+          optional extra such as scale for --workers and URLs; the message names it)
   {EXIT_INTERRUPTED}     interrupted (Ctrl-C, SIGTERM); no partial output is left
   {EXIT_BROKEN_PIPE}     standard output was closed early (e.g. piped into head); nothing is printed
 
@@ -110,8 +110,11 @@ def main(argv=None) -> int:
         print(f"{prog}: error: {_os_error_message(exc)}", file=sys.stderr)
         return EXIT_IO
     except ModuleNotFoundError as exc:
-        print(f"{prog}: error: the package {exc.name!r} that stretchskin needs is not installed "
-              f"({exc}); reinstall stretchskin (pip install stretchskin) in this environment", file=sys.stderr)
+        if getattr(exc, "install", None):          # an optional extra: the message says which
+            print(f"{prog}: error: {exc}", file=sys.stderr)
+        else:
+            print(f"{prog}: error: the package {exc.name!r} that stretchskin needs is not installed "
+                  f"({exc}); reinstall stretchskin (pip install stretchskin) in this environment", file=sys.stderr)
         return EXIT_MISSING_DEPENDENCY
     except KeyboardInterrupt:
         print(f"{prog}: interrupted", file=sys.stderr)

@@ -42,6 +42,15 @@ class StretchSkinError(Exception):
         self.bone = bone
         self.vertex = vertex
 
+    def __reduce__(self):
+        """Pickled with its message and place, so that it crosses process boundaries (a dask
+        worker's error) unchanged."""
+        return _rebuild, (type(self), self.message, self.offset, self.frame, self.bone, self.vertex)
+
+
+def _rebuild(cls, message, offset, frame, bone, vertex):
+    return cls(message, offset=offset, frame=frame, bone=bone, vertex=vertex)
+
 
 class NotAnArchiveError(StretchSkinError):
     """The input does not start with the stretchskin signature."""

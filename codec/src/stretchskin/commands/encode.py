@@ -4,6 +4,9 @@ The input is opened (:func:`stretchskin.ingest.open_input`), its up direction an
 settled (:func:`stretchskin.ingest.with_conventions`), then the output's temporary file is
 created, so that an existing output (without ``-f``) or an unwritable folder is reported before
 the encode starts, and the archive is written into it (:mod:`stretchskin.container.atomic`).
+With ``--workers N`` or ``--scheduler ADDRESS`` the blocks are coded on dask.distributed
+workers (the same bytes). ``stretchskin encode INPUT... --out-dir DIR`` encodes many inputs, one
+task each (:func:`stretchskin.encoder.parallel.encode_many`).
 """
 from __future__ import annotations
 
@@ -12,7 +15,7 @@ import math
 import sys
 
 from ..ingest import DEFAULT_FPS
-from . import FRAMES_INPUT, add_force, check_frames_input
+from . import FRAMES_INPUT, UsageError, add_force, check_frames_input
 
 DESCRIPTION = """\
 Encode particle frames (or any animated triangle mesh with fixed connectivity) into a
@@ -40,7 +43,13 @@ EXAMPLES = """\
 examples:
   stretchskin encode worm.npz worm.ssk --max-error-rel 1e-3
   stretchskin encode sibernetic-run/ worm.ssk --bones 20
-  stretchskin encode "horse/*.obj" horse.ssk --fps 24 --up y"""
+  stretchskin encode "horse/*.obj" horse.ssk --fps 24 --up y
+  stretchskin encode runs/*.npz --out-dir archives/ --workers 4     # one task per input
+  stretchskin encode long.npz long.ssk --workers 4                  # one input, blocks in parallel
+  stretchskin encode runs/*.npz --out-dir archives/ --scheduler tcp://10.0.0.5:8786
+
+exit status with --out-dir: 0 if every input was encoded, else the status of the first failed
+input (one line per failure on standard error; the other outputs are written)."""
 
 
 def _up(text):
@@ -65,8 +74,18 @@ def register(subparsers) -> None:
     from ..encoder.stretch import TABLE1
     p = subparsers.add_parser("encode", help="encode particle frames or a mesh animation into an archive",
                               description=DESCRIPTION, epilog=EXAMPLES)
-    p.add_argument("input", metavar="INPUT", help=FRAMES_INPUT)
-    p.add_argument("output", metavar="OUT.ssk", help="the archive to write")
+    p.add_argument("paths", nargs="+", metavar="INPUT OUT.ssk | INPUT...",
+                   help=f"the input ({FRAMES_INPUT}) and the archive to write; with --out-dir, any "
+                        "number of inputs")
+    p.add_argument("--out-dir", metavar="DIR", default=None,
+                   help="encode every INPUT to DIR/STEM.ssk, one task per input")
+    cluster = p.add_mutually_exclusive_group()
+    cluster.add_argument("--workers", type=int, default=None, metavar="N",
+                         help="start a local dask cluster of N processes (one thread each): with --out-dir "
+                              "the inputs are spread over them, with one input its blocks are (needs the scale "
+                              "extra: pip install 'stretchskin[scale]')")
+    cluster.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                         help="use the dask cluster whose scheduler is at ADDRESS (e.g. tcp://host:8786) instead")
     add_force(p)
     p.add_argument("--bones", type=int, default=30, help="number of bones (default: %(default)s)")
     p.add_argument("--skeleton", choices=("auto", "chain", "clusters"), default="auto",
@@ -122,6 +141,7 @@ def run(args) -> int:
 
     from ..container.atomic import atomic_output
     from ..encoder.api import EncodeOptions, encode_source
+    from ..encoder.parallel import cluster_client
     from ..ingest import open_input, with_conventions
     opts = {k: getattr(args, k) for k in ("bones", "skeleton", "stretch", "refine_weights", "influences",
                                            "block_frames", "max_error", "max_error_rel", "bind_bits",
@@ -130,10 +150,18 @@ def run(args) -> int:
     if args.E is not None:
         opts["E"] = args.E
     options = EncodeOptions(**opts).check()               # bad options before any work
+    if args.workers is not None and args.workers < 1:
+        raise UsageError(f"--workers: expected a number of processes >= 1, got {args.workers}")
+    if args.out_dir is not None:
+        return _run_many(args, opts)
+    if len(args.paths) != 2:
+        raise UsageError(f"expected INPUT OUT.ssk (or inputs with --out-dir DIR), got {len(args.paths)} path(s)")
+    args.input, args.output = args.paths
     check_frames_input(args.input)
     source = with_conventions(open_input(args.input), up=args.up, fps=args.fps, dt=args.dt)
-    with atomic_output(args.output, overwrite=args.force) as fh:
-        result = encode_source(source, None, options, progress=not args.quiet)
+    with atomic_output(args.output, overwrite=args.force) as fh, \
+            cluster_client(workers=args.workers, scheduler=args.scheduler) as client:
+        result = encode_source(source, None, options, progress=not args.quiet, client=client)
         fh.write(result.data)
     rep = result.report
     if args.json:
@@ -157,3 +185,33 @@ def run(args) -> int:
             print("  no residual layer (--residual none): the error above is what the skin leaves, with no bound",
                   file=sys.stdout)
     return 0
+
+
+def _run_many(args, opts: dict) -> int:
+    """``--out-dir``: every input to DIR/STEM.ssk; one line per input (unless --quiet), one line
+    per failure on standard error; the status of the first failure."""
+    from pathlib import Path
+
+    from ..encoder.parallel import encode_many
+    if not Path(args.out_dir).is_dir():
+        raise FileNotFoundError(2, "cannot write: no such folder (--out-dir)", args.out_dir)
+    outcomes = encode_many(args.paths, args.out_dir, workers=args.workers, scheduler=args.scheduler,
+                           overwrite=args.force, progress=not args.quiet,
+                           conventions={"up": args.up, "fps": args.fps, "dt": args.dt}, **opts)
+    status = 0
+    if args.json:
+        import json
+        print(json.dumps([{"input": o.input, "output": o.output, "ok": o.ok, "error": o.error, "code": o.code,
+                           "report": o.report} for o in outcomes],
+                         default=lambda v: v.tolist() if hasattr(v, "tolist") else str(v), indent=2))
+    for o in outcomes:
+        if o.ok and not args.quiet and not args.json:
+            r = o.report
+            print(f"{o.output}: {r['frames']} frames x {r['vertices']} vertices, {r['archive_bytes']} bytes, "
+                  f"{r['bits_per_frame_vertex']:.3f} bits/frame/vertex, {r['seconds']:.1f} s")
+        elif not o.ok:
+            print(f"stretchskin encode: error: {o.input}: {o.error}", file=sys.stderr)
+            status = status or o.code
+    if not args.quiet and not args.json:
+        print(f"{sum(o.ok for o in outcomes)} of {len(outcomes)} inputs encoded to {args.out_dir}")
+    return status

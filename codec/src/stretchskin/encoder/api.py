@@ -398,6 +398,17 @@ class _Measure:
         self.measures = {"width": [], "height": [], "length": []}
         self.predicted_scales = []
 
+    def __getstate__(self):              # sent back from a worker: the skinner stays there
+        return {**self.__dict__, "skinner": None}
+
+    def merge(self, other: "_Measure") -> None:
+        """Add the measures of the frames after this one's (a later range of the same input)."""
+        _merge_errors(self.decoded, other.decoded)
+        _merge_errors(self.fit, other.fit)
+        for k in self.measures:
+            self.measures[k] += other.measures[k]
+        self.predicted_scales += other.predicted_scales
+
     def skin(self, motion: Motion) -> np.ndarray:
         from ..model import bone_matrices
         return self.skinner.positions(bone_matrices(self.rb.rig.pivots, self.rb.rig.orientations, motion))
@@ -516,75 +527,201 @@ def _up_hint(source: Source, opts: EncodeOptions):
     return up
 
 
+@dataclass
+class Prepared:
+    """Stages 1-3 of one input (:func:`prepare`): what every range of its frames is encoded
+    with, in this process or on a worker (:func:`encode_range`)."""
+    source: Source
+    opts: EncodeOptions
+    frame_times: np.ndarray
+    cleaner: Cleaner
+    rest: RestPose
+    rb: RigBuild
+    plan: StretchPlan
+    steps: qz.Steps
+    scene_unit: float
+    trial: dict
+    setup_seconds: float
+
+    @property
+    def block_frames(self) -> int:
+        return qz.block_frames_for(self.opts.block_frames, self.opts.residual)
+
+    @property
+    def range_unit(self) -> int:
+        """Ranges of frames start at multiples of this: a block boundary that is also a chunk
+        boundary of the fitting, so that a range is fitted and coded in exactly the chunks and
+        blocks of a one-process encode."""
+        return math.lcm(self.block_frames, max(1, int(self.opts.chunk_frames)))
+
+    def ranges(self, count: int) -> list[tuple[int, int]]:
+        """At most ``count`` ranges ``(start, stop)`` of about equal length covering the frames."""
+        f, unit = self.source.frame_count, self.range_unit
+        units = -(-f // unit)
+        per = -(-units // max(1, min(int(count), units)))
+        return [(a * unit, min(f, (a + per) * unit)) for a in range(0, units, per)]
+
+    def writer(self, metadata: dict | None = None, first_frame: int = 0) -> ArchiveWriter:
+        opts = self.opts
+        return ArchiveWriter(self.rb.rig, self.steps, has_scale=self.plan.mode != "none", metadata=metadata,
+                             block_frames=self.block_frames, weight_bits=opts.weight_bits, bind_pose=self.rest.bind,
+                             max_error=self.rest.max_error if opts.residual else None, first_frame=first_frame)
+
+
+@dataclass
+class EncodedRange:
+    """Stage 4 and the writer over frames ``start:stop`` (:func:`encode_range`): the blocks, and
+    what the report needs from them."""
+    start: int
+    stop: int
+    blocks: object                     # encoder.writer.EncodedBlocks
+    residual_stats: object | None      # encoder.residual.ResidualStats
+    residual_measure: metrics.ErrorAccumulator | None
+    measured: _Measure | None
+    flagged: set
+    fit_seconds: float
+
+
+def prepare(source: Source, options: EncodeOptions | None = None, *, times=None, progress=None) -> Prepared:
+    """Stages 1-3: rest pose, rig, stretching model, on frames whose outliers (particles the
+    skin cannot follow) are replaced by their neighbours' median: they are the residual's.
+    ``progress`` is the bar of :func:`encode_source` (or None)."""
+    opts = (options or EncodeOptions()).check()
+    t_start = time.perf_counter()
+    bar = progress if progress is not None else _Progress(False, source.frame_count)
+    frame_times = _frame_times(source, times)
+    first = source.frame(0)
+    cleaner = Cleaner(first, source.faces)
+    fitting = _cleaned(source, cleaner)
+    rest = prepare_rest(cleaner(first[None])[0][0], source.faces, opts)
+    _, sample = fitting.sample(opts.sample_frames)
+    up = _up_hint(source, opts)
+    rb = build_rig(rest, sample, opts, up)
+    rb, trial = choose_influences(rb, rest, cleaner, source, sample, frame_times, opts, up)
+    setup_seconds = time.perf_counter() - t_start
+    scene_unit = float(opts.scene_unit or source.metadata.get("unit_m", 1.0))
+    curvature_pass = rb.skeleton.kind == "chain" and opts.stretch == "physical"
+    bar.passes(2 if curvature_pass else 1, "stretching model" if curvature_pass else "fitting")
+    plan = plan_stretch(fitting, rb, opts, scene_unit, sample, bar)
+    steps = qz.steps_for_error(rb.rig, rest.skin_error, None if plan.mode == "none" else plan.max_scale)
+    return Prepared(source, opts, frame_times, cleaner, rest, rb, plan, steps, scene_unit, trial, setup_seconds)
+
+
+def encode_range(prep: Prepared, start: int, stop: int, *, measure: bool = True, progress=None) -> EncodedRange:
+    """Stage 4 and the writer over frames ``start:stop`` (``start`` a multiple of
+    :attr:`Prepared.range_unit`): fit each chunk of frames, quantize it in closed loop, code its
+    blocks. A pure function of ``prep`` and the range, so a worker can run it."""
+    if start % prep.range_unit or not 0 <= start < stop <= prep.source.frame_count:
+        raise InputError(f"frame range {start}:{stop}: expected a start at a multiple of {prep.range_unit} "
+                         f"inside 0:{prep.source.frame_count}")
+    opts, source, cleaner = prep.opts, prep.source, prep.cleaner
+    writer = prep.writer(first_frame=start)
+    if measure and writer.residual is not None:
+        writer.residual.measure = metrics.ErrorAccumulator()
+    measured = _Measure(prep.rb, prep.plan) if measure else None
+    fit_seconds = 0.0
+    for s0, block in source.chunks(opts.chunk_frames, start, stop):
+        t0 = time.perf_counter()
+        motion = fit_chunk(prep.rb, prep.plan, s0, cleaner(block)[0], prep.frame_times[s0:s0 + len(block)], opts)
+        fit_seconds += time.perf_counter() - t0
+        decoded = writer.add(motion, positions=block if opts.residual else None)
+        if measured is not None:
+            measured.add(s0, block, motion, decoded)
+        if progress is not None:
+            progress.update(len(block))
+    coder = writer.residual
+    return EncodedRange(start, stop, writer.take_blocks(), None if coder is None else coder.stats,
+                        None if coder is None else coder.measure, measured, set(cleaner.flagged), fit_seconds)
+
+
+def _merge_errors(into: metrics.ErrorAccumulator, other: metrics.ErrorAccumulator) -> None:
+    into.count += other.count
+    into.sq_err += other.sq_err
+    into.max_sq = max(into.max_sq, other.max_sq)
+    into.sq_centred += other.sq_centred
+    into.max_abs = max(into.max_abs, other.max_abs)
+
+
+def _collect(writer: ArchiveWriter, parts: list[EncodedRange]) -> tuple[_Measure | None, set, float]:
+    """Append the ranges' blocks to the archive's writer in frame order, and merge what the
+    report needs: residual statistics into the writer's coder, the measures, the outliers."""
+    parts = sorted(parts, key=lambda p: p.start)
+    measured, flagged, fit_seconds = None, set(), 0.0
+    coder = writer.residual
+    for part in parts:
+        writer.add_blocks(part.blocks)
+        flagged |= part.flagged
+        fit_seconds += part.fit_seconds
+        if part.measured is not None:
+            if measured is None:
+                measured = part.measured
+            else:
+                measured.merge(part.measured)
+        if coder is not None:
+            st, got = coder.stats, part.residual_stats
+            st.bytes += got.bytes
+            st.max_abs_residual = max(st.max_abs_residual, got.max_abs_residual)
+            for mode, n in got.modes.items():
+                st.modes[mode] = st.modes.get(mode, 0) + n
+            if part.residual_measure is not None:
+                if coder.measure is None:
+                    coder.measure = metrics.ErrorAccumulator()
+                _merge_errors(coder.measure, part.residual_measure)
+    return measured, flagged, fit_seconds
+
+
 def encode_source(source: Source, path=None, options: EncodeOptions | None = None, *, progress: bool = False,
-                  metadata: dict | None = None, times=None, measure: bool = True) -> EncodeResult:
-    """Encode every frame of ``source``; write ``path`` atomically if given, else return bytes."""
+                  metadata: dict | None = None, times=None, measure: bool = True, client=None) -> EncodeResult:
+    """Encode every frame of ``source``; write ``path`` atomically if given, else return bytes.
+
+    With ``client`` (a ``dask.distributed.Client``) the rig is built here once (stages 1-3) and
+    ranges of frames (whole blocks) are fitted and coded on the cluster's workers, then
+    assembled in order: the bytes are those of the one-process encode. The workers read
+    ``source`` themselves (a file-backed source sends its file name; an in-memory one sends its
+    arrays to each worker once)."""
     opts = (options or EncodeOptions()).check()
     t_start = time.perf_counter()
     if path is not None:
         out_dir = Path(path).parent if str(Path(path).parent) else Path(".")
         if not out_dir.is_dir():
             raise InputError(f"{path}: output directory {out_dir} does not exist")
-    frame_times = _frame_times(source, times)
     bar = _Progress(progress, source.frame_count)
     try:
-        # stages 1-3: rest pose, rig, stretching model, on frames whose outliers (particles the
-        # skin cannot follow) are replaced by their neighbours' median: they are the residual's
-        first = source.frame(0)
-        cleaner = Cleaner(first, source.faces)
-        fitting = _cleaned(source, cleaner)
-        rest = prepare_rest(cleaner(first[None])[0][0], source.faces, opts)
-        _, sample = fitting.sample(opts.sample_frames)
-        up = _up_hint(source, opts)
-        rb = build_rig(rest, sample, opts, up)
-        rb, trial = choose_influences(rb, rest, cleaner, source, sample, frame_times, opts, up)
-        t_rig = time.perf_counter()
-        scene_unit = float(opts.scene_unit or source.metadata.get("unit_m", 1.0))
-        curvature_pass = rb.skeleton.kind == "chain" and opts.stretch == "physical"
-        bar.passes(2 if curvature_pass else 1, "stretching model" if curvature_pass else "fitting")
-        plan = plan_stretch(fitting, rb, opts, scene_unit, sample, bar)
-        # stage 4 and the writer: fit each chunk of frames, quantize it in closed loop
+        prep = prepare(source, opts, times=times, progress=bar)
         bar.stage("fitting")
-        steps = qz.steps_for_error(rb.rig, rest.skin_error, None if plan.mode == "none" else plan.max_scale)
-        writer = ArchiveWriter(rb.rig, steps, has_scale=plan.mode != "none",
-                               metadata=_metadata(source, opts, rb, plan, rest, scene_unit, metadata),
-                               block_frames=qz.block_frames_for(opts.block_frames, opts.residual),
-                               weight_bits=opts.weight_bits, bind_pose=rest.bind,
-                               max_error=rest.max_error if opts.residual else None)
-        if measure and writer.residual is not None:
-            writer.residual.measure = metrics.ErrorAccumulator()
-        measured = _Measure(rb, plan) if measure else None
-        fit_seconds = 0.0
-        for s0, block in source.chunks(opts.chunk_frames):
-            t0 = time.perf_counter()
-            motion = fit_chunk(rb, plan, s0, cleaner(block)[0], frame_times[s0:s0 + len(block)], opts)
-            fit_seconds += time.perf_counter() - t0
-            decoded = writer.add(motion, positions=block if opts.residual else None)
-            if measured is not None:
-                measured.add(s0, block, motion, decoded)
-            bar.update(len(block))
+        writer = prep.writer(_metadata(source, opts, prep.rb, prep.plan, prep.rest, prep.scene_unit, metadata))
+        if client is None:
+            parts = [encode_range(prep, 0, source.frame_count, measure=measure, progress=bar)]
+        else:
+            from .parallel import map_ranges
+            parts = map_ranges(client, prep, measure=measure, progress=bar)
+        measured, flagged, fit_seconds = _collect(writer, parts)
         data = writer.finish()
         if path is not None:
             with atomic_output(path) as fh:
                 fh.write(data)
     finally:
         bar.close()
-    seconds = {"total": time.perf_counter() - t_start, "setup": t_rig - t_start, "fit": fit_seconds}
+    rest, rb, plan = prep.rest, prep.rb, prep.plan
+    seconds = {"total": time.perf_counter() - t_start, "setup": prep.setup_seconds, "fit": fit_seconds}
     report = _report(source, rb, plan, rest, len(data), seconds)
-    report.update(trial, influences=rb.rig.influences)
+    report.update(prep.trial, influences=rb.rig.influences)
+    if client is not None:
+        report["ranges"] = len(parts)
     if measured is not None:
         report.update(measured.report(rest.bbox_diagonal))
     if writer.residual is not None:
-        report.update(_residual_report(writer.residual, rest, measured is not None, sorted(cleaner.flagged)))
+        report.update(_residual_report(writer.residual, rest, measured is not None, sorted(flagged)))
     return EncodeResult(None if path is not None else data, Path(path) if path is not None else None, rb.rig, report)
 
 
 def encode(positions, faces, path=None, *, times=None, metadata=None, progress: bool = False,
-           source_ids=None, **options):
+           source_ids=None, client=None, **options):
     """Encode frames ``positions`` [F, N, 3] with triangles ``faces`` [M, 3] into an archive.
 
     Returns the archive's bytes, or the :class:`~pathlib.Path` written when ``path`` is given.
-    Options are the fields of :class:`EncodeOptions` (``bones=30, skeleton="auto",
+    With ``client`` (a ``dask.distributed.Client``) ranges of blocks are coded on its workers,
+    to the same bytes (:func:`encode_source`). Options are the fields of :class:`EncodeOptions` (``bones=30, skeleton="auto",
     stretch="physical", refine_weights=None, influences=4, max_error=None, max_error_rel=None,
     block_frames=None, scene_unit=None, up=None, ...``).
 
@@ -607,5 +744,5 @@ def encode(positions, faces, path=None, *, times=None, metadata=None, progress: 
     if unknown:
         raise InputError(f"unknown encode option(s): {', '.join(sorted(unknown))}")
     source = from_arrays(positions, faces, times=times, metadata=metadata, source_ids=source_ids)
-    result = encode_source(source, path, EncodeOptions(**options), progress=progress, measure=False)
+    result = encode_source(source, path, EncodeOptions(**options), progress=progress, measure=False, client=client)
     return result.path if path is not None else result.data

@@ -3,6 +3,10 @@
 ``encode_archive(rig, motion, ...)`` returns the bytes, ``write_archive(path, ...)`` writes them
 atomically (:mod:`stretchskin.container.atomic`). ``ArchiveWriter`` takes the motion in chunks of
 frames so that memory does not grow with the archive's length (only compressed blocks are kept).
+Blocks are independent (spec section 9): a writer started at ``first_frame`` (a multiple of
+``block_frames``) codes a range of frames elsewhere (:meth:`ArchiveWriter.take_blocks`), and the
+archive's writer appends them in order (:meth:`ArchiveWriter.add_blocks`), byte for byte as if it
+had coded them itself: nothing but the frame numbers carries from one block to the next.
 Given a bound ``max_error`` and the input positions with each chunk, it also writes the residual
 layer (:mod:`stretchskin.encoder.residual`, spec section 15) against the float64 prediction that
 the reference decoder computes, with that decoder's own code.
@@ -11,6 +15,7 @@ Rate control is :func:`stretchskin.encoder.quantize.plan`; the payloads are
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -49,7 +54,7 @@ class ArchiveWriter:
     def __init__(self, rig: Rig, steps: Steps, *, has_scale: bool, metadata: dict | None = None,
                  block_frames: int = DEFAULT_BLOCK_FRAMES, weight_bits: int = 8,
                  bind_pose: EncodedBindPose | None = None, bind_bits: int = DEFAULT_BIND_BITS,
-                 max_error: float | None = None):
+                 max_error: float | None = None, first_frame: int = 0):
         max_block = layout.HARD_LIMITS.max_block_frames
         if not isinstance(block_frames, int) or not 1 <= block_frames <= max_block:
             raise InputError(f"block_frames must be an integer in 1..{max_block}, got {block_frames!r}")
@@ -72,7 +77,8 @@ class ArchiveWriter:
         self._residuals: list[bytes] = []
         self._pending = None
         self._times = []
-        self.frame_count = 0
+        self.first_frame = int(first_frame)     # the number of the first frame added
+        self.frame_count = 0                    # frames added
         self.residual = None
         if max_error is not None:
             self._init_residual(float(max_error))
@@ -109,7 +115,7 @@ class ArchiveWriter:
         if positions is not None and np.shape(positions) != (motion.frame_count, self.rig.vertex_count, 3):
             raise InputError(f"positions: expected [{motion.frame_count}, {self.rig.vertex_count}, 3], "
                              f"found {list(np.shape(positions))}", frame=self.frame_count)
-        q, decoded = self._quantize(motion, self.frame_count)
+        q, decoded = self._quantize(motion, self.first_frame + self.frame_count)
         self._times.append(np.asarray(motion.times))
         parts = [q] if positions is None else [q, decoded.rotations, decoded.translations,
                                                decoded.scales, np.asarray(positions, dtype=np.float32)]
@@ -127,7 +133,7 @@ class ArchiveWriter:
 
     def _emit(self, parts):
         q = parts[0]
-        first = sum(count for _, count, _ in self._blocks)
+        first = self.first_frame + sum(count for _, count, _ in self._blocks)
         self._blocks.append((first, len(q), payloads.block_payload(q, first)))
         if self.residual is not None:
             _, g, t, s, x = parts
@@ -136,11 +142,42 @@ class ArchiveWriter:
             payload, _ = self.residual.block(x, prediction, first, float(np.abs(m[..., 3]).max()))
             self._residuals.append(payload)
 
-    def finish(self) -> bytes:
-        """The whole archive."""
+    def take_blocks(self) -> "EncodedBlocks":
+        """The blocks coded so far (the last one possibly short) and their frame times; for
+        :meth:`add_blocks` of the archive's writer."""
+        self._flush()
+        return EncodedBlocks(self.first_frame, self._blocks, self._residuals,
+                             np.concatenate(self._times) if self._times else np.zeros(0))
+
+    def add_blocks(self, part: "EncodedBlocks") -> None:
+        """Append blocks that a writer with the same rig, steps and options coded from frame
+        ``part.first_frame``, which must be this writer's next frame, at a block boundary."""
+        if self._pending is not None:
+            raise InputError(f"blocks can only be appended at a block boundary; {len(self._pending[0])} frames "
+                             "are waiting for a block")
+        if part.first_frame != self.first_frame + self.frame_count:
+            raise InputError(f"blocks from frame {part.first_frame}, expected frame {self.first_frame + self.frame_count}")
+        if (self.residual is None) != (not part.residuals) or (part.residuals and len(part.residuals) != len(part.blocks)):
+            raise InputError("appended blocks must have a residual block each exactly when the archive has a residual layer")
+        if len(part.times) and self._times and part.times[0] <= self._times[-1][-1]:
+            raise InputError(f"times must increase across chunks: {part.times[0]} after {self._times[-1][-1]}",
+                             frame=part.first_frame)
+        self._blocks.extend(part.blocks)
+        self._residuals.extend(part.residuals)
+        if len(part.times):
+            self._times.append(np.asarray(part.times))
+        self.frame_count += len(part.times)
+
+    def _flush(self):
         if self._pending is not None:
             self._emit(self._pending)
             self._pending = None
+
+    def finish(self) -> bytes:
+        """The whole archive."""
+        self._flush()
+        if self.first_frame != 0:
+            raise InputError(f"a writer that starts at frame {self.first_frame} gives blocks (take_blocks), not an archive")
         if not self._blocks:
             raise InputError("an archive needs at least 1 frame")
         times = np.concatenate(self._times)
@@ -151,6 +188,16 @@ class ArchiveWriter:
             return assemble(fixed, head, self._blocks)
         return assemble(fixed, head, self._blocks, residual=(payloads.rsdl_payload(self.residual.max_error),
                                                              self._residuals))
+
+
+@dataclass
+class EncodedBlocks:
+    """Blocks of consecutive frames from ``first_frame``: ``blocks`` [(First_Frame, Block_Frames,
+    FBLK payload)], ``residuals`` (an RBLK payload per block, or empty) and the frame ``times``."""
+    first_frame: int
+    blocks: list
+    residuals: list
+    times: np.ndarray
 
 
 def _plan(rig: Rig, motion: Motion, quantization: dict) -> tuple[Steps, int, bool]:
