@@ -6,12 +6,19 @@ on a 16-frame slice of the bundled Sibernetic example, and the bytes of one of t
     python tools/make_golden.py --update     # after an intended change of the encoder's output
     python tools/make_golden.py --check
 
-The hashes hold for the pinned library versions (codec/pyproject.toml) on this kind of machine.
+The hashes hold for the pinned library versions (codec/pyproject.toml) on one kind of machine:
+BLAS kernels and numpy's SIMD loops round differently by CPU (AVX2 against AVX-512), and the fits
+and the physical model go through them, so each row names the numerics platform it was made on
+(:func:`platform_key`). ``--update`` replaces the current platform's rows and keeps the others'.
+The test requires the exact bytes on a platform the table has, and on any other the sizes of a
+recorded platform within 1% (a gross change still fails; the hashes are then added by
+``--update`` on such a machine).
 """
 from __future__ import annotations
 
 import argparse
 import hashlib
+import platform
 import sys
 from pathlib import Path
 
@@ -37,9 +44,32 @@ def outputs() -> dict[str, bytes]:
     return {name: stretchskin.encode(positions, faces, **opts) for name, opts in SETTINGS.items()}
 
 
-def table(outs) -> str:
-    rows = [f"{name}\t{len(data)}\t{hashlib.sha256(data).hexdigest()}" for name, data in outs.items()]
-    return "name\tbytes\tsha256\n" + "\n".join(rows) + "\n"
+def platform_key() -> str:
+    """The CPU's architecture and the x86 feature levels numpy's and OpenBLAS's kernels follow."""
+    from numpy._core._multiarray_umath import __cpu_features__ as features
+    levels = [k for k in ("X86_V2", "X86_V3", "X86_V4", "AVX512_SPR", "ASIMD", "SVE") if features.get(k)]
+    return "-".join([platform.machine()] + levels[-1:])
+
+
+HEAD = "platform\tname\tbytes\tsha256"
+
+
+def rows(outs, key: str | None = None) -> list[str]:
+    key = key or platform_key()
+    return [f"{key}\t{name}\t{len(data)}\t{hashlib.sha256(data).hexdigest()}" for name, data in outs.items()]
+
+
+def read_table() -> dict[str, list[str]]:
+    """{platform: its rows} of the golden table."""
+    out: dict[str, list[str]] = {}
+    if GOLDEN.exists():
+        for line in GOLDEN.read_text().splitlines()[1:]:
+            out.setdefault(line.split("\t", 1)[0], []).append(line)
+    return out
+
+
+def table(per_platform: dict[str, list[str]]) -> str:
+    return HEAD + "\n" + "".join(line + "\n" for key in sorted(per_platform) for line in per_platform[key])
 
 
 def main(argv=None) -> int:
@@ -48,17 +78,20 @@ def main(argv=None) -> int:
     g.add_argument("--update", action="store_true")
     g.add_argument("--check", action="store_true")
     args = ap.parse_args(argv)
-    text = table(outputs())
+    outs = outputs()
+    key = platform_key()
+    known = read_table()
     if args.update:
         GOLDEN.parent.mkdir(parents=True, exist_ok=True)
-        GOLDEN.write_text(text)
-        outs = outputs()
+        known[key] = rows(outs, key)
+        GOLDEN.write_text(table(known))
         for name, path in GOLDEN_BYTES.items():
             path.write_bytes(outs[name])
-        print(text, end="")
+        print("\n".join(known[key]))
         return 0
-    same = GOLDEN.exists() and GOLDEN.read_text() == text
-    print("golden encoder outputs match" if same else "golden encoder outputs differ:\n" + text)
+    same = known.get(key) == rows(outs, key)
+    print(f"golden encoder outputs match on {key}" if same else
+          f"golden encoder outputs differ on {key} (recorded: {', '.join(known) or 'none'}):\n" + "\n".join(rows(outs, key)))
     return 0 if same else 1
 
 

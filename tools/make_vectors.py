@@ -461,7 +461,7 @@ def expected_positions(data: bytes, frames: list[int]) -> np.ndarray:
         for k, f in enumerate(frames):
             i = a.header.block_of(f)
             step, q = a._block_residual(i)
-            p[k][sigma] += step * q[:, :, f - int(a.header.first_frames[i])].T
+            p[k][sigma] += step * q[f - int(a.header.first_frames[i])].T        # q: [n, 3, N]
     return p.astype("<f4")
 
 

@@ -28,7 +28,7 @@ from ..container.layout import (PREDICTOR_LINEAR, PREDICTOR_NONE, PREDICTOR_PREV
 from ..errors import CorruptError
 
 __all__ = ["PREDICTOR_NONE", "PREDICTOR_PREVIOUS", "PREDICTOR_LINEAR", "residuals", "unpredict",
-           "spatial_residuals", "unspatial", "zigzag", "unzigzag"]
+           "unpredict_frames", "spatial_residuals", "unspatial", "unspatial_frames", "zigzag", "unzigzag"]
 
 
 def zigzag(x: np.ndarray) -> np.ndarray:
@@ -101,3 +101,51 @@ def unspatial(y: np.ndarray, spatial: int, offset: int = 0, first: int = 0) -> n
         raise CorruptError(f"RBLK: a running sum over the vertices reaches {int(y[idx])}, beyond 2^30",
                            offset=offset, frame=first + int(idx[-1]))
     return y
+
+
+# -- the residual layer's decoder, frame-major: y [n, 3, N] (frame, plane, vertex in storage order) --
+#
+# The same arithmetic as :func:`unspatial` and :func:`unpredict`, on the layout the decoder adds
+# to its prediction. Running sums over frames are a loop of whole-frame vector additions (frames
+# are the outer axis), over vertices one ``cumsum`` along the contiguous axis. With int32 values
+# a sum may wrap past 2^31 only after it has left the checked range by less than 2^31, and the
+# check looks at every value, so the wrapped ones never hide an error (spec 15.2 lets a decoder
+# stop at the first sum beyond the bound).
+
+def _first_beyond(y: np.ndarray, bound: int) -> tuple[int, ...]:
+    return tuple(int(i) for i in np.unravel_index(int(np.argmax((y > bound) | (y < -bound))), y.shape))
+
+
+def unspatial_frames(y: np.ndarray, spatial: int, offset: int = 0, first: int = 0, predictor: int = -1) -> np.ndarray:
+    """Spec 15.2 step 2 in place on ``y`` [n, 3, N] (CORRUPT beyond 2^30). With ``predictor``
+    0 the values are the final ``q``, whose own check (2^28) covers this one."""
+    if spatial == SPATIAL_PREVIOUS:
+        np.cumsum(y, axis=-1, dtype=y.dtype, out=y)
+    if predictor != PREDICTOR_NONE and y.size and (y.max() > RESIDUAL_SUM_MAX or y.min() < -RESIDUAL_SUM_MAX):
+        f, c, e = _first_beyond(y, RESIDUAL_SUM_MAX)
+        raise CorruptError(f"RBLK: plane {c}: a running sum over the vertices reaches {int(y[f, c, e])}, beyond 2^30",
+                           offset=offset, frame=first + f)
+    return y
+
+
+def _running_sum_frames(x: np.ndarray, start: int) -> None:
+    for f in range(start + 1, x.shape[0]):
+        x[f] += x[f - 1]
+
+
+def unpredict_frames(x: np.ndarray, predictor: int, offset: int = 0, first: int = 0) -> np.ndarray:
+    """Spec 15.2 step 3 in place on ``x`` [n, 3, N] (the rules of :func:`unpredict`; CORRUPT
+    where a value exceeds 2^28, or for Predictor 2 a difference exceeds 2^29)."""
+    if predictor == PREDICTOR_PREVIOUS:
+        _running_sum_frames(x, 0)
+    elif predictor == PREDICTOR_LINEAR and x.shape[0] > 1:
+        _running_sum_frames(x, 1)             # x[1:] now holds d[f] = q[f] - q[f-1]
+        d = x[1:]
+        if d.max() > 2 * QMAX or d.min() < -2 * QMAX:
+            raise CorruptError("RBLK: a decoded value exceeds 2^28 in magnitude", offset=offset, frame=first)
+        _running_sum_frames(x, 0)
+    if x.size and (x.max() > QMAX or x.min() < -QMAX):
+        f, c, e = _first_beyond(x, QMAX)
+        raise CorruptError(f"RBLK: plane {c} value {int(x[f, c, e])} exceeds 2^28 in magnitude",
+                           offset=offset, frame=first + f, vertex=e)
+    return x

@@ -23,7 +23,7 @@ from .meta import frame_times, parse_meta, source_ids
 from .motion import affine, reconstruct
 from .residual import parse_rblk, parse_rsdl
 from .skin import parse_skin
-from .skinning import Skinner
+from .skinning import ResidualPrediction, Skinner
 from .stream import parse_block, parse_strm
 
 
@@ -87,13 +87,11 @@ class Archive:
         self._pivots = pivots
         self._orient = quat_to_matrix(ori)
         self.max_error = None
-        self._skinner64 = None
+        self._prediction = None
         self._residual_cache = (None, None)
         if table.has_residual:
             self.max_error = parse_rsdl(payload(layout.RSDL), c[layout.RSDL].payload_offset)
-            self._skinner64 = Skinner(bp.vertices, idx, wq.astype(np.float64) / wmax, b, dtype=np.float64)
-            self._input_order = np.empty_like(bp.storage_order)          # vertex i is element _input_order[i]
-            self._input_order[bp.storage_order] = np.arange(len(bp.storage_order))
+            self._prediction = ResidualPrediction(bp.vertices, idx, wq.astype(np.float64) / wmax, b, bp.storage_order)
         else:
             self._skinner = Skinner(bp.vertices, idx, wq.astype(np.float64) / wmax, b)
         self.frame_count = f
@@ -116,7 +114,7 @@ class Archive:
         return self.max_error is not None
 
     def _block_residual(self, i: int) -> tuple[float, np.ndarray]:
-        """(Step, q int64 [3, N, n]) of block ``i`` (storage order)."""
+        """(Step, q int32 or int64 [n, 3, N]) of block ``i`` (storage order)."""
         if self._residual_cache[0] == i:
             return self._residual_cache[1]
         ref = self._table.residuals[i]
@@ -202,7 +200,7 @@ class Archive:
                 if self.has_residual:
                     self._predict_and_correct(m, batch, at, rows, residual)
                 else:
-                    self._skinner.positions(m, out=rows)
+                    self._skinner.positions(m, out=rows, first=at)
                 at += len(q)
                 batch = []
         return out
@@ -210,20 +208,14 @@ class Archive:
     def _predict_and_correct(self, m, batch, at, rows, residual: bool):
         """Spec 15.2: the float64 prediction (spec 10) plus Step q of each block, rounded once
         to float32 into ``rows``."""
-        p = self._skinner64.positions(m)                                  # n, N, 3 float64
+        p = self._prediction.predict(m, at)                               # n, 3, N float64, storage order
         if residual:
             k = 0
             for i, lo, hi, _ in batch:
-                view = p[k:k + hi - lo].transpose(2, 1, 0)                # [3, N, n] like the residual
-                view += self._residual_rows(i, lo, hi)
+                step, q = self._block_residual(i)
+                p[k:k + hi - lo] += step * q[lo:hi]
                 k += hi - lo
-        rows[...] = p
-
-    def _residual_rows(self, i: int, lo: int, hi: int) -> np.ndarray:
-        """``Step q`` of frames ``lo:hi`` of block ``i``, float64 [3, N, n] in input vertex order
-        (storage to input order in one gather)."""
-        step, q = self._block_residual(i)
-        return step * q[:, self._input_order, lo:hi]
+        self._prediction.output(p, rows)
 
     def residuals(self, start: int = 0, stop: int | None = None) -> np.ndarray:
         """The decoded residual ``Step q`` float32 [stop - start, N, 3] in the input's vertex order
@@ -232,7 +224,8 @@ class Archive:
         out = np.zeros((stop - start, self.rig.vertex_count, 3), dtype=np.float32)
         if self.has_residual:
             for i, lo, hi, first in self._blocks_in(start, stop):
-                out[first - start:first - start + hi - lo] = self._residual_rows(i, lo, hi).transpose(2, 1, 0)
+                step, q = self._block_residual(i)
+                self._prediction.output(step * q[lo:hi], out[first - start:first - start + hi - lo])
         return out
 
     def frame(self, i: int) -> np.ndarray:

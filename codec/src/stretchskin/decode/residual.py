@@ -1,8 +1,9 @@
 """RSDL and RBLK chunks: the residual layer (spec section 15).
 
 ``parse_rsdl`` gives the bound the file promises; ``parse_rblk`` gives one block's step and its
-integers ``q`` [3, N, n] (coordinate, vertex in storage order, frame), after undoing the spatial
-and the temporal prediction with :mod:`stretchskin.common.predict`.
+integers ``q`` [n, 3, N] (frame, coordinate, vertex in storage order: the layout the decoder adds
+to its prediction), after undoing the spatial and the temporal prediction with
+:mod:`stretchskin.common.predict`.
 """
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ import math
 
 import numpy as np
 
-from ..common.predict import unpredict, unspatial, unzigzag
+from ..common.predict import unpredict_frames, unspatial_frames, unzigzag
 from ..container import layout
 from ..errors import CorruptError, ReservedValueError
 from .zstd import decompress_exact
@@ -31,7 +32,7 @@ def parse_rsdl(payload, offset: int) -> float:
 
 def parse_rblk(payload, offset: int, first_frame: int, frame_count: int, vertex_count: int, max_error: float,
                limits: layout.Limits) -> tuple[float, np.ndarray]:
-    """(Step, q int64 [3, N, n]) of one RBLK payload (spec 15.2), every constraint checked."""
+    """(Step, q int32 or int64 [n, 3, N]) of one RBLK payload (spec 15.2), every constraint checked."""
     h = layout.RBLK_HEAD
     if len(payload) < h.size:
         raise CorruptError(f"RBLK: expected at least {h.size} bytes, found {len(payload)}", offset=offset)
@@ -59,16 +60,27 @@ def parse_rblk(payload, offset: int, first_frame: int, frame_count: int, vertex_
     data = decompress_exact(payload[h.size:], sum(widths) * per_plane, offset + h.size, f"RBLK at frame {first}",
                             limits)
     # int32 holds every partial sum that the checks of steps 2 and 3 can meet when values have
-    # at most 2 bytes: a sum leaves [-2^30, 2^30] by less than 2^16 first, and is reported there
+    # at most 2 bytes (see common.predict); 4-byte values take int64
     dtype = np.int32 if max(widths) <= 2 else np.int64
-    q = np.zeros((3, vertex_count, n), dtype=dtype)
+    y = (np.empty if all(widths) else np.zeros)((n, 3, vertex_count), dtype=dtype)   # frame-major, storage order
     at = 0
     for c, w in enumerate(widths):
         if w:
-            # "Width[c] byte planes of N n bytes each: byte plane k holds byte k of every element"
-            planes = np.frombuffer(data, dtype=np.uint8, count=w * per_plane, offset=at).reshape(w, per_plane)
-            u = np.ascontiguousarray(planes.T).view(f"<u{w}").reshape(vertex_count, n)
-            q[c] = unzigzag(u, dtype)
+            # "Width[c] byte planes of N n bytes each: byte plane k holds byte k of every element",
+            # element e n + f; each byte plane is turned frame-major while it is still bytes
+            planes = np.frombuffer(data, dtype=np.uint8, count=w * per_plane, offset=at).reshape(w, vertex_count, n)
+            if w <= 2:
+                # zigzag^-1 in the values' own width: (u >> 1) XOR -(u AND 1) wraps to the signed value
+                utype = np.uint8 if w == 1 else np.uint16
+                u = planes[0].astype(utype)
+                if w == 2:
+                    u |= planes[1].astype(utype) << 8
+                y[:, c, :] = ((u >> 1) ^ (0 - (u & 1)).astype(utype)).view(f"i{w}").T
+            else:
+                u = planes[0].T.astype(dtype)
+                for k in range(1, w):
+                    u |= planes[k].T.astype(dtype) << (8 * k)
+                y[:, c, :] = unzigzag(u, dtype)
             at += w * per_plane
-    q = unpredict(unspatial(q, spatial, offset, first), predictor, offset, first, "RBLK")
-    return step, q.astype(np.int32)             # |q| <= 2^28, checked
+    return step, unpredict_frames(unspatial_frames(y, spatial, offset, first, predictor), predictor, offset, first)
+

@@ -16,6 +16,7 @@ import numpy as np
 from ..common.predict import residuals, spatial_residuals, zigzag
 from ..container import layout
 from ..container.chunks import zstd_compressor
+from ..decode.skinning import ResidualPrediction
 from ..errors import InputError
 from .payloads import plane_width
 
@@ -62,37 +63,40 @@ class ResidualStats:
 
 
 class ResidualCoder:
-    """Codes blocks for one archive: ``block(x, p, first)`` with the input ``x`` [n, N, 3] and the
-    prediction ``p`` (float64, the reference decoder's) in the input's vertex order."""
+    """Codes blocks for one archive: ``block(x, p, first)`` with the input ``x`` [n, N, 3] (input
+    vertex order) and the prediction ``p`` of ``prediction`` (float64 [n, 3, N], storage order:
+    :class:`stretchskin.decode.skinning.ResidualPrediction`, the reference decoder's own)."""
 
-    def __init__(self, max_error: float, storage_order: np.ndarray, rest_magnitude: float):
+    def __init__(self, max_error: float, prediction: ResidualPrediction, rest_magnitude: float):
         if not (math.isfinite(max_error) and 0 < max_error <= layout.MAX_MAGNITUDE):
             raise InputError(f"max_error must be a finite number > 0 and at most 2^48, got {max_error!r}")
         self.max_error = float(max_error)
-        self.sigma = np.asarray(storage_order)
+        self.prediction = prediction
+        self.sigma = prediction.storage_order
         self.rest_magnitude = float(rest_magnitude)
         self.stats = ResidualStats()
         self.measure = None                # a metrics.ErrorAccumulator, to measure what decodes
 
     def block(self, x: np.ndarray, p: np.ndarray, first: int, translation_magnitude: float):
         """(RBLK payload, decoded float32 [n, N, 3]) for frames ``first ..`` of ``x``."""
-        x64 = np.asarray(x, dtype=np.float64)
+        x_in = np.asarray(x, dtype=np.float64)
+        x64 = x_in[:, self.sigma, :].transpose(0, 2, 1)                       # n, 3, N like p
         e = self.max_error
         step = step_for(e, self.rest_magnitude, float(max(np.abs(x64).max(), np.abs(p).max())), translation_magnitude)
         r = x64 - p
         q = np.rint(r / step)
         if np.abs(q).max(initial=0) > layout.QMAX:
-            f, i, c = np.unravel_index(int(np.argmax(np.abs(q))), q.shape)
-            raise InputError(f"a particle is {abs(r[f, i, c]):g} from the skin's prediction, more than 2^28 steps of "
-                             f"{step:g}: loosen max_error", frame=first + int(f), vertex=int(i))
+            f, c, k = np.unravel_index(int(np.argmax(np.abs(q))), q.shape)
+            raise InputError(f"a particle is {abs(r[f, c, k]):g} from the skin's prediction, more than 2^28 steps of "
+                             f"{step:g}: loosen max_error", frame=first + int(f), vertex=int(self.sigma[k]))
         q = q.astype(np.int64)
-        decoded = (p + step * q).astype(np.float32)
-        bad = np.abs(decoded.astype(np.float64) - x64) > e
+        decoded = self.prediction.output(p + step * q)                       # what the decoder computes
+        bad = np.abs(decoded.astype(np.float64) - x_in) > e
         if bad.any():                          # cannot happen with the margins of step_for; never ship it
             f, i, c = np.argwhere(bad)[0]
-            raise AssertionError(f"residual layer: frame {first + f} vertex {i} decodes {abs(decoded[f, i, c] - x64[f, i, c])!r} "
+            raise AssertionError(f"residual layer: frame {first + f} vertex {i} decodes {abs(decoded[f, i, c] - x_in[f, i, c])!r} "
                                  f"from the input, beyond {e!r}")
-        q3 = np.ascontiguousarray(q[:, self.sigma, :].transpose(2, 1, 0))        # 3, N (storage order), n
+        q3 = np.ascontiguousarray(q.transpose(1, 2, 0))                      # 3, N (storage order), n
         predictor, spatial = self._choose(q3)
         widths, data = _planes(q3, predictor, spatial)
         n = x.shape[0]
@@ -101,7 +105,7 @@ class ResidualCoder:
         st = self.stats
         st.max_abs_residual = max(st.max_abs_residual, float(np.abs(r).max(initial=0)))
         if self.measure is not None:
-            self.measure.add(x64, decoded)
+            self.measure.add(x_in, decoded)
         st.bytes += len(payload)
         st.modes[(predictor, spatial)] = st.modes.get((predictor, spatial), 0) + 1
         return payload, decoded

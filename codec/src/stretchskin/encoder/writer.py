@@ -27,7 +27,7 @@ from ..container.chunks import assemble
 from ..decode.bones import parse_bones
 from ..decode.motion import affine
 from ..decode.skin import parse_skin
-from ..decode.skinning import Skinner
+from ..decode.skinning import ResidualPrediction
 from ..errors import InputError
 from ..geometry import quat_to_matrix
 from ..model import Motion, Rig
@@ -90,10 +90,10 @@ class ArchiveWriter:
         idx, wq, wmax = parse_skin(memoryview(self._skin), 0, n, self.rig.bone_count, self._bind.storage_order,
                                    layout.HARD_LIMITS)
         self._pivots, self._orient = self._quantize.pivots, self._quantize.orient      # parsed from BONE
-        self._skinner = Skinner(self.rig.vertices, idx, wq.astype(np.float64) / wmax, self.rig.bone_count,
-                                dtype=np.float64)
+        self._prediction = ResidualPrediction(self.rig.vertices, idx, wq.astype(np.float64) / wmax,
+                                              self.rig.bone_count, self._bind.storage_order)
         rest = float(np.abs(self.rig.vertices.astype(np.float64)).max())
-        self.residual = ResidualCoder(max_error, self._bind.storage_order, rest)
+        self.residual = ResidualCoder(max_error, self._prediction, rest)
 
     @property
     def static_bytes(self) -> int:
@@ -138,7 +138,7 @@ class ArchiveWriter:
         if self.residual is not None:
             _, g, t, s, x = parts
             m = affine(linear_parts(g, s, self._orient), t, self._pivots, first)
-            prediction = self._skinner.positions(m)
+            prediction = self._prediction.predict(m, first)
             payload, _ = self.residual.block(x, prediction, first, float(np.abs(m[..., 3]).max()))
             self._residuals.append(payload)
 
