@@ -4,12 +4,17 @@
  * parameters, and overlays a ground truth (.npz or raw .f32 frames) with the per-vertex error
  * as a colour map. An archive with a residual layer (format 1.1) is shown exactly: the residual
  * is added after GPU skinning (three/index.ts; a checkbox shows the skin alone), and its
- * magnitude |Step q| per vertex can be shown as a colour map instead of the error. Test hooks
- * live on `window.__ssk`.
+ * magnitude |Step q| per vertex can be shown as a colour map instead of the error. A URL is
+ * read with range requests (src/remote.ts): the part before the first block at once, then the
+ * block of each frame shown, with a loading state while it arrives (and the next block fetched
+ * ahead while playing); from a server without range support it is streamed whole instead, and
+ * plays while it downloads. Test hooks live on `window.__ssk`.
  */
 import * as THREE from "three";
 import { OrbitControls } from "three/examples/jsm/controls/OrbitControls.js";
-import { Archive, loadDraco, openArchive, openArchiveStream, StreamingArchive } from "../src/index.js";
+import {
+  Archive, loadDraco, openArchive, openArchiveStream, openArchiveUrl, RemoteArchive, RemoteSourceError, StreamingArchive,
+} from "../src/index.js";
 import { SkinnedArchive } from "../three/index.js";
 import { readBackSkinnedPositions } from "../three/readback.js";
 import { groundTruthFromNpz } from "./npz.js";
@@ -19,6 +24,8 @@ const $ = <T extends HTMLElement = HTMLElement>(id: string) => document.getEleme
 interface Hooks {
   state: "idle" | "loading" | "ready" | "error";
   frame: number;
+  /** True while the block of a frame asked for is being fetched (an archive read by range requests). */
+  loading: boolean;
   framesShown: number;
   renderedFrames: number;
   fps: number;
@@ -39,7 +46,7 @@ interface Hooks {
   setResidualMap: (on: boolean) => void;
 }
 const hooks: Hooks = {
-  state: "idle", frame: -1, framesShown: 0, renderedFrames: 0, fps: 0, errors: [], colourMap: "none", THREE,
+  state: "idle", frame: -1, loading: false, framesShown: 0, renderedFrames: 0, fps: 0, errors: [], colourMap: "none", THREE,
   bench: () => ({ frames: 0, ms: 0, fps: 0 }), setPlaying: () => undefined, showFrame: () => undefined,
   setResidualApplied: () => undefined, setResidualMap: () => undefined,
 };
@@ -98,6 +105,7 @@ let playTime = 0;             // archive time of the playhead, seconds
 let shown = -1;
 let gt: { frames: Float32Array[]; map: Map<number, number> } | undefined;
 let gtPoints: THREE.Points | undefined;
+let wanted = -1;              // a frame whose block is being fetched, shown when it arrives
 let cpu = new Float32Array(0);
 let residual = new Float32Array(0);
 let dracoModule: unknown;
@@ -125,7 +133,7 @@ function describe(a: Archive, size: number | undefined) {
     ["residual", a.maxError !== null ? `every coordinate within ${a.maxError.toExponential(3)} ${m.unit}`
       : "none (skin only, no bound)"],
     ["unit", `${m.unit}${m.unit_m ? ` (${m.unit_m} m)` : ""}`],
-    ["file size", size ? `${size} bytes` : "(streaming)"],
+    ["file size", size ? `${size} bytes${a instanceof RemoteArchive ? " (range requests)" : ""}` : "(streaming)"],
     ["producer", String(m.producer ?? "-")],
     ["format", `${a.version[0]}.${a.version[1]}`],
   ];
@@ -166,6 +174,8 @@ function install(a: Archive, size?: number) {
   gt = undefined;
   archive = a;
   hooks.archive = a;
+  wanted = -1;
+  setLoading("");
   const applied = $<HTMLInputElement>("applyres");
   applied.disabled = !a.hasResidual;
   $<HTMLInputElement>("resmap").disabled = !a.hasResidual;
@@ -207,8 +217,18 @@ async function openBytes(bytes: Uint8Array) {
   install(a, bytes.length);
 }
 
+/** Open `url` with range requests; from a server that does not answer them, stream it whole. */
 async function openUrl(url: string) {
   hooks.state = "loading";
+  try {
+    const a = await openArchiveUrl(url, { dracoModule: await draco() });
+    install(a, a.size);
+    showArrived(a);
+    return;
+  } catch (e) {
+    if (!(e instanceof RemoteSourceError && (e.reason === "no-range" || e.reason === "range"))) throw e;
+    console.info(`${e.message}; streaming the whole file instead`);
+  }
   const res = await fetch(url);
   if (!res.ok) throw new Error(`GET ${url}: HTTP ${res.status}`);
   const a: StreamingArchive = await openArchiveStream(res, {
@@ -217,6 +237,45 @@ async function openUrl(url: string) {
   });
   install(a);
   a.complete.then(() => describe(a, a.received), fail);
+}
+
+/** Bytes received from the server of an archive read by range requests. */
+function showArrived(a: RemoteArchive) {
+  $("s-arrived").textContent = `${a.bytesReceived} of ${a.size} bytes, ${a.requests} range requests`;
+}
+
+function setLoading(text: string) {
+  hooks.loading = text !== "";
+  $("loading").textContent = text;
+  $("loading").classList.toggle("hidden", !hooks.loading);
+}
+
+/** Fetch the block of frame `f` and show `f` when it arrives, unless another frame was asked
+ * for meanwhile. */
+function fetchFrame(a: RemoteArchive, f: number) {
+  wanted = f;
+  const b = a.blockOf(f), [start, end] = a.blockRange(b);
+  setLoading(`loading block ${b} (${end - start} bytes) for frame ${f}`);
+  a.load(f).then(() => {
+    if (archive !== a) return;
+    showArrived(a);
+    if (wanted !== f) return;
+    wanted = -1;
+    setLoading("");
+    showFrame(f);
+  }, (e) => {
+    if (archive !== a) return;
+    wanted = -1;
+    setLoading("");
+    fail(e);
+  });
+}
+
+/** While playing, the next block is fetched ahead. */
+function fetchAhead(a: RemoteArchive, f: number) {
+  const next = a.blockOf(f) + 1;
+  if (next >= a.stream.blockCount || a.isLoaded(a.stream.firstFrames[next])) return;
+  a.loadBlock(next).then(() => { if (archive === a) showArrived(a); }, fail);
 }
 
 // --- frames ---------------------------------------------------------------------------------
@@ -240,6 +299,13 @@ function showFrame(f: number) {
   if (avail === 0) return;                  // no block has arrived yet
   f = Math.max(0, Math.min(f, avail - 1));
   if (f === shown) return;
+  if (archive instanceof RemoteArchive) {
+    if (!archive.isLoaded(f)) {
+      if (wanted !== f) fetchFrame(archive, f);
+      return;
+    }
+    if (playing) fetchAhead(archive, f);
+  }
   player.setFrame(f);
   shown = f;
   hooks.frame = f;
@@ -432,6 +498,7 @@ function tick(now: number) {
     let f = frameAt(playTime);
     if (f >= available()) { f = available() - 1; playTime = archive.time(f); }   // wait for the download
     try { showFrame(f); } catch (e) { fail(e); setPlaying(false); }
+    if (f !== shown && shown >= 0) playTime = archive.time(shown);   // wait for the block's fetch
   } else if (archive && shown < 0 && available() > 0) {
     showFrame(frameAt(playTime));           // the first block of a download has arrived
   }

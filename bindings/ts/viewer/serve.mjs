@@ -1,12 +1,14 @@
 // `npm run viewer [-- FILE.ssk] [--port N]`: bundles the viewer with esbuild and serves it, the
-// draco wasm decoder and tests/vectors/ from 127.0.0.1 (nothing from a CDN). A path under
-// /slow/ is the same file sent 512 bytes every 25 ms, to watch (and test) playing while the
-// archive downloads.
+// draco wasm decoder and tests/vectors/ from 127.0.0.1 (nothing from a CDN), answering range
+// requests (tools/range-server.mjs), so that `?src=` reads an archive block by block. A path
+// under /slow/ is the same file sent whole (no range support) 512 bytes every 25 ms, to watch
+// (and test) playing while the archive downloads.
 import { createServer } from "node:http";
-import { createReadStream, existsSync, readFileSync, statSync } from "node:fs";
+import { existsSync, readFileSync, statSync } from "node:fs";
 import { dirname, extname, join, resolve, sep, basename } from "node:path";
 import { fileURLToPath } from "node:url";
 import * as esbuild from "esbuild";
+import { sendFile } from "../tools/range-server.mjs";
 
 const here = dirname(fileURLToPath(import.meta.url));
 const pkg = resolve(here, "..");
@@ -38,8 +40,9 @@ const TYPES = { ".html": "text/html; charset=utf-8", ".js": "text/javascript", "
   ".wasm": "application/wasm", ".ssk": "application/octet-stream", ".f32": "application/octet-stream",
   ".npz": "application/octet-stream", ".tsv": "text/plain; charset=utf-8" };
 
-function route(url) {
+function route(url, files) {
   const path = decodeURIComponent(new URL(url, "http://x").pathname);
+  if (files[path]) return files[path];
   if (path === "/" || path === "/index.html") return join(here, "index.html");
   if (path === "/main.js" || path === "/main.js.map") return join(here, "dist", path.slice(1));
   if (path === "/draco_decoder.wasm") return join(pkg, "node_modules", "draco3d", "draco_decoder.wasm");
@@ -62,22 +65,21 @@ function trickle(p, res) {
   }, 25);
 }
 
-export function serve(listenPort = port) {
+/** Serve the viewer on 127.0.0.1:`listenPort` (0: any free port); `files` ({ "/path": file })
+ * adds files to serve. */
+export function serve(listenPort = port, files = {}) {
   const server = createServer((req, res) => {
     const slow = (req.url ?? "").startsWith("/slow/");
-    const p = route(slow ? req.url.slice("/slow".length) : req.url ?? "/");
+    const p = route(slow ? req.url.slice("/slow".length) : req.url ?? "/", files);
     if (!p || !existsSync(p) || !statSync(p).isFile()) {
       res.writeHead(404, { "content-type": "text/plain" });
       res.end("not found\n");
       return;
     }
-    res.writeHead(200, {
-      "content-type": TYPES[extname(p)] ?? "application/octet-stream",
-      "content-length": statSync(p).size,
-      "cache-control": "no-store",
-    });
-    if (slow) trickle(p, res);
-    else createReadStream(p).pipe(res);
+    const type = TYPES[extname(p)] ?? "application/octet-stream";
+    if (!slow) { sendFile(req, res, p, { type }); return; }
+    res.writeHead(200, { "content-type": type, "content-length": statSync(p).size, "cache-control": "no-store" });
+    trickle(p, res);
   });
   return new Promise((ok) => server.listen(listenPort, "127.0.0.1", () => ok(server)));
 }

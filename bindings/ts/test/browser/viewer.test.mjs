@@ -4,7 +4,10 @@
 // decoder) positions within tau_f, and saves test-results/viewer.png. Archives with a residual
 // layer (tests/vectors/valid/residual-*.ssk): the GPU read-back, with the residual attribute
 // added after skinning, matches the Python decoder's positions within tau_f, the skin alone does
-// not, and test-results/viewer-residual.png shows the residual magnitude as a colour map.
+// not, and test-results/viewer-residual.png shows the residual magnitude as a colour map. A
+// 5 MB archive (tools/make_remote_archive.py, in a temporary folder) opened with `?src=` is read
+// by range requests: the viewer shows a middle frame after fetching its block alone, with a
+// loading state meanwhile, and the frame is the local decoder's.
 //
 // Which positions are checked, each against the expected (Python decoder) positions:
 // (a) read back from the GPU: three/readback.ts draws the vertices as points with three.js's
@@ -14,25 +17,32 @@
 // (c) the decoder's CPU path (archive.positions).
 import { test, before, after } from "node:test";
 import assert from "node:assert/strict";
-import { mkdirSync, mkdtempSync, rmSync, writeFileSync } from "node:fs";
+import { spawnSync } from "node:child_process";
+import { mkdirSync, mkdtempSync, readFileSync, rmSync, writeFileSync } from "node:fs";
 import { tmpdir } from "node:os";
 import { zipSync } from "fflate";
-import { join, dirname } from "node:path";
+import { join, dirname, resolve } from "node:path";
 import { fileURLToPath } from "node:url";
 import { launch, webglRenderer } from "./chromium.mjs";
 import { build, serve } from "../../viewer/serve.mjs";
 import { bboxDiagonal, frameError, largestTranslation, manifest, readExpected } from "../vectors.mjs";
+import { openArchive } from "../../dist/src/index.js";
 
 const here = dirname(fileURLToPath(import.meta.url));
 const results = join(here, "..", "..", "test-results");
 const row = manifest().find((r) => r.path === "valid/worm-100.ssk");
 
-let server, browser, page, base;
+let server, browser, page, base, bigDir;
 let consoleErrors = [];
+const ROOT = resolve(here, "..", "..", "..", "..");
 
 before(async () => {
+  bigDir = mkdtempSync(join(tmpdir(), "ssk-viewer-remote-"));
+  const made = spawnSync(process.env.PYTHON ?? join(ROOT, ".venv", "bin", "python"),
+    [join(ROOT, "tools", "make_remote_archive.py"), join(bigDir, "big.ssk"), "--mb", "5", "--residual"], { encoding: "utf8" });
+  assert.equal(made.status, 0, `make_remote_archive.py: ${made.stderr}`);
   await build();
-  server = await serve(0);
+  server = await serve(0, { "/big/big.ssk": join(bigDir, "big.ssk") });
   base = `http://127.0.0.1:${server.address().port}/`;
   browser = await launch();
   page = browser.page;
@@ -42,6 +52,7 @@ before(async () => {
 after(async () => {
   await browser?.close();
   server?.close();
+  if (bigDir) rmSync(bigDir, { recursive: true, force: true });
 });
 
 test("the viewer plays worm-100 with GPU skinning", async () => {
@@ -258,3 +269,38 @@ function npy(data, shape, descr = "<f4") {
   out.set(new Uint8Array(data.buffer, data.byteOffset, data.byteLength), 10 + header.length);
   return out;
 }
+
+test("?src= reads a 5 MB archive by range requests and shows a middle frame after fetching its block", async () => {
+  const bytes = new Uint8Array(readFileSync(join(bigDir, "big.ssk")));
+  const local = await openArchive(bytes);
+  const mid = local.frameCount >> 1, b = local.blockOf(mid);
+  await page.goto(`${base}?src=/big/big.ssk&autoplay=0`);
+  await page.waitForFunction(() => window.__ssk.state === "ready" || window.__ssk.state === "error", null, { timeout: 60000 });
+  assert.equal(await page.evaluate(() => window.__ssk.state), "ready", consoleErrors.join("\n"));
+  await page.waitForFunction(() => window.__ssk.frame === 0);           // block 0 fetched and shown
+  const opened = await page.evaluate(() => window.__ssk.archive.bytesReceived);
+  const asked = await page.evaluate((f) => {
+    window.__ssk.showFrame(f);
+    return { loading: window.__ssk.loading, text: document.getElementById("loading").textContent, frame: window.__ssk.frame };
+  }, mid);
+  assert.ok(asked.loading && asked.frame === 0, JSON.stringify(asked));
+  assert.match(asked.text, new RegExp(`loading block ${b} \\(\\d+ bytes\\) for frame ${mid}`));
+  await page.waitForFunction((f) => window.__ssk.frame === f && !window.__ssk.loading, mid, { timeout: 30000 });
+  const got = await page.evaluate((f) => ({
+    received: window.__ssk.archive.bytesReceived, requests: window.__ssk.archive.requests,
+    cpu: Array.from(window.__ssk.archive.positions(f)), readback: Array.from(window.__ssk.gpuReadback()),
+    m: Array.from(window.__ssk.archive.boneMatrices(f)), arrived: document.getElementById("s-arrived").textContent,
+  }), mid);
+  const [start, end] = [local.stream.blockOffsets[b], local.stream.blockOffsets[b + 1]];
+  assert.equal(got.received - opened, end - start, "the middle frame cost its block's bytes");
+  assert.ok(got.received < bytes.length / 20, `${got.received} of ${bytes.length} bytes received`);
+  const want = local.positions(mid);
+  assert.deepEqual(got.cpu, Array.from(want), "the decoder's positions are the local decoder's");
+  const D = bboxDiagonal(local.rig.vertices);
+  const r = frameError(got.readback, want, D, largestTranslation(got.m));
+  assert.ok(r.err <= r.tau, `GPU read-back error ${r.err} > tau_f ${r.tau}`);
+  assert.match(got.arrived, new RegExp(`^${got.received} of ${bytes.length} bytes`));
+  console.log(`# ?src= by range requests: ${bytes.length} bytes, ${local.stream.blockCount} blocks; opened with ${opened} bytes ` +
+    `(block 0 included), frame ${mid} after ${got.received} bytes in ${got.requests} requests`);
+  assert.deepEqual(consoleErrors, [], "no console error");
+});
