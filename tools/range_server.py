@@ -15,7 +15,8 @@ It answers ``HEAD`` (Content-Length, Accept-Ranges: bytes) and ``GET`` with one 
 ``Range: bytes=a-b`` (206 with Content-Range), ``bytes=a-`` and ``bytes=-n`` (the last n bytes),
 or without a Range header (200, the whole file); a range that starts past the end is 416.
 Several ranges in one header are refused (416): the readers here never send them. Only
-127.0.0.1; one thread per connection.
+127.0.0.1; one thread per connection. ``RangeServer(root, ranges=False)`` plays a server
+without range support.
 """
 from __future__ import annotations
 
@@ -33,6 +34,7 @@ _RANGE = re.compile(r"bytes=(\d*)-(\d*)$")
 
 class _Handler(BaseHTTPRequestHandler):
     protocol_version = "HTTP/1.1"            # keep-alive, as real servers and aiohttp use it
+    disable_nagle_algorithm = True           # headers and body go out at once (no 40 ms delayed-ACK stall)
 
     def log_message(self, format, *args):    # quiet
         pass
@@ -62,7 +64,7 @@ class _Handler(BaseHTTPRequestHandler):
         if p is None:
             return
         size = p.stat().st_size
-        header = self.headers.get("Range")
+        header = self.headers.get("Range") if self.server.ranges else None
         start, end, status = 0, size, HTTPStatus.OK
         if header is not None:
             m = _RANGE.match(header.strip())
@@ -100,9 +102,10 @@ class _Handler(BaseHTTPRequestHandler):
 class _Server(ThreadingHTTPServer):
     daemon_threads = True
 
-    def __init__(self, root: Path, port: int):
+    def __init__(self, root: Path, port: int, ranges: bool):
         super().__init__(("127.0.0.1", port), _Handler)
         self.root = Path(root).resolve()
+        self.ranges = ranges
         self.log: list[tuple[str, str, int, int, int]] = []
         self._lock = threading.Lock()
 
@@ -112,10 +115,11 @@ class _Server(ThreadingHTTPServer):
 
 
 class RangeServer:
-    """Serve ``root`` on 127.0.0.1 (a free port unless ``port``) in a background thread."""
+    """Serve ``root`` on 127.0.0.1 (a free port unless ``port``) in a background thread.
+    ``ranges=False`` ignores Range headers (a server without range support: always the whole file)."""
 
-    def __init__(self, root, port: int = 0):
-        self._server = _Server(Path(root), port)
+    def __init__(self, root, port: int = 0, ranges: bool = True):
+        self._server = _Server(Path(root), port, ranges)
         self._thread = None
 
     @property
