@@ -3,7 +3,7 @@
 
     python tools/make_remote_archive.py OUT.ssk --mb 30 [--residual]
 
-The real Sibernetic worm (``/work/shared/data/sibernetic/worm-alone-halfres.npz``, 157 frames x
+The real Sibernetic worm (``../shared/data/sibernetic/worm-alone-halfres.npz``, 157 frames x
 1,421 particles) is ping-ponged to :data:`SEED_FRAMES` frames and encoded once with the
 encoder's defaults (``--residual``: with the residual layer at the default bound; without it,
 the skin alone), in blocks of :data:`BLOCK_FRAMES` frames. That gives :data:`SEED_FRAMES` /
@@ -33,7 +33,7 @@ from pathlib import Path
 import msgpack
 import numpy as np
 
-WORM = Path("/work/shared/data/sibernetic/worm-alone-halfres.npz")
+WORM = Path(__file__).resolve().parents[2] / "shared" / "data" / "sibernetic" / "worm-alone-halfres.npz"
 SEED_FRAMES = 1024
 BLOCK_FRAMES = 128
 
