@@ -11,30 +11,38 @@
  * the chunk heads of the blocks (that would be one request per block): the index says where
  * each block lies.
  *
- * Checks, with the codes of the local decoder (spec section 13):
- * - at open: the signature and header; steps 1-6 of "Reading a chunk" for every chunk before
- *   block 0 (CRCs included); the payloads of META .. RSDL and the index (section 8), with
- *   Block_Offset of block 0 where the first FBLK's chunk header is (`CORRUPT`); the SEND chunk
- *   as the last 12 bytes, with every Block_Offset before it (`CORRUPT`). When the last 12 bytes
- *   are not SEND, the last block is fetched and scanned to the end of the file, which gives the
- *   local decoder's code (`TRUNCATED` for a file cut off, `CORRUPT` for bytes after SEND, ...);
- * - at the first use of a block: steps 1-6 over its bytes alone (its FBLK at Block_Offset, its
- *   RBLK right after with a residual layer, ancillary chunks after them; a chunk running past the
- *   block's end, or a second FBLK in it, is `CORRUPT`), then the CRCs of FBLK and RBLK and their
- *   payloads (sections 9 and 15), all before `load` resolves.
+ * Checks, in this order, with the codes of `openArchive` (spec section 13):
+ * - at open: the signature and header, and steps 1-6 of "Reading a chunk" for every chunk before
+ *   block 0 (CRCs included); the index: Block_Count entries, Block_Offset of block 0 where the
+ *   scan of those chunks stopped (at an FBLK's chunk header), offsets increasing, the last one
+ *   leaving room for a chunk before SEND; the SEND chunk as the file's last 12 bytes; then the
+ *   payloads of META .. RSDL and the index's other constraints (sections 4-8, 15.1), as
+ *   `openArchive` parses them;
+ * - at the first use of a block (`load`): steps 1-6 over its bytes alone, which must be its FBLK
+ *   at Block_Offset, its RBLK right after with a residual layer, then only ancillary chunks
+ *   (CRCs checked) up to the next block (or SEND); then the CRCs of FBLK and RBLK and their
+ *   payloads (sections 9 and 15.2), before `load` resolves.
+ * A file whose chunks disagree with its index (a check of the index or of a block's chunks
+ * fails) or that does not end with SEND is then scanned in full, fetched a window at a time, and
+ * checked as `openArchive` checks it, so that its fault has `openArchive`'s code; only such a
+ * file costs a whole download. A file that the first request brings whole is opened as
+ * `openArchive` opens it.
+ *
  * A server that does not answer with exactly the bytes asked for (HTTP 200 for a ranged request,
  * another status, a Content-Range or a body that is not the range asked for, a file that changed
  * between requests) gives a {@link RemoteSourceError}, never a wrong frame.
  *
- * The blocks' bytes are cached, the `cacheBlocks` least recently used ones kept.
+ * Fetched blocks are kept in a least-recently-used cache (`cacheBlocks`, `cacheBytes`).
  */
 import { Archive, BlockChunks, OpenOptions } from "./archive.js";
 import { DracoDecoderModule, loadDraco } from "./bindpose.js";
-import { ChunkOrderError, CorruptError, TruncatedError } from "./errors.js";
+import { CorruptError, StretchSkinError } from "./errors.js";
 import {
-  CHUNK_HEAD_SIZE, CHUNK_OVERHEAD, CHUNK_TYPE_SIZE, Limits, SEND, STRM, STRM_ENTRY_FIELD, crc32, resolveLimits, strmEntryOffset, view,
+  CHUNK_HEAD_SIZE, CHUNK_OVERHEAD, CHUNK_TYPE_SIZE, Limits, SEND, STRM, STRM_ENTRY_FIELD, crc32, resolveLimits,
+  strmEntryOffset, view,
 } from "./layout.js";
 import { ChunkScanner, payloadOffset } from "./reader.js";
+import { listedBlockOffsets } from "./stream.js";
 import { loadZstd } from "./zstd.js";
 
 export interface RemoteOptions extends OpenOptions {
@@ -46,8 +54,11 @@ export interface RemoteOptions extends OpenOptions {
   /** Bytes asked for by the first request, which also gives the file size (default 64 KiB);
    * what the chunks before block 0 need beyond it is asked for chunk by chunk. */
   firstRequestBytes?: number;
-  /** Blocks whose bytes are kept, least recently used dropped first (default 8, at least 1). */
+  /** Blocks whose bytes are kept, least recently used dropped first (default 256; the block in
+   * use is always kept) ... */
   cacheBlocks?: number;
+  /** ... and the bytes they may hold together (default 64 MiB). */
+  cacheBytes?: number;
 }
 
 /** What was wrong with a server's answer. */
@@ -65,7 +76,11 @@ export class RemoteSourceError extends Error {
 }
 
 const DEFAULT_FIRST_REQUEST = 64 << 10;
-const DEFAULT_CACHE_BLOCKS = 8;
+const DEFAULT_CACHE_BLOCKS = 256;
+const DEFAULT_CACHE_BYTES = 64 << 20;
+/** Bytes fetched per request while a file is scanned in full (only a file whose chunks disagree
+ * with its block index, or that does not end with SEND). */
+const FULL_SCAN_WINDOW = 1 << 20;
 const CONTENT_RANGE = /^bytes (\d+)-(\d+)\/(\d+|\*)$/;
 const UNSATISFIED_RANGE = /^bytes \*\/(\d+)$/;
 const HTTP_PARTIAL = 206;
@@ -192,15 +207,21 @@ function blockZeroHint(scanner: ChunkScanner, bytes: Uint8Array, most: number): 
   return end > scanner.wanted && end - scanner.wanted <= most ? end : 0;
 }
 
-/** The file's first bytes up to the first FBLK's chunk header, scanned (steps 1-6): `first`
- * bytes, then what the chunks need, all the way to block 0 once STRM is in. */
+/** The part of the file before block 0, scanned (steps 1-6): `first` bytes, then what the
+ * chunks need, all the way to block 0 once STRM's index is in. When `first` bytes hold the whole
+ * file, it is scanned in full, as openArchive scans it (`whole`). */
 async function readHead(src: RangeSource, limits: Limits, first: number) {
   let bytes = await src.get(0, first);
+  if (bytes.length === src.size) {
+    const scanner = new ChunkScanner(limits);
+    scanner.advance(bytes, true);
+    return { bytes, scanner, whole: true };
+  }
   const scanner = new ChunkScanner(limits, true);
   for (;;) {
     // with the whole file in, a structure that the end cuts off is TRUNCATED, as for openArchive
     scanner.advance(bytes, bytes.length === src.size);
-    if (scanner.atBlock) return { bytes, scanner };
+    if (scanner.atBlock) return { bytes, scanner, whole: false };
     const hint = blockZeroHint(scanner, bytes, first);
     const want = Math.min(src.size, Math.max(scanner.wanted, hint, bytes.length + 1));
     bytes = concat(bytes, await src.get(bytes.length, want));
@@ -215,49 +236,51 @@ const SEND_CHUNK = (() => {
   return c;
 })();
 
+/** Whether the index locates the blocks plausibly: Block_Offset of block 0 where the scan of the
+ * head stopped (at an FBLK's chunk header), offsets increasing, room for a chunk between the
+ * last one and SEND at `sendAt`. (The index's other constraints are parseStrm's.) */
+function plausibleIndex(scanner: ChunkScanner, sendAt: number): boolean {
+  const offsets = listedBlockOffsets(scanner.payloads.get(STRM)!);
+  if (!offsets || offsets[0] !== scanner.next || offsets[offsets.length - 1] + CHUNK_OVERHEAD > sendAt) return false;
+  return offsets.every((o, b) => b === 0 || o > offsets[b - 1]);
+}
+
+/** Steps 1-6 over the whole file, as openArchive runs them, fetched a window at a time. */
+async function scanInFull(src: RangeSource, limits: Limits): Promise<ChunkScanner> {
+  const s = new ChunkScanner(limits);
+  let base = 0, bytes = await src.get(0, Math.min(src.size, FULL_SCAN_WINDOW));
+  while (!s.advance(bytes, base + bytes.length === src.size, base)) {
+    base = s.next;
+    bytes = await src.get(base, Math.min(src.size, Math.max(s.wanted, base + FULL_SCAN_WINDOW)));
+  }
+  return s;
+}
+
+/**
+ * The chunks of the file disagree with its block index, or it does not end with SEND: it is
+ * scanned in full and its payloads and index checked, as openArchive does, so that its fault is
+ * reported with openArchive's code (the whole file is fetched).
+ */
+async function disagreement(src: RangeSource, limits: Limits, draco: DracoDecoderModule): Promise<never> {
+  const scanner = await scanInFull(src, limits);
+  new Archive(draco, scanner, () => new Uint8Array(0), limits);
+  throw new CorruptError("the block index and the chunks of the file disagree (the file changed while it was read?)");
+}
+
 /** An archive read through range requests; see {@link openArchiveUrl}. */
 export class RemoteArchive extends Archive {
   /** File size. */
   readonly size: number;
   private readonly cached = new Map<number, BlockChunks>();
+  private cachedBytes = 0;
   private readonly inFlight = new Map<number, Promise<void>>();
 
-  /** @internal Built by {@link openArchiveUrl}. */
-  constructor(draco: DracoDecoderModule, scanner: ChunkScanner, private readonly head: Uint8Array, limits: Limits,
-              private readonly source: RangeSource, private readonly sendAt: number,
-              private readonly cacheBlocks: number) {
+  /** @internal Built by {@link openArchiveUrl}; with `whole`, `head` is the whole file, scanned in full. */
+  constructor(private readonly draco: DracoDecoderModule, scanner: ChunkScanner, private readonly head: Uint8Array,
+              limits: Limits, private readonly source: RangeSource, private readonly whole: boolean,
+              private readonly cacheBlocks: number, private readonly cacheBytes: number) {
     super(draco, scanner, () => head, limits);
     this.size = source.size;
-    const h = this.stream, at = payloadOffset(scanner.critical.get(STRM)!);
-    const entry = (b: number) => ({ offset: at + strmEntryOffset(b) + STRM_ENTRY_FIELD.blockOffset });
-    // "the b-th FBLK chunk of the file starts at Block_Offset of block b"
-    if (h.blockOffsets[0] !== scanner.next) {
-      throw new CorruptError(`STRM: Block_Offset of block 0 is ${h.blockOffsets[0]}, the FBLK chunk is at ${scanner.next}`,
-        entry(0));
-    }
-  }
-
-  /**
-   * @internal The file's last 12 bytes are the SEND chunk, and every block starts before it.
-   * When they are not, the last block is scanned to the end of the file, as `openArchive` scans
-   * it, for the same code (TRUNCATED for a file cut off, CORRUPT for bytes after SEND, ...).
-   */
-  async _checkEnd(): Promise<void> {
-    const size = this.size, at = this.sendAt, h = this.stream, last = h.blockCount - 1, start = h.blockOffsets[last];
-    const bytesFrom = (from: number) => (size <= this.head.length ? Promise.resolve(this.head.subarray(from))
-      : this.source.get(from, size));
-    const tail = await bytesFrom(at);
-    if (tail.every((c, i) => c === SEND_CHUNK[i])) {
-      if (start + CHUNK_HEAD_SIZE <= at) return;
-      const strmAt = payloadOffset(this.scanner.critical.get(STRM)!);
-      throw new CorruptError(`STRM: Block_Offset of block ${last} is ${start}, the SEND chunk is at ${at}`,
-        { offset: strmAt + strmEntryOffset(last) + STRM_ENTRY_FIELD.blockOffset });
-    }
-    if (start >= size) {
-      throw new TruncatedError(`the file ends at ${size}, before block ${last} (Block_Offset ${start})`, { offset: size });
-    }
-    this.scanner.forBlock(last, start).advance(await bytesFrom(start), true, start);
-    throw new TruncatedError(`expected the file to end with the ${CHUNK_OVERHEAD}-byte SEND chunk`, { offset: at });
   }
 
   /** The URL read. */
@@ -283,21 +306,20 @@ export class RemoteArchive extends Archive {
   /** File offsets `start..end-1` of block `b`'s bytes: from its Block_Offset to the next one or SEND. */
   blockRange(b: number): [number, number] {
     const o = this.stream.blockOffsets;
-    return [o[b], b + 1 < o.length ? o[b + 1] : this.sendAt];
+    return [o[b], b + 1 < o.length ? o[b + 1] : this.size - CHUNK_OVERHEAD];
   }
 
-  /** True when frame `f` can be decoded now, without a request (its block's bytes are at hand). */
+  /** True when the frames of `f`'s block decode now, without a request (the block is loaded). */
   isLoaded(f: number): boolean {
-    const b = this.blockOf(f);
-    return this.cached.has(b) || this.blockRange(b)[1] <= this.head.length;
+    return this.whole || this.cached.has(this.blockOf(f));
   }
 
-  /** Fetch (unless at hand) and check the block that holds frame `f`; then its frames decode. */
+  /** Fetch (unless cached) and check the block that holds frame `f`; then its frames decode. */
   load(f: number): Promise<void> {
     return this.loadBlock(this.blockOf(f));
   }
 
-  /** Fetch (unless at hand) and check block `b`: its chunks, CRCs and payloads. */
+  /** Fetch (unless cached) and check block `b`: its chunks, CRCs and payloads. */
   loadBlock(b: number): Promise<void> {
     if (!(Number.isInteger(b) && b >= 0 && b < this.stream.blockCount)) {
       throw new RangeError(`block ${b} is outside 0..${this.stream.blockCount - 1}`);
@@ -325,68 +347,65 @@ export class RemoteArchive extends Archive {
   private async fetchBlock(b: number): Promise<void> {
     if (!this.blockChunks(b)) {
       const [start, end] = this.blockRange(b);
-      this.keep(b, this.scanBlock(b, await this.source.get(start, end), start, end));
+      // the first request may have brought the block already
+      const bytes = end <= this.head.length ? this.head.subarray(start, end) : await this.source.get(start, end);
+      let c: BlockChunks | null;
+      try {
+        c = this.scanBlock(b, bytes, start, end);
+      } catch (e) {
+        if (!(e instanceof StretchSkinError)) throw e;
+        c = null;
+      }
+      this.keep(b, c ?? await disagreement(this.source, this.limits, this.draco));
     }
     try {
+      // "MUST make it [the CRC check] before it uses any byte of that payload", then the payloads
       this.blockMotion(b);
       if (this.hasResidual) this.blockResidual(b);
     } catch (e) {
-      this.cached.delete(b);
+      this.drop(b);
       throw e;
     }
   }
 
   protected override blockChunks(block: number): BlockChunks | undefined {
+    if (this.whole) return super.blockChunks(block);
     const c = this.cached.get(block);
     if (c) {
       this.cached.delete(block);          // most recently used last
       this.cached.set(block, c);
-      return c;
     }
-    const [start, end] = this.blockRange(block);
-    if (end > this.head.length) return undefined;
-    return this.keep(block, this.scanBlock(block, this.head.subarray(start, end), start, end));
+    return c;
   }
 
   protected override notAtHand(block: number): Error {
     return new RangeError(`block ${block} is not loaded: await archive.load(frame) first`);
   }
 
-  private keep(block: number, c: BlockChunks): BlockChunks {
+  private keep(block: number, c: BlockChunks): void {
     this.cached.set(block, c);
+    this.cachedBytes += c.bytes.length;
     for (const old of this.cached.keys()) {
-      if (this.cached.size <= this.cacheBlocks) break;
-      this.cached.delete(old);
+      if (old === block || (this.cached.size <= this.cacheBlocks && this.cachedBytes <= this.cacheBytes)) break;
+      this.drop(old);
     }
-    return c;
   }
 
-  /** Steps 1-6 over block `b`'s bytes `start..end-1` alone: one FBLK at its start, then its RBLK
-   * with a residual layer, then only ancillary chunks, the last one ending at `end`. */
-  private scanBlock(b: number, bytes: Uint8Array, start: number, end: number): BlockChunks {
+  private drop(block: number): void {
+    const c = this.cached.get(block);
+    if (!c) return;
+    this.cached.delete(block);
+    this.cachedBytes -= c.bytes.length;
+  }
+
+  /** Steps 1-6 over block `b`'s bytes `start..end-1` alone; its chunks, or null unless they are
+   * an FBLK at `start`, its RBLK with a residual layer, then only ancillary chunks up to `end`. */
+  private scanBlock(b: number, bytes: Uint8Array, start: number, end: number): BlockChunks | null {
     const s = this.scanner.forBlock(b, start);
-    if (s.advance(bytes, false, start)) {
-      // SEND before the end of the block: "any byte after SEND is CORRUPT"
-      throw new CorruptError(`expected the end of the file after SEND, found ${this.size - end} more bytes`, { offset: end });
-    }
-    const whose = b + 1 < this.stream.blockCount ? `block ${b + 1}` : "SEND";
-    if (s.next !== end) {
-      throw new CorruptError(`block ${b}: the chunk at ${s.next} runs past the block's end, where ${whose} starts (${end})`,
-        { offset: s.next });
-    }
-    const fblk = s.blocks[0], strmAt = payloadOffset(this.scanner.critical.get(STRM)!);
-    if (!fblk || fblk.offset !== start) {
-      throw new CorruptError(`STRM: Block_Offset of block ${b} is ${start}, ` +
-        (fblk ? `the FBLK chunk is at ${fblk.offset}` : "no FBLK chunk starts there"),
-        { offset: strmAt + strmEntryOffset(b) + STRM_ENTRY_FIELD.blockOffset });
-    }
-    if (s.blocks.length > 1) {
-      throw new CorruptError(`block ${b}: a second FBLK chunk at ${s.blocks[1].offset}, before ${whose} at ${end}`,
-        { offset: s.blocks[1].offset });
-    }
-    if (this.hasResidual && s.residuals.length === 0) {
-      throw new ChunkOrderError(`expected chunk RBLK right after its FBLK, found ${whose}`, { offset: end });
-    }
+    if (s.advance(bytes, false, start) || s.next !== end) return null;     // SEND, or a chunk past the end
+    const fblk = s.blocks[0];
+    if (!fblk || fblk.offset !== start || s.blocks.length > 1) return null;
+    if (this.hasResidual && s.residuals.length === 0) return null;
     return { fblk, rblk: s.residuals[0], bytes, base: start };
   }
 }
@@ -400,12 +419,23 @@ export class RemoteArchive extends Archive {
  */
 export async function openArchiveUrl(url: string, opts: RemoteOptions = {}): Promise<RemoteArchive> {
   const limits = resolveLimits(opts.limits);
-  const cacheBlocks = Math.max(1, opts.cacheBlocks ?? DEFAULT_CACHE_BLOCKS);
+  const count = (name: keyof RemoteOptions, value: number) => {
+    const v = (opts[name] as number | undefined) ?? value;
+    if (!(Number.isInteger(v) && v >= 1)) throw new RangeError(`${name} must be an integer >= 1, got ${v}`);
+    return v;
+  };
+  const first = count("firstRequestBytes", DEFAULT_FIRST_REQUEST), cacheBlocks = count("cacheBlocks", DEFAULT_CACHE_BLOCKS);
+  const cacheBytes = count("cacheBytes", DEFAULT_CACHE_BYTES);
   const src = new RangeSource(url, opts.fetch ?? globalThis.fetch.bind(globalThis), opts.headers, opts.signal);
   const [draco] = await Promise.all([loadDraco(opts), loadZstd()]);
-  const { bytes, scanner } = await readHead(src, limits, Math.max(1, opts.firstRequestBytes ?? DEFAULT_FIRST_REQUEST));
-  const a = new RemoteArchive(draco, scanner, bytes, limits, src, src.size - CHUNK_OVERHEAD, cacheBlocks);
-  await a._checkEnd();
+  const { bytes, scanner, whole } = await readHead(src, limits, first);
+  if (!whole) {
+    const sendAt = src.size - CHUNK_OVERHEAD;
+    const plausible = plausibleIndex(scanner, sendAt);
+    const tail = plausible && (src.size <= bytes.length ? bytes.subarray(sendAt) : await src.get(sendAt, src.size));
+    if (!tail || !tail.every((c, i) => c === SEND_CHUNK[i])) await disagreement(src, limits, draco);
+  }
+  const a = new RemoteArchive(draco, scanner, bytes, limits, src, whole, cacheBlocks, cacheBytes);
   if (opts.verify) for (let b = 0; b < a.stream.blockCount; b++) await a.loadBlock(b);
   return a;
 }

@@ -93,6 +93,21 @@ function readIndex(payload: Uint8Array, offset: number, blockCount: number) {
   return { offsets, first, count };
 }
 
+/** Block_Offset of each block as the STRM payload lists them, unchecked (parseStrm checks them);
+ * null when the payload does not hold exactly Block_Count >= 1 entries, or an offset is beyond
+ * any file. For a random-access reader, which locates blocks before the payloads are parsed. */
+export function listedBlockOffsets(payload: Uint8Array): number[] | null {
+  if (payload.length < STRM_HEAD_SIZE) return null;
+  const count = view(payload).getUint32(STRM_FIELD.blockCount, true);
+  if (count < 1 || payload.length !== strmEntryOffset(count)) return null;
+  try {
+    return readIndex(payload, 0, count).offsets;
+  } catch (e) {
+    if (e instanceof CorruptError) return null;
+    throw e;
+  }
+}
+
 /** The index's constraints: frames per block, the tiling of 0..F-1, increasing offsets. */
 function checkIndex(offsets: number[], first: Uint32Array, count: Uint32Array, frameCount: number, offset: number,
                     limits: Limits): void {

@@ -3,8 +3,10 @@
 // repeated, by tools/make_remote_archive.py, written to a temporary folder) is opened and one
 // frame in its middle decoded; the bytes are those of the parts named below and nothing else,
 // and the frame is the local decoder's. Servers that break range access give a
-// RemoteSourceError; faults in a block give the local decoder's code; so does every vector of
-// the conformance manifest, and every proper prefix is TRUNCATED.
+// RemoteSourceError. Faults in a block, or at the end of the file, give the local decoder's code
+// (a payload's fault from the block alone, chunks that disagree with the index by a scan of the
+// file in full); so does every vector of the conformance manifest, and every proper prefix of a
+// valid vector is TRUNCATED.
 import { test, before, after } from "node:test";
 import assert from "node:assert/strict";
 import { spawnSync } from "node:child_process";
@@ -99,6 +101,7 @@ test("a middle frame of a 30 MB archive: only the head, the SEND chunk and its b
 test("blocks are fetched once while cached, least recently used dropped first", async () => {
   const log = [];
   const r = await openArchiveUrl("mem:big", { fetch: memoryFetch(bytes, log), cacheBlocks: 2 });
+  await assert.rejects(openArchiveUrl("mem:big", { fetch: memoryFetch(bytes), cacheBytes: 0 }), RangeError);
   const first = (b) => local.stream.firstFrames[b];
   const fetched = () => log.length;
   const n0 = fetched();
@@ -112,6 +115,11 @@ test("blocks are fetched once while cached, least recently used dropped first", 
   await r.loadBlock(11);
   assert.equal(fetched(), n0 + 4);
   assert.throws(() => r.loadBlock(local.stream.blockCount), RangeError);
+  // a byte bound: the block in use is kept even when it alone is beyond it
+  const s = await openArchiveUrl("mem:big", { fetch: memoryFetch(bytes, log), cacheBytes: 1 });
+  await s.loadBlock(10);
+  await s.loadBlock(11);
+  assert.ok(s.isLoaded(first(11)) && !s.isLoaded(first(10)));
 });
 
 test("servers that break range access give a RemoteSourceError", async () => {
@@ -173,35 +181,46 @@ function damaged(edit) {
 
 test("a damaged block, or a damaged end of file, gives the local decoder's code", async () => {
   const strm = local.chunks.find((c) => c.type === "STRM").offset;
+  const b = local.blockOf(mid), head = local.stream.blockOffsets[0], fblk = () => local.stream.blockOffsets[b];
+  // [what, code, whether the remote reader scans the whole file for it, edit]: a fault of a
+  // block's payload is found by decoding the block; chunks that disagree with the index, or an
+  // end that is not SEND, make the reader scan the whole file, as openArchive does
   const cases = [
-    ["a byte of the FBLK payload", 5, ({ copy, fblk }) => { copy[fblk + CHUNK_HEAD_SIZE + 20] ^= 1; }],
-    ["a byte of the RBLK payload", 5, ({ copy, rblk }) => { copy[rblk + CHUNK_HEAD_SIZE + 30] ^= 1; }],
-    ["FBLK Predictor 7 (CRC recomputed)", 3, ({ copy, fix, fblk }) => { copy[fblk + CHUNK_HEAD_SIZE + 8] = 7; fix(fblk); }],
-    ["FBLK First_Frame + 1 (CRC recomputed)", 6, ({ dv, fix, fblk }) => {
+    ["a byte of the FBLK payload", 5, false, ({ copy, fblk }) => { copy[fblk + CHUNK_HEAD_SIZE + 20] ^= 1; }],
+    ["a byte of the RBLK payload", 5, false, ({ copy, rblk }) => { copy[rblk + CHUNK_HEAD_SIZE + 30] ^= 1; }],
+    ["FBLK Predictor 7 (CRC recomputed)", 3, false, ({ copy, fix, fblk }) => { copy[fblk + CHUNK_HEAD_SIZE + 8] = 7; fix(fblk); }],
+    ["FBLK First_Frame + 1 (CRC recomputed)", 6, false, ({ dv, fix, fblk }) => {
       dv.setUint32(fblk + CHUNK_HEAD_SIZE, dv.getUint32(fblk + CHUNK_HEAD_SIZE, true) + 1, true); fix(fblk); }],
-    ["RBLK Step -1 (CRC recomputed)", 6, ({ dv, fix, rblk }) => { dv.setFloat64(rblk + CHUNK_HEAD_SIZE + 8, -1, true); fix(rblk); }],
-    ["RBLK made ancillary (rBLK, CRC recomputed)", 9, ({ copy, fix, rblk }) => { copy[rblk] = 0x72; fix(rblk); }],
-    ["RBLK type byte not a letter", 6, ({ copy, rblk }) => { copy[rblk + 1] = 0x31; }],
-    ["FBLK Length + 1", 6, ({ dv, fblk, fblkLength }) => { dv.setUint32(fblk + 4, fblkLength + 1, true); }],
-    ["RBLK Length past the block's end", 6, ({ dv, rblk, rblkLength }) => { dv.setUint32(rblk + 4, rblkLength + 1000, true); }],
-    ["Block_Offset of the middle block + 1 (CRC recomputed)", 6, ({ dv, fix }) => {
+    ["RBLK Step -1 (CRC recomputed)", 6, false, ({ dv, fix, rblk }) => {
+      dv.setFloat64(rblk + CHUNK_HEAD_SIZE + 8, -1, true); fix(rblk); }],
+    ["RBLK made ancillary (rBLK, CRC recomputed)", 9, true, ({ copy, fix, rblk }) => { copy[rblk] = 0x72; fix(rblk); }],
+    ["RBLK type byte not a letter", 6, true, ({ copy, rblk }) => { copy[rblk + 1] = 0x31; }],
+    ["FBLK Length + 1", 6, true, ({ dv, fblk, fblkLength }) => { dv.setUint32(fblk + 4, fblkLength + 1, true); }],
+    ["RBLK Length past the block's end", 6, true, ({ dv, rblk, rblkLength }) => {
+      dv.setUint32(rblk + 4, rblkLength + 1000, true); }],
+    ["Block_Offset of the middle block + 1 (CRC recomputed)", 6, true, ({ dv, fix }) => {
       const at = strm + CHUNK_HEAD_SIZE + 36 + 16 * local.blockOf(mid);
       dv.setUint32(at, dv.getUint32(at, true) + 1, true); fix(strm); }],
-    ["the file cut in the middle block", 4, ({ copy, rblk }) => copy.subarray(0, rblk + 5)],
-    ["the file cut in its last block", 4, ({ copy }) => copy.subarray(0, copy.length - 40)],
-    ["one byte after SEND", 6, ({ copy }) => { const c = new Uint8Array(copy.length + 1); c.set(copy); return c; }],
-    ["SEND's CRC", 5, ({ copy }) => { copy[copy.length - 1] ^= 1; }],
+    ["the file cut in the middle block", 4, true, ({ copy, rblk }) => copy.subarray(0, rblk + 5)],
+    ["the file cut in its last block", 4, true, ({ copy }) => copy.subarray(0, copy.length - 40)],
+    ["one byte after SEND", 6, true, ({ copy }) => { const c = new Uint8Array(copy.length + 1); c.set(copy); return c; }],
+    ["SEND's CRC", 5, true, ({ copy }) => { copy[copy.length - 1] ^= 1; }],
   ];
-  for (const [what, code, edit] of cases) {
+  for (const [what, code, full, edit] of cases) {
     const copy = damaged(edit);
     const localCode = await codeOf(async () => (await openArchive(copy)).positions(mid));
+    const log = [];
     const remoteCode = await codeOf(async () => {
-      const r = await openArchiveUrl("mem:", { fetch: memoryFetch(copy) });
+      const r = await openArchiveUrl("mem:", { fetch: memoryFetch(copy, log) });
       await r.load(mid);
       r.positions(mid);
     });
     assert.equal(localCode, code, `${what}: local`);
     assert.equal(remoteCode, localCode, `${what}: remote`);
+    // a scan in full reads up to the fault at least (all of the file for its end)
+    const fetched = log.reduce((a, [s, e]) => a + e - s, 0), [start, end] = [fblk(), local.stream.blockOffsets[b + 1]];
+    assert.equal(fetched, full ? fetched : head + CHUNK_HEAD_SIZE + CHUNK_OVERHEAD + end - start, what);
+    assert.equal(fetched > copy.length / 3, full, `${what}: ${fetched} of ${copy.length} bytes fetched`);
   }
   // over HTTP as well: a damaged block is CHECKSUM when its frame is loaded, and stays unloaded
   const path = join(dir, "damaged.ssk");
