@@ -17,8 +17,8 @@
  * Random access (remote.ts) scans the part before the first block with `stopAtBlock` (the scan
  * halts at the first FBLK's chunk header, having read its type and Length: steps 1-3), then
  * scans each block's bytes alone with a scanner from `forBlock`, which goes on in the state the
- * file has between blocks; `advance(bytes, false, base)` then takes bytes that start at file
- * offset `base`.
+ * file has between blocks; `advance(bytes, final, base)` takes bytes that start at file offset
+ * `base` (a block's bytes, or a window of a scan in full).
  */
 import {
   ChecksumError, ChunkOrderError, CorruptError, LimitError, NotAnArchiveError, ReservedValueError,

@@ -76,7 +76,7 @@ export class RemoteSourceError extends Error {
 }
 
 const DEFAULT_FIRST_REQUEST = 64 << 10;
-const DEFAULT_CACHE_BLOCKS = 256;
+const DEFAULT_CACHE_BLOCKS = 1 << 8;
 const DEFAULT_CACHE_BYTES = 64 << 20;
 /** Bytes fetched per request while a file is scanned in full (only a file whose chunks disagree
  * with its block index, or that does not end with SEND). */
