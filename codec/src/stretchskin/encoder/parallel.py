@@ -31,6 +31,14 @@ INSTALL = "pip install 'stretchskin[scale]'"
 RANGES_PER_WORKER = 3
 
 
+#: dask settings of the workers that :func:`cluster_client` starts. The nanny's default
+#: ``MALLOC_TRIM_THRESHOLD_=65536`` turns off glibc's adaptive mmap threshold, so every large
+#: temporary array of the fit is mapped and unmapped anew: the encode of a range measured 2.0x
+#: slower with it (``benchmarks/distributed_speed.py``). Unset, the workers allocate as this
+#: process does. (Workers of a cluster you start yourself take your settings: see docs/scale.md.)
+LOCAL_WORKER_CONFIG = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
+
+
 def require_distributed():
     """``dask.distributed``, or a ``ModuleNotFoundError`` that says which extra installs it."""
     try:
@@ -63,8 +71,10 @@ def cluster_client(*, client=None, workers: int | None = None, scheduler: str | 
         return
     if not isinstance(workers, int) or workers < 1:
         raise InputError(f"workers: expected an integer >= 1, got {workers!r}")
-    with distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                  dashboard_address=None) as cluster, distributed.Client(cluster) as c:
+    import dask
+    with dask.config.set(LOCAL_WORKER_CONFIG), \
+            distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                     dashboard_address=None) as cluster, distributed.Client(cluster) as c:
         yield c
 
 
