@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # CI for the TypeScript decoder, three.js loader and viewer (called by the repository's .ci/run).
 # Installs what it needs (Debian's chromium, the npm packages of package-lock.json), builds,
-# runs the conformance / unit tests and the browser test. Exits non-zero on any failure.
+# runs the conformance / unit tests and the browser test. Exits non-zero on any failure. The
+# remote-access tests make their archives with tools/make_remote_archive.py, run by the
+# repository's .venv/bin/python (./setup.sh; or $PYTHON).
 set -euo pipefail
 cd "$(dirname "$0")"
 

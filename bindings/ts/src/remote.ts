@@ -267,7 +267,8 @@ async function disagreement(src: RangeSource, limits: Limits, draco: DracoDecode
   throw new CorruptError("the block index and the chunks of the file disagree (the file changed while it was read?)");
 }
 
-/** An archive read through range requests; see {@link openArchiveUrl}. */
+/** An archive read through range requests; see {@link openArchiveUrl}. Its `chunks` are those
+ * before block 0 (all of them for a file that the first request brought whole). */
 export class RemoteArchive extends Archive {
   /** File size. */
   readonly size: number;
