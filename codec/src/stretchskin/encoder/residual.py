@@ -9,6 +9,7 @@ so the bound holds for every conforming decoder, not only for this one.
 from __future__ import annotations
 
 import math
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -22,6 +23,11 @@ from .payloads import plane_width
 
 #: zstd level used to compare the predictor combinations (the chosen one is coded at the writer's level)
 TRIAL_LEVEL = 3
+#: blocks larger than this many values are tried on TRIAL_SLABS runs of vertices, a quarter of them
+TRIAL_FULL_VALUES = 1 << 18
+TRIAL_SLABS = 8
+#: blocks whose compression may wait in the background thread
+IN_FLIGHT = 2
 #: The combinations the encoder tries per block: (Predictor, Spatial).
 MODES = tuple((p, s) for p in layout.PREDICTORS for s in layout.SPATIALS)
 
@@ -76,9 +82,12 @@ class ResidualCoder:
         self.rest_magnitude = float(rest_magnitude)
         self.stats = ResidualStats()
         self.measure = None                # a metrics.ErrorAccumulator, to measure what decodes
+        self._pool = None
+        self._in_flight: list[Future] = []
 
     def block(self, x: np.ndarray, p: np.ndarray, first: int, translation_magnitude: float):
-        """(RBLK payload, decoded float32 [n, N, 3]) for frames ``first ..`` of ``x``."""
+        """(RBLK payload, decoded float32 [n, N, 3]) for frames ``first ..`` of ``x``; the payload is
+        a Future while it is compressed (:meth:`settle` gives the bytes)."""
         x_in = np.asarray(x, dtype=np.float64)
         x64 = x_in[:, self.sigma, :].transpose(0, 2, 1)                       # n, 3, N like p
         e = self.max_error
@@ -100,22 +109,55 @@ class ResidualCoder:
         predictor, spatial = self._choose(q3)
         widths, data = _planes(q3, predictor, spatial)
         n = x.shape[0]
-        payload = (layout.RBLK_HEAD.pack(first, n, step, predictor, spatial, bytes(widths), b"\0\0\0")
-                   + zstd_compressor().compress(data))
+        head = layout.RBLK_HEAD.pack(first, n, step, predictor, spatial, bytes(widths), b"\0\0\0")
         st = self.stats
         st.max_abs_residual = max(st.max_abs_residual, float(np.abs(r).max(initial=0)))
         if self.measure is not None:
             self.measure.add(x_in, decoded)
-        st.bytes += len(payload)
         st.modes[(predictor, spatial)] = st.modes.get((predictor, spatial), 0) + 1
-        return payload, decoded
+        return self._compress(head, data), decoded
+
+    def _compress(self, head: bytes, data: bytes) -> Future:
+        """The payload, compressed in a background thread while the encoder goes on to the next
+        block (zstd releases the GIL; the bytes are the same as in line). At most
+        :data:`IN_FLIGHT` blocks wait, so memory stays bounded."""
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="stretchskin-rblk")
+        while len(self._in_flight) >= IN_FLIGHT:
+            self._in_flight.pop(0).result()
+        job = self._pool.submit(lambda: head + zstd_compressor().compress(data))
+        self._in_flight.append(job)
+        return job
+
+    def settle(self, payloads: list) -> list[bytes]:
+        """``payloads`` with every pending compression waited for (counted in ``stats.bytes``)."""
+        out = []
+        for p in payloads:
+            if isinstance(p, Future):
+                p = p.result()
+                self.stats.bytes += len(p)
+            out.append(p)
+        self._in_flight = [j for j in self._in_flight if not j.done()]
+        return out
+
+    def close(self):
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
 
     @staticmethod
     def _choose(q3: np.ndarray) -> tuple[int, int]:
-        """The (Predictor, Spatial) whose planes compress smallest at :data:`TRIAL_LEVEL`."""
+        """The (Predictor, Spatial) whose planes compress smallest at :data:`TRIAL_LEVEL`, tried
+        on :data:`TRIAL_SLABS` runs of consecutive vertices (storage order) when the block is
+        large: a quarter of the work for the same choice (measured in tools/measure_residual.py)."""
         import zstandard
         if not q3.any():
             return layout.PREDICTOR_NONE, layout.SPATIAL_NONE
+        n_vertices = q3.shape[1]
+        if q3.size > TRIAL_FULL_VALUES and n_vertices >= 4 * TRIAL_SLABS:
+            width = n_vertices // (4 * TRIAL_SLABS)
+            starts = np.linspace(0, n_vertices - width, TRIAL_SLABS).astype(int)
+            q3 = np.concatenate([q3[:, a:a + width] for a in starts], axis=1)
         trial = zstandard.ZstdCompressor(level=TRIAL_LEVEL)
         sizes = {mode: len(trial.compress(_planes(q3, *mode)[1])) for mode in MODES}
         return min(MODES, key=lambda mode: (sizes[mode], mode))

@@ -146,6 +146,7 @@ class ArchiveWriter:
         """The blocks coded so far (the last one possibly short) and their frame times; for
         :meth:`add_blocks` of the archive's writer."""
         self._flush()
+        self._settle()
         return EncodedBlocks(self.first_frame, self._blocks, self._residuals,
                              np.concatenate(self._times) if self._times else np.zeros(0))
 
@@ -173,9 +174,16 @@ class ArchiveWriter:
             self._emit(self._pending)
             self._pending = None
 
+    def _settle(self):
+        """Wait for the residual blocks still being compressed (see ResidualCoder.block)."""
+        if self.residual is not None:
+            self._residuals = self.residual.settle(self._residuals)
+            self.residual.close()
+
     def finish(self) -> bytes:
         """The whole archive."""
         self._flush()
+        self._settle()
         if self.first_frame != 0:
             raise InputError(f"a writer that starts at frame {self.first_frame} gives blocks (take_blocks), not an archive")
         if not self._blocks:
