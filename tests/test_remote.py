@@ -157,3 +157,14 @@ def test_the_decoder_loads_fsspec_only_for_a_url_and_never_the_encoder(served):
         "assert not [m for m in sys.modules if m.startswith('stretchskin.encoder')], 'encoder imported'\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
+
+
+def test_the_command_line_reads_a_url(served, tmp_path, capsys):
+    from stretchskin.cli import main
+    server, folder, s = served
+    m = s["middle_frame"]
+    assert main(["decode", server.url("big.ssk"), str(tmp_path / "f.npz"), "--frames", f"{m}:{m + 4}"]) == 0
+    with np.load(tmp_path / "f.npz") as got:
+        assert np.array_equal(got["positions"], stretchskin.open(folder / "big.ssk").frames(m, m + 4))
+    assert main(["decode", server.url("none.ssk"), str(tmp_path / "g.npz")]) == 74
+    assert "no such file at this URL" in capsys.readouterr().err

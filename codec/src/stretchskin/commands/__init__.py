@@ -49,8 +49,12 @@ def check_frames_input(path) -> None:
 
 
 def open_archive(path):
-    """Open the archive a command reads (a missing file or a folder is a clear ``OSError``)."""
+    """Open the archive a command reads (a missing file or a folder is a clear ``OSError``); a
+    URL (``https://``, ``s3://``) is read by range requests (the scale extra)."""
     import stretchskin
+    from ..container.reader import is_url
+    if is_url(os.fspath(path)):
+        return stretchskin.open(os.fspath(path))
     return stretchskin.open(check_input_file(path))
 
 

@@ -10,7 +10,6 @@ checks the bound the archive states and exits 1 if any coordinate breaks it. ORI
 from __future__ import annotations
 
 import json
-import os
 import sys
 
 from ..errors import InputError
@@ -52,7 +51,7 @@ def verify(archive_path, original_path, chunk: int = 64) -> dict:
         if diag is None:
             diag = metrics.bbox_diagonal(block[0])
         acc.add(block, archive.frames(first, first + len(block)))
-    size = os.path.getsize(archive_path)
+    size = archive.file_size
     raw = source.frame_count * source.vertex_count * 3 * 4
     return {"archive": str(archive_path), "original": str(original_path), "frames": source.frame_count,
             "vertices": source.vertex_count, "raw_bytes": raw, "archive_bytes": size, "ratio": raw / size,

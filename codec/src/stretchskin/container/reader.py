@@ -14,6 +14,7 @@ that it is reported with the code that :func:`scan` gives.
 """
 from __future__ import annotations
 
+import errno
 import io
 import os
 import re
@@ -334,7 +335,10 @@ def open_url(url: str, *, storage_options: dict | None = None, cache_bytes: int 
                                   name=name)
         err.install = "pip install 'stretchskin[scale]'"
         raise err from None
-    size = fs.size(path)
+    try:
+        size = fs.size(path)
+    except FileNotFoundError:
+        raise FileNotFoundError(errno.ENOENT, "cannot read: no such file at this URL", url) from None
     if size is None:
         raise OSError(f"{url}: the server does not say how large the file is (no Content-Length); random access "
                       "needs it")
