@@ -55,7 +55,7 @@ def require_distributed():
 def cluster_client(*, client=None, workers: int | None = None, scheduler: str | None = None):
     """A ``Client``: ``client`` itself, one joined to ``scheduler`` (an address such as
     ``tcp://10.0.0.5:8786``), or a ``LocalCluster`` of ``workers`` processes with one thread each
-    (closed on exit); None when none of them is given (work in this process)."""
+    on 127.0.0.1 (closed on exit); None when none of them is given (work in this process)."""
     if sum(x is not None for x in (client, workers, scheduler)) > 1:
         raise InputError("give one of client, workers and scheduler")
     if client is not None:
@@ -73,7 +73,7 @@ def cluster_client(*, client=None, workers: int | None = None, scheduler: str | 
         raise InputError(f"workers: expected an integer >= 1, got {workers!r}")
     import dask
     with dask.config.set(LOCAL_WORKER_CONFIG), \
-            distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+            distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
                                      dashboard_address=None) as cluster, distributed.Client(cluster) as c:
         yield c
 
