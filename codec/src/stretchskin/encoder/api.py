@@ -472,7 +472,7 @@ def _residual_report(coder, rest: RestPose, measured: bool, outliers: list[int])
 
 #: Frames of the trial encodes that choose between skins (the first ones of the input; 16 and 32
 #: choose alike on the shared data).
-TRIAL_FRAMES = 16
+TRIAL_FRAMES = 48
 
 
 def _trial_size(rb: RigBuild, rest: RestPose, clean, raw, times, opts: EncodeOptions, frame_count: int) -> float:
@@ -484,6 +484,17 @@ def _trial_size(rb: RigBuild, rest: RestPose, clean, raw, times, opts: EncodeOpt
     writer.add(fit_chunk(rb, StretchPlan("none"), 0, clean, times, opts), positions=raw)
     total, static = len(writer.finish()), writer.static_bytes
     return static + (total - static) * frame_count / len(raw)
+
+
+RIGID_FROM_BLEND = True
+
+
+def _rigid(rb: RigBuild) -> RigBuild:
+    """The rig with each vertex on its strongest bone alone (1 influence, weight 1)."""
+    w = rb.weights
+    weights = wt.Weights(np.ascontiguousarray(w.indices[:, :1]), np.ones((len(w.indices), 1)), w.bone_count, w.distances)
+    rig = replace(rb.rig, weight_indices=weights.indices, weight_values=weights.values)
+    return RigBuild(rig, rb.skeleton, weights, rb.up, rb.refined, 0.0)
 
 
 def choose_influences(rb: RigBuild, rest: RestPose, cleaner: Cleaner, source: Source, sample, times,
@@ -499,7 +510,7 @@ def choose_influences(rb: RigBuild, rest: RestPose, cleaner: Cleaner, source: So
     n = min(TRIAL_FRAMES, source.frame_count)
     raw = source.frames(0, n)
     clean = cleaner(raw)[0]
-    candidates = {rb.rig.influences: rb, 1: build_rig(rest, sample, replace(opts, influences=1), up, rb.skeleton)}
+    candidates = {rb.rig.influences: rb, 1: _rigid(rb) if RIGID_FROM_BLEND else build_rig(rest, sample, replace(opts, influences=1), up, rb.skeleton)}
     sizes = {k: _trial_size(c, rest, clean, raw, times[:n], opts, source.frame_count) for k, c in candidates.items()}
     best = min(sizes, key=lambda k: (sizes[k], -k))
     return candidates[best], {"influences_trial_bytes": {str(k): round(v) for k, v in sizes.items()}}
@@ -541,7 +552,8 @@ class Prepared:
     steps: qz.Steps
     scene_unit: float
     trial: dict
-    setup_seconds: float
+    setup_seconds: float               # the rig (stages 1-2)
+    seconds: float                     # stages 1-3
 
     @property
     def block_frames(self) -> int:
@@ -604,7 +616,8 @@ def prepare(source: Source, options: EncodeOptions | None = None, *, times=None,
     bar.passes(2 if curvature_pass else 1, "stretching model" if curvature_pass else "fitting")
     plan = plan_stretch(fitting, rb, opts, scene_unit, sample, bar)
     steps = qz.steps_for_error(rb.rig, rest.skin_error, None if plan.mode == "none" else plan.max_scale)
-    return Prepared(source, opts, frame_times, cleaner, rest, rb, plan, steps, scene_unit, trial, setup_seconds)
+    return Prepared(source, opts, frame_times, cleaner, rest, rb, plan, steps, scene_unit, trial, setup_seconds,
+                    time.perf_counter() - t_start)
 
 
 def encode_range(prep: Prepared, start: int, stop: int, *, measure: bool = True, progress=None) -> EncodedRange:
@@ -706,6 +719,7 @@ def encode_source(source: Source, path=None, options: EncodeOptions | None = Non
     seconds = {"total": time.perf_counter() - t_start, "setup": prep.setup_seconds, "fit": fit_seconds}
     report = _report(source, rb, plan, rest, len(data), seconds)
     report.update(prep.trial, influences=rb.rig.influences)
+    report["prepare_seconds"] = prep.seconds
     if client is not None:
         report["ranges"] = len(parts)
     if measured is not None:

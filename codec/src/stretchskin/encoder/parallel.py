@@ -33,7 +33,7 @@ RANGES_PER_WORKER = 3
 
 #: dask settings of the workers that :func:`cluster_client` starts. The nanny's default
 #: ``MALLOC_TRIM_THRESHOLD_=65536`` turns off glibc's adaptive mmap threshold, so every large
-#: temporary array of the fit is mapped and unmapped anew: the encode of a range measured 2.0x
+#: temporary array of the fit is mapped and unmapped anew: the encode of a range measured 1.4-2x
 #: slower with it (``benchmarks/distributed_speed.py``). Unset, the workers allocate as this
 #: process does. (Workers of a cluster you start yourself take your settings: see docs/scale.md.)
 LOCAL_WORKER_CONFIG = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
