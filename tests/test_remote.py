@@ -168,3 +168,14 @@ def test_the_command_line_reads_a_url(served, tmp_path, capsys):
         assert np.array_equal(got["positions"], stretchskin.open(folder / "big.ssk").frames(m, m + 4))
     assert main(["decode", server.url("none.ssk"), str(tmp_path / "g.npz")]) == 74
     assert "no such file at this URL" in capsys.readouterr().err
+
+
+def test_without_fsspec_a_url_says_which_extra_in_one_line(served, monkeypatch, capsys):
+    from stretchskin.cli import main
+    server, _, _ = served
+    monkeypatch.setitem(sys.modules, "fsspec", None)               # as if the scale extra were not installed
+    with pytest.raises(ModuleNotFoundError, match=r"stretchskin\[scale\]"):
+        stretchskin.open(server.url("big.ssk"))
+    assert main(["decode", server.url("big.ssk"), "/nonexistent/x.npz"]) == 69
+    err = capsys.readouterr().err.strip().splitlines()
+    assert "stretchskin[scale]" in err[-1]
