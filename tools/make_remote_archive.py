@@ -57,10 +57,9 @@ def tile(seed: bytes, target_bytes: int, out) -> dict:
     has about ``target_bytes`` bytes; returns a summary."""
     from stretchskin.container import layout
     from stretchskin.container.chunks import chunk, header
-    from stretchskin.decode.archive import open_archive
+    from stretchskin.container.reader import Source, scan
 
-    a = open_archive(seed)
-    table = a._table
+    table = scan(Source(seed), layout.HARD_LIMITS)
     view = memoryview(seed)
 
     def payload(ref):
@@ -68,7 +67,7 @@ def tile(seed: bytes, target_bytes: int, out) -> dict:
 
     blocks = [payload(r) for r in table.blocks]
     residuals = [payload(r) for r in table.residuals]
-    if any(int(n) != BLOCK_FRAMES for n in a.header.block_frames):
+    if any(layout.FBLK_HEAD.unpack_from(p)[1] != BLOCK_FRAMES for p in blocks):
         raise ValueError(f"seed blocks must hold {BLOCK_FRAMES} frames each")
     seed_count = len(blocks)
     per_block = [layout.CHUNK_OVERHEAD + len(blocks[s]) + (layout.CHUNK_OVERHEAD + len(residuals[s]) if residuals else 0)
@@ -91,7 +90,7 @@ def tile(seed: bytes, target_bytes: int, out) -> dict:
     strm = bytearray(payload(table.critical[layout.STRM])[:layout.STRM_HEAD.size])
     struct.pack_into("<II", strm, 0, frames, count)
     rsdl = chunk(layout.RSDL, payload(table.critical[layout.RSDL])) if table.has_residual else b""
-    head = header(a.version[1])
+    head = header(table.minor)
     offset = len(head) + sum(map(len, fixed)) + layout.CHUNK_OVERHEAD + layout.strm_entry_offset(count) + len(rsdl)
     index, offsets = bytearray(), []
     for b in range(count):
