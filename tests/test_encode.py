@@ -312,3 +312,22 @@ def test_the_skin_for_a_residual_is_chosen_by_its_size(shared):
     assert "influences_trial_bytes" not in other.report
     assert len(chosen.data) <= len(other.data)                 # the trial's choice is the smaller archive
 
+
+
+def test_chain_with_empty_middle_bones_encodes(shared):
+    """chickenCrossing folds back on itself, so a chain laid along it leaves bones with no
+    vertices of their own, the middle one included; the encoder measures the body on the
+    nearest bone that has vertices instead of failing, and the bound holds."""
+    with np.load(shared / "mesh-animations" / "chickenCrossing.npz") as d:
+        x = d["positions"][:12].astype(np.float32)
+        faces = d["faces"]
+    opts = api.EncodeOptions(skeleton="chain", bones=30)
+    skel = api.prepare(api.from_arrays(x, faces), opts.check()).rb.skeleton
+    counts = np.bincount(skel.labels, minlength=skel.bone_count)
+    assert counts[skel.bone_count // 2] == 0                      # the case that raised IndexError
+    j = api.middle_bone(skel)
+    assert counts[j] >= 3 and j != skel.bone_count // 2
+    result = api.encode_source(api.from_arrays(x, faces), None, opts)
+    assert len(result.report["measured"]["width"]) == len(x)
+    a = stretchskin.open(result.data)
+    assert np.abs(a.frames().astype(np.float64) - x).max() <= a.max_error

@@ -287,11 +287,21 @@ def fit_chunk(rb: RigBuild, plan: StretchPlan, first: int, block, times, opts: E
     return Motion(fit.rotations, fit.translations, fit.scales, times)
 
 
+def middle_bone(skel: sk.Skeleton) -> int:
+    """The bone nearest the middle of the chain that has at least 3 vertices of its own (a chain
+    laid on a body that folds back, like chickenCrossing's, can leave middle bones empty)."""
+    counts = np.bincount(skel.labels, minlength=skel.bone_count)
+    live = np.nonzero(counts >= 3)[0]
+    if not len(live):
+        live = np.nonzero(counts)[0]
+    return int(live[np.argmin(np.abs(live - skel.bone_count // 2))])
+
+
 def body_measures(rb: RigBuild, block, motion: Motion) -> dict:
     """Measured mid-body width and height per frame (the extent of the middle segment's vertices
     across and along up in the bone's current frame, 5-95 percentile) and skeleton length."""
     skel = rb.skeleton
-    j = skel.bone_count // 2
+    j = middle_bone(skel)
     sel = skel.labels == j
     x = np.asarray(block, dtype=np.float64)[:, sel]
     axes = quat_to_matrix(motion.rotations[:, j]) @ quat_to_matrix(skel.orientations[j])      # F, 3, 3
@@ -422,7 +432,7 @@ class _Measure:
             for k in self.measures:
                 self.measures[k].append(bm[k])
             if plan.mode == "physical":
-                self.predicted_scales.append(plan.scales(first, len(block))[:, rb.skeleton.bone_count // 2])
+                self.predicted_scales.append(plan.scales(first, len(block))[:, middle_bone(rb.skeleton)])
 
     def report(self, diagonal: float) -> dict:
         acc, fit = self.decoded, self.fit
