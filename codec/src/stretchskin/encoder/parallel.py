@@ -193,9 +193,9 @@ def encode_many(inputs, out_dir, *, client=None, workers: int | None = None, sch
 
     Examples
     --------
-    >>> import stretchskin                                          # doctest: +SKIP
-    >>> done = stretchskin.encode_many(["a.npz", "b.npz"], "out", workers=2, max_error_rel=1e-3)
-    >>> [(o.output, o.ok, o.error) for o in done]
+    >>> import stretchskin
+    >>> done = stretchskin.encode_many(["a.npz", "b.npz"], "out", workers=2)    # doctest: +SKIP
+    >>> [(o.output, o.ok, o.error) for o in done]                               # doctest: +SKIP
     [('out/a.ssk', True, None), ('out/b.ssk', True, None)]
     """
     from .api import EncodeOptions
