@@ -496,9 +496,6 @@ def _trial_size(rb: RigBuild, rest: RestPose, clean, raw, times, opts: EncodeOpt
     return static + (total - static) * frame_count / len(raw)
 
 
-RIGID_FROM_BLEND = True
-
-
 def _rigid(rb: RigBuild) -> RigBuild:
     """The rig with each vertex on its strongest bone alone (1 influence, weight 1)."""
     w = rb.weights
@@ -510,17 +507,20 @@ def _rigid(rb: RigBuild) -> RigBuild:
 def choose_influences(rb: RigBuild, rest: RestPose, cleaner: Cleaner, source: Source, sample, times,
                       opts: EncodeOptions, up) -> tuple[RigBuild, dict]:
     """Rate control of the skin with a residual layer: rigid (1 influence) or blended weights,
-    whichever makes the smaller archive on a trial encode of the first frames. Measured on the
-    shared data: 1 influence wins on a horse at 1e-2 of the diagonal (0.54 against 0.88 bits per
-    frame and vertex) and on chickenCrossing at every bound, blended weights on pcow at 1e-2, so
-    the choice is made per input. For cluster skeletons whose influences were not given (a chain
-    keeps the paper's 2: the physical stretch needs them)."""
+    whichever makes the smaller archive on a trial encode of the first :data:`TRIAL_FRAMES`
+    frames. Measured on the shared data: 1 influence wins on a horse at 1e-2 to 1e-3 of the
+    diagonal and on chickenCrossing at every bound, blended weights on pcow at 1e-2 and 1e-3, so
+    the choice is made per input. The rigid candidate is the blended rig with each vertex on its
+    strongest bone (refitting a rigid rig cost 2-3 s on the horse and was no smaller). 48 trial
+    frames, not 16: the horse gallop repeats every 24 frames, which the residual's coder exploits
+    and a shorter trial cannot see (it chose 54 KB over 47 KB at 3e-3). For cluster skeletons
+    whose influences were not given (a chain keeps the paper's 2: the physical stretch needs them)."""
     if not opts.residual or opts.influences is not None or rb.skeleton.kind != "clusters" or rb.rig.influences == 1:
         return rb, {}
     n = min(TRIAL_FRAMES, source.frame_count)
     raw = source.frames(0, n)
     clean = cleaner(raw)[0]
-    candidates = {rb.rig.influences: rb, 1: _rigid(rb) if RIGID_FROM_BLEND else build_rig(rest, sample, replace(opts, influences=1), up, rb.skeleton)}
+    candidates = {rb.rig.influences: rb, 1: _rigid(rb)}
     sizes = {k: _trial_size(c, rest, clean, raw, times[:n], opts, source.frame_count) for k, c in candidates.items()}
     best = min(sizes, key=lambda k: (sizes[k], -k))
     return candidates[best], {"influences_trial_bytes": {str(k): round(v) for k, v in sizes.items()}}
