@@ -329,6 +329,13 @@ def source_id_metadata(ids) -> dict:
     return {"source_ids": [int(i) for i in ids]}
 
 
+def _same(a, b) -> bool:
+    try:
+        return bool(np.array_equal(a, b)) if isinstance(a, (tuple, list, np.ndarray)) else a == b
+    except (TypeError, ValueError):
+        return False
+
+
 def _metadata(source: Source, opts: EncodeOptions, rb: RigBuild, plan: StretchPlan, rest: RestPose,
               scene_unit: float, extra: dict | None) -> dict:
     meta = {k: v for k, v in source.metadata.items() if k not in ("dt", "t0", "times")}
@@ -336,7 +343,11 @@ def _metadata(source: Source, opts: EncodeOptions, rb: RigBuild, plan: StretchPl
     meta["up"] = [float(x) for x in rb.up]
     if "gravity" not in meta:
         meta["gravity"] = [float(-9.81 * x) for x in rb.up]
-    enc = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(opts).items() if v is not None}
+    # the options that differ from this version's defaults (``producer`` names the version), and
+    # what they resolved to: enough to reproduce the bytes, without 400 bytes of defaults in every file
+    defaults = asdict(EncodeOptions())
+    enc = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(opts).items()
+           if v is not None and not _same(v, defaults.get(k))}
     enc.update(skeleton_used=rb.skeleton.kind, bones_used=rb.rig.bone_count, refined_weights=rb.refined,
                max_error_used=rest.max_error, bind_bits=rest.bind.quantization_bits, stretch_used=plan.mode)
     meta["encoder"] = enc
