@@ -17,19 +17,17 @@
     ``stretchskin.open(url)`` and one frame in its middle transfer, against the sizes of the
     parts they need (asserted equal), and the decoded frame against the local decode (asserted).
 
-Measured on this 2-core machine (2026-12-20), ``--workers 2``, while other jobs kept it busy
-(load average 2.6-4.1; one of them used about 1.5 cores throughout), so that the two workers
-shared well under two free cores; the one-process encode itself already overlaps each block's
-zstd with the next block's fit (two threads). The speed-ups below are therefore those of a
-crowded 2-core machine, not of a cluster; what the run shows is the identity of the bytes, the
-memory per worker and the bytes of remote access:
+Measured on this 2-core machine (2026-12-20), ``--workers 2``, with nothing else running (load
+average 0.1-1.3); the one-process encode itself already overlaps each block's zstd with the next
+block's fit (two threads), and stages 1-3 (rest pose, rig, stretching model) run once, on the
+client, before the blocks are shared out, which bounds (b) at (58.9 / (12.6 + 46.3 / 2)) = 1.64x:
 
-(a) 16 inputs, 821 frames: one process 83.4 s, 2 workers 70.5 s: **1.18x** (cluster start 5.3 s
+(a) 16 inputs, 821 frames: one process 58.4 s, 2 workers 29.4 s: **1.99x** (cluster start 2.7 s
     apart); 16 / 16 outputs byte-identical.
-(b) 20,000 frames x 1,421 vertices, 1,256,994-byte archive: one process 79.3 s (stages 1-3
-    16.2 s of it), 2 workers (6 ranges) 95.7 s (stages 1-3, serial on the client, 22.3 s):
-    **0.83x** (a run before, at a load of 2.6-4.1: 80.4 s and 85.8 s, 0.94x); same bytes; peak
-    RSS: one process 145 MB; client 116 MB, workers 175 and 174 MB.
+(b) 20,000 frames x 1,421 vertices, 1,256,771-byte archive: one process 58.9 s (stages 1-3
+    12.6 s of it), 2 workers (6 ranges) 41.7 s (stages 1-3 12.6 s): **1.41x**; same bytes; peak
+    RSS: one process 189 MB; client 189 MB, workers 169 and 165 MB. (On the same machine crowded
+    by other jobs, load 2.6-4.1: 1.18x for (a) and 0.83-0.94x for (b).)
 (c) 300,003,690 bytes, 38,723 blocks: open + the middle frame transferred 634,400 bytes =
     626,675 before block 0 (header 12, META 1,798, BIND 1,698, BONE 976, SKIN 2,547, STRM with
     the index 619,616, RSDL 28) + 12 (SEND) + 7,713 (the block), in 9 range requests and a HEAD:
