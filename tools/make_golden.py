@@ -45,10 +45,17 @@ def outputs() -> dict[str, bytes]:
 
 
 def platform_key() -> str:
-    """The CPU's architecture and the x86 feature levels numpy's and OpenBLAS's kernels follow."""
+    """The CPU's architecture, vendor and the feature level numpy's and OpenBLAS's kernels follow
+    (OpenBLAS picks its kernels by CPU model, so two vendors at one level are kept apart)."""
     from numpy._core._multiarray_umath import __cpu_features__ as features
     levels = [k for k in ("X86_V2", "X86_V3", "X86_V4", "AVX512_SPR", "ASIMD", "SVE") if features.get(k)]
-    return "-".join([platform.machine()] + levels[-1:])
+    vendor = []
+    try:
+        with open("/proc/cpuinfo") as fh:
+            vendor = [line.split(":", 1)[1].strip() for line in fh if line.startswith("vendor_id")][:1]
+    except OSError:
+        pass
+    return "-".join([platform.machine()] + vendor + levels[-1:])
 
 
 HEAD = "platform\tname\tbytes\tsha256"
