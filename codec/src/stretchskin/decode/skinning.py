@@ -4,8 +4,11 @@
 (a chain rig has about one group per bone); for a group with bones ``S`` the positions of all
 frames are one float32 product ``M[(f, r), (S, c)] @ Z[(S, c), i]`` with the fixed
 ``Z[(j, c), i] = w_ij [v_i; 1]_c``. That costs ``12 K`` multiply-adds per vertex and frame.
-Rigs with many distinct bone sets use one dense product over all bones, or, when even that
-would not fit, a gather over the K influences.
+Rigs with many distinct bone sets group vertices by their main bone (each group with the union
+of its members' bones), or, when that costs more than half of it, use one dense product over
+all bones, or, when even that would not fit, a gather over the K influences. The residual's
+prediction (:class:`ResidualPrediction`) groups runs of consecutive vertices in storage order,
+so that its products write the vertices where the residual adds to them.
 
 The products are float32 (what spec section 10 allows for step 6) unless the skinner is made
 with ``dtype=np.float64``: the prediction of an archive with a residual layer, which the spec
@@ -35,6 +38,7 @@ class Skinner:
         vh = np.concatenate([self.rest.astype(np.float64), np.ones((n, 1))], axis=1)
         self.groups = None
         self.z_t = None
+        self.position_of = None
         grouping = _grouping(self.indices, self.weights, bone_count) if runs is None \
             else _runs(self.indices, self.weights, bone_count, runs)
         if grouping is not None:
@@ -91,12 +95,12 @@ class Skinner:
         for at, mb, lo, hi in _batches(m, first):
             whole = hi - lo == FRAME_BATCH
             part = out[at:at + FRAME_BATCH] if whole else np.empty((FRAME_BATCH, 3, n), dtype=self.dtype)
-            if self.groups is None and self.z_t is not None:
-                np.matmul(self._bone_rows(mb), self.z_t, out=part.reshape(-1, n))
-            elif self.position_of is None:
+            if self.groups is not None and self.position_of is None:      # runs: already in vertex order
                 self._group_sums(mb, out=part.reshape(-1, n))
             elif self.groups is not None:
                 np.take(self._group_sums(mb).reshape(FRAME_BATCH, 3, n), self.position_of, axis=2, out=part)
+            elif self.z_t is not None:
+                np.matmul(self._bone_rows(mb), self.z_t, out=part.reshape(-1, n))
             else:
                 part[...] = self._gathered(mb).transpose(0, 2, 1)
             if not whole:
@@ -159,6 +163,15 @@ def _grouping(indices: np.ndarray, weights: np.ndarray, bone_count: int):
     inverse = inverse.reshape(-1)
     if len(keys) <= MAX_GROUPS:
         return inverse, [key[key < bone_count] for key in keys]
+    return _main_bone_groups(indices, weights, bone_count, sets)
+
+
+def _main_bone_groups(indices: np.ndarray, weights: np.ndarray, bone_count: int, sets: np.ndarray | None = None):
+    """Vertices grouped by their strongest bone, each group with the union of its members' bones;
+    None when there are more than ``MAX_GROUPS`` or the unions cost more than half the dense product."""
+    n = len(indices)
+    if sets is None:
+        sets = np.where(weights > 0, indices, bone_count)
     main = indices[np.arange(n), np.argmax(weights, axis=1)]
     bones_used, inverse = np.unique(main, return_inverse=True)
     inverse = inverse.reshape(-1)
