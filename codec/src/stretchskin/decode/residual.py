@@ -67,14 +67,12 @@ def parse_rblk(payload, offset: int, first_frame: int, frame_count: int, vertex_
     for c, w in enumerate(widths):
         if w:
             # "Width[c] byte planes of N n bytes each: byte plane k holds byte k of every element",
-            # element e n + f; each byte plane is turned frame-major while it is still bytes
+            # element e n + f; a plane is decoded vertex-major and written frame-major into y
             planes = np.frombuffer(data, dtype=np.uint8, count=w * per_plane, offset=at).reshape(w, vertex_count, n)
             if w <= 2:
                 # zigzag^-1 in the values' own width: (u >> 1) XOR -(u AND 1) wraps to the signed value
                 utype = np.uint8 if w == 1 else np.uint16
-                u = planes[0].astype(utype)
-                if w == 2:
-                    u |= planes[1].astype(utype) << 8
+                u = planes[0] if w == 1 else planes[0].astype(utype) | (planes[1].astype(utype) << 8)
                 y[:, c, :] = ((u >> 1) ^ (0 - (u & 1)).astype(utype)).view(f"i{w}").T
             else:
                 u = planes[0].T.astype(dtype)
