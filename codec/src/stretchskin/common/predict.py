@@ -2,9 +2,10 @@
 and zigzag coding.
 
 The encoder turns quantized values ``q`` into residuals ``x`` (:func:`residuals`, then for the
-residual layer :func:`spatial_residuals`), the decoder turns them back (:func:`unspatial`, then
-:func:`unpredict`). Time is the last axis of an int64 array, vertices the one before it; all of it
-is exact integer arithmetic. Adding a predictor means: a value in
+residual layer :func:`spatial_residuals`), the decoder turns them back (:func:`unpredict` for
+FBLK; :func:`unspatial_frames`, then :func:`unpredict_frames` for RBLK, on the frame-major layout
+its decoder adds to the prediction). In the encoder's arrays time is the last axis, vertices the
+one before it; all of it is exact integer arithmetic. Adding a predictor means: a value in
 :data:`stretchskin.container.layout.PREDICTORS`, a branch in each of these two functions, the
 same in ``bindings/ts/src/stream.ts`` and ``bindings/c/src/stream.c``, spec section 9, and a
 vector from ``tools/make_vectors.py``.
@@ -28,7 +29,7 @@ from ..container.layout import (PREDICTOR_LINEAR, PREDICTOR_NONE, PREDICTOR_PREV
 from ..errors import CorruptError
 
 __all__ = ["PREDICTOR_NONE", "PREDICTOR_PREVIOUS", "PREDICTOR_LINEAR", "residuals", "unpredict",
-           "unpredict_frames", "spatial_residuals", "unspatial", "unspatial_frames", "zigzag", "unzigzag"]
+           "unpredict_frames", "spatial_residuals", "unspatial_frames", "zigzag", "unzigzag"]
 
 
 def zigzag(x: np.ndarray) -> np.ndarray:
@@ -91,22 +92,10 @@ def spatial_residuals(t: np.ndarray, spatial: int) -> np.ndarray:
     return y
 
 
-def unspatial(y: np.ndarray, spatial: int, offset: int = 0, first: int = 0) -> np.ndarray:
-    """Spec 15.2 step 2: "y[e][f] = y[e][f] + y[e-1][f] for e = 1 .. N-1 ...; every resulting
-    |y| MUST be at most 2^30" (CORRUPT). Sums of |y| < 2^32 over N <= 2^24 vertices fit int64."""
-    if spatial == SPATIAL_PREVIOUS:
-        y = np.cumsum(y, axis=-2)
-    if y.size and (y.max() > RESIDUAL_SUM_MAX or y.min() < -RESIDUAL_SUM_MAX):
-        idx = np.unravel_index(int(np.argmax(np.abs(y) > RESIDUAL_SUM_MAX)), y.shape)
-        raise CorruptError(f"RBLK: a running sum over the vertices reaches {int(y[idx])}, beyond 2^30",
-                           offset=offset, frame=first + int(idx[-1]))
-    return y
-
-
 # -- the residual layer's decoder, frame-major: y [n, 3, N] (frame, plane, vertex in storage order) --
 #
-# The same arithmetic as :func:`unspatial` and :func:`unpredict`, on the layout the decoder adds
-# to its prediction. Running sums over frames are a loop of whole-frame vector additions (frames
+# The inverse of :func:`spatial_residuals` and the rules of :func:`unpredict`, on the layout the
+# decoder adds to its prediction. Running sums over frames are a loop of whole-frame vector additions (frames
 # are the outer axis), over vertices one ``cumsum`` along the contiguous axis. With int32 values
 # a sum may wrap past 2^31 only after it has left the checked range by less than 2^31, and the
 # check looks at every value, so the wrapped ones never hide an error (spec 15.2 lets a decoder

@@ -177,9 +177,7 @@ def _main_bone_groups(indices: np.ndarray, weights: np.ndarray, bone_count: int,
     inverse = inverse.reshape(-1)
     if len(bones_used) > MAX_GROUPS:
         return None
-    member = np.zeros((len(bones_used), bone_count + 1), dtype=bool)
-    member[inverse[:, None], sets] = True
-    bone_lists = [np.nonzero(row[:bone_count])[0] for row in member]
+    bone_lists = _bone_unions(inverse, len(bones_used), sets, bone_count)
     cost = int(np.bincount(inverse, minlength=len(bone_lists)) @ np.array([len(b) for b in bone_lists]))
     return (inverse, bone_lists) if 2 * cost <= n * bone_count else None
 
@@ -188,11 +186,16 @@ def _runs(indices: np.ndarray, weights: np.ndarray, bone_count: int, length: int
     """Groups of ``length`` consecutive vertices, each with the union of its members' bones: in
     an order that walks the surface (the bind pose's storage order) neighbours share bones, and
     the products then write the vertices in their own order, with no gather."""
-    n = len(indices)
-    inverse = np.arange(n) // length
-    member = np.zeros((int(inverse[-1]) + 1 if n else 0, bone_count + 1), dtype=bool)
-    member[inverse[:, None], np.where(weights > 0, indices, bone_count)] = True
-    return inverse, [np.nonzero(row[:bone_count])[0] for row in member]
+    inverse = np.arange(len(indices)) // length
+    groups = -(-len(indices) // length)
+    return inverse, _bone_unions(inverse, groups, np.where(weights > 0, indices, bone_count), bone_count)
+
+
+def _bone_unions(inverse: np.ndarray, groups: int, sets: np.ndarray, bone_count: int) -> list[np.ndarray]:
+    """The sorted bones of each group: the union of its members' ``sets`` (``bone_count`` pads)."""
+    member = np.zeros((groups, bone_count + 1), dtype=bool)
+    member[inverse[:, None], sets] = True
+    return [np.nonzero(row[:bone_count])[0] for row in member]
 
 
 def _batches(m: np.ndarray, first: int):
