@@ -88,6 +88,14 @@ class ErrorAccumulator:
         self.sq_centred += float(np.sum((a - a.mean(axis=-2, keepdims=True)) ** 2))
         self.max_abs = max(self.max_abs, float(np.abs(a - b).max(initial=0.0)))
 
+    def merge(self, other: "ErrorAccumulator") -> None:
+        """Add what ``other`` accumulated (e.g. over another range of frames)."""
+        self.count += other.count
+        self.sq_err += other.sq_err
+        self.max_sq = max(self.max_sq, other.max_sq)
+        self.sq_centred += other.sq_centred
+        self.max_abs = max(self.max_abs, other.max_abs)
+
     @property
     def rmse(self) -> float:
         return float(np.sqrt(self.sq_err / max(self.count, 1)))

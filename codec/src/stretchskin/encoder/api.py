@@ -424,8 +424,8 @@ class _Measure:
 
     def merge(self, other: "_Measure") -> None:
         """Add the measures of the frames after this one's (a later range of the same input)."""
-        _merge_errors(self.decoded, other.decoded)
-        _merge_errors(self.fit, other.fit)
+        self.decoded.merge(other.decoded)
+        self.fit.merge(other.fit)
         for k in self.measures:
             self.measures[k] += other.measures[k]
         self.predicted_scales += other.predicted_scales
@@ -491,8 +491,8 @@ def _residual_report(coder, rest: RestPose, measured: bool, outliers: list[int])
     return out
 
 
-#: Frames of the trial encodes that choose between skins (the first ones of the input; 16 and 32
-#: choose alike on the shared data).
+#: Frames of the trial encodes that choose between skins (the first ones of the input; see
+#: :func:`choose_influences` for why 48).
 TRIAL_FRAMES = 48
 
 
@@ -668,14 +668,6 @@ def encode_range(prep: Prepared, start: int, stop: int, *, measure: bool = True,
                         None if coder is None else coder.measure, measured, set(cleaner.flagged), fit_seconds)
 
 
-def _merge_errors(into: metrics.ErrorAccumulator, other: metrics.ErrorAccumulator) -> None:
-    into.count += other.count
-    into.sq_err += other.sq_err
-    into.max_sq = max(into.max_sq, other.max_sq)
-    into.sq_centred += other.sq_centred
-    into.max_abs = max(into.max_abs, other.max_abs)
-
-
 def _collect(writer: ArchiveWriter, parts: list[EncodedRange]) -> tuple[_Measure | None, set, float]:
     """Append the ranges' blocks to the archive's writer in frame order, and merge what the
     report needs: residual statistics into the writer's coder, the measures, the outliers."""
@@ -692,15 +684,11 @@ def _collect(writer: ArchiveWriter, parts: list[EncodedRange]) -> tuple[_Measure
             else:
                 measured.merge(part.measured)
         if coder is not None:
-            st, got = coder.stats, part.residual_stats
-            st.bytes += got.bytes
-            st.max_abs_residual = max(st.max_abs_residual, got.max_abs_residual)
-            for mode, n in got.modes.items():
-                st.modes[mode] = st.modes.get(mode, 0) + n
+            coder.stats.merge(part.residual_stats)
             if part.residual_measure is not None:
                 if coder.measure is None:
                     coder.measure = metrics.ErrorAccumulator()
-                _merge_errors(coder.measure, part.residual_measure)
+                coder.measure.merge(part.residual_measure)
     return measured, flagged, fit_seconds
 
 

@@ -67,6 +67,13 @@ class ResidualStats:
     bytes: int = 0
     modes: dict = field(default_factory=dict)
 
+    def merge(self, other: "ResidualStats") -> None:
+        """Add the statistics of other blocks of the same archive."""
+        self.bytes += other.bytes
+        self.max_abs_residual = max(self.max_abs_residual, other.max_abs_residual)
+        for mode, n in other.modes.items():
+            self.modes[mode] = self.modes.get(mode, 0) + n
+
 
 class ResidualCoder:
     """Codes blocks for one archive: ``block(x, p, first)`` with the input ``x`` [n, N, 3] (input
