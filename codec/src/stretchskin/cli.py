@@ -12,19 +12,13 @@ import sys
 from . import commands
 from . import __version__
 from .commands import HelpFormatter, UsageError
-from .errors import StretchSkinError
+from .errors import (EXIT_BROKEN_PIPE, EXIT_EXISTS, EXIT_INTERRUPTED, EXIT_IO, EXIT_MISSING_DEPENDENCY, EXIT_USAGE,
+                     StretchSkinError, os_error_message)
 
 DESCRIPTION = """\
 Compress the frames of a particle-based soft-body simulation (or any animated mesh with fixed
 connectivity) into a small stretch-skinned .ssk archive, and read archives back: decode to
 frames, export an animated glTF, inspect, verify against the original."""
-
-EXIT_USAGE = 64          # as the C and TypeScript ssk-decode (sysexits EX_USAGE)
-EXIT_EXISTS = 73         # sysexits EX_CANTCREAT
-EXIT_IO = 74             # as the C ssk-decode (sysexits EX_IOERR)
-EXIT_MISSING_DEPENDENCY = 69   # sysexits EX_UNAVAILABLE: the installation lacks a required package
-EXIT_INTERRUPTED = 130   # 128 + SIGINT
-EXIT_BROKEN_PIPE = 141   # 128 + SIGPIPE, what a tool killed by SIGPIPE reports
 
 EPILOG = f"""\
 exit status:
@@ -69,11 +63,6 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _os_error_message(exc: OSError) -> str:
-    reason = exc.strerror or str(exc)
-    return f"{exc.filename}: {reason}" if exc.filename else reason
-
-
 def _quiet_stdout() -> None:
     """After a broken pipe: point stdout at /dev/null so that the final flush raises nothing."""
     try:
@@ -107,7 +96,7 @@ def main(argv=None) -> int:
               file=sys.stderr)
         return EXIT_EXISTS
     except OSError as exc:
-        print(f"{prog}: error: {_os_error_message(exc)}", file=sys.stderr)
+        print(f"{prog}: error: {os_error_message(exc)}", file=sys.stderr)
         return EXIT_IO
     except ModuleNotFoundError as exc:
         if getattr(exc, "install", None):          # an optional extra: the message says which

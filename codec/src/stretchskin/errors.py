@@ -122,3 +122,20 @@ ALL_ERRORS = (NotAnArchiveError, UnsupportedVersionError, ReservedValueError, Tr
               ChecksumError, CorruptError, LimitError, UnknownCriticalChunkError,
               ChunkOrderError, BindPoseError, InputError)
 CODES = {cls.code: cls for cls in ALL_ERRORS}
+
+
+# Exit statuses of the command line besides the codes above (one place for the command line and
+# the outcomes of stretchskin.encode_many, which report the status an input would have had).
+EXIT_USAGE = 64          # as the C and TypeScript ssk-decode (sysexits EX_USAGE)
+EXIT_MISSING_DEPENDENCY = 69   # sysexits EX_UNAVAILABLE: the installation lacks a required package
+EXIT_SOFTWARE = 70       # sysexits EX_SOFTWARE: an error of stretchskin itself
+EXIT_EXISTS = 73         # sysexits EX_CANTCREAT
+EXIT_IO = 74             # as the C ssk-decode (sysexits EX_IOERR)
+EXIT_INTERRUPTED = 130   # 128 + SIGINT
+EXIT_BROKEN_PIPE = 141   # 128 + SIGPIPE, what a tool killed by SIGPIPE reports
+
+
+def os_error_message(exc: OSError) -> str:
+    """``FILE: reason`` of an operating-system error, as the command line prints it."""
+    reason = exc.strerror or str(exc)
+    return f"{exc.filename}: {reason}" if exc.filename else reason

@@ -23,7 +23,8 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..errors import InputError, StretchSkinError
+from ..errors import (EXIT_EXISTS, EXIT_IO, EXIT_MISSING_DEPENDENCY, EXIT_SOFTWARE, InputError, StretchSkinError,
+                      os_error_message)
 
 INSTALL = "pip install 'stretchskin[scale]'"
 #: Ranges per worker of a block-parallel encode: a few, so that a slow range does not hold the
@@ -130,13 +131,12 @@ def _failure(inp: str, out: str, exc: BaseException) -> EncodeOutcome:
     if isinstance(exc, StretchSkinError):
         return EncodeOutcome(inp, out, False, error=str(exc), code=exc.code)
     if isinstance(exc, FileExistsError):
-        return EncodeOutcome(inp, out, False, error=f"{exc.filename}: already exists; not overwritten", code=73)
+        return EncodeOutcome(inp, out, False, error=f"{exc.filename}: already exists; not overwritten", code=EXIT_EXISTS)
     if isinstance(exc, OSError):
-        reason = exc.strerror or str(exc)
-        return EncodeOutcome(inp, out, False, error=f"{exc.filename}: {reason}" if exc.filename else reason, code=74)
+        return EncodeOutcome(inp, out, False, error=os_error_message(exc), code=EXIT_IO)
     if isinstance(exc, ModuleNotFoundError):
-        return EncodeOutcome(inp, out, False, error=str(exc), code=69)
-    return EncodeOutcome(inp, out, False, error=f"{type(exc).__name__}: {exc}", code=70)
+        return EncodeOutcome(inp, out, False, error=str(exc), code=EXIT_MISSING_DEPENDENCY)
+    return EncodeOutcome(inp, out, False, error=f"{type(exc).__name__}: {exc}", code=EXIT_SOFTWARE)
 
 
 def encode_file(inp: str, out: str, options: dict, conventions: dict, overwrite: bool) -> EncodeOutcome:
