@@ -151,3 +151,78 @@ def test_the_decoder_never_imports_the_encoder():
     out = subprocess.run([sys.executable, "-c", code, str(VECTORS / "valid" / "worm-scaled.ssk")],
                          capture_output=True, text=True, check=True).stdout.strip()
     assert out == "[]", out
+
+
+def test_level_19_windows_stay_within_the_bound():
+    """A 300 MB frame at the writer's settings declares a window of at most 2^23 (spec section 1);
+    the parameters come from the pledged size, so one flushed block shows them."""
+    import zstandard
+    from stretchskin.container.chunks import zstd_compressor
+    for size in (300 << 20, (8 << 20) + 1, 1 << 20):
+        cobj = zstd_compressor().compressobj(size=size)
+        head = cobj.compress(bytes(range(256)) * 4096) + cobj.flush(zstandard.COMPRESSOBJ_FLUSH_BLOCK)
+        params = zstandard.get_frame_parameters(head)
+        assert params.window_size <= layout.MAX_ZSTD_WINDOW and params.has_checksum, size
+        assert params.content_size == size and params.dict_id == 0
+
+
+ZSTD_RAW = bytes(range(256)) * 40
+
+
+@pytest.mark.parametrize("frame, minor, error, words", [
+    (dict(window_log=24), 2, stretchskin.LimitError, "Window_Size 16777216"),
+    (dict(window_log=24), 0, stretchskin.LimitError, "Window_Size 16777216"),
+    (dict(window_log=23), 2, None, None),
+    (dict(dict_id=1), 0, stretchskin.CorruptError, "dictionary 1"),
+    (dict(reserved=True), 1, stretchskin.CorruptError, "reserved bit"),
+    (dict(checksum=False), 2, stretchskin.CorruptError, "required from specification 1.2"),
+    (dict(checksum=False), 1, None, None),
+    (dict(checksum=False), 0, None, None),
+])
+def test_zstd_frame_header_rules(frame, minor, error, words):
+    import make_vectors
+    from stretchskin.decode.zstd import decompress_exact
+    data = make_vectors.zstd_frame(ZSTD_RAW, **frame)
+    if error is None:
+        assert decompress_exact(data, len(ZSTD_RAW), 0, "test", layout.HARD_LIMITS, minor) == ZSTD_RAW
+        return
+    with pytest.raises(error) as info:
+        decompress_exact(data, len(ZSTD_RAW), 100, "test", layout.HARD_LIMITS, minor)
+    assert words in str(info.value) and info.value.offset >= 100
+
+
+def test_zstd_checks_come_in_the_order_of_the_spec():
+    """Expected size over the limit first, then the header, the declared size, the window and
+    the checksum flag (spec section 1)."""
+    import make_vectors
+    from stretchskin.decode.zstd import decompress_exact
+    n = len(ZSTD_RAW)
+    small = layout.Limits(max_decompressed=n - 1)
+    everything_wrong = make_vectors.zstd_frame(ZSTD_RAW, window_log=24, checksum=False)
+    cases = [(everything_wrong, n, small, stretchskin.LimitError, "exceed the limit"),
+             (b"\x28\xb5\x2f\xfd\x08" + everything_wrong[5:], n, layout.HARD_LIMITS, stretchskin.CorruptError,
+              "reserved bit"),
+             (everything_wrong, n + 1, layout.HARD_LIMITS, stretchskin.CorruptError, f"declares {n} bytes"),
+             (everything_wrong, n, layout.HARD_LIMITS, stretchskin.LimitError, "Window_Size"),
+             (make_vectors.zstd_frame(ZSTD_RAW, checksum=False) + b"\0", n, layout.HARD_LIMITS,
+              stretchskin.CorruptError, "checksum")]
+    for data, expected, limits, error, words in cases:
+        with pytest.raises(error) as info:
+            decompress_exact(data, expected, 0, "test", limits, 2)
+        assert words in str(info.value)
+
+
+def test_zstd_checksum_is_verified_in_every_version():
+    """One bit of the 4 checksum bytes flipped is CORRUPT, whatever the file's minor version;
+    damage to a literal that libzstd decodes without complaint is caught by the checksum alone."""
+    import make_vectors
+    from stretchskin.decode.zstd import decompress_exact
+    good = make_vectors.zstd(ZSTD_RAW)
+    flipped = good[:-1] + bytes([good[-1] ^ 0x10])
+    damaged = make_vectors.damage_under_checksum(good)
+    import zstandard
+    assert len(zstandard.ZstdDecompressor().decompress(make_vectors.without_checksum(damaged))) == len(ZSTD_RAW)
+    for data in (flipped, damaged):
+        for minor in (0, 1, 2):
+            with pytest.raises(stretchskin.CorruptError, match="checksum"):
+                decompress_exact(data, len(ZSTD_RAW), 0, "test", layout.HARD_LIMITS, minor)

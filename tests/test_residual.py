@@ -41,7 +41,7 @@ def test_every_coordinate_within_the_bound(shared, name, rel):
     result = encode(x, faces, max_error_rel=rel, block_frames=5)
     a = stretchskin.open(result.data)
     bound = rel * metrics.bbox_diagonal(x[0])
-    assert a.version == (1, 1) and a.max_error == pytest.approx(bound, rel=1e-12)
+    assert a.version == (1, 2) and a.max_error == pytest.approx(bound, rel=1e-12)
     err = np.abs(a.frames().astype(np.float64) - x.astype(np.float64))
     assert err.max() <= a.max_error                         # every coordinate, every particle, every frame
     assert err.max() >= 0.5 * a.max_error                    # and the grid is not needlessly fine
@@ -89,10 +89,10 @@ def test_one_particle_thrown_far_away(example):
     assert skin_error["outlier"] <= skin_error["clean"] * (1 + 1e-5)
 
 
-def test_skin_only_archive_is_format_1_0_and_states_no_bound(example):
+def test_skin_only_archive_has_no_residual_chunks_and_states_no_bound(example):
     x = example["positions"][:8]
     a = stretchskin.open(encode(x, example["faces"], residual=False).data)
-    assert a.version == (1, 0) and a.max_error is None and not a.has_residual
+    assert a.version == (1, 2) and a.max_error is None and not a.has_residual
     assert all(ref.type not in (layout.RSDL, layout.RBLK) for ref in a.chunks)
     np.testing.assert_array_equal(a.frames(), a.frames(residual=False))
     assert not a.residuals().any()

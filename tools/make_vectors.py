@@ -28,7 +28,7 @@ from openworm_rig import load_motion, load_rig  # noqa: E402
 import stretchskin  # noqa: E402
 from stretchskin import Motion, Rig  # noqa: E402
 from stretchskin.container import layout  # noqa: E402
-from stretchskin.container.chunks import chunk  # noqa: E402
+from stretchskin.container.chunks import chunk, zstd_compressor  # noqa: E402
 from stretchskin.encoder.writer import encode_archive  # noqa: E402
 from stretchskin.decode.skinning import positions_exact  # noqa: E402
 from stretchskin.geometry import rotvec_to_quat  # noqa: E402
@@ -215,7 +215,47 @@ def flip_crc(data: bytes, ctype: bytes) -> bytes:
 
 
 def zstd(raw: bytes) -> bytes:
-    return zstandard.ZstdCompressor(level=19, write_content_size=True, write_checksum=False).compress(raw)
+    """A zstd frame as the writer makes it (content size and checksum)."""
+    return zstd_compressor().compress(raw)
+
+
+def zstd_frame(raw: bytes, *, window_log: int | None = None, dict_id: int = 0, checksum: bool = True,
+               reserved: bool = False) -> bytes:
+    """The writer's zstd frame of ``raw`` with its header rewritten (RFC 8878 3.1.1): an 8-byte
+    Frame_Content_Size, a window of 2^window_log (then not single-segment), Dictionary_ID
+    ``dict_id`` (4 bytes), the checksum dropped, or the reserved bit set. The blocks are kept:
+    they are valid under any window at least the content's size."""
+    frame = zstd(raw)
+    body = frame[zstandard.frame_header_size(frame):]
+    if not checksum:
+        body = body[:-4]
+    single = window_log is None
+    fhd = 3 << 6 | single << 5 | reserved << 3 | checksum << 2 | (3 if dict_id else 0)
+    head = b"\x28\xb5\x2f\xfd" + bytes([fhd]) + (b"" if single else bytes([(window_log - 10) << 3]))
+    return head + (struct.pack("<I", dict_id) if dict_id else b"") + struct.pack("<Q", len(raw)) + body
+
+
+def without_checksum(frame: bytes) -> bytes:
+    """``frame`` with its content checksum removed: what a decoder that ignores the checksum reads."""
+    h = zstandard.frame_header_size(frame)
+    return frame[:4] + bytes([frame[4] & ~0x04]) + frame[5:h] + frame[h:-4]
+
+
+def damage_under_checksum(frame: bytes) -> bytes:
+    """``frame`` with one byte of its blocks changed so that it still decompresses, to other bytes
+    of the same size, when the checksum is ignored: damage only the content checksum catches."""
+    dctx = zstandard.ZstdDecompressor()
+    good = dctx.decompress(frame)
+    for at in range(len(frame) - 5, zstandard.frame_header_size(frame) + 3, -1):     # from the last literal
+        for mask in (0x01, 0x20, 0x5A):
+            bad = frame[:at] + bytes([frame[at] ^ mask]) + frame[at + 1:]
+            try:
+                out = dctx.decompress(without_checksum(bad))
+            except zstandard.ZstdError:
+                continue
+            if len(out) == len(good) and out != good:
+                return bad
+    raise AssertionError("no byte of the frame decodes to other content when changed")
 
 
 def edit_skin(data: bytes, fn) -> bytes:

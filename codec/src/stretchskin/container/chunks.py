@@ -12,15 +12,16 @@ ZSTD_LEVEL = 19
 
 
 def zstd_compressor() -> zstandard.ZstdCompressor:
-    """The writer's zstd settings: content size always in the frame header (spec section 1).
-    Level 19 never uses a window beyond 2^23 bytes, inside the 2^27 bound of spec section 1."""
-    return zstandard.ZstdCompressor(level=ZSTD_LEVEL, write_content_size=True, write_checksum=False,
+    """The writer's zstd settings: the content size and the content checksum in every frame, no
+    dictionary (spec section 1). Level 19 never uses a window beyond 2^23 bytes, the bound of
+    spec section 1 (tests/test_container.py holds it to that)."""
+    return zstandard.ZstdCompressor(level=ZSTD_LEVEL, write_content_size=True, write_checksum=True,
                                     write_dict_id=False, threads=0)
 
 
-def header(minor: int = layout.VERSION_MINOR) -> bytes:
-    """Signature, version and flags (spec section 2)."""
-    return layout.SIGNATURE + layout.HEADER.pack(layout.VERSION_MAJOR, minor, 0)
+def header() -> bytes:
+    """Signature, version and flags (spec section 2): Version_Minor 2 for every file."""
+    return layout.SIGNATURE + layout.HEADER.pack(layout.VERSION_MAJOR, layout.VERSION_MINOR, 0)
 
 
 def chunk(ctype: bytes, payload: bytes) -> bytes:
@@ -33,9 +34,9 @@ def assemble(fixed: list[tuple[bytes, bytes]], strm_head: bytes, blocks: list[tu
     """The whole archive from the payloads before STRM (``[(type, payload)]`` in order), the STRM
     payload's fixed part and the blocks ``[(first_frame, frame_count, FBLK payload)]``: the
     block index gets each FBLK chunk's file offset (spec section 8). With ``residual`` =
-    (RSDL payload, [RBLK payload per block]) the file is version 1.1: RSDL after STRM and each
-    RBLK right after its FBLK (spec sections 3 and 15)."""
-    head = header(layout.VERSION_MINOR if residual is None else layout.VERSION_MINOR_RESIDUAL)
+    (RSDL payload, [RBLK payload per block]) the file has a residual layer: RSDL after STRM and
+    each RBLK right after its FBLK (spec sections 3 and 15)."""
+    head = header()
     before = b"".join(chunk(t, p) for t, p in fixed)
     rsdl = b"" if residual is None else chunk(layout.RSDL, residual[0])
     rblks = [b""] * len(blocks) if residual is None else [chunk(layout.RBLK, p) for p in residual[1]]

@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 SIGNATURE = b"\x89SSK\r\n\x1a\n"
 VERSION_MAJOR = 1
-VERSION_MINOR = 0                              # what a writer writes for a file without a residual
-VERSION_MINOR_RESIDUAL = 1                     # ... and with one (spec section 2)
+VERSION_MINOR = 2                              # what a writer writes, residual or not (spec section 2)
+VERSION_MINOR_CHECKSUM = 2                     # from this minor on every zstd frame has its checksum (spec 1)
 HEADER = struct.Struct("<BBH")                 # Version_Major, Version_Minor, Flags
 HEADER_SIZE = len(SIGNATURE) + HEADER.size     # 12
 
@@ -63,6 +63,7 @@ MAX_U8_BONES = 256                             # Index_Size 1 only when B <= 256
 SPATIAL_NONE, SPATIAL_PREVIOUS = 0, 1          # RBLK Spatial (spec 15.2)
 SPATIALS = (SPATIAL_NONE, SPATIAL_PREVIOUS)
 RESIDUAL_SUM_MAX = 1 << 30                     # |y| after the spatial running sum (spec 15.2)
+MAX_ZSTD_WINDOW = 1 << 23                      # Window_Size of every zstd frame (spec 1, 12)
 
 
 def strm_entry_offset(block: int) -> int:

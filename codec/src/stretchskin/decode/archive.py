@@ -69,7 +69,8 @@ class Archive:
         b, f = self.metadata["bone_count"], self.metadata["frame_count"]
         bp = decode_bind_pose(payload(layout.BIND), c[layout.BIND].payload_offset, n, m)
         parents, pivots, ori = parse_bones(payload(layout.BONE), c[layout.BONE].payload_offset, b)
-        idx, wq, wmax = parse_skin(payload(layout.SKIN), c[layout.SKIN].payload_offset, n, b, bp.storage_order, limits)
+        idx, wq, wmax = parse_skin(payload(layout.SKIN), c[layout.SKIN].payload_offset, n, b, bp.storage_order, limits,
+                                    table.minor)
         self.header = parse_strm(payload(layout.STRM), c[layout.STRM].payload_offset, f, limits)
         blocks = table.blocks
         if len(blocks) != self.header.block_count:
@@ -107,7 +108,7 @@ class Archive:
     def _block_ints(self, i: int) -> np.ndarray:
         ref = self._table.blocks[i]
         return parse_block(read_payload(self._src, ref), ref.payload_offset, self.header, i,
-                           self.rig.bone_count, self.limits)
+                           self.rig.bone_count, self.limits, self.version[1])
 
     @property
     def has_residual(self) -> bool:
@@ -120,7 +121,8 @@ class Archive:
         ref = self._table.residuals[i]
         h = self.header
         result = parse_rblk(read_payload(self._src, ref), ref.payload_offset, int(h.first_frames[i]),
-                            int(h.block_frames[i]), self.rig.vertex_count, self.max_error, self.limits)
+                            int(h.block_frames[i]), self.rig.vertex_count, self.max_error, self.limits,
+                            self.version[1])
         self._residual_cache = (i, result)
         return result
 

@@ -31,8 +31,9 @@ def parse_rsdl(payload, offset: int) -> float:
 
 
 def parse_rblk(payload, offset: int, first_frame: int, frame_count: int, vertex_count: int, max_error: float,
-               limits: layout.Limits) -> tuple[float, np.ndarray]:
-    """(Step, q int32 or int64 [n, 3, N]) of one RBLK payload (spec 15.2), every constraint checked."""
+               limits: layout.Limits, minor: int) -> tuple[float, np.ndarray]:
+    """(Step, q int32 or int64 [n, 3, N]) of one RBLK payload (spec 15.2) of a file of
+    Version_Minor ``minor``, every constraint checked."""
     h = layout.RBLK_HEAD
     if len(payload) < h.size:
         raise CorruptError(f"RBLK: expected at least {h.size} bytes, found {len(payload)}", offset=offset)
@@ -58,7 +59,7 @@ def parse_rblk(payload, offset: int, first_frame: int, frame_count: int, vertex_
                                  frame=first)
     per_plane = vertex_count * n
     data = decompress_exact(payload[h.size:], sum(widths) * per_plane, offset + h.size, f"RBLK at frame {first}",
-                            limits)
+                            limits, minor)
     # int32 holds every partial sum that the checks of steps 2 and 3 can meet when values have
     # at most 2 bytes (see common.predict); 4-byte values take int64
     dtype = np.int32 if max(widths) <= 2 else np.int64

@@ -8,8 +8,10 @@ from ..errors import CorruptError, ReservedValueError
 from .zstd import decompress_exact
 
 
-def parse_skin(payload, offset: int, vertex_count: int, bone_count: int, storage_order, limits: layout.Limits):
-    """Return (indices int32 [N,K], quantized weights uint16 [N,K], weight max) in vertex order."""
+def parse_skin(payload, offset: int, vertex_count: int, bone_count: int, storage_order, limits: layout.Limits,
+               minor: int):
+    """Return (indices int32 [N,K], quantized weights uint16 [N,K], weight max) in vertex order
+    (``minor``: the file's Version_Minor, which decides whether the zstd checksum is required)."""
     if len(payload) < layout.SKIN_HEAD.size:
         raise CorruptError(f"SKIN: expected at least 4 bytes, found {len(payload)}", offset=offset)
     k, isz, wsz, reserved = layout.SKIN_HEAD.unpack(payload[:4])
@@ -23,7 +25,7 @@ def parse_skin(payload, offset: int, vertex_count: int, bone_count: int, storage
         raise ReservedValueError(f"SKIN: Reserved byte must be 0, found {reserved}", offset=offset + 3)
     n = vertex_count
     expected = n * k * (isz + wsz)
-    data = decompress_exact(payload[4:], expected, offset + 4, "SKIN", limits)
+    data = decompress_exact(payload[4:], expected, offset + 4, "SKIN", limits, minor)
     idx = np.frombuffer(data, dtype=f"<u{isz}", count=n * k).reshape(k, n)
     w = np.frombuffer(data, dtype=f"<u{wsz}", count=n * k, offset=n * k * isz).reshape(k, n)
     if idx.max() >= bone_count:

@@ -86,8 +86,9 @@ def parse_strm(payload, offset: int, frame_count: int, limits: layout.Limits) ->
 
 
 def parse_block(payload, offset: int, header: StreamHeader, block: int, bone_count: int,
-                limits: layout.Limits) -> np.ndarray:
-    """Quantized values of one block as int64 [n, B, C] (after undoing the prediction)."""
+                limits: layout.Limits, minor: int) -> np.ndarray:
+    """Quantized values of one block as int64 [n, B, C] (after undoing the prediction) of a file
+    of Version_Minor ``minor``."""
     h = layout.FBLK_HEAD
     n_bytes = len(payload)
     if n_bytes < h.size:
@@ -108,7 +109,7 @@ def parse_block(payload, offset: int, header: StreamHeader, block: int, bone_cou
             raise CorruptError(f"FBLK: plane {c} has Width {w}, expected 0, 1, 2 or 4", offset=offset + h.size + c, frame=first)
     per_plane = bone_count * n
     data = decompress_exact(payload[h.size + planes:], sum(widths) * per_plane, offset + h.size + planes,
-                            f"FBLK {block}", limits)
+                            f"FBLK {block}", limits, minor)
     q = np.zeros((planes, bone_count, n), dtype=np.int64)
     at = 0
     for c, w in enumerate(widths):

@@ -88,7 +88,7 @@ class ArchiveWriter:
         quantized weights parsed back from this writer's own payloads."""
         n = self.rig.vertex_count
         idx, wq, wmax = parse_skin(memoryview(self._skin), 0, n, self.rig.bone_count, self._bind.storage_order,
-                                   layout.HARD_LIMITS)
+                                   layout.HARD_LIMITS, layout.VERSION_MINOR)
         self._pivots, self._orient = self._quantize.pivots, self._quantize.orient      # parsed from BONE
         self._prediction = ResidualPrediction(self.rig.vertices, idx, wq.astype(np.float64) / wmax,
                                               self.rig.bone_count, self._bind.storage_order)
