@@ -117,6 +117,10 @@ double ssk__f64(const uint8_t *p);
 
 /* reader.c: source access and the chunk scan (sections 2, 3) */
 int ssk__read(ssk_archive *a, uint64_t offset, size_t length, const uint8_t **data, uint8_t **owned);
+/* file mode: exactly `length` bytes at `offset` into buf */
+int ssk__read_into(ssk_archive *a, uint64_t offset, size_t length, uint8_t *buf);
+/* Step 5 for chunk c without holding its payload (read in slices in file mode) */
+int ssk__chunk_crc(ssk_archive *a, const ssk_chunk *c, const char *type);
 int ssk__scan(ssk_archive *a);
 int ssk__chunk_payload(ssk_archive *a, const ssk_chunk *c, const char *type, const uint8_t **data,
                        uint8_t **owned);
@@ -124,6 +128,29 @@ int ssk__chunk_payload(ssk_archive *a, const ssk_chunk *c, const char *type, con
 /* zstd.c: one zstd frame of exactly `expected` bytes (section 1). *out is malloc'ed. */
 int ssk__zstd_exact(ssk_archive *a, const uint8_t *src, size_t src_size, uint64_t expected,
                     uint64_t offset, const char *where, uint8_t **out);
+/* The checks of section 1 that the frame header allows (limit, header, declared size, window,
+ * checksum flag) for the frame filling the `size` bytes at file offset `at`; what the stream
+ * functions below check as they read is the rest. */
+int ssk__zstd_check(ssk_archive *a, uint64_t at, uint64_t size, uint64_t expected, const char *where);
+/* A zstd frame read in bounded slices of its compressed bytes (memory: in place; file: read
+ * SLICE bytes at a time): open, then read/skip its content in order, then finish, which checks
+ * that the frame ends (its checksum verified) where the payload does. Any failure: CORRUPT. */
+typedef struct ssk_zstream {
+    ssk_archive *a;
+    void *ds;                          /* ZSTD_DStream */
+    uint64_t at, end;                  /* file offsets: the next compressed byte to read, the payload's end */
+    uint64_t offset;                   /* where the frame starts, for messages */
+    uint8_t *in;                       /* file mode: the slice buffer */
+    const uint8_t *src;                /* the current slice */
+    size_t in_pos, in_len;
+    int ended;                         /* the frame is completely decoded */
+    char where[32];
+} ssk_zstream;
+int ssk__zstream_open(ssk_archive *a, ssk_zstream *z, uint64_t at, uint64_t size, const char *where);
+int ssk__zstream_read(ssk_zstream *z, uint8_t *out, size_t n);
+int ssk__zstream_skip(ssk_zstream *z, uint64_t n);
+int ssk__zstream_finish(ssk_zstream *z);
+void ssk__zstream_close(ssk_zstream *z);    /* also after a failed open; idempotent */
 
 /* meta.c (section 4) */
 int ssk__parse_meta(ssk_archive *a, const uint8_t *p, size_t n, uint64_t offset);

@@ -141,5 +141,9 @@ static inline int ssk__valid_width(unsigned w) { return w == 0 || w == 1 || w ==
 #define SSK_HARD_BLOCK_FRAMES 65536u
 #define SSK_HARD_DECOMPRESSED (1ull << 30)
 #define SSK_HARD_DEPTH 32u
+#define SSK_HARD_ZSTD_WINDOW (1u << 23)  /* Window_Size of a zstd frame (a single-segment frame: its content size) */
+
+/* ---- section 1: zstd frames ---------------------------------------------------------------- */
+#define SSK_MINOR_ZSTD_CHECKSUM 2u       /* from Version_Minor 2 every zstd frame carries a content checksum */
 
 #endif

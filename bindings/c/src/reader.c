@@ -91,19 +91,24 @@ int ssk__read(ssk_archive *a, uint64_t offset, size_t length, const uint8_t **da
     }
     uint8_t *buf = (uint8_t *)malloc(length ? length : 1);
     if (!buf) return ssk__fail(a, SSK_ERR_NO_MEMORY, -1, "cannot allocate %zu bytes", length);
-    if (fseeko(a->file, (off_t)offset, SEEK_SET) != 0) {
+    int rc = ssk__read_into(a, offset, length, buf);
+    if (rc) {
         free(buf);
-        return ssk__fail(a, SSK_ERR_IO, (int64_t)offset, "cannot seek");
+        return rc;
     }
+    *owned = buf;
+    *data = buf;
+    return SSK_OK;
+}
+
+int ssk__read_into(ssk_archive *a, uint64_t offset, size_t length, uint8_t *buf) {
+    if (fseeko(a->file, (off_t)offset, SEEK_SET) != 0) return ssk__fail(a, SSK_ERR_IO, (int64_t)offset, "cannot seek");
     size_t got = fread(buf, 1, length, a->file);
     if (got != length) {
-        free(buf);
         if (ferror(a->file)) return ssk__fail(a, SSK_ERR_IO, (int64_t)offset, "read error");
         return ssk__fail(a, SSK_ERR_TRUNCATED, (int64_t)offset, "expected %zu bytes, the file gave %zu",
                          length, got);
     }
-    *owned = buf;
-    *data = buf;
     return SSK_OK;
 }
 
@@ -158,6 +163,10 @@ static int check_crc(ssk_archive *a, const ssk_chunk *c, const uint8_t type[SSK_
                          "chunk %.4s: CRC-32 stored 0x%08x, computed 0x%08x", (const char *)type, stored,
                          (unsigned)crc);
     return SSK_OK;
+}
+
+int ssk__chunk_crc(ssk_archive *a, const ssk_chunk *c, const char *type) {
+    return check_crc(a, c, (const uint8_t *)type, a->file ? NULL : a->mem + c->offset + SSK_CHUNK_HEAD);
 }
 
 int ssk__chunk_payload(ssk_archive *a, const ssk_chunk *c, const char *type, const uint8_t **data,
