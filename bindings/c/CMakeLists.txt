@@ -58,6 +58,12 @@ add_executable(ssk-decode tools/ssk-decode.c)
 target_link_libraries(ssk-decode PRIVATE stretchskin)
 target_compile_options(ssk-decode PRIVATE ${SSK_WARN})
 set_target_properties(ssk-decode PROPERTIES LINKER_LANGUAGE CXX)
+# the batch decoder of tools/difffuzz.py, with the fuzz limits of tests/fuzz_limits.h
+add_executable(ssk-batch tools/ssk-batch.c)
+target_include_directories(ssk-batch PRIVATE tests)
+target_link_libraries(ssk-batch PRIVATE stretchskin)
+target_compile_options(ssk-batch PRIVATE ${SSK_WARN})
+set_target_properties(ssk-batch PROPERTIES LINKER_LANGUAGE CXX)
 
 if(SSK_TESTS)
   enable_testing()

@@ -27,6 +27,7 @@
 #include <unistd.h>
 
 #include "stretchskin.h"
+#include "f32le.h"
 
 static int usage(const char *why) {
     if (why) fprintf(stderr, "ssk-decode: %s\n", why);
@@ -44,11 +45,6 @@ static int parse_u32(const char *s, size_t len, uint32_t *out) {
     if (v > 0xffffffffu) return 0;
     *out = (uint32_t)v;
     return 1;
-}
-
-static int host_is_le(void) {
-    const uint16_t one = 1;
-    return *(const uint8_t *)&one == 1;
 }
 
 /* The temporary output, removed by the signal handler too (unlink is async-signal-safe). */
@@ -110,17 +106,7 @@ static int write_frames(ssk_archive *a, const char *in, const char *outp, FILE *
             status = rc >= -10 ? -rc : 74;
             break;
         }
-        if (!host_is_le()) {
-            uint8_t *b = (uint8_t *)buf;
-            for (size_t i = 0; i < per; i++) {
-                uint8_t t0 = b[4 * i], t1 = b[4 * i + 1];
-                b[4 * i] = b[4 * i + 3];
-                b[4 * i + 1] = b[4 * i + 2];
-                b[4 * i + 2] = t1;
-                b[4 * i + 3] = t0;
-            }
-        }
-        if (fwrite(buf, sizeof(float), per, out) != per) {
+        if (!ssk_write_f32le(out, buf, per)) {
             fprintf(stderr, "ssk-decode: cannot write %s: %s\n", outp, strerror(errno));
             status = 74;
         }
