@@ -4,7 +4,9 @@
  *
  * Valid vectors: open (from memory and from the file), decode ALL frames, compare the frames
  * listed in the manifest with NAME.expected.f32 within the spec's tolerance
- * tau_f = 1e-5 D + 1e-6 (X_f + T_f) (section 10). A vector with a residual layer (an RSDL chunk,
+ * tau_f = 1e-5 D + 1e-6 (X_f + T_f) (section 10): the manifest's `tau` column (one value per
+ * listed frame, computed from the exact frames), or, in a manifest without that column, the
+ * formula with X_f from the expected frame and T_f from this decoder's matrices. A vector with a residual layer (an RSDL chunk,
  * section 15) is held to tau_r = 2^-40 (V + X_f + T_f) plus one float32 ulp of the expected
  * value in every coordinate (the float64 prediction of section 10 "With a residual layer",
  * rounded to float32 once), and its float32 path (ssk_skin_frames + ssk_residual_frames, what a
@@ -130,7 +132,8 @@ static unsigned char *load_vector(const char *dir, const char *rel, const char *
     return data;
 }
 
-static void check_valid(const char *dir, const char *rel, const char *frames_list, const char *sha, int prefixes) {
+static void check_valid(const char *dir, const char *rel, const char *frames_list, const char *tau_list,
+                        const char *sha, int prefixes) {
     char path[1024], exp[1024], detail[512] = "";
     size_t size;
     unsigned char *data = load_vector(dir, rel, sha, "valid", path, sizeof path, &size);
@@ -193,7 +196,18 @@ static void check_valid(const char *dir, const char *rel, const char *frames_lis
         }
         for (uint32_t j = 0; j < nb; j++)
             for (int r = 0; r < 3; r++) tf = fmax(tf, fabs(mat[12 * j + 4 * r + 3]));
-        const double tau_f = 1e-5 * diag + 1e-6 * (xf + tf), tau_r = ldexp(vmax + xf + tf, -40);
+        double tau_f = 1e-5 * diag + 1e-6 * (xf + tf);
+        const double tau_r = ldexp(vmax + xf + tf, -40);
+        if (tau_list) {
+            char *tau_end;
+            tau_f = strtod(tau_list, &tau_end);
+            if (tau_end == tau_list || !(tau_f > 0)) {
+                ok = 0;
+                snprintf(detail, sizeof detail, "frame %lu: the manifest's tau column has no value for it", f);
+                break;
+            }
+            tau_list = *tau_end == ',' ? tau_end + 1 : tau_end;
+        }
         /* ratio of each coordinate's error to its tolerance: tau_f, or tau_r + 1 ulp */
         double worst = 0, worst_err = 0, worst_tau = 0;
         size_t at = 0;
@@ -389,6 +403,23 @@ static void check_api(const char *dir) {
     free(data);
 }
 
+/* The columns a manifest row is read by, found by name in its header line; tau is optional
+ * (manifests before specification 1.2 lack it). */
+enum { COL_PATH, COL_EXPECT, COL_CODE, COL_ERROR, COL_FRAMES, COL_SHA256, COL_TAU, COL_COUNT };
+static const char *const COLUMN_NAMES[COL_COUNT] = {"path", "expect", "code", "error", "frames", "sha256", "tau"};
+#define MAX_COLUMNS 16
+
+/* Splits a tab-separated line in place into at most MAX_COLUMNS fields; returns their count. */
+static int split_tabs(char *line, char *field[MAX_COLUMNS]) {
+    int count = 0;
+    for (char *s = line; s && count < MAX_COLUMNS;) {
+        field[count++] = s;
+        s = strchr(s, '\t');
+        if (s) *s++ = 0;
+    }
+    return count;
+}
+
 /* Runs one manifest; archive copies (archived = 1) skip the prefix test (same bytes as when
  * they were current). Returns 0, or -1 if the manifest cannot be read. */
 static int run_manifest(const char *dir, int archived) {
@@ -396,25 +427,38 @@ static int run_manifest(const char *dir, int archived) {
     snprintf(mpath, sizeof mpath, "%s/manifest.tsv", dir);
     FILE *m = fopen(mpath, "r");
     if (!m) return -1;
-    char line[4096];
-    int row = 0;
+    char line[8192], *field[MAX_COLUMNS];
+    int at[COL_COUNT];
+    if (!fgets(line, sizeof line, m)) {
+        fclose(m);
+        return -1;
+    }
+    line[strcspn(line, "\r\n")] = 0;
+    const int header = split_tabs(line, field);
+    for (int c = 0; c < COL_COUNT; c++) {
+        at[c] = -1;
+        for (int i = 0; i < header; i++)
+            if (strcmp(field[i], COLUMN_NAMES[c]) == 0) at[c] = i;
+        if (at[c] < 0 && c != COL_TAU) {
+            result(0, "manifest", mpath, "the header line lacks a column");
+            fclose(m);
+            return 0;
+        }
+    }
     while (fgets(line, sizeof line, m)) {
-        if (row++ == 0) continue;                         /* header */
         line[strcspn(line, "\r\n")] = 0;
         if (!*line) continue;
-        char *col[7] = {0};
-        char *s = line;
-        for (int i = 0; i < 7 && s; i++) {
-            col[i] = s;
-            s = strchr(s, '\t');
-            if (s) *s++ = 0;
-        }
-        if (!col[5]) {
-            result(0, "manifest", line, "malformed row");
+        const int count = split_tabs(line, field);
+        if (count != header) {
+            result(0, "manifest", field[0], "malformed row");
             continue;
         }
-        if (strcmp(col[1], "ok") == 0) check_valid(dir, col[0], col[4], col[5], !archived);
-        else check_invalid(dir, col[0], atoi(col[2]), col[3], col[5]);
+        const char *tau = at[COL_TAU] >= 0 && strcmp(field[at[COL_TAU]], "-") != 0 ? field[at[COL_TAU]] : NULL;
+        if (strcmp(field[at[COL_EXPECT]], "ok") == 0)
+            check_valid(dir, field[at[COL_PATH]], field[at[COL_FRAMES]], tau, field[at[COL_SHA256]], !archived);
+        else
+            check_invalid(dir, field[at[COL_PATH]], atoi(field[at[COL_CODE]]), field[at[COL_ERROR]],
+                          field[at[COL_SHA256]]);
     }
     fclose(m);
     return 0;
