@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import stretchskin
+from stretchskin.container import layout
 from conftest import VECTORS, read_manifest
 
 ROWS = read_manifest()
@@ -14,10 +15,17 @@ VALID = [r for r in ROWS if r["expect"] == "ok"]
 INVALID = [r for r in ROWS if r["expect"] == "error"]
 
 
-def tolerance(rest: np.ndarray, expected: np.ndarray) -> np.ndarray:
-    """tau_f = 1e-5 D + 1e-6 X_f per frame (spec section 10)."""
-    d = float(np.linalg.norm(rest.max(0).astype(np.float64) - rest.min(0)))
-    return 1e-5 * d + 1e-6 * np.abs(expected).reshape(len(expected), -1).max(1)
+def tolerance(a, frames: list[int], expected: np.ndarray) -> np.ndarray:
+    """tau_f = 1e-5 D + 1e-6 (X_f + T_f) per frame (spec section 10), from the archive's float64
+    bone matrices and the expected frames: for the archived manifests, which have no tau column."""
+    rest = a.rig.vertices.astype(np.float64)
+    d = float(np.linalg.norm(rest.max(0) - rest.min(0)))
+    t = np.array([np.abs(a.bone_matrices(f, f + 1)[..., 3]).max() for f in frames])
+    return 1e-5 * d + 1e-6 * (np.abs(expected).reshape(len(expected), -1).max(1) + t)
+
+
+def manifest_tau(row) -> np.ndarray:
+    return np.array([float(x) for x in row["tau"].split(",")])
 
 
 def test_manifest_is_complete():
@@ -37,7 +45,10 @@ def test_valid_vector_decodes(row):
     assert everything.shape == (a.frame_count, a.rig.vertex_count, 3) and everything.dtype == np.float32
     got = everything[frames]
     err = np.abs(got.astype(np.float64) - expected).reshape(len(frames), -1).max(1)
-    assert (err <= tolerance(a.rig.vertices, expected)).all(), err
+    tau = manifest_tau(row)
+    assert len(tau) == len(frames) and (err <= tau).all(), (err, tau)
+    # the column is the formula of spec 10 (X_f from the exact frame, here its float32 rounding)
+    np.testing.assert_allclose(tau, tolerance(a, frames, expected), rtol=1e-6)
     if a.has_residual:
         # float64 prediction (spec 10, tau_r) and one rounding: within one float32 step of the
         # expected, which is the reference result rounded to float32
@@ -55,7 +66,7 @@ def test_residual_vector_keeps_its_bound(name):
     inputs = make_vectors.residual_inputs()
     _, _, x, bound, _ = inputs[name]
     a = stretchskin.open(VECTORS / "valid" / f"{name}.ssk")
-    assert a.version == (1, 1) and a.max_error == bound
+    assert a.version == (1, 2) and a.max_error == bound
     err = np.abs(a.frames().astype(np.float64) - x.astype(np.float64))
     assert err.max() <= bound
     assert err.max() > 0.4 * bound             # the grid is as coarse as the bound allows
@@ -106,13 +117,22 @@ def test_archived_versions_still_decode(manifest):
     keys = lines[0].split("\t")
     rows = [dict(zip(keys, line.split("\t"))) for line in lines[1:]]
     assert rows
+    archived_minor = int(manifest.parent.name.split(".")[1])
     for row in rows:
         path = manifest.parent / row["path"]
-        assert hashlib.sha256(path.read_bytes()).hexdigest() == row["sha256"], "archived vectors never change"
+        data = path.read_bytes()
+        assert hashlib.sha256(data).hexdigest() == row["sha256"], "archived vectors never change"
+        if data[9] >= layout.VERSION_MINOR_CHECKSUM > archived_minor:
+            # a pre-1.2 vector claiming a later minor version without zstd checksums (the
+            # minor-version vector) is CORRUPT since 1.2 made the checksum required there
+            with pytest.raises(stretchskin.CorruptError, match="required from specification 1.2"):
+                stretchskin.open(data)
+            continue
         a = stretchskin.open(path)
         frames = [int(x) for x in row["frames"].split(",")]
         expected = np.fromfile(str(path).replace(".ssk", ".expected.f32"), dtype="<f4")
         expected = expected.reshape(len(frames), a.rig.vertex_count, 3)
         got = a.frames()[frames]
         err = np.abs(got.astype(np.float64) - expected).reshape(len(frames), -1).max(1)
-        assert (err <= tolerance(a.rig.vertices, expected)).all(), (row["path"], err)
+        tau = manifest_tau(row) if "tau" in row else tolerance(a, frames, expected)
+        assert (err <= tau).all(), (row["path"], err)

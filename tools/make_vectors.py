@@ -5,7 +5,7 @@
 
 Valid vectors come with NAME.expected.f32: the reference decoder's float64 positions, rounded to
 float32, of the frames listed in the manifest's `frames` column, concatenated (raw little-endian,
-frame-major, [frames, N, 3]). Invalid vectors are valid files with exactly one fault each.
+frame-major, [frames, N, 3]); the `tau` column gives each listed frame's float32 tolerance. Invalid vectors are valid files with exactly one fault each.
 Every vector's sha256 is in the manifest. Reads ../shared/data for the real rigs.
 """
 from __future__ import annotations
@@ -490,9 +490,10 @@ def fblk_garbage(base: bytes) -> bytes:
 # --------------------------------------------------------------------------------------------
 
 
-def expected_positions(data: bytes, frames: list[int]) -> np.ndarray:
-    """The reference decoder's float64 result rounded to float32: the skin (spec 10), plus
-    ``Step q`` of the residual layer in float64 when the file has one (spec 15)."""
+def exact_frames(data: bytes, frames: list[int]) -> tuple[np.ndarray, np.ndarray]:
+    """The reference decoder's float64 result of ``frames``: the skin (spec 10), plus ``Step q``
+    of the residual layer in float64 when the file has one (spec 15); and each frame's float32
+    tolerance ``tau_f = 1e-5 D + 1e-6 (X_f + T_f)`` (spec 10)."""
     a = stretchskin.open(data)
     m = np.concatenate([a.bone_matrices(f, f + 1) for f in frames])
     p = positions_exact(a.rig.vertices, a.rig.weight_indices, a.rig.weight_values, m)
@@ -502,7 +503,11 @@ def expected_positions(data: bytes, frames: list[int]) -> np.ndarray:
             i = a.header.block_of(f)
             step, q = a._block_residual(i)
             p[k][sigma] += step * q[f - int(a.header.first_frames[i])].T        # q: [n, 3, N]
-    return p.astype("<f4")
+    rest = a.rig.vertices.astype(np.float64)
+    d = float(np.linalg.norm(rest.max(0) - rest.min(0)))
+    x = np.abs(p).reshape(len(frames), -1).max(1)
+    t = np.abs(m[..., 3]).reshape(len(frames), -1).max(1)            # the columns t_j - A_j p_j
+    return p, 1e-5 * d + 1e-6 * (x + t)
 
 
 def build():
@@ -534,14 +539,16 @@ def build():
         a = stretchskin.open(data)
         flist = list(range(a.frame_count)) if frames == "all" else [int(x) for x in frames.split(",")]
         files[f"valid/{name}.ssk"] = data
-        files[f"valid/{name}.expected.f32"] = expected_positions(data, flist).tobytes()
-        rows.append((f"valid/{name}.ssk", "ok", 0, "-", ",".join(map(str, flist)), hashlib.sha256(data).hexdigest(), desc))
+        exact, tau = exact_frames(data, flist)
+        files[f"valid/{name}.expected.f32"] = exact.astype("<f4").tobytes()
+        rows.append((f"valid/{name}.ssk", "ok", 0, "-", ",".join(map(str, flist)), ",".join(map(repr, tau.tolist())),
+                     hashlib.sha256(data).hexdigest(), desc))
     multi = dict((n, d) for n, d, _, _ in valid)["sibernetic-split"]
     residual = dict((n, d) for n, d, _, _ in valid)["residual-split"]
     for name, code, desc, data in invalid_vectors(minimal_b, multi) + residual_invalid(residual):
         files[f"invalid/{name}.ssk"] = data
-        rows.append((f"invalid/{name}.ssk", "error", CODES[code], code, "-", hashlib.sha256(data).hexdigest(), desc))
-    header = "path\texpect\tcode\terror\tframes\tsha256\tdescription\n"
+        rows.append((f"invalid/{name}.ssk", "error", CODES[code], code, "-", "-", hashlib.sha256(data).hexdigest(), desc))
+    header = "path\texpect\tcode\terror\tframes\ttau\tsha256\tdescription\n"
     files["manifest.tsv"] = (header + "".join("\t".join(map(str, r)) + "\n" for r in rows)).encode()
     return files
 
