@@ -136,3 +136,35 @@ def test_archived_versions_still_decode(manifest):
         err = np.abs(got.astype(np.float64) - expected).reshape(len(frames), -1).max(1)
         tau = manifest_tau(row) if "tau" in row else tolerance(a, frames, expected)
         assert (err <= tau).all(), (row["path"], err)
+
+
+def test_large_translations_need_the_translation_term():
+    """valid/large-translation: T_f >> X_f. The decoder's float32 output meets the manifest's
+    tau_f against a float64 recomputation; float32 blending of the matrices (what GPU skinning
+    does) would not meet the tolerance without T_f, 1e-5 D + 1e-6 X_f."""
+    from stretchskin.decode.skinning import positions_exact
+    row = next(r for r in VALID if r["path"] == "valid/large-translation.ssk")
+    a = stretchskin.open(VECTORS / row["path"])
+    m = a.bone_matrices()
+    exact = positions_exact(a.rig.vertices, a.rig.weight_indices, a.rig.weight_values, m)
+    x = np.abs(exact).reshape(a.frame_count, -1).max(1)
+    t = np.abs(m[..., 3]).reshape(a.frame_count, -1).max(1)
+    assert (t > 20 * x).all()
+    tau = manifest_tau(row)
+    err = np.abs(a.frames().astype(np.float64) - exact).reshape(a.frame_count, -1).max(1)
+    assert (err <= tau).all(), (err, tau)
+    blend = np.einsum("nk,fnkij->fnij", a.rig.weight_values.astype(np.float32),
+                      m.astype(np.float32)[:, a.rig.weight_indices])
+    gpu = np.einsum("fnij,nj->fni", blend[..., :3], a.rig.vertices) + blend[..., 3]
+    gpu_err = np.abs(gpu.astype(np.float64) - exact).reshape(a.frame_count, -1).max(1)
+    rest = a.rig.vertices.astype(np.float64)
+    without_t = 1e-5 * np.linalg.norm(rest.max(0) - rest.min(0)) + 1e-6 * x
+    assert (gpu_err <= tau).all() and (gpu_err > without_t).any(), (gpu_err, without_t)
+
+
+def test_integer_frame_times_compare_exactly():
+    """valid/meta-times-2p53: times [2^53, 2^53 + 1] as integers are strictly increasing
+    (spec section 4 compares them exactly), though equal as float64."""
+    a = stretchskin.open(VECTORS / "valid" / "meta-times-2p53.ssk")
+    assert a.metadata["times"] == [1 << 53, (1 << 53) + 1]
+    assert np.asarray(a.times).tolist() == [2.0 ** 53, 2.0 ** 53]

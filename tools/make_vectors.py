@@ -91,6 +91,34 @@ def sibernetic_split() -> bytes:
                           {"unit": "sibernetic", "unit_m": 7.4e-6}, max_error=0.02, block_frames=2)
 
 
+def large_translation() -> bytes:
+    """The tolerance reproducer: a mesh of extent 10 about 4e3 from the origin, two root bones
+    with pivots at x = +-9e4 that turn it half round (about z) while their pivots stay, each
+    vertex half on each: the matrix columns t_j - A_j p_j are +-1.8e5, the positions about 4e3
+    (T_f >> X_f), so float32 blending of the columns loses digits that 1e-6 X_f does not allow."""
+    v = np.array([[4000, 0, 0], [4010, 0, 0], [4000, 10, 0], [4000, 0, 10]], dtype=np.float32)
+    rig = Rig(vertices=v, faces=[[0, 1, 2], [0, 2, 3]], parents=[-1, -1],
+              pivots=[[9e4, 0, 0], [-9e4, 0, 0]], orientations=[[1, 0, 0, 0]] * 2,
+              weight_indices=[[0, 1]] * 4, weight_values=[[0.5, 0.5]] * 4)
+    angles = np.pi - np.array([0.0, 0.1, 0.2])
+    rv = np.zeros((3, 2, 3))
+    rv[..., 2] = angles[:, None]
+    motion = Motion(rotvec_to_quat(rv), np.tile([[9e4, 0, 0], [-9e4, 0, 0]], (3, 1, 1)), None, times=[0.0, 0.5, 1.0])
+    return encode_archive(rig, motion, {"producer": "make_vectors large-translation"},
+                          rotation_step=1e-6, translation_step=1e-3, bind_bits=20)
+
+
+def two_frames() -> bytes:
+    """The minimal rig with two frames (for the frame-time vectors)."""
+    a = stretchskin.open(minimal())
+    rig = Rig(a.rig.vertices, a.rig.faces, a.rig.parents, a.rig.pivots, a.rig.orientations,
+              a.rig.weight_indices, a.rig.weight_values)
+    motion = Motion(rotvec_to_quat(np.array([[[0.0, 0.0, 0.5]], [[0.0, 0.0, 0.6]]])), [[[1.0, 2.0, 3.0]]] * 2,
+                    times=[0.0, 1.0])
+    return encode_archive(rig, motion, {"producer": "make_vectors two-frames"}, rotation_step=1e-3,
+                          translation_step=1e-3, bind_bits=14)
+
+
 def _bulge(rig, motion, amplitude: float, outlier: float = 0.0) -> np.ndarray:
     """Frames the skin cannot follow: the motion skinned, plus a travelling bulge along the body
     and, optionally, one particle thrown ``outlier`` units off in the middle frames."""
@@ -202,6 +230,31 @@ def edit_meta(data: bytes, **changes) -> bytes:
         else:
             meta[k] = v
     return replace_payload(data, layout.META, msgpack.packb(meta, use_bin_type=True))
+
+
+def meta_with_raw(data: bytes, key, raw: bytes, **changes) -> bytes:
+    """META with the raw msgpack bytes ``raw`` as the value of top-level ``key`` (for values
+    msgpack-python will not write: malformed timestamps), plus ``changes``."""
+    sentinel = "\x00raw-value-placeholder\x00"
+    meta = msgpack.unpackb(payload_of(data, layout.META), raw=False)
+    meta.update(changes)
+    meta[key] = sentinel
+    packed = msgpack.packb(meta, use_bin_type=True)
+    placeholder = msgpack.packb(sentinel)
+    assert packed.count(placeholder) == 1
+    return replace_payload(data, layout.META, packed.replace(placeholder, raw))
+
+
+def timestamp(length: int, seconds: int, nanoseconds: int = 0) -> bytes:
+    """A msgpack timestamp extension (type -1) of 4, 8 or 12 data bytes, or of another length
+    (then ``length`` zero bytes), written as given, in range or not (spec section 4)."""
+    if length == 4:
+        return b"\xd6\xff" + struct.pack(">I", seconds)
+    if length == 8:
+        return b"\xd7\xff" + struct.pack(">Q", nanoseconds << 34 | seconds)
+    if length == 12:
+        return b"\xc7\x0c\xff" + struct.pack(">Iq", nanoseconds, seconds)
+    return b"\xc7" + bytes([length]) + b"\xff" + bytes(length)
 
 
 def set_bytes(data: bytes, offset: int, new: bytes) -> bytes:
@@ -478,6 +531,66 @@ def fblk_qmax(base: bytes) -> bytes:
     return replace_payload(base, layout.FBLK, layout.FBLK_HEAD.pack(first, n, 0, c) + bytes(widths) + zstd(raw))
 
 
+def edit_fblk_frame(data: bytes, fn, nth: int = 0) -> bytes:
+    """The FBLK's zstd frame replaced by ``fn(frame, raw)`` (``raw`` its content), CRC recomputed."""
+    p = payload_of(data, layout.FBLK, nth)
+    at = layout.FBLK_HEAD.size + p[9]
+    frame = p[at:]
+    return replace_payload(data, layout.FBLK, p[:at] + fn(frame, zstandard.ZstdDecompressor().decompress(frame)), nth)
+
+
+def zstd_invalid(base: bytes):
+    """Faults of the zstd frames of spec section 1 (1.2), on the minimal vector."""
+    skin = payload_of(base, layout.SKIN)
+    return [
+        ("fblk-zstd-checksum-damage", "CORRUPT", "FBLK zstd frame: one byte of its blocks changed so that it "
+         "still decompresses (to other values) when its checksum is ignored; CRC recomputed: only the zstd "
+         "checksum catches it", edit_fblk_frame(base, lambda f, raw: damage_under_checksum(f))),
+        ("skin-zstd-checksum-damage", "CORRUPT", "SKIN zstd frame: one byte of its blocks changed so that it "
+         "still decompresses (to other weights) when its checksum is ignored; CRC recomputed",
+         replace_payload(base, layout.SKIN, skin[:4] + damage_under_checksum(skin[4:]))),
+        ("fblk-zstd-checksum-flipped", "CORRUPT", "FBLK zstd frame: one bit of its 4 checksum bytes flipped "
+         "(CRC recomputed)", edit_fblk_frame(base, lambda f, raw: f[:-1] + bytes([f[-1] ^ 0x01]))),
+        ("fblk-zstd-no-checksum", "CORRUPT", "a 1.2 file whose FBLK zstd frame has no content checksum",
+         edit_fblk_frame(base, lambda f, raw: zstd_frame(raw, checksum=False))),
+        ("fblk-zstd-window", "LIMIT", "FBLK zstd frame header declares Window_Size 2^24 (not single-segment)",
+         edit_fblk_frame(base, lambda f, raw: zstd_frame(raw, window_log=24))),
+        ("fblk-zstd-dictionary", "CORRUPT", "FBLK zstd frame header names Dictionary_ID 1",
+         edit_fblk_frame(base, lambda f, raw: zstd_frame(raw, dict_id=1))),
+        ("fblk-zstd-reserved", "CORRUPT", "FBLK zstd frame header has the reserved bit of its "
+         "Frame_Header_Descriptor set", edit_fblk_frame(base, lambda f, raw: zstd_frame(raw, reserved=True))),
+    ]
+
+
+def meta_invalid(base: bytes):
+    """Map keys of types spec section 4 forbids, at depth 2, and malformed timestamps."""
+    out = [(f"meta-key-{name}", "CORRUPT", f"META: a nested map (under an unknown key) has a {name} key",
+            edit_meta(base, extra={key: 1})) for name, key in
+           (("float", 1.5), ("bool", True), ("bin", b"k"), ("ext", msgpack.ExtType(5, b"x")), ("array", (1, 2)))]
+    return out + [
+        ("meta-timestamp-8-nanoseconds", "CORRUPT", "META: a timestamp of 8 bytes with nanoseconds 10^9",
+         meta_with_raw(base, "created", timestamp(8, 5, 10 ** 9))),
+        ("meta-timestamp-12-nanoseconds", "CORRUPT", "META: a timestamp of 12 bytes with nanoseconds 10^9",
+         meta_with_raw(base, "created", timestamp(12, 5, 10 ** 9))),
+        ("meta-timestamp-length", "CORRUPT", "META: a timestamp extension of 5 bytes",
+         meta_with_raw(base, "created", timestamp(5, 0))),
+    ]
+
+
+def meta_valid(base: bytes, two: bytes):
+    """(name, bytes, description) of the valid META vectors."""
+    stamps = b"\x93" + timestamp(4, 1 << 31) + timestamp(8, (1 << 34) - 1, 999_999_999) + timestamp(12, -5, 1)
+    return [
+        ("meta-nested-keys", edit_meta(base, encoder={1: "one", -2: "minus two", None: "nil", "s": {3: [None]}}),
+         "META: integer and nil keys in nested maps (under encoder)"),
+        ("meta-proto", edit_meta(base, **{"__proto__": {"polluted": True}}), "META: an unknown key __proto__"),
+        ("meta-times-2p53", edit_meta(two, dt=KeyError, t0=KeyError, times=[1 << 53, (1 << 53) + 1]),
+         "META: times [2^53, 2^53 + 1] as two integers: strictly increasing compared exactly (equal in float64)"),
+        ("meta-timestamps", meta_with_raw(base, "created", stamps),
+         "META: timestamps of 4, 8 (nanoseconds 999,999,999) and 12 bytes (negative seconds) under an unknown key"),
+    ]
+
+
 def fblk_garbage(base: bytes) -> bytes:
     p = bytearray(payload_of(base, layout.FBLK))
     c = p[9]
@@ -534,7 +647,11 @@ def build():
          "diagonal): OpenWorm rig with scale, 10 frames in 3 blocks, a bulge the skin cannot follow"),
         ("residual-outlier", residual_vector("residual-outlier", res_in), "0,2,3,5,6,8", "1.1 residual layer, bound 0.003 (about 1e-5 of "
          "the diagonal): OpenWorm rig, no scale, 9 frames in 3 blocks, one particle 40 units off the skin"),
+        ("large-translation", large_translation(), "all", "the tolerance reproducer: 4 vertices about 4e3 from the "
+         "origin turned half round by 2 bones with pivots at +-9e4 (matrix columns t_j - A_j p_j of 1.8e5: "
+         "T_f >> X_f), 3 frames"),
     ]
+    valid += [(name, data, "all", desc) for name, data, desc in meta_valid(minimal_b, two_frames())]
     for name, data, frames, desc in valid:
         a = stretchskin.open(data)
         flist = list(range(a.frame_count)) if frames == "all" else [int(x) for x in frames.split(",")]
@@ -545,7 +662,8 @@ def build():
                      hashlib.sha256(data).hexdigest(), desc))
     multi = dict((n, d) for n, d, _, _ in valid)["sibernetic-split"]
     residual = dict((n, d) for n, d, _, _ in valid)["residual-split"]
-    for name, code, desc, data in invalid_vectors(minimal_b, multi) + residual_invalid(residual):
+    invalid = invalid_vectors(minimal_b, multi) + residual_invalid(residual) + zstd_invalid(minimal_b)
+    for name, code, desc, data in invalid + meta_invalid(minimal_b):
         files[f"invalid/{name}.ssk"] = data
         rows.append((f"invalid/{name}.ssk", "error", CODES[code], code, "-", "-", hashlib.sha256(data).hexdigest(), desc))
     header = "path\texpect\tcode\terror\tframes\ttau\tsha256\tdescription\n"
