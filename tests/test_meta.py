@@ -28,12 +28,41 @@ def test_defaults_and_a_valid_map():
     assert meta["t0"] == 0.0 and meta["unit"] == "unit"
 
 
-@pytest.mark.parametrize("key", [1.5, True, b"bin", msgpack.ExtType(5, b"x")])
+@pytest.mark.parametrize("key", [1.5, True, b"bin", msgpack.ExtType(5, b"x"), msgpack.Timestamp(5, 0)])
 def test_nested_keys_of_other_types_are_corrupt(key):
-    packed = msgpack.packb(dict(BASE, encoder={key: 1}), use_bin_type=True, strict_types=False)
-    with pytest.raises(CorruptError, match="nested map has key") as info:
+    packed = msgpack.packb(dict(BASE, encoder={"a": [0, {key: 1}]}), use_bin_type=True, strict_types=False)
+    with pytest.raises(CorruptError, match=r"the map at \['encoder'\]\['a'\]\[1\] has key") as info:
         parse_meta(packed, 100, layout.HARD_LIMITS)
-    assert info.value.offset == 100
+    assert info.value.offset == 100 and type(key).__name__ in str(info.value)
+
+
+@pytest.mark.parametrize("key", [(1, 2), {"m": 1}])
+def test_array_and_map_keys_are_corrupt(key):
+    """msgpack-python cannot build such a map; the bytes are written by hand: fixmap of 1 under 'x'."""
+    inner = b"\x81" + msgpack.packb(key) + b"\x01"
+    packed = msgpack.packb(dict(BASE, x=None))[:-1] + inner           # 'x': nil is the last entry
+    with pytest.raises(CorruptError, match="map key is an array or a map"):
+        parse_meta(packed, 100, layout.HARD_LIMITS)
+
+
+def _timestamp(length, seconds, nanoseconds=0):
+    import make_vectors
+    return make_vectors.timestamp(length, seconds, nanoseconds)
+
+
+@pytest.mark.parametrize("raw", [_timestamp(8, 5, 10 ** 9), _timestamp(12, 5, 10 ** 9), _timestamp(5, 0),
+                                 _timestamp(0, 0), _timestamp(16, 0)])
+def test_malformed_timestamps_are_corrupt(raw):
+    packed = msgpack.packb(dict(BASE, x=None))[:-1] + raw
+    with pytest.raises(CorruptError, match="timestamp extension"):
+        parse_meta(packed, 100, layout.HARD_LIMITS)
+
+
+def test_well_formed_timestamps_are_accepted():
+    raw = b"\x93" + _timestamp(4, 7) + _timestamp(8, (1 << 34) - 1, 999_999_999) + _timestamp(12, -1, 0)
+    meta = parse_meta(msgpack.packb(dict(BASE, x=None))[:-1] + raw, 100, layout.HARD_LIMITS)
+    assert meta["x"] == [msgpack.Timestamp(7, 0), msgpack.Timestamp((1 << 34) - 1, 999_999_999),
+                         msgpack.Timestamp(-1, 0)]
 
 
 @pytest.mark.parametrize("key", [7, -3, None, "name"])
@@ -79,3 +108,47 @@ def test_counts_beyond_a_limit():
     low = layout.Limits(max_frames=1)
     with pytest.raises(LimitError):
         parse_meta(msgpack.packb(BASE), 0, low)
+
+
+def huge_frame_count() -> bytes:
+    """The minimal vector's rig with F = 2^28 frames in 4096 blocks of 65536, every plane of
+    width 0 (every frame the rest pose): a legal file of about 250 KB."""
+    import make_vectors
+    from stretchskin.container.chunks import assemble
+    base = make_vectors.minimal()
+    frames, per_block = 1 << 28, 1 << 16
+    meta = msgpack.unpackb(make_vectors.payload_of(base, layout.META))
+    meta.update(frame_count=frames, dt=1 / 30, t0=0.0)
+    fixed = [(layout.META, msgpack.packb(meta))] + [(t, make_vectors.payload_of(base, t))
+                                                     for t in (layout.BIND, layout.BONE, layout.SKIN)]
+    strm = layout.STRM_HEAD.pack(frames, frames // per_block, layout.SCALE_NONE, bytes(3), 1e-3, 1e-3, 0.0)
+    planes = layout.PLANES[layout.SCALE_NONE]
+    empty = make_vectors.zstd(b"")
+    blocks = [(first, per_block, layout.FBLK_HEAD.pack(first, per_block, layout.PREDICTOR_NONE, planes)
+               + bytes(planes) + empty) for first in range(0, frames, per_block)]
+    return assemble(fixed, strm, blocks)
+
+
+def test_frame_times_are_lazy():
+    """Opening a file of 2^28 frames builds no per-frame array: fast, and little memory."""
+    import time
+    import tracemalloc
+
+    import numpy as np
+
+    import stretchskin
+    data = huge_frame_count()
+    began = time.perf_counter()
+    stretchskin.open(data)
+    seconds = time.perf_counter() - began
+    tracemalloc.start()                              # traced apart: tracing slows the open down
+    a = stretchskin.open(data)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert a.frame_count == len(a.times) == 1 << 28
+    assert seconds < 0.5 and peak < 16 << 20, (seconds, peak)
+    last = (1 << 28) - 1
+    assert a.times[-1] == a.times[last] == 0.0 + (1 / 30) * last
+    np.testing.assert_array_equal(a.times[last - 2:], (1 / 30) * np.arange(last - 2, last + 1, dtype=np.float64))
+    assert a.motion(last - 2).times.tolist() == a.times[last - 2:].tolist()
+    np.testing.assert_array_equal(a.frame(last), a.rig.vertices)

@@ -137,7 +137,7 @@ def run(args) -> int:
             return 0
         with atomic_output(args.output, overwrite=args.force) as fh:
             if kind == ".npz":
-                times = np.asarray(archive.times, dtype=np.float64)[start:stop]
+                times = archive.times[start:stop]
                 np.savez(fh, positions=archive.frames(start, stop), faces=faces, times=times)
             else:
                 for s in range(start, stop, BATCH):

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 import msgpack
+import numpy as np
 
 from ..container import layout
 from ..errors import CorruptError, LimitError
@@ -33,17 +34,19 @@ def _depth(obj, limit):
 
 
 def _bad_key(obj):
-    """The first map key at any depth that is not a string, an integer or nil, else None."""
-    stack = [obj]
+    """(path, key) of the first map key at any depth that is not a string, an integer or nil (a
+    float, boolean, binary or extension; array and map keys fail in msgpack already), else None.
+    The path lists the keys and array indices that lead to the map holding it."""
+    stack = [(obj, ())]
     while stack:
-        item = stack.pop()
+        item, path = stack.pop()
         if isinstance(item, dict):
             for k, v in item.items():
                 if not (isinstance(k, str) or _is_int(k) or k is None):
-                    return k
-                stack.append(v)
-        elif isinstance(item, (list, tuple)):
-            stack.extend(item)
+                    return path, k
+                stack.append((v, path + (k,)))
+        elif isinstance(item, list):
+            stack.extend((v, path + (i,)) for i, v in enumerate(item))
     return None
 
 
@@ -113,7 +116,16 @@ def _unpack(payload, offset: int) -> dict:
     try:
         meta = msgpack.unpackb(bytes(payload), raw=False, strict_map_key=False, use_list=True,
                                max_str_len=n, max_bin_len=n, max_array_len=n, max_map_len=n, max_ext_len=n)
-    except Exception as exc:  # msgpack raises ExtraData, FormatError, StackError, ValueError, ...
+    except TypeError as exc:  # a list or dict as a map key is unhashable
+        raise CorruptError(f"META: a map key is an array or a map, expected a string, an integer or nil ({exc})",
+                           offset=offset) from None
+    except ValueError as exc:  # msgpack checks the timestamp extension (type -1) as it decodes it
+        if "timestamp" in str(exc) or "nanoseconds" in str(exc):
+            raise CorruptError("META: a timestamp extension (type -1) must have 4, 8 or 12 data bytes and "
+                               f"nanoseconds <= 999,999,999 ({exc})", offset=offset) from None
+        raise CorruptError(f"META: expected one msgpack map, the payload does not decode ({type(exc).__name__}: {exc})",
+                           offset=offset) from None
+    except Exception as exc:  # msgpack raises ExtraData, FormatError, StackError, ...
         raise CorruptError(f"META: expected one msgpack map, the payload does not decode ({type(exc).__name__}: {exc})",
                            offset=offset) from None
     if not isinstance(meta, dict):
@@ -124,10 +136,12 @@ def _unpack(payload, offset: int) -> dict:
     for k in meta:
         if not isinstance(k, str):
             raise CorruptError(f"META: expected string keys in the top-level map, found key {k!r}", offset=offset)
-    # "Map keys at every depth MUST be strings, integers or nil (not arrays or maps)"
+    # keys of nested maps "may be strings, integers or nil"; any other type at any depth is CORRUPT
     bad = _bad_key(meta)
     if bad is not None:
-        raise CorruptError(f"META: a nested map has key {bad!r} of type {type(bad).__name__}, "
+        path, key = bad
+        where = "".join(f"[{p!r}]" for p in path)
+        raise CorruptError(f"META: the map at {where} has key {key!r} of type {type(key).__name__}, "
                            "expected a string, an integer or nil", offset=offset)
     return meta
 
@@ -173,7 +187,6 @@ def parse_meta(payload, offset: int, limits: layout.Limits) -> dict:
 
 def source_ids(meta: dict):
     """Per-vertex source indices (int64 [N]) from ``source_ids`` or ``source_id_runs``, or None."""
-    import numpy as np
     if "source_ids" in meta:
         return np.asarray(meta["source_ids"], dtype=np.int64)
     if "source_id_runs" in meta:
@@ -182,10 +195,47 @@ def source_ids(meta: dict):
     return None
 
 
-def frame_times(meta: dict):
-    """Times of all frames as float64 [F]."""
-    import numpy as np
-    f = meta["frame_count"]
-    if "times" in meta:
-        return np.asarray(meta["times"], dtype=np.float64)
-    return meta["t0"] + meta["dt"] * np.arange(f, dtype=np.float64)
+class FrameTimes:
+    """The frame times (float64 seconds), computed when asked for: ``t0 + f dt`` for a file with
+    ``dt`` (no F-element array is built when the archive is opened), else META's ``times``.
+
+    ``len()``; an index gives a float, a slice or an array of indices a float64 array;
+    ``np.asarray`` gives all F times."""
+
+    def __init__(self, meta: dict):
+        self._count = meta["frame_count"]
+        self._listed = np.asarray(meta["times"], dtype=np.float64) if "times" in meta else None
+        self._t0, self._dt = (None, None) if "times" in meta else (float(meta["t0"]), float(meta["dt"]))
+
+    def __len__(self) -> int:
+        return self._count
+
+    def _at(self, frames):
+        """Times of the frame indices ``frames`` (int64 array, each in 0..F-1)."""
+        if self._listed is not None:
+            return self._listed[frames]
+        return self._t0 + self._dt * frames.astype(np.float64)
+
+    def __getitem__(self, key):
+        if isinstance(key, slice):
+            return self._at(np.arange(*key.indices(self._count), dtype=np.int64))
+        frames = np.asarray(key)
+        if frames.dtype.kind not in "iu":
+            raise TypeError(f"frame indices must be integers, got {key!r}")
+        frames = frames.astype(np.int64)
+        if ((frames < -self._count) | (frames >= self._count)).any():
+            raise IndexError(f"frame index {key!r} is outside 0:{self._count}")
+        result = self._at(np.where(frames < 0, frames + self._count, frames))
+        return float(result) if result.ndim == 0 else result
+
+    def __array__(self, dtype=None, copy=None):
+        times = self[:]
+        return times if dtype is None else times.astype(dtype)
+
+    def __repr__(self) -> str:
+        return f"FrameTimes({self._count} frames)"
+
+
+def frame_times(meta: dict) -> FrameTimes:
+    """Times of all frames, computed when indexed (see :class:`FrameTimes`)."""
+    return FrameTimes(meta)
