@@ -66,6 +66,7 @@ void ssk_close(ssk_archive *a) {
     free(a->first_frame);
     free(a->block_frames);
     free(a->bdata);
+    free(a->keep);
     free(a->q);
     free(a->q1);
     free(a->q2);
@@ -319,7 +320,8 @@ int ssk_residual_frames(ssk_archive *a, uint32_t first, uint32_t count, float *o
     const size_t per = (size_t)a->n * 3;
     for (uint32_t i = 0; i < count; i++) {
         const uint32_t frame = first + i;
-        if ((rc = ssk__load_block(a, ssk__block_of(a, frame))) != 0) return rc;
+        const uint32_t block = ssk__block_of(a, frame);
+        if ((rc = ssk__load_block(a, block, frame - a->first_frame[block])) != 0) return rc;
         if (a->has_residual) ssk__residual_frame(a, frame, NULL, out + per * i);
         else memset(out + per * i, 0, per * sizeof(float));
     }
@@ -329,7 +331,7 @@ int ssk_residual_frames(ssk_archive *a, uint32_t first, uint32_t count, float *o
 int ssk_verify(ssk_archive *a) {
     if (!a) return ssk__fail(NULL, SSK_ERR_ARGUMENT, -1, "archive is NULL");
     for (uint32_t b = 0; b < a->block_count; b++) {
-        int rc = ssk__load_block(a, b);
+        int rc = ssk__load_block(a, b, -1);
         if (rc) return rc;
     }
     return SSK_OK;

@@ -76,6 +76,11 @@ struct ssk_archive {
     uint32_t bn;                       /* Block_Frames of the cached block */
     int64_t cursor;                    /* frame (in block) that q holds, -1 for none */
     int64_t *q, *q1, *q2;              /* [SSK_MAX_PLANES][B]: q[f], q[f-1], q[f-2] */
+    /* a streamed block (stream.c, above SSK_STREAM_THRESHOLD): no bdata; q of the frames
+     * win_first..win_first+win_count-1 (in block) kept from the last pass over its zstd frame */
+    int streamed;
+    uint32_t win_first, win_count;
+    int32_t *keep;                     /* [win_count][planes][B] */
     void *dctx;                        /* ZSTD_DCtx */
 
     /* per-frame motion scratch (section 10), valid for frame motion_frame */
@@ -98,6 +103,25 @@ struct ssk_archive {
     int64_t err_offset;
     char err_msg[320];
 };
+
+/* Blocks (FBLK, RBLK) whose payload or decompressed Data is larger than SSK_STREAM_THRESHOLD
+ * bytes are not held whole: each pass streams their zstd frame in slices, checks every value
+ * and keeps those of a window of frames, at most SSK_STREAM_KEEP bytes of them (at least one
+ * frame). Both are compile-time settings so tests can lower them. */
+#ifndef SSK_STREAM_THRESHOLD
+#define SSK_STREAM_THRESHOLD (16u << 20)
+#endif
+#ifndef SSK_STREAM_KEEP
+#define SSK_STREAM_KEEP (8u << 20)
+#endif
+/* The frames (in block) a pass keeps from frame `from` of a block of `frames`, `per_frame`
+ * bytes each; 0 when from < 0 (a pass that only checks). */
+static inline uint32_t ssk__window(int64_t from, uint32_t frames, size_t per_frame) {
+    if (from < 0) return 0;
+    const uint64_t fit = per_frame ? SSK_STREAM_KEEP / per_frame : frames;
+    const uint64_t left = frames - (uint64_t)from;
+    return (uint32_t)(fit < 1 ? 1 : fit < left ? fit : left);
+}
 
 /* Records an error in the thread and in a (may be NULL); returns code. */
 int ssk__fail(ssk_archive *a, int code, int64_t offset, const char *fmt, ...)
@@ -162,8 +186,11 @@ int ssk__parse_bones(ssk_archive *a, const uint8_t *p, size_t n, uint64_t offset
 int ssk__parse_skin(ssk_archive *a, const uint8_t *p, size_t n, uint64_t offset);
 /* stream.c (sections 8, 9) */
 int ssk__parse_strm(ssk_archive *a, const uint8_t *p, size_t n, uint64_t offset);
-int ssk__load_block(ssk_archive *a, uint32_t block);
+/* Loads block `block` (FBLK and, with a residual layer, RBLK), all its values checked, so that
+ * frame `frame` (in block) can be produced; frame -1: only load and check. */
+int ssk__load_block(ssk_archive *a, uint32_t block, int64_t frame);
 uint32_t ssk__block_of(const ssk_archive *a, uint32_t frame);
+/* a->q := q of frame f_in_block of the loaded block (for a streamed one, within its window) */
 void ssk__advance(ssk_archive *a, uint32_t f_in_block);
 /* motion.c (section 10 steps 1-5): motion of frame `frame` into a->g/t/s/a/mat */
 int ssk__motion(ssk_archive *a, uint32_t frame);
@@ -179,7 +206,9 @@ void ssk__skin64(const ssk_archive *a, const double *mat64, double *out);
 int ssk__parse_rsdl(ssk_archive *a, const uint8_t *p, size_t n, uint64_t offset);
 int ssk__residual_open(ssk_archive *a);             /* per-vertex state, after BIND and RSDL */
 void ssk__residual_free(struct ssk_residual *r);
-int ssk__load_residual(ssk_archive *a, uint32_t block);   /* RBLK of block, after its FBLK */
+/* RBLK of block, after its FBLK, as ssk__load_block; a streamed RBLK is passed over again when
+ * `frame` is outside its window */
+int ssk__load_residual(ssk_archive *a, uint32_t block, int64_t frame);
 void ssk__residual_drop(ssk_archive *a);            /* forget the cached RBLK */
 /* frame `frame` of the loaded block: out[v][c] = P + Step q (float64, rounded to float32), or
  * Step q alone when pred is NULL; pred is [N][3] in vertex order */

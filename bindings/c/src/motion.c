@@ -134,7 +134,7 @@ static int bones(ssk_archive *a, uint32_t block, uint32_t frame) {
 int ssk__motion(ssk_archive *a, uint32_t frame) {
     if (a->motion_frame == (int64_t)frame) return SSK_OK;
     uint32_t block = ssk__block_of(a, frame);
-    int rc = ssk__load_block(a, block);
+    int rc = ssk__load_block(a, block, frame - a->first_frame[block]);
     if (rc) return rc;
     ssk__advance(a, frame - a->first_frame[block]);
     if ((rc = bones(a, block, frame)) != 0) return rc;

@@ -34,6 +34,11 @@ struct ssk_residual {
     int32_t *q[SSK_RBLK_PLANES];        /* [N] per plane: q[c][e][cursor] */
     int32_t *q1[SSK_RBLK_PLANES];       /* [N] per plane: q[c][e][cursor - 1] */
     int64_t *y;                         /* [N] scratch: one frame's y of one plane */
+    /* a streamed RBLK (above SSK_STREAM_THRESHOLD): no data; the q of frames
+     * win_first..win_first+win_count-1 (in block) kept from the last pass */
+    int streamed;
+    uint32_t win_first, win_count;
+    int32_t *keep;                      /* [win_count][3][N] */
 };
 
 /* ---- RSDL (section 15.1) ----------------------------------------------------------------- */
@@ -61,6 +66,7 @@ int ssk__parse_rsdl(ssk_archive *a, const uint8_t *p, size_t n, uint64_t offset)
 void ssk__residual_free(struct ssk_residual *r) {
     if (!r) return;
     free(r->data);
+    free(r->keep);
     for (unsigned c = 0; c < SSK_RBLK_PLANES; c++) {
         free(r->q[c]);
         free(r->q1[c]);
@@ -96,6 +102,10 @@ void ssk__residual_drop(ssk_archive *a) {
     if (!r) return;
     free(r->data);
     r->data = NULL;
+    free(r->keep);
+    r->keep = NULL;
+    r->streamed = 0;
+    r->win_count = 0;
     r->cached = -1;
     r->cursor = -1;
 }
@@ -172,17 +182,55 @@ static inline uint32_t byte_planes_value(const uint8_t *b, size_t i, size_t pn, 
 }
 
 /* x[f] = zigzag^-1(u[c][e][f]) for f = 0..n-1 of plane c, entry e ("at element e n + f"; step 1,
- * |x| <= 2^31), with the width constant in each loop. */
-static void plane_row(const struct ssk_residual *r, unsigned c, uint32_t e, int64_t *x) {
-    const unsigned w = r->width[c];
-    const uint32_t nf = r->bn;
-    const size_t pn = r->plane_elements, at = (size_t)e * nf;
-    const uint8_t *b = r->data + r->plane_off[c];
+ * |x| <= 2^31), from b, where byte plane k of the row starts at b + k pn, with the width
+ * constant in each loop. */
+static void plane_row(const uint8_t *b, size_t pn, unsigned w, uint32_t nf, int64_t *x) {
     switch (w) {
-    case 1: for (uint32_t f = 0; f < nf; f++) x[f] = ssk__unzigzag(byte_planes_value(b, at + f, pn, 1)); break;
-    case 2: for (uint32_t f = 0; f < nf; f++) x[f] = ssk__unzigzag(byte_planes_value(b, at + f, pn, 2)); break;
-    default: for (uint32_t f = 0; f < nf; f++) x[f] = ssk__unzigzag(byte_planes_value(b, at + f, pn, 4)); break;
+    case 1: for (uint32_t f = 0; f < nf; f++) x[f] = ssk__unzigzag(byte_planes_value(b, f, pn, 1)); break;
+    case 2: for (uint32_t f = 0; f < nf; f++) x[f] = ssk__unzigzag(byte_planes_value(b, f, pn, 2)); break;
+    default: for (uint32_t f = 0; f < nf; f++) x[f] = ssk__unzigzag(byte_planes_value(b, f, pn, 4)); break;
     }
+}
+
+/* Where the rows of a plane come from: the decompressed Data, or (a streamed RBLK) one zstd
+ * stream per byte plane of the plane being read, each advanced to its byte plane's start
+ * (plane_off + k N n) and then read in lockstep, n bytes per entry. */
+typedef struct rblk_rows {
+    ssk_zstream z[SSK_MAX_WIDTH];
+    unsigned open;                      /* streams open */
+    uint8_t *bytes;                     /* [SSK_MAX_WIDTH][n] */
+} rblk_rows;
+
+/* Row e of plane c into x, for e = 0.. in order. */
+static int rblk_row(ssk_archive *a, rblk_rows *rows, unsigned c, uint32_t e, int64_t *x) {
+    const struct ssk_residual *r = a->res;
+    const uint32_t nf = r->bn;
+    if (!rows) {
+        plane_row(r->data + r->plane_off[c] + (size_t)e * nf, r->plane_elements, r->width[c], nf, x);
+        return SSK_OK;
+    }
+    for (unsigned k = 0; k < r->width[c]; k++) {
+        int rc = ssk__zstream_read(&rows->z[k], rows->bytes + (size_t)k * nf, nf);
+        if (rc) return rc;
+    }
+    plane_row(rows->bytes, nf, r->width[c], nf, x);
+    return SSK_OK;
+}
+
+static void close_rows(rblk_rows *rows) {
+    while (rows->open) ssk__zstream_close(&rows->z[--rows->open]);
+}
+
+/* Opens the streams of plane c, each at its byte plane's start. */
+static int open_rows(ssk_archive *a, rblk_rows *rows, unsigned c, uint64_t at, uint64_t size, const char *where) {
+    const struct ssk_residual *r = a->res;
+    for (unsigned k = 0; k < r->width[c]; k++) {
+        int rc = ssk__zstream_open(a, &rows->z[k], at, size, where);
+        if (rc) return rc;
+        rows->open++;
+        if ((rc = ssk__zstream_skip(&rows->z[k], r->plane_off[c] + (uint64_t)k * r->plane_elements)) != 0) return rc;
+    }
+    return SSK_OK;
 }
 
 /* Steps 1-3 over plane c with their bounds, before any of its values is used, in one pass that
@@ -192,8 +240,10 @@ static void plane_row(const struct ssk_residual *r, unsigned c, uint32_t e, int6
  *   partial sum held is below 2^32); sum[f] is the running sum of frame f over the entries seen;
  * - step 3: "every |q| MUST be at most 2^28"; the first violation is reported only once every
  *   y of the plane is known to be within its bound.
- * y is scratch for one entry's n values. */
-static int rblk_plane(ssk_archive *a, uint32_t block, int64_t off, unsigned c, int64_t *sum, int64_t *y) {
+ * The q of the window's frames go to r->keep (a streamed RBLK). y is scratch for one entry's n
+ * values; rows is NULL for a whole RBLK. */
+static int rblk_plane(ssk_archive *a, uint32_t block, int64_t off, unsigned c, int64_t *sum, int64_t *y,
+                      rblk_rows *rows) {
     const struct ssk_residual *r = a->res;
     const uint32_t nv = a->n, nf = r->bn;
     const int spatial = r->spatial == SSK_SPATIAL_PREVIOUS;
@@ -201,7 +251,8 @@ static int rblk_plane(ssk_archive *a, uint32_t block, int64_t off, unsigned c, i
     uint32_t bad_e = 0, bad_f = 0;
     memset(sum, 0, (size_t)nf * sizeof *sum);
     for (uint32_t e = 0; e < nv; e++) {
-        plane_row(r, c, e, y);                          /* 1. y = zigzag^-1(u), |y| <= 2^31 */
+        int rc = rblk_row(a, rows, c, e, y);            /* 1. y = zigzag^-1(u), |y| <= 2^31 */
+        if (rc) return rc;
         for (uint32_t f = 0; f < nf; f++) {
             const int64_t s = spatial ? sum[f] + y[f] : y[f];   /* 2. y[e][f] + y[e-1][f] */
             if (s > SSK_RESIDUAL_SUM_MAX || s < -SSK_RESIDUAL_SUM_MAX)
@@ -220,6 +271,8 @@ static int rblk_plane(ssk_archive *a, uint32_t block, int64_t off, unsigned c, i
                 bad_q = q, bad_e = e, bad_f = f;
                 break;
             }
+            if (f - r->win_first < r->win_count)
+                r->keep[((size_t)(f - r->win_first) * SSK_RBLK_PLANES + c) * nv + e] = (int32_t)q;
             q2 = q1;
             q1 = q;
         }
@@ -231,48 +284,88 @@ static int rblk_plane(ssk_archive *a, uint32_t block, int64_t off, unsigned c, i
     return SSK_OK;
 }
 
-/* Steps 1-3 over every plane, plane by plane. scratch holds 2 n int64. */
-static int rblk_values(ssk_archive *a, uint32_t block, int64_t off, int64_t *scratch) {
+/* Steps 1-3 over every plane, plane by plane, from the whole Data, or (at != 0) from the zstd
+ * frame of `size` bytes at file offset `at`, whose end is checked after the last plane. */
+static int rblk_values(ssk_archive *a, uint32_t block, int64_t off, uint64_t at, uint64_t size) {
     const struct ssk_residual *r = a->res;
-    for (unsigned c = 0; c < SSK_RBLK_PLANES; c++) {
-        if (!r->width[c]) continue;                     /* "all its values are 0" */
-        int rc = rblk_plane(a, block, off, c, scratch, scratch + r->bn);
-        if (rc) return rc;
+    const uint32_t nf = r->bn;
+    int64_t *scratch = (int64_t *)malloc(2 * (size_t)nf * sizeof *scratch);    /* Block_Frames <= 65536 */
+    rblk_rows rows = {.open = 0, .bytes = at ? (uint8_t *)malloc((size_t)SSK_MAX_WIDTH * nf) : NULL};
+    if (!scratch || (at && !rows.bytes)) {
+        free(scratch);
+        free(rows.bytes);
+        return ssk__fail(a, SSK_ERR_NO_MEMORY, -1, "cannot allocate the running sums of RBLK %u", block);
     }
-    return SSK_OK;
+    char where[32];
+    snprintf(where, sizeof where, "RBLK %u", block);
+    unsigned last = SSK_RBLK_PLANES;                    /* the last plane with values */
+    for (unsigned c = 0; c < SSK_RBLK_PLANES; c++)
+        if (r->width[c]) last = c;
+    int rc = SSK_OK;
+    for (unsigned c = 0; c < SSK_RBLK_PLANES && !rc; c++) {
+        if (!r->width[c]) continue;                     /* "all its values are 0" */
+        if (at) rc = open_rows(a, &rows, c, at, size, where);
+        if (!rc) rc = rblk_plane(a, block, off, c, scratch, scratch + nf, at ? &rows : NULL);
+        /* the last byte plane of the last plane ends where Data does */
+        if (!rc && at && c == last) rc = ssk__zstream_finish(&rows.z[rows.open - 1]);
+        close_rows(&rows);
+    }
+    free(scratch);
+    free(rows.bytes);
+    return rc;
 }
 
-int ssk__load_residual(ssk_archive *a, uint32_t block) {
+/* A pass over a streamed RBLK keeping the window from frame `from` (-1: none). */
+static int stream_pass(ssk_archive *a, uint32_t block, int64_t off, uint64_t at, uint64_t size, int64_t from) {
     struct ssk_residual *r = a->res;
-    if (r->cached == (int64_t)block) return SSK_OK;
-    ssk__residual_drop(a);
+    const size_t per_frame = (size_t)SSK_RBLK_PLANES * a->n * sizeof(int32_t);
+    free(r->keep);
+    r->win_first = from < 0 ? 0 : (uint32_t)from;
+    r->win_count = ssk__window(from, r->bn, per_frame);
+    r->keep = (int32_t *)calloc(r->win_count ? (size_t)r->win_count * per_frame : 1, 1);
+    if (!r->keep) return ssk__fail(a, SSK_ERR_NO_MEMORY, -1, "cannot allocate the window of RBLK %u", block);
+    return rblk_values(a, block, off, at, size);
+}
+
+int ssk__load_residual(ssk_archive *a, uint32_t block, int64_t frame) {
+    struct ssk_residual *r = a->res;
     const ssk_chunk *c = &a->rblocks[block];
     const int64_t off = (int64_t)c->offset + SSK_CHUNK_HEAD;
-    const uint8_t *p;
-    uint8_t *own;
-    /* "MUST make [the CRC check] before it uses any byte of that payload" (deferred by the scan as
-     * for FBLK, layout.h ssk__crc_deferred) */
-    int rc = ssk__chunk_payload(a, c, ssk__chunk_name(SSK_C_RBLK), &p, &own);
-    if (rc) return rc;
-    uint64_t total = 0;
-    if ((rc = rblk_header(a, block, p, c->length, off, &total)) != 0) {
-        free(own);
+    const uint64_t data_at = (uint64_t)off + SSK_RBLK_HEAD, data_size = c->length - SSK_RBLK_HEAD;
+    if (r->cached == (int64_t)block) {
+        if (!r->streamed || frame < 0 || (uint64_t)frame - r->win_first < r->win_count) return SSK_OK;
+        int rc = ssk__chunk_crc(a, c, ssk__chunk_name(SSK_C_RBLK));
+        if (!rc) rc = stream_pass(a, block, off, data_at, data_size, frame);
+        if (rc) ssk__residual_drop(a);
         return rc;
     }
+    ssk__residual_drop(a);
+    const uint8_t *p;
+    uint8_t *own = NULL;
+    /* "MUST make [the CRC check] before it uses any byte of that payload" (deferred by the scan as
+     * for FBLK, layout.h ssk__crc_deferred); a payload that would be streamed is checked in
+     * slices, then its header read */
+    const int big = c->length > SSK_STREAM_THRESHOLD;
+    int rc = big ? ssk__chunk_crc(a, c, ssk__chunk_name(SSK_C_RBLK))
+                 : ssk__chunk_payload(a, c, ssk__chunk_name(SSK_C_RBLK), &p, &own);
+    if (!rc && big) rc = ssk__read(a, (uint64_t)off, SSK_RBLK_HEAD, &p, &own);
+    uint64_t total = 0;
+    if (!rc) rc = rblk_header(a, block, p, c->length, off, &total);
     /* "Data | zstd frame | decompresses to exactly sum_c Width[c] N n bytes" */
     char where[32];
     snprintf(where, sizeof where, "RBLK %u", block);
-    rc = ssk__zstd_exact(a, p + SSK_RBLK_HEAD, c->length - SSK_RBLK_HEAD, total, (uint64_t)off + SSK_RBLK_HEAD, where,
-                         &r->data);
-    free(own);
-    if (rc) return rc;
-    int64_t *sum = (int64_t *)malloc(2 * (size_t)r->bn * sizeof *sum);    /* Block_Frames <= 65536 */
-    if (!sum) {
-        ssk__residual_drop(a);
-        return ssk__fail(a, SSK_ERR_NO_MEMORY, -1, "cannot allocate the running sums of RBLK %u", block);
+    if (!rc && !big && total <= SSK_STREAM_THRESHOLD) {
+        rc = ssk__zstd_exact(a, p + SSK_RBLK_HEAD, data_size, total, data_at, where, &r->data);
+        free(own);
+        if (!rc) rc = rblk_values(a, block, off, 0, 0);
+    } else {
+        free(own);
+        if (!rc) {
+            r->streamed = 1;
+            rc = ssk__zstd_check(a, data_at, data_size, total, where);
+        }
+        if (!rc) rc = stream_pass(a, block, off, data_at, data_size, frame);
     }
-    rc = rblk_values(a, block, off, sum);
-    free(sum);
     if (rc) {
         ssk__residual_drop(a);
         return rc;
@@ -302,6 +395,11 @@ static void advance(ssk_archive *a, uint32_t f, int64_t *y) {
     struct ssk_residual *r = a->res;
     const uint32_t nv = a->n;
     const int spatial = r->spatial == SSK_SPATIAL_PREVIOUS;
+    if (r->streamed) {                                  /* the window holds f (ssk__load_residual) */
+        const int32_t *k = r->keep + (size_t)(f - r->win_first) * SSK_RBLK_PLANES * nv;
+        for (unsigned c = 0; c < SSK_RBLK_PLANES; c++) memcpy(r->q[c], k + (size_t)c * nv, nv * sizeof(int32_t));
+        return;
+    }
     if (r->cursor > (int64_t)f) r->cursor = -1;         /* back: replay from the first frame */
     while (r->cursor < (int64_t)f) {
         const uint32_t g = (uint32_t)(r->cursor + 1);

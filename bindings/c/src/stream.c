@@ -134,6 +134,10 @@ uint32_t ssk__block_of(const ssk_archive *a, uint32_t frame) {
     return lo;
 }
 
+static unsigned plane_count(const ssk_archive *a) {
+    return a->scale_mode == SSK_SCALE_AXIS ? SSK_PLANES_SCALE : SSK_PLANES_NO_SCALE;
+}
+
 /* x of plane c, bone j, frame f (in the cached block): "element j n + f" of the plane. */
 static inline int64_t xval(const ssk_archive *a, int c, uint32_t j, uint32_t f) {
     int w = a->width[c];
@@ -142,13 +146,14 @@ static inline int64_t xval(const ssk_archive *a, int c, uint32_t j, uint32_t f) 
                                           (unsigned)w));
 }
 
-static unsigned plane_count(const ssk_archive *a) {
-    return a->scale_mode == SSK_SCALE_AXIS ? SSK_PLANES_SCALE : SSK_PLANES_NO_SCALE;
-}
-
 void ssk__advance(ssk_archive *a, uint32_t f) {
     const unsigned planes = plane_count(a);
     const uint32_t b = a->b;
+    if (a->streamed) {              /* the window holds f (ssk__load_block) */
+        const int32_t *k = a->keep + (size_t)(f - a->win_first) * planes * b;
+        for (size_t i = 0; i < (size_t)planes * b; i++) a->q[i] = k[i];
+        return;
+    }
     if (a->cursor < 0 || (int64_t)f < a->cursor) {
         a->cursor = -1;
     }
@@ -204,19 +209,43 @@ static int block_header(ssk_archive *a, uint32_t block, const uint8_t *p, size_t
     return SSK_OK;
 }
 
-/* One pass of the predictor over the cached block, before any of its values is used:
+/* Where the x of one plane and bone come from: the decompressed block, or its zstd frame read
+ * in order (planes in order, bones in order, frames fastest: the order of Data). */
+typedef struct fblk_rows {
+    ssk_zstream *z;                    /* NULL: a->bdata */
+    uint8_t *bytes;                    /* stream: [4 n] */
+} fblk_rows;
+
+/* x[0..n) of plane c (width > 0), bone j, for j = 0.. in order and c in order. */
+static int fblk_row(ssk_archive *a, fblk_rows *rows, unsigned c, uint32_t j, int64_t *x) {
+    const uint32_t nf = a->bn;
+    const unsigned w = a->width[c];
+    if (!rows->z) {
+        for (uint32_t f = 0; f < nf; f++) x[f] = xval(a, (int)c, j, f);
+        return SSK_OK;
+    }
+    int rc = ssk__zstream_read(rows->z, rows->bytes, (size_t)w * nf);
+    if (rc) return rc;
+    for (uint32_t f = 0; f < nf; f++) x[f] = ssk__unzigzag(ssk__plane_value(rows->bytes + (size_t)f * w, w));
+    return SSK_OK;
+}
+
+/* One pass of the predictor over the block, before any of its values is used:
  * "Every q MUST satisfy |q| <= 2^28, and every value of planes 6-8 MUST satisfy
  * |Scale_Step q| <= 64". With the bound checked at every step, 2 q[f-1] - q[f-2] + x stays
- * within 64 bits. */
-static int block_values(ssk_archive *a, uint32_t block, int64_t off) {
-    const uint32_t first = a->first_frame[block], nf = a->bn, planes = plane_count(a);
+ * within 64 bits. The q of the window's frames go to a->keep (a streamed block). x is scratch
+ * for n values. */
+static int block_values(ssk_archive *a, uint32_t block, int64_t off, fblk_rows *rows, int64_t *x) {
+    const uint32_t first = a->first_frame[block], nf = a->bn, planes = plane_count(a), nb = a->b;
     for (uint32_t ci = 0; ci < planes; ci++) {
         if (!a->width[ci]) continue;
         const int scale = ci >= SSK_PLANE_SCALE;
-        for (uint32_t j = 0; j < a->b; j++) {
+        for (uint32_t j = 0; j < nb; j++) {
+            int rc = fblk_row(a, rows, ci, j, x);
+            if (rc) return rc;
             int64_t q1 = 0, q2 = 0;
             for (uint32_t f = 0; f < nf; f++) {
-                int64_t q = ssk__predict((unsigned)a->predictor, f, xval(a, (int)ci, j, f), q1, q2);
+                int64_t q = ssk__predict((unsigned)a->predictor, f, x[f], q1, q2);
                 if (q > SSK_QMAX || q < -SSK_QMAX)
                     return ssk__fail(a, SSK_ERR_CORRUPT, off,
                                      "FBLK: plane %u value %lld exceeds 2^28 in magnitude (frame %u, bone %u)", ci,
@@ -225,6 +254,8 @@ static int block_values(ssk_archive *a, uint32_t block, int64_t off) {
                     return ssk__fail(a, SSK_ERR_CORRUPT, off,
                                      "FBLK: log-scale %g is beyond +-%g (plane %u, frame %u, bone %u)",
                                      (double)q * a->sstep, SSK_MAX_LOG_SCALE, ci, first + f, j);
+                if (f - a->win_first < a->win_count)
+                    a->keep[((size_t)(f - a->win_first) * planes + ci) * nb + j] = (int32_t)q;   /* |q| <= 2^28 */
                 q2 = q1;
                 q1 = q;
             }
@@ -233,42 +264,108 @@ static int block_values(ssk_archive *a, uint32_t block, int64_t off) {
     return SSK_OK;
 }
 
-int ssk__load_block(ssk_archive *a, uint32_t block) {
-    if (a->cached == (int64_t)block) return SSK_OK;
+/* One pass over the zstd frame of a streamed block (Data at file offset `at`, `size` bytes),
+ * keeping the q of frames from..: every value checked, as for a whole block. */
+static int stream_pass(ssk_archive *a, uint32_t block, int64_t off, uint64_t at, uint64_t size, int64_t from) {
+    const size_t per_frame = (size_t)plane_count(a) * a->b * sizeof(int32_t);
+    free(a->keep);
+    a->win_first = from < 0 ? 0 : (uint32_t)from;
+    a->win_count = ssk__window(from, a->bn, per_frame);
+    a->keep = (int32_t *)calloc(a->win_count ? (size_t)a->win_count * per_frame : 1, 1);
+    uint8_t *bytes = (uint8_t *)malloc((size_t)SSK_MAX_WIDTH * a->bn);
+    int64_t *x = (int64_t *)malloc((size_t)a->bn * sizeof *x);
+    char where[32];
+    snprintf(where, sizeof where, "FBLK %u", block);
+    ssk_zstream z;
+    int rc = !a->keep || !bytes || !x ? ssk__fail(a, SSK_ERR_NO_MEMORY, -1, "cannot allocate the scratch of %s", where)
+                                      : ssk__zstream_open(a, &z, at, size, where);
+    if (!rc) {
+        fblk_rows rows = {&z, bytes};
+        rc = block_values(a, block, off, &rows, x);
+        if (!rc) rc = ssk__zstream_finish(&z);
+        ssk__zstream_close(&z);
+    }
+    free(bytes);
+    free(x);
+    return rc;
+}
+
+/* Forgets the cached block. */
+static void drop_block(ssk_archive *a) {
     a->cached = -1;
     a->cursor = -1;
     a->motion_frame = -1;
+    a->streamed = 0;
+    a->win_count = 0;
     free(a->bdata);
     a->bdata = NULL;
+    free(a->keep);
+    a->keep = NULL;
     ssk__residual_drop(a);
+}
+
+/* Reads, checks and decodes the FBLK of `block`: whole, or, above SSK_STREAM_THRESHOLD, one
+ * stream pass keeping the window from frame `frame`. */
+static int load_fblk(ssk_archive *a, uint32_t block, int64_t frame) {
     const ssk_chunk *c = &a->blocks[block];
     const int64_t off = (int64_t)c->offset + SSK_CHUNK_HEAD;
     const uint8_t *p;
-    uint8_t *own;
-    /* "MUST make [the CRC check] before it uses any byte of that payload" */
-    int rc = ssk__chunk_payload(a, c, ssk__chunk_name(SSK_C_FBLK), &p, &own);
-    if (rc) return rc;
+    uint8_t *own = NULL;
+    /* "MUST make [the CRC check] before it uses any byte of that payload": a payload that would
+     * be streamed is CRC-checked in slices, then its header read */
+    const int big = c->length > SSK_STREAM_THRESHOLD;
+    int rc = big ? ssk__chunk_crc(a, c, ssk__chunk_name(SSK_C_FBLK))
+                 : ssk__chunk_payload(a, c, ssk__chunk_name(SSK_C_FBLK), &p, &own);
+    if (!rc && big) rc = ssk__read(a, (uint64_t)off, SSK_FBLK_WIDTH_AT + SSK_MAX_PLANES, &p, &own);
     uint64_t total = 0;
-    rc = block_header(a, block, p, c->length, off, &total);
-    if (rc) {
-        free(own);
-        return rc;
-    }
+    if (!rc) rc = block_header(a, block, p, c->length, off, &total);
+    a->bn = a->block_frames[block];
     const size_t data_at = SSK_FBLK_WIDTH_AT + plane_count(a);
     char where[32];
     snprintf(where, sizeof where, "FBLK %u", block);
-    rc = ssk__zstd_exact(a, p + data_at, c->length - data_at, total, (uint64_t)off + data_at, where, &a->bdata);
+    if (!rc && !big && total <= SSK_STREAM_THRESHOLD) {
+        rc = ssk__zstd_exact(a, p + data_at, c->length - data_at, total, (uint64_t)off + data_at, where, &a->bdata);
+        free(own);
+        int64_t *x = rc ? NULL : (int64_t *)malloc((size_t)a->bn * sizeof *x);
+        if (!rc && !x) rc = ssk__fail(a, SSK_ERR_NO_MEMORY, -1, "cannot allocate the scratch of %s", where);
+        fblk_rows rows = {NULL, NULL};
+        if (!rc) rc = block_values(a, block, off, &rows, x);
+        free(x);
+        return rc;
+    }
     free(own);
     if (rc) return rc;
-    /* With a residual layer, the bound on the block's bone matrices (section 10) over all its
-     * frames, then its RBLK, which follows its FBLK in the file (section 15.2): the order of the
-     * reference decoder, which checks the matrices of the frames it reconstructs before it parses
-     * their RBLK (the spec orders neither). */
-    a->bn = a->block_frames[block];
-    if ((rc = block_values(a, block, off)) != 0 ||
-        (a->has_residual && ((rc = ssk__block_motion(a, block)) != 0 || (rc = ssk__load_residual(a, block)) != 0))) {
-        free(a->bdata);
-        a->bdata = NULL;
+    a->streamed = 1;
+    rc = ssk__zstd_check(a, (uint64_t)off + data_at, c->length - data_at, total, where);
+    return rc ? rc : stream_pass(a, block, off, (uint64_t)off + data_at, c->length - data_at, frame);
+}
+
+int ssk__load_block(ssk_archive *a, uint32_t block, int64_t frame) {
+    int rc = SSK_OK;
+    if (a->cached == (int64_t)block) {
+        if (frame < 0) return SSK_OK;
+        /* a streamed FBLK or RBLK whose window does not hold the frame: another pass */
+        if (a->streamed && (uint64_t)frame - a->win_first >= a->win_count) {
+            const ssk_chunk *c = &a->blocks[block];
+            const uint64_t data_at = c->offset + SSK_CHUNK_HEAD + SSK_FBLK_WIDTH_AT + plane_count(a);
+            rc = ssk__chunk_crc(a, c, ssk__chunk_name(SSK_C_FBLK));
+            if (!rc) rc = stream_pass(a, block, (int64_t)(c->offset + SSK_CHUNK_HEAD), data_at,
+                                      c->offset + SSK_CHUNK_HEAD + c->length - data_at, frame);
+        }
+        if (!rc && a->has_residual) rc = ssk__load_residual(a, block, frame);
+        if (rc) drop_block(a);
+        return rc;
+    }
+    drop_block(a);
+    /* With a residual layer and a whole FBLK, the bound on the block's bone matrices (section
+     * 10) over all its frames, then its RBLK, which follows its FBLK in the file (section 15.2):
+     * the order of the reference decoder, which checks the matrices of the frames it
+     * reconstructs before it parses their RBLK (the spec orders neither). A streamed FBLK
+     * holds the motion of its window only: its matrices are checked as its frames are made. */
+    if ((rc = load_fblk(a, block, frame)) != 0 ||
+        (a->has_residual && ((!a->streamed && (rc = ssk__block_motion(a, block)) != 0) ||
+                             (rc = ssk__load_residual(a, block, frame)) != 0))) {
+        drop_block(a);
         return rc;
     }
     a->cached = block;
