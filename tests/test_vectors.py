@@ -168,3 +168,33 @@ def test_integer_frame_times_compare_exactly():
     a = stretchskin.open(VECTORS / "valid" / "meta-times-2p53.ssk")
     assert a.metadata["times"] == [1 << 53, (1 << 53) + 1]
     assert np.asarray(a.times).tolist() == [2.0 ** 53, 2.0 ** 53]
+
+
+UPGRADABLE = [p for m in ARCHIVED if m.parent.name in ("1.0", "1.1") for p in sorted(m.parent.glob("*.ssk"))
+              if p.read_bytes()[9] < layout.VERSION_MINOR_CHECKSUM]
+
+
+@pytest.mark.parametrize("path", UPGRADABLE, ids=[f"{p.parent.name}/{p.name}" for p in UPGRADABLE])
+def test_upgrade_rewrites_old_files_as_1_2_with_the_same_frames(path):
+    from stretchskin.commands.upgrade import upgrade
+    data = path.read_bytes()
+    out = upgrade(data)
+    old, new = stretchskin.open(data), stretchskin.open(out, verify=True)        # minor 2: checksums required
+    assert new.version == (1, 2) and old.version < (1, 2)
+    np.testing.assert_array_equal(new.frames(), old.frames())
+    assert [r.type for r in new.chunks] == [r.type for r in old.chunks]
+    assert new.metadata == old.metadata and new.max_error == old.max_error
+    assert upgrade(out) == out                                                 # a 1.2 file is a fixed point
+
+
+def test_upgrade_command_writes_atomically(tmp_path):
+    from stretchskin.cli import main
+    source = VECTORS / "archive" / "1.0" / "worm-scaled.ssk"
+    target = tmp_path / "up.ssk"
+    assert main(["upgrade", str(source), str(target)]) == 0
+    assert stretchskin.open(target).version == (1, 2)
+    assert main(["upgrade", str(source), str(target)]) == stretchskin.errors.EXIT_EXISTS
+    bad = tmp_path / "bad.ssk"
+    bad.write_bytes((VECTORS / "invalid" / "fblk-zstd-checksum-damage.ssk").read_bytes())
+    assert main(["upgrade", str(bad), str(tmp_path / "no.ssk")]) == stretchskin.CorruptError.code
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.ssk", "up.ssk"]
