@@ -340,6 +340,24 @@ static void check_invalid(const char *dir, const char *rel, int code, const char
     free(data);
 }
 
+/* From Version_Minor 2 (specification 1.2) every zstd frame must carry a content checksum. */
+#define MINOR_ZSTD_CHECKSUM 2
+
+/* A valid vector of a release before 1.2 whose header claims minor 2 or later (minor-version.ssk)
+ * was written without zstd checksums: CORRUPT since 1.2, with a message saying why. */
+static void check_pre_checksum(const char *dir, const char *rel, const char *sha) {
+    char path[1024], detail[512];
+    size_t size;
+    unsigned char *data = load_vector(dir, rel, sha, "valid", path, sizeof path, &size);
+    if (!data) return;
+    int got = decode_all(data, size, NULL, NULL, NULL);
+    const int ok = got == SSK_ERR_CORRUPT && strstr(ssk_error_message(), "required from specification 1.2");
+    snprintf(detail, sizeof detail, "%s as a pre-1.2 file claiming minor %u: %s", ok ? "CORRUPT" : "expected CORRUPT",
+             data[9], ssk_error_message());
+    result(ok, "valid", rel, detail);
+    free(data);
+}
+
 /* A few API checks on one valid vector: caller limits, argument errors, matrices vs frames. */
 static void check_api(const char *dir) {
     char path[1024], detail[256] = "";
@@ -420,9 +438,11 @@ static int split_tabs(char *line, char *field[MAX_COLUMNS]) {
     return count;
 }
 
-/* Runs one manifest; archive copies (archived = 1) skip the prefix test (same bytes as when
- * they were current). Returns 0, or -1 if the manifest cannot be read. */
-static int run_manifest(const char *dir, int archived) {
+/* Runs one manifest; archive copies (archived_minor >= 0: the minor version of their release)
+ * skip the prefix test (same bytes as when they were current). Returns 0, or -1 if the
+ * manifest cannot be read. */
+static int run_manifest(const char *dir, int archived_minor) {
+    const int archived = archived_minor >= 0;
     char mpath[1024];
     snprintf(mpath, sizeof mpath, "%s/manifest.tsv", dir);
     FILE *m = fopen(mpath, "r");
@@ -454,7 +474,16 @@ static int run_manifest(const char *dir, int archived) {
             continue;
         }
         const char *tau = at[COL_TAU] >= 0 && strcmp(field[at[COL_TAU]], "-") != 0 ? field[at[COL_TAU]] : NULL;
-        if (strcmp(field[at[COL_EXPECT]], "ok") == 0)
+        const char *rel = field[at[COL_PATH]];
+        char vpath[1024];
+        snprintf(vpath, sizeof vpath, "%s/%s", dir, rel);
+        FILE *v = archived && archived_minor < MINOR_ZSTD_CHECKSUM ? fopen(vpath, "rb") : NULL;
+        unsigned char head[10] = {0};
+        const int claims_checksums = v && fread(head, 1, sizeof head, v) == sizeof head && head[9] >= MINOR_ZSTD_CHECKSUM;
+        if (v) fclose(v);
+        if (strcmp(field[at[COL_EXPECT]], "ok") == 0 && claims_checksums)
+            check_pre_checksum(dir, rel, field[at[COL_SHA256]]);
+        else if (strcmp(field[at[COL_EXPECT]], "ok") == 0)
             check_valid(dir, field[at[COL_PATH]], field[at[COL_FRAMES]], tau, field[at[COL_SHA256]], !archived);
         else
             check_invalid(dir, field[at[COL_PATH]], atoi(field[at[COL_CODE]]), field[at[COL_ERROR]],
@@ -470,7 +499,7 @@ int main(int argc, char **argv) {
         return 2;
     }
     const char *dir = argv[1];
-    if (run_manifest(dir, 0) != 0) {
+    if (run_manifest(dir, -1) != 0) {
         fprintf(stderr, "cannot read %s/manifest.tsv\n", dir);
         printf("0 passed, 1 failed\n");
         return 1;
@@ -493,7 +522,8 @@ int main(int argc, char **argv) {
             snprintf(sub, sizeof sub, "%s/%s", apath, names[i]);
             snprintf(lab, sizeof lab, "archive/%s/", names[i]);
             label = lab;
-            if (run_manifest(sub, 1) != 0) result(0, "manifest", sub, "cannot read its manifest.tsv");
+            const char *dot = strchr(names[i], '.');
+            if (run_manifest(sub, dot ? atoi(dot + 1) : 0) != 0) result(0, "manifest", sub, "cannot read its manifest.tsv");
             label = "";
             free(names[i]);
         }
