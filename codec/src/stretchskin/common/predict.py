@@ -54,10 +54,12 @@ def residuals(q: np.ndarray, predictor: int) -> np.ndarray:
     return x
 
 
-def unpredict(x: np.ndarray, predictor: int, offset: int = 0, first: int = 0, where: str = "FBLK") -> np.ndarray:
+def unpredict(x: np.ndarray, predictor: int, offset: int = 0, first: int = 0, where: str = "FBLK", *,
+              plane: int = 0, element: int = 0) -> np.ndarray:
     """Values ``q`` from residuals ``x`` [planes, elements, n], checked: "Every q MUST satisfy
     |q| <= 2^28" (``CORRUPT``, reported at byte ``offset`` of chunk ``where``; ``first`` is the
-    block's first frame; an element is a bone of FBLK, a vertex in storage order of RBLK)."""
+    block's first frame; an element is a bone of FBLK, a vertex in storage order of RBLK; ``x``
+    starts at plane ``plane`` and element ``element`` of the block, for the error's indices)."""
     if predictor == PREDICTOR_NONE:
         q = x
     elif predictor == PREDICTOR_PREVIOUS:
@@ -73,9 +75,9 @@ def unpredict(x: np.ndarray, predictor: int, offset: int = 0, first: int = 0, wh
             q[..., 1:] = x[..., :1] + np.cumsum(d, axis=-1)
     if np.abs(q).max(initial=0) > QMAX:
         c, j, f = np.unravel_index(int(np.argmax(np.abs(q) > QMAX)), q.shape)
-        element = {"bone": int(j)} if where == "FBLK" else {"vertex": int(j)}
-        raise CorruptError(f"{where}: plane {c} value {int(q[c, j, f])} exceeds 2^28 in magnitude",
-                           offset=offset, frame=first + int(f), **element)
+        at = {"bone": element + int(j)} if where == "FBLK" else {"vertex": element + int(j)}
+        raise CorruptError(f"{where}: plane {plane + c} value {int(q[c, j, f])} exceeds 2^28 in magnitude",
+                           offset=offset, frame=first + int(f), **at)
     return q
 
 

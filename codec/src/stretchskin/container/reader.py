@@ -18,6 +18,7 @@ import errno
 import io
 import os
 import re
+import zlib
 from collections import OrderedDict
 from dataclasses import dataclass, field
 
@@ -122,15 +123,31 @@ def read_chunk_head(src: Source, offset: int, limits: layout.Limits) -> ChunkRef
     return ChunkRef(ctype, offset, length)
 
 
-def read_payload(src: Source, ref: ChunkRef) -> memoryview:
-    """The payload of ``ref`` after checking its CRC (step 5)."""
-    payload = src.read(ref.payload_offset, ref.length)
+#: Bytes read at a time when a payload's CRC is computed without holding the payload.
+CRC_SLICE = 1 << 20
+
+
+def _compare_crc(src: Source, ref: ChunkRef, actual: int) -> None:
     (stored,) = layout.CHUNK_CRC.unpack(src.read(ref.payload_offset + ref.length, 4))
-    actual = layout.crc32(ref.type, payload)
     if stored != actual:
         raise ChecksumError(f"chunk {ref.name}: CRC-32 stored 0x{stored:08x}, computed 0x{actual:08x}",
                             offset=ref.payload_offset + ref.length)
+
+
+def read_payload(src: Source, ref: ChunkRef) -> memoryview:
+    """The payload of ``ref`` after checking its CRC (step 5)."""
+    payload = src.read(ref.payload_offset, ref.length)
+    _compare_crc(src, ref, layout.crc32(ref.type, payload))
     return payload
+
+
+def check_crc(src: Source, ref: ChunkRef) -> None:
+    """Step 5 for a payload that is not kept (an ancillary chunk, a block decoded in slices):
+    the CRC is computed over slices of :data:`CRC_SLICE` bytes, never the whole payload at once."""
+    crc = zlib.crc32(ref.type)
+    for at in range(ref.payload_offset, ref.payload_offset + ref.length, CRC_SLICE):
+        crc = zlib.crc32(src.read(at, min(CRC_SLICE, ref.payload_offset + ref.length - at)), crc)
+    _compare_crc(src, ref, crc & 0xFFFFFFFF)
 
 
 @dataclass
@@ -174,7 +191,7 @@ class _Order:
         self.position = 0                   # how many of FIXED_ORDER have been seen
         self.need_rblk = False              # the previous chunk was an FBLK of a file with RSDL
 
-    def accept(self, ref: ChunkRef, payload, on_ancillary=None) -> None:
+    def accept(self, ref: ChunkRef, payload) -> None:
         self.chunks.append(ref)
         critical = self.critical
         residual = layout.RSDL in critical
@@ -185,8 +202,6 @@ class _Order:
             if self.need_rblk:
                 raise ChunkOrderError(f"expected chunk RBLK right after its FBLK, found ancillary {ref.name}",
                                       offset=ref.offset)
-            if on_ancillary is not None:
-                on_ancillary(ref, payload)
         elif ref.type not in layout.CRITICAL_TYPES:
             raise UnknownCriticalChunkError(f"critical chunk {ref.name} is not defined by format 1.{self.minor}",
                                             offset=ref.offset)
@@ -223,17 +238,28 @@ def _check_send(src: Source, ref: ChunkRef) -> None:
                            offset=ref.end)
 
 
-def scan(src: Source, limits: layout.Limits, *, on_ancillary=None) -> ChunkTable:
+def _scanned_payload(src: Source, ref: ChunkRef):
+    """What a scan keeps of a chunk: the CRC-checked payload of a critical chunk before the
+    blocks; nothing of an FBLK or RBLK (read when its block is decoded) or of an ancillary chunk
+    (its CRC checked in slices)."""
+    if ref.type in layout.LAZY_TYPES:
+        return None
+    if not layout.is_critical(ref.type):
+        check_crc(src, ref)
+        return None
+    return read_payload(src, ref)
+
+
+def scan(src: Source, limits: layout.Limits) -> ChunkTable:
     """Steps 1-6 of spec section 3 for every chunk, in file order. The CRC of every chunk but
     FBLK and RBLK is checked here (those payloads are read only when their block is decoded);
-    ancillary payloads are passed to ``on_ancillary(ref, payload)`` when it is given."""
+    only the payloads of the critical chunks before the blocks are kept."""
     _, minor = read_header(src)
     order = _Order(minor)
     offset = layout.HEADER_SIZE
     while True:
         ref = read_chunk_head(src, offset, limits)
-        payload = None if ref.type in layout.LAZY_TYPES else read_payload(src, ref)
-        order.accept(ref, payload, on_ancillary)
+        order.accept(ref, _scanned_payload(src, ref))
         offset = ref.end
         if ref.type == layout.SEND:
             _check_send(src, ref)
@@ -403,7 +429,7 @@ class _BlockIndex:
             ref = read_chunk_head(src, at, limits)
             if layout.is_critical(ref.type) or ref.end > hi:
                 return None
-            read_payload(src, ref)
+            check_crc(src, ref)
             at = ref.end
         return fblk, rblk
 
@@ -480,7 +506,7 @@ def scan_indexed(src: RangeSource, limits: layout.Limits) -> ChunkTable:
         if ref.type not in layout.LAZY_TYPES:
             look = 0 if ref.type == layout.STRM else layout.CHUNK_HEAD.size
             src.fetch(ref.payload_offset, ref.length + layout.CHUNK_CRC.size + look)
-        payload = None if ref.type in layout.LAZY_TYPES else read_payload(src, ref)
+        payload = _scanned_payload(src, ref)
         order.accept(ref, payload)                      # (it refuses FBLK, RBLK and SEND before STRM)
         offset = ref.end
         if ref.type == layout.STRM:
@@ -493,7 +519,7 @@ def scan_indexed(src: RangeSource, limits: layout.Limits) -> ChunkTable:
         ref = read_chunk_head(src, offset, limits)
         if ref.type in layout.LAZY_TYPES or ref.type == layout.SEND or ref.end > offsets[0]:
             return _scan_in_full(src, limits)
-        order.accept(ref, read_payload(src, ref))
+        order.accept(ref, _scanned_payload(src, ref))
         offset = ref.end
     if offset != offsets[0]:
         return _scan_in_full(src, limits)

@@ -12,8 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..container import layout
-from ..container.reader import (DEFAULT_CACHE_BYTES, ChunkTable, RangeSource, Source, is_url, open_url,
-                                read_payload, scan, scan_indexed)
+from ..container.reader import (DEFAULT_CACHE_BYTES, ChunkRef, ChunkTable, RangeSource, Source, check_crc, is_url,
+                                open_url, read_payload, scan, scan_indexed)
 from ..errors import CorruptError
 from ..geometry import quat_to_matrix
 from ..model import Motion, Rig
@@ -21,10 +21,16 @@ from .bindpose import decode_bind_pose
 from .bones import parse_bones
 from .meta import frame_times, parse_meta, source_ids
 from .motion import affine, reconstruct
-from .residual import parse_rblk, parse_rsdl
+from .residual import parse_rblk, parse_rsdl, stream_rblk
 from .skin import parse_skin
 from .skinning import ResidualPrediction, Skinner
-from .stream import parse_block, parse_strm
+from .stream import parse_block, parse_strm, stream_block
+
+#: Bytes above which a block is decoded in slices (its payload, or what decoding it whole would
+#: hold: values, motion, residual integers); below it a block is decoded whole and kept.
+STREAM_BYTES = 16 << 20
+#: Float64 numbers of motion per bone and frame that the whole-block path keeps: g, t, s, A.
+_MOTION_NUMBERS = 4 + 3 + 3 + 9
 
 
 @dataclass(frozen=True)
@@ -98,44 +104,72 @@ class Archive:
         self.frame_count = f
         self.times = frame_times(self.metadata)
         self._cache = (None, None)
+        self._crc_checked: set[int] = set()          # file offsets of streamed chunks whose CRC was checked
         if verify:
             for i in range(self.header.block_count):
-                self._block_ints(i)
+                self._block_values(i, 0, 0)
                 if self.has_residual:
-                    self._block_residual(i)
+                    self._block_residual(i, 0, 0)
 
     # -- blocks ---------------------------------------------------------------------------
-    def _block_ints(self, i: int) -> np.ndarray:
-        ref = self._table.blocks[i]
-        return parse_block(read_payload(self._src, ref), ref.payload_offset, self.header, i,
-                           self.rig.bone_count, self.limits, self.version[1])
+    # A block whose payload, or what the whole-block path makes of it, exceeds STREAM_BYTES is
+    # decoded in slices each time it is used, keeping only the frames asked for (stream.py,
+    # residual.py); a smaller one is decoded whole and its motion or residual kept for the next call.
+    def _streamed(self, ref: ChunkRef, whole_bytes: int) -> bool:
+        streamed = max(ref.length, whole_bytes) > STREAM_BYTES
+        if streamed and ref.offset not in self._crc_checked:
+            check_crc(self._src, ref)
+            self._crc_checked.add(ref.offset)
+        return streamed
+
+    def _fblk_streamed(self, i: int) -> bool:
+        ref, h = self._table.blocks[i], self.header
+        # the whole path holds the int64 values and, for motion(), their float64 g, t, s and A
+        return self._streamed(ref, int(h.block_frames[i]) * self.rig.bone_count * 8 * (h.plane_count + _MOTION_NUMBERS))
+
+    def _block_values(self, i: int, lo: int = 0, hi: int | None = None) -> np.ndarray:
+        """Quantized values int64 [hi - lo, B, C] of frames ``lo:hi`` of block ``i``."""
+        ref, h = self._table.blocks[i], self.header
+        b = self.rig.bone_count
+        hi = int(h.block_frames[i]) if hi is None else hi
+        if self._fblk_streamed(i):
+            return stream_block(self._src, ref.payload_offset, ref.length, h, i, b, self.limits, self.version[1],
+                                lo, hi)
+        return parse_block(read_payload(self._src, ref), ref.payload_offset, h, i, b, self.limits,
+                           self.version[1])[lo:hi]
 
     @property
     def has_residual(self) -> bool:
         return self.max_error is not None
 
-    def _block_residual(self, i: int) -> tuple[float, np.ndarray]:
-        """(Step, q int32 or int64 [n, 3, N]) of block ``i`` (storage order)."""
-        if self._residual_cache[0] == i:
-            return self._residual_cache[1]
-        ref = self._table.residuals[i]
-        h = self.header
-        result = parse_rblk(read_payload(self._src, ref), ref.payload_offset, int(h.first_frames[i]),
-                            int(h.block_frames[i]), self.rig.vertex_count, self.max_error, self.limits,
-                            self.version[1])
-        self._residual_cache = (i, result)
-        return result
+    def _block_residual(self, i: int, lo: int = 0, hi: int | None = None) -> tuple[float, np.ndarray]:
+        """(Step, q int32 or int64 [hi - lo, 3, N]) of frames ``lo:hi`` of block ``i`` (storage order)."""
+        ref, h = self._table.residuals[i], self.header
+        first, n, nv = int(h.first_frames[i]), int(h.block_frames[i]), self.rig.vertex_count
+        hi = n if hi is None else hi
+        if self._streamed(ref, n * 3 * nv * 8):
+            return stream_rblk(self._src, ref.payload_offset, ref.length, first, n, nv, self.max_error, self.limits,
+                               self.version[1], lo, hi)
+        if self._residual_cache[0] != i:
+            self._residual_cache = (i, parse_rblk(read_payload(self._src, ref), ref.payload_offset, first, n, nv,
+                                                  self.max_error, self.limits, self.version[1]))
+        step, q = self._residual_cache[1]
+        return step, q[lo:hi]
 
-    def _block_motion(self, i: int):
-        if self._cache[0] == i:
-            return self._cache[1]
-        q = self._block_ints(i)
+    def _reconstruct(self, q: np.ndarray):
         h = self.header
-        g, t, s, a = reconstruct(q, self.rig.parents, self._pivots, self._orient, h.rotation_step,
-                                 h.translation_step, h.scale_step, h.scale_mode == layout.SCALE_AXIS)
-        result = (g, t, s, a)
-        self._cache = (i, result)
-        return result
+        return reconstruct(q, self.rig.parents, self._pivots, self._orient, h.rotation_step, h.translation_step,
+                           h.scale_step, h.scale_mode == layout.SCALE_AXIS)
+
+    def _block_motion(self, i: int, lo: int, hi: int):
+        """(g, t, s, a) of frames ``lo:hi`` of block ``i``: a streamed block's for those frames
+        alone, a small block's from its whole-block motion (kept)."""
+        if self._fblk_streamed(i):
+            return self._reconstruct(self._block_values(i, lo, hi))
+        if self._cache[0] != i:
+            self._cache = (i, self._reconstruct(self._block_values(i)))
+        g, t, s, a = self._cache[1]
+        return g[lo:hi], t[lo:hi], None if s is None else s[lo:hi], a[lo:hi]
 
     def _range(self, start, stop):
         if stop is None:
@@ -163,11 +197,11 @@ class Archive:
             raise IndexError("an empty frame range has no motion")
         parts = [[], [], []]
         for i, lo, hi, first in self._blocks_in(start, stop):
-            g, t, s, a = self._block_motion(i)
-            affine(a[lo:hi], t[lo:hi], self._pivots, first)          # the bound check of spec 10
-            parts[0].append(g[lo:hi])
-            parts[1].append(t[lo:hi])
-            parts[2].append(None if s is None else s[lo:hi])
+            g, t, s, a = self._block_motion(i, lo, hi)
+            affine(a, t, self._pivots, first)          # the bound check of spec 10
+            parts[0].append(g)
+            parts[1].append(t)
+            parts[2].append(s)
         scales = np.concatenate(parts[2]) if self.header.scale_mode == layout.SCALE_AXIS else None
         return Motion(np.concatenate(parts[0]), np.concatenate(parts[1]), scales, self.times[start:stop])
 
@@ -176,8 +210,8 @@ class Archive:
         start, stop = self._range(start, stop)
         out = []
         for i, lo, hi, first in self._blocks_in(start, stop):
-            g, t, s, a = self._block_motion(i)
-            out.append(affine(a[lo:hi], t[lo:hi], self._pivots, first))
+            g, t, s, a = self._block_motion(i, lo, hi)
+            out.append(affine(a, t, self._pivots, first))
         return np.concatenate(out) if out else np.zeros((0, self.rig.bone_count, 3, 4))
 
     def frames(self, start: int = 0, stop: int | None = None, *, residual: bool = True) -> np.ndarray:
@@ -187,16 +221,14 @@ class Archive:
         ``residual=False`` gives the skinned prediction alone (what GPU skinning shows)."""
         start, stop = self._range(start, stop)
         out = np.empty((stop - start, self.rig.vertex_count, 3), dtype=np.float32)
-        h = self.header
         batch, at = [], start
         for part in self._blocks_in(start, stop):
             i, lo, hi, first = part
             batch.append(part)
             # reconstruction is per frame, so blocks are batched into one product of <= 256 frames
             if sum(p[2] - p[1] for p in batch) >= 256 or first + (hi - lo) == stop:
-                q = np.concatenate([self._block_ints(p[0])[p[1]:p[2]] for p in batch])
-                _, t, _, a = reconstruct(q, self.rig.parents, self._pivots, self._orient, h.rotation_step,
-                                         h.translation_step, h.scale_step, h.scale_mode == layout.SCALE_AXIS)
+                q = np.concatenate([self._block_values(*p[:3]) for p in batch])
+                _, t, _, a = self._reconstruct(q)
                 m = affine(a, t, self._pivots, at)
                 rows = out[at - start:at - start + len(q)]
                 if self.has_residual:
@@ -214,8 +246,8 @@ class Archive:
         if residual:
             k = 0
             for i, lo, hi, _ in batch:
-                step, q = self._block_residual(i)
-                p[k:k + hi - lo] += step * q[lo:hi]
+                step, q = self._block_residual(i, lo, hi)
+                p[k:k + hi - lo] += step * q
                 k += hi - lo
         self._prediction.output(p, rows)
 
@@ -226,8 +258,8 @@ class Archive:
         out = np.zeros((stop - start, self.rig.vertex_count, 3), dtype=np.float32)
         if self.has_residual:
             for i, lo, hi, first in self._blocks_in(start, stop):
-                step, q = self._block_residual(i)
-                self._prediction.output(step * q[lo:hi], out[first - start:first - start + hi - lo])
+                step, q = self._block_residual(i, lo, hi)
+                self._prediction.output(step * q, out[first - start:first - start + hi - lo])
         return out
 
     def frame(self, i: int) -> np.ndarray:

@@ -1,4 +1,8 @@
-"""STRM and FBLK chunks: stream parameters, block index, quantized values (spec sections 8, 9)."""
+"""STRM and FBLK chunks: stream parameters, block index, quantized values (spec sections 8, 9).
+
+``parse_block`` decodes a whole FBLK payload; ``stream_block`` gives the same values for a range
+of frames of a block too large to decompress whole, reading its zstd frame in slices.
+"""
 from __future__ import annotations
 
 import math
@@ -10,6 +14,11 @@ from ..common.predict import unpredict, unzigzag
 from ..container import layout
 from ..errors import CorruptError, LimitError, ReservedValueError
 from .zstd import decompress_exact
+from .zstd_stream import FrameReader, check_frame
+
+#: Values a streamed block decodes at a time (whole bones, at least one): int64 temporaries of
+#: a few MiB whatever the block's size.
+SLICE_VALUES = 1 << 18
 
 
 @dataclass(frozen=True)
@@ -85,15 +94,28 @@ def parse_strm(payload, offset: int, frame_count: int, limits: layout.Limits) ->
     return StreamHeader(fcount, mode, rstep, tstep, sstep, offs, first, count)
 
 
-def parse_block(payload, offset: int, header: StreamHeader, block: int, bone_count: int,
-                limits: layout.Limits, minor: int) -> np.ndarray:
-    """Quantized values of one block as int64 [n, B, C] (after undoing the prediction) of a file
-    of Version_Minor ``minor``."""
+@dataclass(frozen=True)
+class BlockHead:
+    """The fields of an FBLK payload before its zstd frame (spec section 9)."""
+
+    first: int
+    frames: int
+    predictor: int
+    widths: tuple[int, ...]
+
+    @property
+    def data_at(self) -> int:
+        """Where the zstd frame starts in the payload."""
+        return layout.FBLK_HEAD.size + len(self.widths)
+
+
+def _block_head(head, length: int, offset: int, header: StreamHeader, block: int) -> BlockHead:
+    """Check the fields before the zstd frame; ``head`` holds at least the payload's first
+    ``FBLK_HEAD.size + Plane_Count`` bytes (or all of it), ``length`` is the payload's length."""
     h = layout.FBLK_HEAD
-    n_bytes = len(payload)
-    if n_bytes < h.size:
-        raise CorruptError(f"FBLK: expected at least {h.size} bytes, found {n_bytes}", offset=offset)
-    first, n, predictor, planes = h.unpack(payload[:h.size])
+    if length < h.size:
+        raise CorruptError(f"FBLK: expected at least {h.size} bytes, found {length}", offset=offset)
+    first, n, predictor, planes = h.unpack(head[:h.size])
     if first != header.first_frames[block] or n != header.block_frames[block]:
         raise CorruptError(f"FBLK: block {block} declares frames {first}+{n}, the index says "
                            f"{header.first_frames[block]}+{header.block_frames[block]}", offset=offset, frame=first)
@@ -101,28 +123,75 @@ def parse_block(payload, offset: int, header: StreamHeader, block: int, bone_cou
         raise ReservedValueError(f"FBLK: Predictor {predictor} is not assigned", offset=offset + 8, frame=first)
     if planes != header.plane_count:
         raise CorruptError(f"FBLK: Plane_Count must be {header.plane_count}, found {planes}", offset=offset + 9, frame=first)
-    if n_bytes < h.size + planes:
+    if length < h.size + planes:
         raise CorruptError("FBLK: payload ends inside the Width table", offset=offset + h.size, frame=first)
-    widths = list(payload[h.size:h.size + planes])
+    widths = tuple(head[h.size:h.size + planes])
     for c, w in enumerate(widths):
         if w not in layout.PLANE_WIDTHS:
             raise CorruptError(f"FBLK: plane {c} has Width {w}, expected 0, 1, 2 or 4", offset=offset + h.size + c, frame=first)
-    per_plane = bone_count * n
-    data = decompress_exact(payload[h.size + planes:], sum(widths) * per_plane, offset + h.size + planes,
-                            f"FBLK {block}", limits, minor)
-    q = np.zeros((planes, bone_count, n), dtype=np.int64)
-    at = 0
-    for c, w in enumerate(widths):
-        if w:
-            u = np.frombuffer(data, dtype=f"<u{w}", count=per_plane, offset=at).reshape(bone_count, n)
-            q[c] = unzigzag(u)
-            at += w * per_plane
-    q = unpredict(q, predictor, offset, first)
-    if header.scale_mode == layout.SCALE_AXIS:
-        # "every value of planes 6-8 MUST satisfy |Scale_Step q| <= 64"
-        top = np.abs(q[6:9]).max(initial=0)
-        if top * header.scale_step > layout.MAX_LOG_SCALE:
-            c, j, f = np.unravel_index(int(np.argmax(np.abs(q[6:9]))), q[6:9].shape)
-            raise CorruptError(f"FBLK: log-scale {top * header.scale_step:g} is beyond +-{layout.MAX_LOG_SCALE:g}",
-                               offset=offset, frame=first + int(f), bone=int(j))
-    return np.ascontiguousarray(q.transpose(2, 1, 0))
+    return BlockHead(first, n, predictor, widths)
+
+
+def _values(read, rows: int, head: BlockHead, header: StreamHeader, bone_count: int, offset: int,
+            lo: int, hi: int) -> np.ndarray:
+    """Frames ``lo:hi`` of the block's values, int64 [hi - lo, B, C], from ``read(k)`` giving the
+    next ``k`` decompressed bytes. Planes are read ``rows`` bones at a time (a bone's values are
+    contiguous, so its prediction needs nothing from the rows before) and every value is checked."""
+    n = head.frames
+    out = np.zeros((len(head.widths), bone_count, hi - lo), dtype=np.int64)
+    for c, w in enumerate(head.widths):
+        if not w:
+            continue
+        for j in range(0, bone_count, rows):
+            k = min(rows, bone_count - j)
+            u = np.frombuffer(read(w * k * n), dtype=f"<u{w}").reshape(1, k, n)
+            q = unpredict(unzigzag(u), head.predictor, offset, head.first, plane=c, element=j)[0]
+            if c >= layout.PLANES[layout.SCALE_NONE]:
+                # "every value of planes 6-8 MUST satisfy |Scale_Step q| <= 64"
+                top = np.abs(q).max(initial=0)
+                if top * header.scale_step > layout.MAX_LOG_SCALE:
+                    b, f = np.unravel_index(int(np.argmax(np.abs(q))), q.shape)
+                    raise CorruptError(f"FBLK: log-scale {top * header.scale_step:g} is beyond +-{layout.MAX_LOG_SCALE:g}",
+                                       offset=offset, frame=head.first + int(f), bone=j + int(b))
+            out[c, j:j + k] = q[:, lo:hi]
+    return np.ascontiguousarray(out.transpose(2, 1, 0))
+
+
+def _expected(head: BlockHead, bone_count: int) -> int:
+    """Spec 9: Data "decompresses to exactly sum_c Width[c] B n bytes"."""
+    return sum(head.widths) * bone_count * head.frames
+
+
+def parse_block(payload, offset: int, header: StreamHeader, block: int, bone_count: int,
+                limits: layout.Limits, minor: int) -> np.ndarray:
+    """Quantized values of one block as int64 [n, B, C] (after undoing the prediction) of a file
+    of Version_Minor ``minor``, from its whole (CRC-checked) payload."""
+    head = _block_head(payload, len(payload), offset, header, block)
+    at = head.data_at
+    data = memoryview(decompress_exact(payload[at:], _expected(head, bone_count), offset + at, f"FBLK {block}",
+                                       limits, minor))
+    position = 0
+
+    def read(k):
+        nonlocal position
+        position += k
+        return data[position - k:position]
+
+    return _values(read, bone_count, head, header, bone_count, offset, 0, head.frames)
+
+
+def stream_block(src, offset: int, length: int, header: StreamHeader, block: int, bone_count: int,
+                 limits: layout.Limits, minor: int, lo: int, hi: int) -> np.ndarray:
+    """Frames ``lo:hi`` of :func:`parse_block`'s result, bit for bit, for the payload of
+    ``length`` bytes at file offset ``offset`` of ``src`` (its CRC already checked), its zstd
+    frame decompressed in slices of about :data:`SLICE_VALUES` values: every value is checked as
+    :func:`parse_block` checks it, only frames ``lo:hi`` are kept."""
+    head = _block_head(bytes(src.read(offset, min(length, layout.FBLK_HEAD.size + header.plane_count))), length,
+                       offset, header, block)
+    at = head.data_at
+    expected, where = _expected(head, bone_count), f"FBLK {block}"
+    check_frame(src, offset + at, length - at, expected, where, limits, minor)
+    reader = FrameReader(src, offset + at, length - at, expected, where)
+    q = _values(reader.read, max(1, SLICE_VALUES // head.frames), head, header, bone_count, offset, lo, hi)
+    reader.finish()
+    return q
