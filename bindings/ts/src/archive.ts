@@ -26,11 +26,15 @@ import { StreamHeader, blockOf, parseBlock, parseStrm } from "./stream.js";
 import { BlockMotion, orientationMatrices, reconstruct } from "./motion.js";
 import { Skinner } from "./skinning.js";
 import { BlockResidual, parseRblk, parseRsdl } from "./residual.js";
+import { DEFAULT_WINDOW_POLICY, WindowPolicy } from "./window.js";
 import { loadZstd } from "./zstd.js";
 
 export interface OpenOptions extends DracoOptions {
   /** Lower limits than the format's hard ones (spec section 12). */
   limits?: Partial<Limits>;
+  /** How much of a frame block is decoded at once (window.ts): blocks whose decoding holds more
+   * than `streamAbove` bytes (16 MiB) are streamed, keeping `windowBytes` (8 MiB) of frames. */
+  window?: Partial<WindowPolicy>;
   /** Also read and check every frame block now (otherwise blocks are checked when used). */
   verify?: boolean;
 }
@@ -104,7 +108,9 @@ export class Archive {
   readonly maxError: number | null;
   private readonly orient: Float64Array;
   private readonly skinner: Skinner;
-  private cache: { block: number; motion: BlockMotion } | undefined;
+  private readonly policy: WindowPolicy;
+  /** The frames decoded last: frames lo..lo + frames - 1 of the block. */
+  private cache: { block: number; lo: number; motion: BlockMotion } | undefined;
   private residualCache: { block: number; residual: BlockResidual } | undefined;
   /** The float64 prediction of one frame (residual layer only). */
   private readonly prediction: Float64Array;
@@ -114,8 +120,9 @@ export class Archive {
 
   /** Built from a scanner that has passed STRM; `bytes()` gives the bytes received so far. */
   constructor(draco: DracoDecoderModule, protected readonly scanner: ChunkScanner,
-              protected readonly bytes: () => Uint8Array, limits: Limits) {
+              protected readonly bytes: () => Uint8Array, limits: Limits, policy: Partial<WindowPolicy> = {}) {
     this.limits = limits;
+    this.policy = { ...DEFAULT_WINDOW_POLICY, ...policy };
     const c = scanner.critical, p = scanner.payloads;
     const at = (t: string) => payloadOffset(c.get(t)!);
     this.version = [VERSION_MAJOR, scanner.minor];
@@ -124,7 +131,7 @@ export class Archive {
     const n = meta.vertex_count, m = meta.face_count, b = meta.bone_count, f = meta.frame_count;
     const bp = decodeBindPose(draco, p.get(BIND)!, at(BIND), n, m);
     const bones = parseBones(p.get(BONE)!, at(BONE), b);
-    const skin = parseSkin(p.get(SKIN)!, at(SKIN), n, b, bp.storageOrder, limits);
+    const skin = parseSkin(p.get(SKIN)!, at(SKIN), n, b, bp.storageOrder, limits, scanner.minor);
     this.stream = parseStrm(p.get(STRM)!, at(STRM), f, limits);
     this.maxError = scanner.hasResidual ? parseRsdl(p.get(RSDL)!, at(RSDL)) : null;
     this.frameCount = f;
@@ -219,39 +226,53 @@ export class Archive {
     return c;
   }
 
-  /** Decoded motion of a block (the last one is cached). */
-  blockMotion(block: number): BlockMotion {
-    if (this.cache?.block === block) return this.cache.motion;
-    const c = this.chunksAtHand(block), ref = c.fblk;
+  /** Decoded motion of frames of `f`'s block, `f` among them (the last ones are cached), and
+   * `f`'s index in it. */
+  private motionAt(f: number): { motion: BlockMotion; i: number } {
+    const b = this.blockOf(f), i = f - this.stream.firstFrames[b];
+    const c = this.cache;
+    if (c?.block === b && i >= c.lo && i < c.lo + c.motion.frames) return { motion: c.motion, i: i - c.lo };
+    const chunks = this.chunksAtHand(b), ref = chunks.fblk;
     // "MUST make it [the CRC check] before it uses any byte of that payload"
-    const payload = readPayload(c.bytes, ref, c.base);
-    const q = parseBlock(payload, payloadOffset(ref), this.stream, block, this.rig.boneCount, this.limits);
-    const motion = reconstruct(q, this.stream.blockFrames[block], this.rig.parents, this.rig.pivots, this.orient,
-      this.stream, this.stream.firstFrames[block]);
-    this.cache = { block, motion };
-    return motion;
+    const payload = readPayload(chunks.bytes, ref, chunks.base);
+    const v = parseBlock(payload, payloadOffset(ref), this.stream, b, this.rig.boneCount, this.limits, this.scanner.minor,
+      i, this.policy);
+    const motion = reconstruct(v.q, v.hi - v.lo, this.rig.parents, this.rig.pivots, this.orient, this.stream,
+      this.stream.firstFrames[b] + v.lo);
+    this.cache = { block: b, lo: v.lo, motion };
+    return { motion, i: i - v.lo };
   }
 
-  /** Decoded residual of a block, from its RBLK (the last one is cached); a RangeError for an
-   * archive without a residual layer. */
-  blockResidual(block: number): BlockResidual {
-    if (this.residualCache?.block === block) return this.residualCache.residual;
+  /** Decoded residual of frames of `f`'s block, `f` among them, from its RBLK (the last ones are
+   * cached), and `f`'s index in it; a RangeError for an archive without a residual layer. */
+  private residualAt(f: number): { residual: BlockResidual; i: number } {
     if (this.maxError === null) throw new RangeError("this archive has no residual layer (RSDL)");
-    const c = this.chunksAtHand(block), ref = c.rblk!;
+    const b = this.blockOf(f), i = f - this.stream.firstFrames[b];
+    const c = this.residualCache;
+    if (c?.block === b && i >= c.residual.lo && i < c.residual.lo + c.residual.frames) {
+      return { residual: c.residual, i: i - c.residual.lo };
+    }
+    const chunks = this.chunksAtHand(b), ref = chunks.rblk!;
     // "MUST make it [the CRC check] before it uses any byte of that payload"
-    const payload = readPayload(c.bytes, ref, c.base);
+    const payload = readPayload(chunks.bytes, ref, chunks.base);
     const h = this.stream;
-    const residual = parseRblk(payload, payloadOffset(ref), h.firstFrames[block], h.blockFrames[block],
-      this.rig.vertexCount, this.rig.storageOrder, this.maxError, this.limits);
-    this.residualCache = { block, residual };
-    return residual;
+    const residual = parseRblk(payload, payloadOffset(ref), h.firstFrames[b], h.blockFrames[b], this.rig.vertexCount,
+      this.rig.storageOrder, this.maxError, this.limits, this.scanner.minor, i, this.policy);
+    this.residualCache = { block: b, residual };
+    return { residual, i: i - residual.lo };
+  }
+
+  /** Check block `b` now: CRCs, headers, zstd frames and every value of its FBLK (and RBLK). */
+  protected checkBlock(b: number): void {
+    const f = this.stream.firstFrames[b];
+    this.motionAt(f);
+    if (this.hasResidual) this.residualAt(f);
   }
 
   /** Bone motion of frame `f`: rotations, pivot positions, scales and 3x4 bone matrices. */
   motion(f: number): FrameMotion {
-    const b = this.blockOf(f);
-    const bm = this.blockMotion(b);
-    const i = f - this.stream.firstFrames[b], nb = this.rig.boneCount;
+    const { motion: bm, i } = this.motionAt(f);
+    const nb = this.rig.boneCount;
     return {
       frame: f,
       time: this.time(f),
@@ -262,11 +283,15 @@ export class Archive {
     };
   }
 
+  /** The bone matrices of frame `f`, [B * 12], a view of the cache. */
+  private matricesOf(f: number): Float64Array {
+    const { motion, i } = this.motionAt(f), nb = this.rig.boneCount;
+    return motion.matrices.subarray(12 * nb * i, 12 * nb * (i + 1));
+  }
+
   /** Bone matrices of frame `f`, [B * 12] row-major 3x4, into `out` when given. */
   boneMatrices(f: number, out?: Float64Array): Float64Array {
-    const b = this.blockOf(f);
-    const nb = this.rig.boneCount, i = f - this.stream.firstFrames[b];
-    const m = this.blockMotion(b).matrices.subarray(12 * nb * i, 12 * nb * (i + 1));
+    const m = this.matricesOf(f);
     if (!out) return m.slice();
     out.set(m);
     return out;
@@ -279,11 +304,9 @@ export class Archive {
    * coordinate within {@link maxError} of the original.
    */
   positions(f: number, out?: Float32Array): Float32Array {
-    const b = this.blockOf(f);
-    const nb = this.rig.boneCount, i = f - this.stream.firstFrames[b];
-    const m = this.blockMotion(b).matrices.subarray(12 * nb * i, 12 * nb * (i + 1));
+    const m = this.matricesOf(f);
     if (this.maxError === null) return this.skinner.positions(m, out);
-    const r = this.blockResidual(b);
+    const { residual: r, i } = this.residualAt(f);
     const p = this.skinner.prediction(m, this.prediction);
     const per = p.length, res = out ?? new Float32Array(per), q = r.q, step = r.step;
     // "P_c + Step q[c][e][f], computed in float64 ... and rounded to float32": the store into a
@@ -298,9 +321,7 @@ export class Archive {
    * {@link positions} for an archive without a residual layer.
    */
   skinPositions(f: number, out?: Float32Array): Float32Array {
-    const b = this.blockOf(f);
-    const nb = this.rig.boneCount, i = f - this.stream.firstFrames[b];
-    return this.skinner.positions(this.blockMotion(b).matrices.subarray(12 * nb * i, 12 * nb * (i + 1)), out);
+    return this.skinner.positions(this.matricesOf(f), out);
   }
 
   /**
@@ -311,10 +332,10 @@ export class Archive {
   residual(f: number, out?: Float32Array): Float32Array {
     const per = this.rig.vertexCount * 3;
     const res = out ?? new Float32Array(per);
-    const b = this.blockOf(f);
+    this.blockOf(f);
     if (this.maxError === null) return res.fill(0);
-    const r = this.blockResidual(b), q = r.q, step = r.step;
-    for (let k = 0, o = (f - this.stream.firstFrames[b]) * per; k < per; k++, o++) res[k] = step * q[o];
+    const { residual: r, i } = this.residualAt(f), q = r.q, step = r.step;
+    for (let k = 0, o = i * per; k < per; k++, o++) res[k] = step * q[o];
     return res;
   }
 
@@ -350,10 +371,7 @@ export class Archive {
 
   /** Decode every block now (checks every FBLK and RBLK: CRC, header, zstd, |q|, in file order). */
   verifyBlocks(): void {
-    for (let b = 0; b < this.stream.blockCount; b++) {
-      this.blockMotion(b);
-      if (this.hasResidual) this.blockResidual(b);
-    }
+    for (let b = 0; b < this.stream.blockCount; b++) this.checkBlock(b);
   }
 }
 
@@ -368,7 +386,7 @@ export async function openArchive(bytes: Uint8Array | ArrayBuffer, opts: OpenOpt
   const scanner = new ChunkScanner(limits);
   scanner.advance(buf, true);                 // steps 1-6 over the whole file first
   const [draco] = await Promise.all([loadDraco(opts), loadZstd()]);
-  const a = new Archive(draco, scanner, () => buf, limits);
+  const a = new Archive(draco, scanner, () => buf, limits, opts.window);
   if (opts.verify) a.verifyBlocks();
   return a;
 }

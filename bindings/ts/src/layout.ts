@@ -9,10 +9,11 @@ import { LimitError } from "./errors.js";
 /** `89 53 53 4B 0D 0A 1A 0A`. */
 export const SIGNATURE = new Uint8Array([0x89, 0x53, 0x53, 0x4b, 0x0d, 0x0a, 0x1a, 0x0a]);
 export const VERSION_MAJOR = 1;
-/** What a writer writes for a file without a residual layer ... */
-export const VERSION_MINOR = 0;
-/** ... and with one (spec section 2). A decoder accepts any Version_Minor. */
-export const VERSION_MINOR_RESIDUAL = 1;
+/** What a writer writes, with or without a residual layer (spec section 2). A decoder accepts any
+ * Version_Minor. */
+export const VERSION_MINOR = 2;
+/** From this Version_Minor on, every zstd frame MUST have its content checksum (spec section 1). */
+export const VERSION_MINOR_CHECKSUM = 2;
 /** Offsets in the file of the header's fields (u8 Version_Major, u8 Version_Minor, u16 Flags). */
 export const HEADER_FIELD = { versionMajor: 8, versionMinor: 9, flags: 10 } as const;
 export const HEADER_SIZE = 12;
@@ -143,6 +144,10 @@ export const SPATIAL_PREVIOUS = 1;
 export const SPATIALS: readonly number[] = [SPATIAL_NONE, SPATIAL_PREVIOUS];
 /** "every resulting |y| MUST be at most 2^30" after the spatial running sum. */
 export const RESIDUAL_SUM_MAX = 2 ** 30;
+
+// --- zstd frames (spec sections 1 and 12) ----------------------------------------------------
+/** The largest Window_Size of a zstd frame (a single-segment frame's is its Frame_Content_Size). */
+export const MAX_ZSTD_WINDOW = 2 ** 23;
 
 /** Hard limits of spec section 12; a caller may lower any of them. */
 export interface Limits {

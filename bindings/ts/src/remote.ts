@@ -43,6 +43,7 @@ import {
 } from "./layout.js";
 import { ChunkScanner, payloadOffset } from "./reader.js";
 import { listedBlockOffsets } from "./stream.js";
+import type { WindowPolicy } from "./window.js";
 import { loadZstd } from "./zstd.js";
 
 export interface RemoteOptions extends OpenOptions {
@@ -279,8 +280,8 @@ export class RemoteArchive extends Archive {
   /** @internal Built by {@link openArchiveUrl}; with `whole`, `head` is the whole file, scanned in full. */
   constructor(private readonly draco: DracoDecoderModule, scanner: ChunkScanner, private readonly head: Uint8Array,
               limits: Limits, private readonly source: RangeSource, private readonly whole: boolean,
-              private readonly cacheBlocks: number, private readonly cacheBytes: number) {
-    super(draco, scanner, () => head, limits);
+              private readonly cacheBlocks: number, private readonly cacheBytes: number, policy?: Partial<WindowPolicy>) {
+    super(draco, scanner, () => head, limits, policy);
     this.size = source.size;
   }
 
@@ -361,8 +362,7 @@ export class RemoteArchive extends Archive {
     }
     try {
       // "MUST make it [the CRC check] before it uses any byte of that payload", then the payloads
-      this.blockMotion(b);
-      if (this.hasResidual) this.blockResidual(b);
+      this.checkBlock(b);
     } catch (e) {
       this.drop(b);
       throw e;
@@ -436,7 +436,7 @@ export async function openArchiveUrl(url: string, opts: RemoteOptions = {}): Pro
     const tail = plausible && (src.size <= bytes.length ? bytes.subarray(sendAt) : await src.get(sendAt, src.size));
     if (!tail || !tail.every((c, i) => c === SEND_CHUNK[i])) await disagreement(src, limits, draco);
   }
-  const a = new RemoteArchive(draco, scanner, bytes, limits, src, whole, cacheBlocks, cacheBytes);
+  const a = new RemoteArchive(draco, scanner, bytes, limits, src, whole, cacheBlocks, cacheBytes, opts.window);
   if (opts.verify) for (let b = 0; b < a.stream.blockCount; b++) await a.loadBlock(b);
   return a;
 }

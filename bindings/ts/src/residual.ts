@@ -6,26 +6,30 @@
  * META and BIND say (first frame, frame count, N, the storage order sigma) and Max_Error; gives
  * the block's Step and its integers q, after the zigzag, the spatial running sum and the
  * prediction along frames are undone, as an Int32Array laid out [frame][vertex][coordinate]
- * in the input's vertex order. Frame `First_Frame + f` of vertex sigma[e] is then
+ * in the input's vertex order, for the whole block or, for a large one, a window of its frames
+ * (window.ts). Frame `First_Frame + f` of vertex sigma[e] is then
  * `P_c + Step q` (archive.ts). The counterpart of the Python package's `decode/residual.py`.
  */
-import { CorruptError, LimitError, ReservedValueError } from "./errors.js";
+import { CorruptError, ReservedValueError } from "./errors.js";
 import {
   MAX_MAGNITUDE,
   Limits, PLANE_WIDTHS, PREDICTORS, QMAX, RBLK_FIELD, RBLK_HEAD_SIZE, RBLK_PLANES, RBLK_RESERVED_SIZE,
   RESIDUAL_SUM_MAX, RSDL_FIELD, RSDL_RESERVED_SIZE, RSDL_SIZE, SPATIALS, SPATIAL_PREVIOUS, view,
 } from "./layout.js";
 import { unpredict, unzigzag } from "./predict.js";
-import { decompressExact } from "./zstd.js";
+import { WindowPolicy, frameWindow } from "./window.js";
+import { ArrayCursor, ByteCursor, FrameSpec, FrameStream, decompressExact } from "./zstd.js";
 
 /** The decoded residual of one block. */
 export interface BlockResidual {
   /** Step, the grid step in scene units. */
   step: number;
-  /** n, frames in the block. */
+  /** The first frame held (its index in the block) and how many are held: all n of the block,
+   * or a window of them (window.ts). */
+  lo: number;
   frames: number;
-  /** q [n][N][3], input vertex order: the residual of coordinate c of vertex i in frame f is
-   * `step * q[(f N + i) 3 + c]`. */
+  /** q [frames][N][3], input vertex order: the residual of coordinate c of vertex i in frame
+   * lo + f of the block is `step * q[(f N + i) 3 + c]`. */
   q: Int32Array;
 }
 
@@ -92,32 +96,36 @@ function readRblkHead(payload: Uint8Array, offset: number, firstFrame: number, f
   return { step, predictor, spatial, widths };
 }
 
-/** Where one plane lies in the decompressed data and how to undo it. */
+/** How to undo one plane and which of its frames to keep. */
 interface Plane {
-  data: Uint8Array;
-  /** Byte offset of the plane in `data`, its Width (1, 2 or 4), its index c. */
-  at: number;
-  width: number;
+  /** Its index c and Width (1, 2 or 4). */
   c: number;
+  width: number;
   predictor: number;
   spatial: number;
+  /** Frames kept: lo..hi-1 of the block. */
+  lo: number;
+  hi: number;
 }
 
-/** Steps 1-3 of spec 15.2 for one plane of non-zero width, into q [n][N][3] (input order). */
-function decodePlane(p: Plane, vertexCount: number, n: number, sigma: Uint32Array, q: Int32Array,
+/**
+ * Steps 1-3 of spec 15.2 for one plane of non-zero width, read from `bytes[k]`, the cursor at
+ * its byte plane k, into q [hi - lo][N][3] (input order).
+ */
+function decodePlane(p: Plane, bytes: ByteCursor[], vertexCount: number, n: number, sigma: Uint32Array, q: Int32Array,
                      offset: number, firstFrame: number): void {
-  const { data, width, c } = p;
+  const { width, c, lo, hi } = p;
   const spatial = p.spatial === SPATIAL_PREVIOUS;
-  // "Width[c] byte planes of N n bytes each: byte plane k holds byte k (value 256^k) of every
-  // element, in element order"
-  const perPlane = vertexCount * n;
   const prev = new Float64Array(n);   // y[e-1][0..n-1] after the running sum
   const x = new Float64Array(n);
+  const row: Uint8Array[] = new Array(width);
   for (let e = 0; e < vertexCount; e++) {
-    // element e n + f (vertex-major in the storage order, frame-fastest)
-    for (let f = 0, b = p.at + e * n; f < n; f++, b++) {
-      let u = data[b];
-      for (let k = 1, m = 1; k < width; k++) { m *= 0x100; u += data[b + k * perPlane] * m; }   // byte k: 256^k
+    // element e n + f (vertex-major in the storage order, frame-fastest); "byte plane k holds
+    // byte k (value 256^k) of every element, in element order"
+    for (let k = 0; k < width; k++) row[k] = bytes[k].read(n);
+    for (let f = 0; f < n; f++) {
+      let u = row[0][f];
+      for (let k = 1, m = 1; k < width; k++) { m *= 0x100; u += row[k][f] * m; }   // byte k: 256^k
       // 1. "y[e][f] = zigzag^-1(u[e][f])": |y| <= 2^31
       let y = unzigzag(u);
       if (spatial) {
@@ -140,36 +148,79 @@ function decodePlane(p: Plane, vertexCount: number, n: number, sigma: Uint32Arra
       throw new CorruptError(`RBLK: plane ${c} value exceeds 2^${Math.log2(QMAX)} in magnitude ` +
         `(storage position ${e}, vertex ${sigma[e]})`, { offset, frame: firstFrame + bad, vertex: e });
     }
-    for (let f = 0, o = 3 * sigma[e] + c, s = 3 * vertexCount; f < n; f++, o += s) q[o] = x[f];
+    for (let f = lo, o = 3 * sigma[e] + c, s = 3 * vertexCount; f < hi; f++, o += s) q[o] = x[f];
+  }
+}
+
+/**
+ * Streams of one zstd frame, each at a byte plane: the byte planes of a plane are read in
+ * lockstep, `N n` bytes apart. A stream that ends a byte plane is where the next byte plane
+ * starts, so the streams go on from plane to plane (the widest plane's width of them), each
+ * advanced, reading and dropping, to its next byte plane; at the end each is read to the frame's
+ * end (its checksum verified). Each stream decompresses the frame once.
+ */
+class BytePlaneStreams {
+  private readonly streams: FrameStream[] = [];
+
+  constructor(private readonly data: Uint8Array, private readonly spec: FrameSpec) {
+    this.streams.push(new FrameStream(data, spec));     // the frame's checks, before any value
+  }
+
+  /** One stream at each of the file offsets `targets` (increasing) of the decompressed bytes. */
+  at(targets: number[]): FrameStream[] {
+    const free = [...this.streams], out: FrameStream[] = new Array(targets.length);
+    for (let k = targets.length - 1; k >= 0; k--) {
+      let best = -1;
+      free.forEach((s, i) => {
+        if (s.position <= targets[k] && (best < 0 || s.position > free[best].position)) best = i;
+      });
+      let s: FrameStream;
+      if (best < 0) {
+        s = new FrameStream(this.data, this.spec);
+        this.streams.push(s);
+      } else {
+        s = free.splice(best, 1)[0];
+      }
+      s.skip(targets[k] - s.position);
+      out[k] = s;
+    }
+    return out;
+  }
+
+  finish(): void {
+    for (const s of this.streams) s.finish();
   }
 }
 
 /**
  * The RBLK payload of a block whose FBLK declares frames `firstFrame .. firstFrame + frames - 1`
  * (spec 15.2), every constraint checked: the header in the spec's order, then the zstd frame
- * (exactly `sum_c Width[c] N n` bytes), then each plane.
+ * (exactly `sum_c Width[c] N n` bytes), then each plane; the integers of the frames of
+ * {@link frameWindow} for frame `i` (its index in the block) kept.
  */
 export function parseRblk(payload: Uint8Array, offset: number, firstFrame: number, frames: number, vertexCount: number,
-                          storageOrder: Uint32Array, maxError: number, limits: Limits): BlockResidual {
+                          storageOrder: Uint32Array, maxError: number, limits: Limits, minor: number, i: number,
+                          policy: WindowPolicy): BlockResidual {
   const { step, predictor, spatial, widths } = readRblkHead(payload, offset, firstFrame, frames, maxError);
   const perPlane = vertexCount * frames;
-  // Not in the spec's limits: the decoded block (3 N n int32 values) is held at once; bound it
-  // like a decompressed size, as stream.ts does for FBLK.
-  const decoded = perPlane * RBLK_PLANES * Int32Array.BYTES_PER_ELEMENT;
-  if (decoded > limits.maxDecompressed) {
-    throw new LimitError(`RBLK: block at frame ${firstFrame} (${frames} frames x ${vertexCount} vertices) decodes to ` +
-      `${decoded} bytes, the limit is ${limits.maxDecompressed}`, { offset, frame: firstFrame });
-  }
   const total = widths.reduce((a, w) => a + w, 0) * perPlane;
+  const perFrame = vertexCount * RBLK_PLANES * Int32Array.BYTES_PER_ELEMENT;
+  const { lo, hi, streamed } = frameWindow(frames, i, perFrame, total, policy);
   const dataAt = RBLK_FIELD.data;
-  const data = decompressExact(payload.subarray(dataAt), total, offset + dataAt, `RBLK at frame ${firstFrame}`, limits);
-  const q = new Int32Array(perPlane * RBLK_PLANES);
+  const spec = { expected: total, offset: offset + dataAt, where: `RBLK at frame ${firstFrame}`, limits, minor };
+  const data = payload.subarray(dataAt);
+  const streams = streamed ? new BytePlaneStreams(data, spec) : undefined;
+  const whole = streams ? undefined : decompressExact(data, spec);
+  const q = new Int32Array((hi - lo) * vertexCount * RBLK_PLANES);
   let at = 0;
   widths.forEach((width, c) => {
     // "A plane of width 0 holds no bytes and all its values are 0" (so are its sums and q)
     if (width === 0) return;
-    decodePlane({ data, at, width, c, predictor, spatial }, vertexCount, frames, storageOrder, q, offset, firstFrame);
+    const starts = Array.from({ length: width }, (_, k) => at + k * perPlane);
+    const bytes = streams ? streams.at(starts) : starts.map((s) => new ArrayCursor(whole!, s));
+    decodePlane({ c, width, predictor, spatial, lo, hi }, bytes, vertexCount, frames, storageOrder, q, offset, firstFrame);
     at += width * perPlane;
   });
-  return { step, frames, q };
+  streams?.finish();
+  return { step, lo, frames: hi - lo, q };
 }

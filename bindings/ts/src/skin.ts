@@ -20,7 +20,7 @@ export interface Skin {
 }
 
 export function parseSkin(payload: Uint8Array, offset: number, vertexCount: number, boneCount: number,
-                          storageOrder: Uint32Array, limits: Limits): Skin {
+                          storageOrder: Uint32Array, limits: Limits, minor: number): Skin {
   if (payload.length < SKIN_HEAD_SIZE) {
     throw new CorruptError(`SKIN: expected at least ${SKIN_HEAD_SIZE} bytes, found ${payload.length}`, { offset });
   }
@@ -41,7 +41,8 @@ export function parseSkin(payload: Uint8Array, offset: number, vertexCount: numb
   if (reserved !== 0) throw new ReservedValueError(`SKIN: Reserved byte must be 0, found ${reserved}`, { offset: offset + F.reserved });
   const n = vertexCount;
   // "decompresses to exactly N K (Index_Size + Weight_Size) bytes"
-  const data = decompressExact(payload.subarray(F.data), n * k * (isz + wsz), offset + F.data, "SKIN", limits);
+  const data = decompressExact(payload.subarray(F.data),
+    { expected: n * k * (isz + wsz), offset: offset + F.data, where: "SKIN", limits, minor });
   const dv = new DataView(data.buffer, data.byteOffset, data.byteLength);
   const indices = new Uint16Array(n * k);
   const weights = new Uint16Array(n * k);

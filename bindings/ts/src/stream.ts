@@ -3,7 +3,8 @@
  *
  * `parseStrm` takes the STRM payload and F; gives the steps and the block index.
  * `parseBlock` takes one FBLK payload; gives its quantized integers q, after the zigzag and the
- * prediction are undone, as an Int32Array laid out [frame][bone][plane].
+ * prediction are undone, as an Int32Array laid out [frame][bone][plane], for the whole block or,
+ * for a large one, a window of its frames (window.ts).
  */
 import { CorruptError, LimitError, ReservedValueError } from "./errors.js";
 import {
@@ -13,7 +14,8 @@ import {
 } from "./layout.js";
 import { MOTION_BYTES_PER_BONE } from "./motion.js";
 import { unpredict, unzigzag } from "./predict.js";
-import { decompressExact } from "./zstd.js";
+import { WindowPolicy, frameWindow } from "./window.js";
+import { ArrayCursor, FrameStream, decompressExact } from "./zstd.js";
 
 export interface StreamHeader {
   frameCount: number;
@@ -192,31 +194,37 @@ function readBlockHead(payload: Uint8Array, offset: number, h: StreamHeader, blo
   return { first, n, predictor, planes, widths, dataAt: F.widths + planes };
 }
 
-/** Quantized values of one block, Int32Array [n][B][C] (prediction undone). */
+/** FBLK's quantized values of frames `lo..hi-1` of a block: [hi - lo][B][C] (prediction undone). */
+export interface BlockValues {
+  lo: number;
+  hi: number;
+  q: Int32Array;
+}
+
+/**
+ * Quantized values of one block (prediction undone), every value of the block checked, those of
+ * the frames of {@link frameWindow} for frame `i` (its index in the block) kept: the whole block
+ * when it is small, else a window of frames from `i`, its zstd frame streamed.
+ */
 export function parseBlock(payload: Uint8Array, offset: number, h: StreamHeader, block: number, boneCount: number,
-                           limits: Limits): Int32Array {
+                           limits: Limits, minor: number, i: number, policy: WindowPolicy): BlockValues {
   const { first, n, predictor, planes, widths, dataAt } = readBlockHead(payload, offset, h, block);
   const perPlane = boneCount * n;
-  // Not in the spec's limits: the decoded block (n B values per plane, then the n B bone motions
-  // of motion.ts) is held at once; bound it like a decompressed size.
-  const decoded = perPlane * (4 * planes + MOTION_BYTES_PER_BONE);
-  if (decoded > limits.maxDecompressed) {
-    throw new LimitError(`FBLK: block ${block} (${n} frames x ${boneCount} bones) decodes to ${decoded} bytes, ` +
-      `the limit is ${limits.maxDecompressed}`, { offset, frame: first });
-  }
   const total = widths.reduce((a, w) => a + w, 0) * perPlane;
-  const data = decompressExact(payload.subarray(dataAt), total, offset + dataAt, `FBLK ${block}`, limits);
-  const ddv = new DataView(data.buffer, data.byteOffset, data.byteLength);
-  const out = new Int32Array(n * boneCount * planes);
+  const { lo, hi, streamed } = frameWindow(n, i, boneCount * (4 * planes + MOTION_BYTES_PER_BONE), total, policy);
+  const spec = { expected: total, offset: offset + dataAt, where: `FBLK ${block}`, limits, minor };
+  const data = payload.subarray(dataAt);
+  const cursor = streamed ? new FrameStream(data, spec) : new ArrayCursor(decompressExact(data, spec));
+  const out = new Int32Array((hi - lo) * boneCount * planes);
   const x = new Float64Array(n);
-  let at = 0;
   for (let c = 0; c < planes; c++) {
     const w = widths[c];
     if (w === 0) continue;        // "a plane of width 0 holds no bytes and all its values are 0"
     for (let j = 0; j < boneCount; j++) {
       // element j n + f (bone-major, frame-fastest), w bytes little-endian
-      for (let f = 0, e = at + w * j * n; f < n; f++, e += w) {
-        x[f] = unzigzag(w === 1 ? data[e] : w === 2 ? ddv.getUint16(e, true) : ddv.getUint32(e, true));
+      const bytes = cursor.read(w * n), dv = view(bytes);
+      for (let f = 0, e = 0; f < n; f++, e += w) {
+        x[f] = unzigzag(w === 1 ? bytes[e] : w === 2 ? dv.getUint16(e, true) : dv.getUint32(e, true));
       }
       const bad = unpredict(predictor, x, n);
       const end = bad < 0 ? n : bad;
@@ -232,9 +240,9 @@ export function parseBlock(payload: Uint8Array, offset: number, h: StreamHeader,
         throw new CorruptError(`FBLK: plane ${c} value exceeds 2^${Math.log2(QMAX)} in magnitude`,
           { offset, frame: first + bad, bone: j });
       }
-      for (let f = 0; f < n; f++) out[(f * boneCount + j) * planes + c] = x[f];
+      for (let f = lo; f < hi; f++) out[((f - lo) * boneCount + j) * planes + c] = x[f];
     }
-    at += w * perPlane;
   }
-  return out;
+  if (cursor instanceof FrameStream) cursor.finish();
+  return { lo, hi, q: out };
 }

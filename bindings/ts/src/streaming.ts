@@ -143,7 +143,7 @@ export async function openArchiveStream(src: ByteSource, opts: StreamOptions = {
   let a: StreamingArchive;
   try {
     await readHead(d);
-    a = new StreamingArchive(draco, d.scanner, d.got.bytes, limits);
+    a = new StreamingArchive(draco, d.scanner, d.got.bytes, limits, opts.window);
   } catch (e) {
     await stop(d);
     throw e;

@@ -1,13 +1,16 @@
 // Conformance: every vector of tests/vectors/manifest.tsv (spec sections 10, 13 and 15).
-// Valid vectors decode (all frames) to the expected positions: within tau_f without a residual
-// layer; with one (the float64 prediction plus Step q, rounded once), within 1 float32 ulp of
+// Valid vectors decode (all frames) to the expected positions: within tau_f (the manifest's `tau`
+// column) without a residual layer; with one (the float64 prediction plus Step q, rounded once), within 1 float32 ulp of
 // the reference decoder's, and so within the file's Max_Error of what it promises. Invalid ones
 // give exactly their code (open, then decode every frame); every proper prefix of every valid
-// vector gives TRUNCATED.
+// vector gives TRUNCATED. The valid vectors of every archived format version still decode.
 import { test } from "node:test";
 import assert from "node:assert/strict";
 import { openArchive, StretchSkinError, loadDraco } from "../dist/src/index.js";
-import { bboxDiagonal, frameError, largestTranslation, manifest, readExpected, readVector, ulpDistance } from "./vectors.mjs";
+import { VERSION_MINOR, VERSION_MINOR_CHECKSUM } from "../dist/src/layout.js";
+import {
+  archivedManifests, bboxDiagonal, frameError, largestTranslation, manifest, readExpected, readVector, ulpDistance,
+} from "./vectors.mjs";
 
 const rows = manifest();
 const draco = await loadDraco();
@@ -24,34 +27,63 @@ test("the manifest lists valid and invalid vectors", () => {
   assert.ok(rows.filter((r) => r.expect === "error").length >= 1);
 });
 
+/** Decode every frame of a valid vector; its listed frames match the expected positions: within
+ * 1 float32 ulp with a residual layer, else within the manifest's tau (or tau_f's formula). */
+async function checkValid(row) {
+  const bytes = readVector(row);
+  const { a, frames } = await decodeAll(bytes);
+  const expected = readExpected(row);
+  const per = a.rig.vertexCount * 3;
+  assert.equal(expected.length, row.frames.length * per, "expected.f32 size");
+  if (row.tau) assert.equal(row.tau.length, row.frames.length, "a tau for each listed frame");
+  const D = bboxDiagonal(a.rig.vertices);
+  row.frames.forEach((f, k) => {
+    const want = expected.subarray(k * per, (k + 1) * per);
+    if (a.hasResidual) {
+      const { ulps, at } = ulpDistance(frames[f], want);
+      assert.ok(ulps <= 1, `frame ${f}: ${ulps} float32 ulps from the expected at ${at} (${frames[f][at]} vs ${want[at]})`);
+    } else {
+      const { err, tau } = frameError(frames[f], want, D, largestTranslation(a.boneMatrices(f)));
+      const bound = row.tau ? row.tau[k] : tau;
+      assert.ok(err <= bound, `frame ${f}: max error ${err} > tau ${bound}`);
+    }
+  });
+  return a;
+}
+
 for (const row of rows.filter((r) => r.expect === "ok")) {
   test(`valid ${row.path}: ${row.description}`, async () => {
-    const bytes = readVector(row);
-    const { a, frames } = await decodeAll(bytes);
-    const expected = readExpected(row);
-    const per = a.rig.vertexCount * 3;
-    assert.equal(expected.length, row.frames.length * per, "expected.f32 size");
-    const D = bboxDiagonal(a.rig.vertices);
+    const a = await checkValid(row);
     assert.equal(a.hasResidual, row.path.startsWith("valid/residual-"), "residual vectors are named residual-*");
-    row.frames.forEach((f, k) => {
-      const want = expected.subarray(k * per, (k + 1) * per);
-      if (a.hasResidual) {
-        const { ulps, at } = ulpDistance(frames[f], want);
-        assert.ok(ulps <= 1, `frame ${f}: ${ulps} float32 ulps from the expected at ${at} (${frames[f][at]} vs ${want[at]})`);
-      } else {
-        const { err, tau } = frameError(frames[f], want, D, largestTranslation(a.boneMatrices(f)));
-        assert.ok(err <= tau, `frame ${f}: max error ${err} > tau ${tau}`);
-      }
-    });
+    assert.ok(row.tau, "the manifest gives tau for valid vectors");
   });
 }
 
-test("the manifest has residual vectors (format 1.1), each decoding to more than its skin", async () => {
+for (const { version, rows: archived } of archivedManifests()) {
+  test(`the valid vectors of format ${version} still decode`, async () => {
+    const valid = archived.filter((r) => r.expect === "ok");
+    assert.ok(valid.length >= 1);
+    const archivedMinor = Number(version.split(".")[1]);
+    for (const row of valid) {
+      const minor = readVector(row)[9];
+      if (minor >= VERSION_MINOR_CHECKSUM && archivedMinor < VERSION_MINOR_CHECKSUM) {
+        // a vector from before 1.2 that claims a later minor version without zstd checksums
+        // (minor-version.ssk): CORRUPT since 1.2 requires the checksum from that version on
+        await assert.rejects(decodeAll(readVector(row)),
+          (e) => e instanceof StretchSkinError && e.codeName === "CORRUPT" && /required from specification 1\.2/.test(e.message));
+        continue;
+      }
+      await checkValid(row);
+    }
+  });
+}
+
+test("the manifest has residual vectors (format 1.1 and later), each decoding to more than its skin", async () => {
   const residual = rows.filter((r) => r.expect === "ok" && r.path.startsWith("valid/residual-"));
   assert.ok(residual.length >= 3, `${residual.length} residual vectors`);
   for (const row of residual) {
     const a = await openArchive(readVector(row), { dracoModule: draco });
-    assert.equal(a.version[1], 1, `${row.path}: Version_Minor`);
+    assert.equal(a.version[1], VERSION_MINOR, `${row.path}: Version_Minor`);
     assert.ok(a.maxError > 0, `${row.path}: maxError ${a.maxError}`);
     let moved = 0;
     for (let f = 0; f < a.frameCount; f++) {

@@ -81,7 +81,8 @@ test("layout.ts agrees with the Python package's container/layout.py", () => {
   same("WEIGHT_MAX", { ...L.WEIGHT_MAX });
   same("MAX_U8_BONES", L.MAX_U8_BONES);
   // the residual layer (spec sections 2, 3 and 15)
-  same("VERSION_MINOR_RESIDUAL", L.VERSION_MINOR_RESIDUAL);
+  same("VERSION_MINOR_CHECKSUM", L.VERSION_MINOR_CHECKSUM);
+  same("MAX_ZSTD_WINDOW", L.MAX_ZSTD_WINDOW);
   same("RSDL", [...L.RSDL].map((c) => c.charCodeAt(0)));
   same("RBLK", [...L.RBLK].map((c) => c.charCodeAt(0)));
   same("RSDL_PAYLOAD", L.RSDL_SIZE);

@@ -92,7 +92,6 @@ test("an archive without a residual layer: maxError null, residuals zero, positi
   assert.equal(skinOnly.hasResidual, false);
   assert.ok(skinOnly.residuals(10, 12).every((v) => v === 0));
   assert.deepEqual(skinOnly.skinPositions(40), skinOnly.positions(40));
-  assert.throws(() => skinOnly.blockResidual(0), RangeError);
   assert.throws(() => skinOnly.residual(100), RangeError);
 });
 
@@ -197,10 +196,20 @@ test("RBLK values: the 2^30 running sum (checked as it runs) and |q| <= 2^28, wi
   await rejects(minimalResidual({ block: { q: (c, e) => (c === 1 && e === 2 ? -Q - 1 : 0) } }), "CORRUPT", /plane 1/);
 });
 
-test("a caller's maxDecompressed below the block's decoded size is LIMIT", async () => {
-  // worm-100's FBLK blocks decode to 261,120 bytes, its RBLK blocks to 12 N n = 2,186,880
-  await assert.rejects(open(wormResidual, { limits: { maxDecompressed: 1000000 }, verify: true }),
-    (e) => e.codeName === "LIMIT" && /RBLK: block at frame 0 .* decodes to 2186880 bytes/.test(e.message));
+test("maxDecompressed bounds each zstd frame, not what a block decodes to", async () => {
+  // block 0: its RBLK frame holds sum(Width) N n bytes, fewer than its decoded integers (12 N n)
+  const { chunks } = chunksOf(wormResidual);
+  const payload = (t) => chunks.find((c) => c.type === t).payload;
+  const [r, f, k] = [payload("RBLK"), payload("FBLK"), payload("SKIN")];
+  const n = 32, B = skinOnly.rig.boneCount;
+  const rblkSize = (r[18] + r[19] + r[20]) * N * n;
+  const sizes = [rblkSize, f.subarray(10, 10 + f[9]).reduce((a, w) => a + w, 0) * B * n, N * k[0] * (k[1] + k[2])];
+  const limit = Math.max(...sizes);
+  assert.ok(12 * N * n > limit, `decoded ${12 * N * n} bytes against frames of at most ${limit}`);
+  const a = await open(wormResidual, { limits: { maxDecompressed: limit } });
+  assert.equal(a.positions(0).length, 3 * N);
+  await assert.rejects(async () => (await open(wormResidual, { limits: { maxDecompressed: rblkSize - 1 } })).positions(0),
+    (e) => e.codeName === "LIMIT" && new RegExp(`RBLK at frame 0: ${rblkSize} decompressed bytes exceed the limit`).test(e.message));
 });
 
 test("chunk order: RSDL and RBLK where spec section 3 puts them, CHUNK_ORDER elsewhere", async () => {

@@ -1,39 +1,45 @@
 // Shared helpers: the conformance manifest (tests/vectors/manifest.tsv) and the tolerance of
 // spec section 10.
-import { readFileSync } from "node:fs";
+import { readFileSync, readdirSync } from "node:fs";
 import { createHash } from "node:crypto";
 import { dirname, join } from "node:path";
 import { fileURLToPath } from "node:url";
 
 export const VECTORS = join(dirname(fileURLToPath(import.meta.url)), "..", "..", "..", "tests", "vectors");
 
-/** Rows of manifest.tsv: {path, expect, code, error, frames: number[] | null, sha256, description}. */
-export function manifest() {
-  const lines = readFileSync(join(VECTORS, "manifest.tsv"), "utf8").split("\n").filter((l) => l.trim());
+/** Rows of a manifest.tsv (tests/vectors/, or `dir`: an archived version's):
+ * {path, expect, code, error, frames: number[] | null, tau: number[] | null, sha256, description, dir}.
+ * `tau` is the manifest's column of that name (tau_f of each listed frame, spec section 10), read
+ * by name from the header; null where the manifest has none (the archived 1.0 and 1.1 ones). */
+export function manifest(dir = VECTORS) {
+  const lines = readFileSync(join(dir, "manifest.tsv"), "utf8").split("\n").filter((l) => l.trim());
   const head = lines[0].split("\t");
   for (const col of ["path", "expect", "code", "error", "frames", "sha256", "description"]) {
-    if (!head.includes(col)) throw new Error(`manifest.tsv: no column ${col}`);
+    if (!head.includes(col)) throw new Error(`${dir}/manifest.tsv: no column ${col}`);
   }
   return lines.slice(1).map((l) => {
     const cells = l.split("\t");
     const r = Object.fromEntries(head.map((h, i) => [h, cells[i]]));
-    return {
-      ...r,
-      code: Number(r.code),
-      frames: r.frames === "-" ? null : r.frames.split(",").map(Number),
-    };
+    const list = (v) => (v === undefined || v === "-" ? null : v.split(",").map(Number));
+    return { ...r, dir, code: Number(r.code), frames: list(r.frames), tau: list(r.tau) };
   });
 }
 
+/** The manifests of the archived format versions (tests/vectors/archive/MAJOR.MINOR/). */
+export function archivedManifests() {
+  const root = join(VECTORS, "archive");
+  return readdirSync(root).sort().map((v) => ({ version: v, rows: manifest(join(root, v)) }));
+}
+
 export function readVector(row) {
-  const bytes = new Uint8Array(readFileSync(join(VECTORS, row.path)));
+  const bytes = new Uint8Array(readFileSync(join(row.dir ?? VECTORS, row.path)));
   const sha = createHash("sha256").update(bytes).digest("hex");
   if (sha !== row.sha256) throw new Error(`${row.path}: sha256 ${sha}, the manifest says ${row.sha256}`);
   return bytes;
 }
 
 export function readExpected(row) {
-  const p = join(VECTORS, row.path.replace(/\.ssk$/, ".expected.f32"));
+  const p = join(row.dir ?? VECTORS, row.path.replace(/\.ssk$/, ".expected.f32"));
   const b = readFileSync(p);
   return new Float32Array(b.buffer.slice(b.byteOffset, b.byteOffset + b.byteLength));
 }
@@ -51,7 +57,8 @@ export function bboxDiagonal(v) {
 }
 
 /** Largest |got - want| and tau_f = 1e-5 D + 1e-6 (X_f + T_f) for one frame (spec section 10);
- * T_f, the largest |t_j - A_j p_j| of the frame, from {@link largestTranslation} (0 if not given). */
+ * T_f, the largest |t_j - A_j p_j| of the frame, from {@link largestTranslation} (0 if not given).
+ * The formula is for manifests without a `tau` column (the archived versions'). */
 export function frameError(got, want, D, T = 0) {
   let err = 0, xf = 0;
   for (let i = 0; i < want.length; i++) {

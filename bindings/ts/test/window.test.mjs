@@ -1,0 +1,64 @@
+// Streamed blocks (window.ts): with the threshold lowered so that every block is streamed, a
+// window of frames kept at a time, every valid vector decodes bit for bit as the whole-block path
+// does (frames in order, backwards and in strides, motion too), and every invalid vector gives the
+// same code. The residual archives of residual-writer.mjs add 1-, 2- and 4-byte planes, Spatial 1
+// and all three predictors.
+import { test } from "node:test";
+import assert from "node:assert/strict";
+import { openArchive, loadDraco, StretchSkinError } from "../dist/src/index.js";
+import { withResidual } from "./residual-writer.mjs";
+import { manifest, readVector } from "./vectors.mjs";
+
+const draco = await loadDraco();
+const rows = manifest();
+/** Every block streamed, keeping one frame, or a few, at a time. */
+const STREAMED = [{ streamAbove: 0, windowBytes: 1 }, { streamAbove: 0, windowBytes: 400000 }];
+
+async function framesOf(bytes, window, order) {
+  const a = await openArchive(bytes, { dracoModule: draco, window });
+  const out = new Map();
+  for (const f of order(a.frameCount)) out.set(f, { p: a.positions(f), m: a.motion(f), r: a.residual(f), s: a.skinPositions(f) });
+  return out;
+}
+
+const forwards = (n) => [...Array(n).keys()];
+const backwards = (n) => forwards(n).reverse();
+const strided = (n) => forwards(n).filter((f) => f % 3 === 0).concat(forwards(n).filter((f) => f % 3 !== 0));
+
+const worm = readVector(rows.find((r) => r.path === "valid/worm-100.ssk"));
+const wormN = (await openArchive(worm, { dracoModule: draco })).rig.vertexCount;
+const field = (scale) => (c, e, f) => Math.round(scale * Math.sin(0.013 * e + c) * Math.cos(0.07 * f)) + ((e * 7 + c) % 5) - 2;
+const SCALES = [40, 300, 70000, 0];
+const built = [["worm-100 with 1-, 2- and 4-byte residual planes", withResidual(worm, {
+  maxError: 1e-3, vertexCount: wormN, block: (b) => ({ step: 1e-4 * (b + 1), predictor: b % 3, spatial: (b + 1) % 2, q: field(SCALES[b]) }),
+})]];
+
+const valid = [...rows.filter((r) => r.expect === "ok").map((r) => [r.path, readVector(r)]), ...built];
+for (const [name, bytes] of valid) {
+  test(`streamed ${name}: the whole-block path's frames, bit for bit`, async () => {
+    const whole = await framesOf(bytes, undefined, forwards);
+    for (const window of STREAMED) {
+      for (const order of [forwards, backwards, strided]) {
+        const got = await framesOf(bytes, window, order);
+        for (const [f, w] of whole) assert.deepEqual(got.get(f), w, `frame ${f}, ${JSON.stringify(window)}, ${order.name}`);
+      }
+    }
+  });
+}
+
+test("every invalid vector gives the whole-block path's code when streamed", async () => {
+  const decode = async (bytes, window) => {
+    try {
+      const a = await openArchive(bytes, { dracoModule: draco, window });
+      for (let f = 0; f < a.frameCount; f++) a.positions(f);
+      return 0;
+    } catch (e) {
+      if (!(e instanceof StretchSkinError)) throw e;
+      return e.code;
+    }
+  };
+  for (const row of rows.filter((r) => r.expect === "error")) {
+    const bytes = readVector(row);
+    for (const window of STREAMED) assert.equal(await decode(bytes, window), row.code, `${row.path} ${JSON.stringify(window)}`);
+  }
+});
