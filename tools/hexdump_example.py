@@ -27,6 +27,13 @@ def hexline(data: bytes, off: int, n: int, note: str, width: int = 16) -> list[s
     return out
 
 
+def zstd_note(data: bytes, off: int, n: int, content: str) -> str:
+    """What a zstd frame's header says (RFC 8878 3.1.1.1: single segment, content checksum)."""
+    fhd = data[off + 4]
+    parts = ["single segment" if fhd & 0x20 else "windowed", "content checksum in its last 4 bytes" if fhd & 0x04 else "no checksum"]
+    return f"zstd frame ({content}; Frame_Header_Descriptor 0x{fhd:02x}: {', '.join(parts)})"
+
+
 def dump(data: bytes) -> list[str]:
     lines = hexline(data, 0, 8, "Signature")
     major, minor, flags = struct.unpack_from("<BBH", data, 8)
@@ -57,7 +64,7 @@ def dump(data: bytes) -> list[str]:
         elif t == layout.SKIN:
             k, isz, wsz, r = struct.unpack_from("<BBBB", data, p)
             lines += hexline(data, p, 4, f"Influences {k}, Index_Size {isz}, Weight_Size {wsz}, Reserved {r}")
-            lines += hexline(data, p + 4, n - 4, "zstd frame: index planes then weight planes")
+            lines += hexline(data, p + 4, n - 4, zstd_note(data, p + 4, n - 4, "index planes then weight planes"))
         elif t == layout.STRM:
             fc, bc, mode, _, rs, ts, ss = layout.STRM_HEAD.unpack_from(data, p)
             lines += hexline(data, p, 12, f"Frame_Count {fc}, Block_Count {bc}, Scale_Mode {mode}, Reserved")
@@ -70,7 +77,7 @@ def dump(data: bytes) -> list[str]:
             widths = list(data[p + 10:p + 10 + c])
             lines += hexline(data, p, 10, f"First_Frame {ff}, Block_Frames {nf}, Predictor {pred}, Plane_Count {c}")
             lines += hexline(data, p + 10, c, f"Width {widths}")
-            lines += hexline(data, p + 10 + c, n - 10 - c, "zstd frame: the planes")
+            lines += hexline(data, p + 10 + c, n - 10 - c, zstd_note(data, p + 10 + c, n - 10 - c, "the planes"))
         lines += hexline(data, p + n, 4, f"CRC-32 of '{name}' + payload")
         off = p + n + 4
     return lines
