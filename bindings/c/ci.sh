@@ -71,14 +71,47 @@ cmake --build "$build/asan-groups" -j"$jobs" --target ssk-conformance >/dev/null
   || { grep -v '^PASS' "$build/conformance-groups.log"; echo "ci.sh: conformance (groups) FAILED"; exit 1; }
 tail -1 "$build/conformance-groups.log"
 
+echo "ci.sh: every block streamed (threshold 0, a window of one frame): conformance, residual test, and output bit-identical to the whole-block path"
+cmake -S "$here" -B "$build/asan-stream" -DSSK_SANITIZE=ON -DCMAKE_BUILD_TYPE=Debug \
+  -DCMAKE_C_FLAGS="-DSSK_STREAM_THRESHOLD=0 -DSSK_STREAM_KEEP=1" >/dev/null
+cmake --build "$build/asan-stream" -j"$jobs" --target ssk-conformance ssk-residual-test ssk-decode >/dev/null
+"$build/asan-stream/ssk-conformance" "$vectors" > "$build/conformance-stream.log" \
+  || { grep -v '^PASS' "$build/conformance-stream.log"; echo "ci.sh: conformance (streamed) FAILED"; exit 1; }
+tail -1 "$build/conformance-stream.log"
+mkdir -p "$build/residual-stream"
+"$build/asan-stream/ssk-residual-test" "$vectors" "$build/residual-stream" > "$build/residual-stream.log" \
+  || { grep -v '^PASS' "$build/residual-stream.log"; echo "ci.sh: residual test (streamed) FAILED"; exit 1; }
+tail -1 "$build/residual-stream.log"
+same=0
+for v in "$vectors"/valid/*.ssk "$vectors"/archive/*/*.ssk "$build"/residual/residual-*.ssk; do
+  whole_rc=0 stream_rc=0
+  "$build/asan/ssk-decode" "$v" "$build/whole.f32" 2>/dev/null || whole_rc=$?
+  "$build/asan-stream/ssk-decode" "$v" "$build/stream.f32" 2>/dev/null || stream_rc=$?
+  if [ "$whole_rc" != "$stream_rc" ] || { [ "$whole_rc" = 0 ] && ! cmp -s "$build/whole.f32" "$build/stream.f32"; }; then
+    echo "ci.sh: $v: streamed blocks give exit $stream_rc, whole blocks $whole_rc (or other bytes)"; exit 1
+  fi
+  same=$((same + 1))
+done
+echo "$same files: the same exit status and bytes streamed and whole"
+
 echo "ci.sh: ssk-decode CLI (output, exit codes, an existing output kept on failure)"
 "$here/tests/cli_test.sh" "$build/asan/ssk-decode" > "$build/cli.log" 2>&1 \
   || { cat "$build/cli.log"; echo "ci.sh: CLI test FAILED"; exit 1; }
 tail -1 "$build/cli.log"
 
+echo "ci.sh: ssk-batch (the batch protocol of tools/difffuzz.py)"
+"$here/tests/batch_test.sh" "$build/asan/ssk-batch" "$build/asan/ssk-decode" > "$build/batch.log" 2>&1 \
+  || { cat "$build/batch.log"; echo "ci.sh: batch test FAILED"; exit 1; }
+tail -1 "$build/batch.log"
+
 echo "ci.sh: install test (static and shared: cmake --install, then pkg-config and find_package consumers)"
 "$here/tests/install/install_test.sh" "$build/install-test" > "$build/install-test.log" 2>&1 \
-  || { tail -20 "$build/install-test.log"; echo "ci.sh: install test FAILED"; exit 1; }
+  || { tail -20 "$build/install-test.log"; echo "ci.sh: ssk-batch (the batch protocol of tools/difffuzz.py)"
+"$here/tests/batch_test.sh" "$build/asan/ssk-batch" "$build/asan/ssk-decode" > "$build/batch.log" 2>&1 \
+  || { cat "$build/batch.log"; echo "ci.sh: batch test FAILED"; exit 1; }
+tail -1 "$build/batch.log"
+
+echo "ci.sh: install test FAILED"; exit 1; }
 tail -1 "$build/install-test.log"
 
 py="$here/../../.venv/bin/python"
