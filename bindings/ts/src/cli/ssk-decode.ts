@@ -7,15 +7,10 @@
  * little-endian float32 [frames][N][3] (with a residual layer, the corrected positions). Every failure is one line on stderr and an exit status,
  * never a stack trace.
  */
-import { closeSync, openSync, readFileSync, renameSync, unlinkSync, writeSync } from "node:fs";
-import { basename, dirname, join } from "node:path";
-import { Archive, openArchive } from "../archive.js";
+import { readFileSync } from "node:fs";
+import { openArchive } from "../archive.js";
 import { StretchSkinError } from "../errors.js";
-
-/** Exit status of a failure that is not a decoding error (BSD sysexits, as the C CLI). */
-const EXIT_USAGE = 64;
-const EXIT_IO = 74;
-const EXIT_SOFTWARE = 70;
+import { EXIT_IO, EXIT_SOFTWARE, EXIT_USAGE, Failure, ioFailure, writeAtomically, writeFrames } from "./output.js";
 
 const USAGE = "usage: ssk-decode IN.ssk OUT.f32 [--frames A:B]";
 const HELP = `${USAGE}
@@ -37,26 +32,7 @@ Exit status: 0 on success; 1-10, the stretchskin error code (format spec section
 stderr naming the code; ${EXIT_USAGE} for a usage error; ${EXIT_IO} when IN cannot be read or OUT
 cannot be written; ${EXIT_SOFTWARE} for an internal error.`;
 
-/** A failure with its exit status and one-line message. */
-class Failure extends Error {
-  constructor(readonly status: number, message: string) { super(message); }
-}
 const usage = (why: string) => new Failure(EXIT_USAGE, `${why}\n${USAGE}`);
-
-const REASONS: Record<string, string> = {
-  ENOENT: "no such file or directory", EISDIR: "is a directory", ENOTDIR: "not a directory",
-  EACCES: "permission denied", EPERM: "operation not permitted", ENOSPC: "no space left on device",
-  EROFS: "read-only file system", EEXIST: "a temporary file of that name exists", EPIPE: "broken pipe",
-};
-
-/** "cannot read X: no such file or directory" from a Node system error. */
-function ioFailure(what: string, path: string, e: unknown): Failure {
-  const code = (e as NodeJS.ErrnoException)?.code ?? "";
-  const m = e instanceof Error ? e.message : String(e);
-  // Node's message is "ENOENT: no such file or directory, open '...'"
-  const reason = REASONS[code] ?? /^[A-Z]+: ([^,]+)/.exec(m)?.[1] ?? m;
-  return new Failure(EXIT_IO, `cannot ${what} ${path}: ${reason}`);
-}
 
 interface Args { input: string; output: string; frames?: string; help?: boolean }
 
@@ -89,52 +65,6 @@ function parseRange(s: string, count: number): [number, number] {
   const a = m[1] ? Number(m[1]) : 0, b = m[2] ? Number(m[2]) : count;
   if (!(a <= b && b <= count)) throw usage(`--frames ${s} is not a range within 0:${count}`);
   return [a, b];
-}
-
-/** Frames a..b-1 to the open file `fd`, little-endian whatever the host. */
-function writeFrames(a: Archive, [start, stop]: [number, number], fd: number, path: string): void {
-  const frame = new Float32Array(a.rig.vertexCount * 3);
-  const bytes = new Uint8Array(frame.buffer);
-  const bigEndian = new Uint8Array(new Uint16Array([1]).buffer)[0] === 0;
-  for (let f = start; f < stop; f++) {
-    a.positions(f, frame);
-    if (bigEndian) {
-      const dv = new DataView(frame.buffer);
-      for (let i = 0; i < frame.length; i++) dv.setFloat32(4 * i, frame[i], true);
-    }
-    try {
-      for (let at = 0; at < bytes.length;) at += writeSync(fd, bytes, at);
-    } catch (e) {
-      throw ioFailure("write", path, e);
-    }
-  }
-}
-
-/** Write to a temporary file beside `path`, renamed onto it only when everything succeeded. */
-function writeAtomically(path: string, write: (fd: number) => void): void {
-  const tmp = join(dirname(path), `.${basename(path)}.${process.pid}.tmp`);
-  let fd: number;
-  try {
-    fd = openSync(tmp, "wx");
-  } catch (e) {
-    throw ioFailure("write", path, e);
-  }
-  let done = false;
-  try {
-    try {
-      write(fd);
-    } finally {
-      closeSync(fd);
-    }
-    try {
-      renameSync(tmp, path);
-    } catch (e) {
-      throw ioFailure("write", path, e);
-    }
-    done = true;
-  } finally {
-    if (!done) unlinkSync(tmp);
-  }
 }
 
 async function run(args: Args): Promise<void> {
