@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # bindings/c/ci.sh - build libstretchskin under AddressSanitizer + UBSan, run the conformance
-# vectors (1.0 and 1.1, residual layer included) and the residual test, and a short fixed-seed
-# libFuzzer pass. Exits non-zero on any failure.
+# vectors (1.2 and the archived releases, residual layer included), the META, residual, CLI and
+# batch tests, again with every block streamed, and a short fixed-seed libFuzzer pass. Exits
+# non-zero on any failure.
 # Installs its Debian packages itself (apt-get, as root or through sudo) when some are missing.
 set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"

@@ -9,7 +9,10 @@
  * the negative codes below, never a crash, an out-of-bounds access, or an allocation whose
  * size comes from a header before that size was checked against the bytes present and the
  * limits (spec section 12). Memory grows with what the input actually holds, within the
- * limits: the decompressed zstd payloads (each at most ssk_limits.max_decompressed), the Draco
+ * limits: the decompressed zstd payloads of SKIN and of frame blocks up to 16 MiB (each at most
+ * ssk_limits.max_decompressed; larger blocks are streamed: at most 8 MiB of zstd window per
+ * stream, 4 streams at once, and 8 MiB of kept values per block, so one frame of any file
+ * decodes within about 64 MB beyond the arrays sized by N, K and B), the Draco
  * library's own allocations (which it bounds by the bitstream it is given), arrays sized by N,
  * M, K and B once those are confirmed by the decoded Draco mesh and the chunk sizes (roughly
  * 60 + 12 K bytes per vertex with the skinning plan, plus 80 bytes per vertex while opening;
@@ -46,7 +49,7 @@ extern "C" {
 #endif
 
 #define SSK_VERSION_MAJOR 1   /* format major version this library decodes */
-#define SSK_VERSION_MINOR 1   /* format minor version it was written against (any minor decodes) */
+#define SSK_VERSION_MINOR 2   /* format minor version it was written against (any minor decodes) */
 #define SSK_LIBRARY_VERSION "0.1.0"
 
 /* ---- error codes (spec section 13, negated) ------------------------------------------- */
