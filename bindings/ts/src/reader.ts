@@ -161,9 +161,7 @@ export class ChunkScanner {
       // Step 4: "fewer than Length + 4 bytes left: TRUNCATED".
       if (length + CHUNK_CRC_SIZE > left - CHUNK_HEAD_SIZE) {
         if (!final) return false;
-        throw new TruncatedError(
-          `chunk ${type} declares ${length} payload bytes + ${CHUNK_CRC_SIZE} CRC bytes, ${left - CHUNK_HEAD_SIZE} bytes left`,
-          { offset: offset + CHUNK_LENGTH_AT });
+        this.cutOff(left - CHUNK_HEAD_SIZE);
       }
       const ref: ChunkRef = { type, offset, length };
       this.pending = "";
@@ -184,6 +182,37 @@ export class ChunkScanner {
         return true;
       }
     }
+  }
+
+  /** Step 4's failure for the chunk whose header is in: `left` bytes follow its header. */
+  cutOff(left: number): never {
+    throw new TruncatedError(
+      `chunk ${this.pending} declares ${this.pendingLength} payload bytes + ${CHUNK_CRC_SIZE} CRC bytes, ${left} bytes left`,
+      { offset: this.offset + CHUNK_LENGTH_AT });
+  }
+
+  /** The ancillary chunk whose header is in and whose payload is not (a streaming reader may read
+   * its payload itself, without holding it, then call {@link skipped}); undefined otherwise. */
+  get pendingAncillary(): ChunkRef | undefined {
+    if (!this.pending || isCritical(this.pending)) return undefined;
+    return { type: this.pending, offset: this.offset, length: this.pendingLength };
+  }
+
+  /**
+   * Steps 5 and 6 for the {@link pendingAncillary} chunk, whose payload and CRC the caller has
+   * read: `computed` the CRC-32 of its type and payload, `stored` its CRC field. The scan goes on
+   * after it.
+   */
+  skipped(stored: number, computed: number): void {
+    const ref = this.pendingAncillary!;
+    if (stored !== computed) {
+      throw new ChecksumError(`chunk ${ref.type}: CRC-32 stored 0x${hex8(stored)}, computed 0x${hex8(computed)}`,
+        { offset: payloadOffset(ref) + ref.length });
+    }
+    this.pending = "";
+    this.order(ref, undefined);
+    this.chunks.push(ref);
+    this.offset = chunkEnd(ref);
   }
 
   private trailing(size: number): never {

@@ -7,8 +7,9 @@
  * little-endian float32 [frames][N][3] (with a residual layer, the corrected positions). Every failure is one line on stderr and an exit status,
  * never a stack trace.
  */
-import { readFileSync } from "node:fs";
-import { openArchive } from "../archive.js";
+import { createReadStream, openSync } from "node:fs";
+import type { Archive } from "../archive.js";
+import { openArchiveStream } from "../streaming.js";
 import { StretchSkinError } from "../errors.js";
 import { EXIT_IO, EXIT_SOFTWARE, EXIT_USAGE, Failure, ioFailure, writeAtomically, writeFrames } from "./output.js";
 
@@ -67,18 +68,38 @@ function parseRange(s: string, count: number): [number, number] {
   return [a, b];
 }
 
+/** Bytes read from the file at a time. */
+const READ_SIZE = 1 << 16;
+
+/**
+ * The archive at `path`, read through the streaming reader (a large ancillary chunk is read
+ * through, not kept) and wholly arrived, so that its chunks are checked before a frame is
+ * decoded, as openArchive checks them.
+ */
+async function readArchive(path: string): Promise<Archive> {
+  let fd: number;
+  try {
+    fd = openSync(path, "r");
+  } catch (e) {
+    throw ioFailure("read", path, e);
+  }
+  try {
+    const a = await openArchiveStream(createReadStream("", { fd, highWaterMark: READ_SIZE }));
+    await a.complete;
+    return a;
+  } catch (e) {
+    // a system error while reading (a directory: EISDIR) rather than a decoding error
+    if (typeof (e as NodeJS.ErrnoException)?.syscall === "string") throw ioFailure("read", path, e);
+    throw e;
+  }
+}
+
 async function run(args: Args): Promise<void> {
   if (args.help) {
     process.stdout.write(HELP + "\n");
     return;
   }
-  let bytes: Uint8Array;
-  try {
-    bytes = readFileSync(args.input);
-  } catch (e) {
-    throw ioFailure("read", args.input, e);
-  }
-  const a = await openArchive(bytes);
+  const a = await readArchive(args.input);
   const range = args.frames !== undefined ? parseRange(args.frames, a.frameCount) : [0, a.frameCount] as [number, number];
   if (args.output === "-") writeFrames(a, range, process.stdout.fd, "standard output");
   else writeAtomically(args.output, (fd) => writeFrames(a, range, fd, args.output));
