@@ -12,7 +12,7 @@
  * float64, and frame `f` of vertex `sigma[e]` is `P_c + Step q[c][e][f]` rounded once to
  * float32 (spec section 15.2): every coordinate is then within `maxError` of the original.
  */
-import { CorruptError } from "./errors.js";
+import { CorruptError, StretchSkinError } from "./errors.js";
 import {
   BIND, BONE, CHUNK_OVERHEAD, Limits, META, RSDL, SKIN, STRM, STRM_ENTRY_FIELD, STRM_FIELD, VERSION_MAJOR,
   resolveLimits, strmEntryOffset,
@@ -112,6 +112,9 @@ export class Archive {
   /** The frames decoded last: frames lo..lo + frames - 1 of the block. */
   private cache: { block: number; lo: number; motion: BlockMotion } | undefined;
   private residualCache: { block: number; residual: BlockResidual } | undefined;
+  /** The error of each FBLK ("F" + block) and RBLK ("R" + block) that failed to decode, given
+   * again without decoding again (a failed streamed block leaves its zstd context behind: zstd.ts). */
+  private readonly failures = new Map<string, StretchSkinError>();
   /** The float64 prediction of one frame (residual layer only). */
   private readonly prediction: Float64Array;
   /** Blocks whose Block_Offset has been checked, and blocks that have fully arrived. */
@@ -233,12 +236,14 @@ export class Archive {
     const c = this.cache;
     if (c?.block === b && i >= c.lo && i < c.lo + c.motion.frames) return { motion: c.motion, i: i - c.lo };
     const chunks = this.chunksAtHand(b), ref = chunks.fblk;
-    // "MUST make it [the CRC check] before it uses any byte of that payload"
-    const payload = readPayload(chunks.bytes, ref, chunks.base);
-    const v = parseBlock(payload, payloadOffset(ref), this.stream, b, this.rig.boneCount, this.limits, this.scanner.minor,
-      i, this.policy);
-    const motion = reconstruct(v.q, v.hi - v.lo, this.rig.parents, this.rig.pivots, this.orient, this.stream,
-      this.stream.firstFrames[b] + v.lo);
+    const { v, motion } = this.once(`F${b}`, () => {
+      // "MUST make it [the CRC check] before it uses any byte of that payload"
+      const payload = readPayload(chunks.bytes, ref, chunks.base);
+      const v = parseBlock(payload, payloadOffset(ref), this.stream, b, this.rig.boneCount, this.limits,
+        this.scanner.minor, i, this.policy);
+      return { v, motion: reconstruct(v.q, v.hi - v.lo, this.rig.parents, this.rig.pivots, this.orient, this.stream,
+        this.stream.firstFrames[b] + v.lo) };
+    });
     this.cache = { block: b, lo: v.lo, motion };
     return { motion, i: i - v.lo };
   }
@@ -252,14 +257,27 @@ export class Archive {
     if (c?.block === b && i >= c.residual.lo && i < c.residual.lo + c.residual.frames) {
       return { residual: c.residual, i: i - c.residual.lo };
     }
-    const chunks = this.chunksAtHand(b), ref = chunks.rblk!;
-    // "MUST make it [the CRC check] before it uses any byte of that payload"
-    const payload = readPayload(chunks.bytes, ref, chunks.base);
-    const h = this.stream;
-    const residual = parseRblk(payload, payloadOffset(ref), h.firstFrames[b], h.blockFrames[b], this.rig.vertexCount,
-      this.rig.storageOrder, this.maxError, this.limits, this.scanner.minor, i, this.policy);
+    const chunks = this.chunksAtHand(b), ref = chunks.rblk!, h = this.stream, maxError = this.maxError;
+    const residual = this.once(`R${b}`, () => {
+      // "MUST make it [the CRC check] before it uses any byte of that payload"
+      const payload = readPayload(chunks.bytes, ref, chunks.base);
+      return parseRblk(payload, payloadOffset(ref), h.firstFrames[b], h.blockFrames[b], this.rig.vertexCount,
+        this.rig.storageOrder, maxError, this.limits, this.scanner.minor, i, this.policy);
+    });
     this.residualCache = { block: b, residual };
     return { residual, i: i - residual.lo };
+  }
+
+  /** `decode()`, unless the chunk `key` failed before: then its error again. */
+  private once<T>(key: string, decode: () => T): T {
+    const failed = this.failures.get(key);
+    if (failed) throw failed;
+    try {
+      return decode();
+    } catch (e) {
+      if (e instanceof StretchSkinError) this.failures.set(key, e);
+      throw e;
+    }
   }
 
   /** Check block `b` now: CRCs, headers, zstd frames and every value of its FBLK (and RBLK). */

@@ -1,6 +1,6 @@
 /**
- * stretchskin: decoder for `.ssk` archives (format-spec/spec.md, format version 1.1: 1.0 files
- * and files with a residual layer).
+ * stretchskin: decoder for `.ssk` archives (format-spec/spec.md, specification 1.2: files of every
+ * 1.x version, with or without a residual layer).
  *
  * ```ts
  * import { openArchive } from "stretchskin";

@@ -93,6 +93,8 @@ test("times are compared as the numbers they are, an integer against a float exa
   assert.deepEqual(parse(timed([f64(two53), int(2n ** 53n + 1n)])).times, [two53, two53]);
   assert.ok(parse(timed([int(2n ** 53n + 1n), f64(two53 + 2)])));
   assert.ok(parse(timed([int(-(2n ** 62n)), int(2n ** 62n)])));
+  // two integers that float64 would make equal: 2^53 < 2^53 + 1
+  assert.deepEqual(parse(timed([int(2n ** 53n), int(2n ** 53n + 1n)])).times, [two53, two53]);
   assert.ok(parse(timed([f64(0.5), int(1)])));
   rejects(timed([int(2n ** 53n), f64(two53)]), CorruptError, /'times' expected an array of 2 finite numbers, strictly increasing/);
   rejects(timed([f64(two53 + 2), int(2n ** 53n + 1n)]), CorruptError, /strictly increasing/);

@@ -62,3 +62,14 @@ test("every invalid vector gives the whole-block path's code when streamed", asy
     for (const window of STREAMED) assert.equal(await decode(bytes, window), row.code, `${row.path} ${JSON.stringify(window)}`);
   }
 });
+
+test("a block that failed gives its error again without decoding again", async () => {
+  const row = rows.find((r) => r.path === "invalid/fblk-first-frame.ssk");
+  for (const window of [undefined, ...STREAMED]) {
+    const a = await openArchive(readVector(row), { dracoModule: draco, window });
+    const errors = [0, 1].map(() => { try { a.positions(a.frameCount - 1); } catch (e) { return e; } });
+    assert.ok(errors[0] instanceof StretchSkinError && errors[0].codeName === "CORRUPT", String(errors[0]));
+    assert.equal(errors[1], errors[0], "the same error object");
+    assert.equal(a.positions(0).length, 3 * a.rig.vertexCount, "the other blocks decode");
+  }
+});
