@@ -33,7 +33,7 @@ import msgpack
 import numpy as np
 
 from stretchskin.container import layout
-from stretchskin.container.chunks import assemble, chunk, zstd_compressor
+from stretchskin.container.chunks import assemble, zstd_compressor
 from stretchskin.encoder.bindpose import encode_bind_pose
 from stretchskin.encoder.payloads import bone_payload, rsdl_payload, skin_payload
 from stretchskin.model import Rig
