@@ -34,7 +34,7 @@ def test_all_decoders_agree(row, tmp_path):
     path = VECTORS / row["path"]
     a = stretchskin.open(path)
     py = a.frames()
-    tau = tolerance(a.rig.vertices, py)[:, None, None]
+    tau = tolerance(a, list(range(a.frame_count)), py)[:, None, None]
     outputs = {}
     for name, cmd in decoders().items():
         out = tmp_path / f"{name}.f32"
