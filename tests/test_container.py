@@ -11,7 +11,8 @@ from stretchskin.container import layout
 from stretchskin.encoder.quantize import Steps, error_bound, quantize_weights
 from stretchskin.encoder.writer import encode_archive, quantize_motion
 from stretchskin.decode.skinning import positions_exact
-from stretchskin.model import bone_matrices
+from stretchskin.errors import InputError
+from stretchskin.model import Motion, bone_matrices
 from openworm_rig import load_motion, load_rig
 
 
@@ -226,3 +227,15 @@ def test_zstd_checksum_is_verified_in_every_version():
         for minor in (0, 1, 2):
             with pytest.raises(stretchskin.CorruptError, match="checksum"):
                 decompress_exact(data, len(ZSTD_RAW), 0, "test", layout.HARD_LIMITS, minor)
+
+
+def test_writer_refuses_a_repeated_time(shared, worm):
+    """A Motion may repeat a time (a decoded one can: spec 4 compares times exactly), but META's
+    times must strictly increase, so the writer refuses it and names the frame."""
+    m = load_motion(slice(0, 40, 10), shared / "openworm-reference", scales=True)
+    times = m.times.copy()
+    times[2] = times[1]
+    repeated = Motion(m.rotations, m.translations, m.scales, times)
+    with pytest.raises(InputError, match="strictly increase: frame 2") as err:
+        encode_archive(worm, repeated, max_error=0.05)
+    assert err.value.frame == 2

@@ -78,6 +78,17 @@ def test_options_are_checked(slice12):
         api.encode(pos, faces, max_error=0.1, max_error_rel=0.01)
 
 
+def test_times_must_strictly_increase(slice12):
+    """META's times strictly increase (spec section 4); a repeated time, which a decoded motion
+    may hold, is refused at encode with the frame named."""
+    pos, faces, times = slice12
+    repeated = times.copy()
+    repeated[5] = repeated[4]
+    with pytest.raises(InputError, match="frame 5 .*strictly increasing") as err:
+        api.encode(pos, faces, times=repeated)
+    assert err.value.frame == 5
+
+
 def test_cli_encode_verify_decode(tmp_path, slice12, capsys):
     pos, faces, times = slice12
     src = tmp_path / "in.npz"

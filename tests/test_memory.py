@@ -72,13 +72,7 @@ def decode(a, start, stop):
     return out + ([] if m.scales is None else [m.scales])
 
 
-# Archive.motion() builds a Motion, whose float64 times must strictly increase; these times are
-# distinct only as integers (spec 4), so motion() raises BAD_INPUT on either path
-_MOTION_TIMES = pytest.mark.xfail(strict=True, raises=stretchskin.InputError,
-                                  reason="Motion cannot hold times that are equal in float64")
-
-
-@pytest.mark.parametrize("path", [pytest.param(p, marks=_MOTION_TIMES) if "2p53" in p else p for p in VALID])
+@pytest.mark.parametrize("path", VALID)
 def test_streamed_blocks_decode_the_same_bits(path, monkeypatch):
     data = (VECTORS / path).read_bytes()
     whole = stretchskin.open(data)

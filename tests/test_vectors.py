@@ -168,6 +168,7 @@ def test_integer_frame_times_compare_exactly():
     a = stretchskin.open(VECTORS / "valid" / "meta-times-2p53.ssk")
     assert a.metadata["times"] == [1 << 53, (1 << 53) + 1]
     assert np.asarray(a.times).tolist() == [2.0 ** 53, 2.0 ** 53]
+    assert a.motion().times.tolist() == [2.0 ** 53, 2.0 ** 53]       # a decoded motion may repeat a time
 
 
 UPGRADABLE = [p for m in ARCHIVED if m.parent.name in ("1.0", "1.1") for p in sorted(m.parent.glob("*.ssk"))

@@ -90,7 +90,7 @@ def tile(seed: bytes, target_bytes: int, out) -> dict:
     strm = bytearray(payload(table.critical[layout.STRM])[:layout.STRM_HEAD.size])
     struct.pack_into("<II", strm, 0, frames, count)
     rsdl = chunk(layout.RSDL, payload(table.critical[layout.RSDL])) if table.has_residual else b""
-    head = header(table.minor)
+    head = header()
     offset = len(head) + sum(map(len, fixed)) + layout.CHUNK_OVERHEAD + layout.strm_entry_offset(count) + len(rsdl)
     index, offsets = bytearray(), []
     for b in range(count):

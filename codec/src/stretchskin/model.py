@@ -157,7 +157,9 @@ class Motion:
     scales : float64 [F, B, 3] or None
         Positive scale factors along the bone's rest axes; ``None`` for rigid skinning.
     times : float64 [F]
-        Frame times in seconds, strictly increasing.
+        Frame times in seconds, increasing. An archive's times are strictly increasing as the
+        numbers stored (spec section 4), which may be equal in float64 (integers beyond 2^53), so
+        a decoded motion may repeat a time; the writer requires strictly increasing times.
     """
 
     rotations: np.ndarray
@@ -185,9 +187,9 @@ class Motion:
             times = np.arange(fcount, dtype=np.float64)
         else:
             times = _array("times", self.times, np.float64, (fcount,))
-        if fcount > 1 and np.any(np.diff(times) <= 0):
-            f = int(np.argmax(np.diff(times) <= 0)) + 1
-            raise InputError(f"times: expected strictly increasing times, frame {f} has {times[f]} after {times[f - 1]}")
+        if fcount > 1 and not np.all(np.diff(times) >= 0):          # NaN fails too
+            f = int(np.argmax(~(np.diff(times) >= 0))) + 1
+            raise InputError(f"times: expected increasing times, frame {f} has {times[f]} after {times[f - 1]}")
         rot = rot / norms[..., None]
         for name, arr in (("rotations", rot), ("translations", tr), ("scales", sc), ("times", times)):
             if arr is not None:

@@ -4,7 +4,7 @@ from __future__ import annotations
 import json
 
 from ..container import layout
-from ..container.reader import Source, read_chunk_head, read_header, read_payload
+from ..container.reader import Source, check_crc, read_chunk_head, read_header
 from ..errors import StretchSkinError
 from . import check_input_file
 
@@ -30,7 +30,7 @@ def chunk_table(path) -> tuple[tuple[int, int], list[dict]]:
             except StretchSkinError:
                 break
             try:
-                read_payload(src, ref)
+                check_crc(src, ref)
                 crc = "ok"
             except StretchSkinError:
                 crc = "BAD"

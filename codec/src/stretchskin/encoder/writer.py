@@ -107,9 +107,11 @@ class ArchiveWriter:
             raise InputError(f"motion has {motion.bone_count} bones, the rig {self.rig.bone_count}")
         if (motion.scales is not None) != self.has_scale:
             raise InputError("every motion chunk must have scales, or none may")
-        if self._times and motion.times[0] <= self._times[-1][-1]:
-            raise InputError(f"times must increase across chunks: {motion.times[0]} after {self._times[-1][-1]}",
-                             frame=self.frame_count)
+        steps = np.diff(motion.times, prepend=self._times[-1][-1] if self._times else -np.inf)
+        if (steps <= 0).any():                   # META's times must strictly increase (spec section 4)
+            f = int(np.argmax(steps <= 0))
+            raise InputError(f"times must strictly increase: frame {self.frame_count + f} has {motion.times[f]} after "
+                             f"{motion.times[f - 1] if f else self._times[-1][-1]}", frame=self.frame_count + f)
         if (positions is None) != (self.residual is None):
             raise InputError("positions are needed with each chunk exactly when the archive has a residual layer")
         if positions is not None and np.shape(positions) != (motion.frame_count, self.rig.vertex_count, 3):
