@@ -20,9 +20,10 @@ import { Limits } from "../layout.js";
 import { openArchiveStream } from "../streaming.js";
 import { EXIT_USAGE, writeAtomically, writeFrames } from "./output.js";
 
-/** The fuzz limits; the others are the spec's hard limits. */
+/** The fuzz limits of the batch protocol (the harness's, lower than the format's); the others are
+ * the spec's hard limits. */
 const FUZZ_LIMITS: Partial<Limits> = {
-  maxVertices: 2 ** 16, maxFaces: 2 ** 17, maxFrames: 2 ** 12, maxBlockFrames: 2 ** 10, maxDecompressed: 2 ** 24,
+  maxVertices: 1 << 16, maxFaces: 1 << 17, maxFrames: 1 << 12, maxBlockFrames: 1 << 10, maxDecompressed: 1 << 24,
 };
 /** The code printed for a failure that is not a decoder error. */
 const OTHER_FAILURE = 99;
