@@ -33,7 +33,20 @@ def test_nested_keys_of_other_types_are_corrupt(key):
     packed = msgpack.packb(dict(BASE, encoder={"a": [0, {key: 1}]}), use_bin_type=True, strict_types=False)
     with pytest.raises(CorruptError, match=r"the map at \['encoder'\]\['a'\]\[1\] has key") as info:
         parse_meta(packed, 100, layout.HARD_LIMITS)
-    assert info.value.offset == 100 and type(key).__name__ in str(info.value)
+    kind = "Extension" if isinstance(key, msgpack.ExtType) else type(key).__name__
+    assert info.value.offset == 100 and kind in str(info.value)
+
+
+@pytest.mark.parametrize("code", [-66, -128, 5])
+def test_extensions_of_any_type_code_are_values_not_errors(code):
+    """Only type -1 (timestamp) has rules; a reserved negative code is a value like another (msgpack-
+    python's ExtType refuses negative codes: the bytes are written by hand: ext 8, length 0)."""
+    raw = bytes([0xC7, 0, code & 0xFF])
+    meta = parse_meta(msgpack.packb(dict(BASE, x=None))[:-1] + raw, 100, layout.HARD_LIMITS)
+    assert (meta["x"].code, meta["x"].data) == (code, b"")
+    as_key = msgpack.packb(dict(BASE, x=None))[:-1] + b"\x81" + raw + b"\x01"      # {ext: 1} under 'x'
+    with pytest.raises(CorruptError, match="has key"):
+        parse_meta(as_key, 100, layout.HARD_LIMITS)
 
 
 @pytest.mark.parametrize("key", [(1, 2), {"m": 1}])

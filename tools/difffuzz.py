@@ -13,7 +13,11 @@ the tolerance of spec section 10,
 
     tau_f = 1e-5 D + 1e-6 (X_f + T_f)
 
-per frame and coordinate. Anything else is a disagreement; a decoder that answers with no typed
+per frame and coordinate. One difference is allowed: a streaming reader, which spec section 3
+lets interleave the chunk-reading steps 1-6 with the payload checks of step 7, may report a
+payload fault of an earlier chunk where the whole-file decoders report a later chunk's step 1-6
+fault (a cut-off file with a damaged META, say); such inputs are counted as ``stream_order``.
+Anything else is a disagreement; a decoder that answers with no typed
 code (99), dies or takes longer than ``--timeout`` seconds on one input is a crash or a hang.
 
 Mutants come from the conformance vectors (tests/vectors/*/*.ssk) by five mutators, each applied
@@ -336,8 +340,8 @@ class BatchDecoder:
     """A batch decoder process: paths in on stdin, ``CODE PATH`` lines out; restarted after a hang
     or a death."""
 
-    def __init__(self, name: str, cmd: list[str], timeout: float):
-        self.name, self.cmd, self.timeout = name, cmd, timeout
+    def __init__(self, name: str, cmd: list[str], timeout: float, streaming: bool = False):
+        self.name, self.cmd, self.timeout, self.streaming = name, cmd, timeout, streaming
         self.proc = None
 
     def _start(self):
@@ -388,7 +392,7 @@ def batch_decoders(args) -> list[BatchDecoder]:
             raise SystemExit("difffuzz: node is not installed (needed for --ts)")
         out.append(BatchDecoder("ts", [node, str(args.ts)], args.timeout))
         if args.ts_stream:
-            out.append(BatchDecoder("ts-stream", [node, str(args.ts), "--stream"], args.timeout))
+            out.append(BatchDecoder("ts-stream", [node, str(args.ts), "--stream"], args.timeout, streaming=True))
     out += [BatchDecoder(name, cmd, args.timeout) for name, cmd in args.extra]
     return out
 
@@ -396,23 +400,39 @@ def batch_decoders(args) -> list[BatchDecoder]:
 # --------------------------------------------------------------------------------------------
 
 
-def compare(path: Path, py_code, py_frames, tau, others: dict) -> str | None:
-    """Why the outcomes differ, or None."""
-    codes = {"python": py_code, **others}
-    if len(set(codes.values())) > 1:
-        return "codes " + " ".join(f"{k}={v}" for k, v in codes.items())
+#: codes of chunk-reading steps 1-6 (spec section 3), which a whole-file decoder reports for the
+#: whole file before any payload's own check (step 7), and which a streaming decoder, which MAY
+#: interleave the steps, may find after a payload fault in an earlier chunk
+CHUNK_STEP_CODES = {4, 5, 6, 7, 8, 9}
+TYPED = set(range(1, 11))
+
+
+def compare(path: Path, py_code, py_frames, tau, others: dict, streaming: set) -> tuple[str | None, list]:
+    """(why the outcomes differ or None, the streaming decoders whose code differs in the order
+    section 3 allows them)."""
+    whole = {"python": py_code, **{k: v for k, v in others.items() if k not in streaming}}
+    if len(set(whole.values())) > 1:
+        return "codes " + " ".join(f"{k}={v}" for k, v in {**whole, **others}.items()), []
+    reordered = []
+    for name in streaming & set(others):
+        got = others[name]
+        if got != py_code:
+            if py_code in CHUNK_STEP_CODES and got in TYPED:
+                reordered.append(name)
+            else:
+                return "codes " + " ".join(f"{k}={v}" for k, v in {**whole, **others}.items()), []
     if py_code != 0:
-        return None
+        return None, reordered
     for name in others:
         f = Path(f"{path}.{name}.f32")
         got = np.fromfile(f, dtype="<f4") if f.exists() else np.zeros(0, np.float32)
         if got.size != py_frames.size:
-            return f"{name}: {got.size} floats, python {py_frames.size}"
+            return f"{name}: {got.size} floats, python {py_frames.size}", []
         err = np.abs(got.reshape(py_frames.shape).astype(np.float64) - py_frames).max(axis=(1, 2))
         if not (err <= tau).all():              # NaN in either fails too
             k = int(np.argmax(~(err <= tau)))
-            return f"{name}: frame {k} differs by {err[k]:.6g}, tau {tau[k]:.6g}"
-    return None
+            return f"{name}: frame {k} differs by {err[k]:.6g}, tau {tau[k]:.6g}", []
+    return None, reordered
 
 
 def run(args) -> dict:
@@ -422,6 +442,8 @@ def run(args) -> dict:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     decoders = batch_decoders(args)
+    streaming = {d.name for d in decoders if d.streaming}
+    stream_order = collections.Counter()
     names = ["python"] + [d.name for d in decoders]
     outcomes = {n: collections.Counter() for n in names}
     per_mutator = collections.Counter()
@@ -450,7 +472,9 @@ def run(args) -> dict:
                 slowest[d.name] = max(slowest[d.name], time.perf_counter() - t0)
             for n, c in {"python": py_code, **others}.items():
                 outcomes[n][c] += 1
-            why = compare(path, py_code, py_frames, tau, others)
+            why, reordered = compare(path, py_code, py_frames, tau, others, streaming)
+            for name in reordered:
+                stream_order[name] += 1
             crashed = [n for n, c in {"python": py_code, **others}.items() if c in (CRASH, HANG)]
             bad["crashes"] += sum(1 for n, c in {"python": py_code, **others}.items() if c == CRASH)
             bad["hangs"] += sum(1 for n, c in {"python": py_code, **others}.items() if c == HANG)
@@ -470,7 +494,7 @@ def run(args) -> dict:
         log.close()
         shutil.rmtree(work, ignore_errors=True)
     return {"mutants": args.count, "seed": args.seed, "seconds": round(time.perf_counter() - start, 1),
-            "decoders": names, "mutators": dict(per_mutator), **bad,
+            "decoders": names, "mutators": dict(per_mutator), **bad, "stream_order": dict(stream_order),
             "outcomes": {n: {str(k): v for k, v in sorted(c.items())} for n, c in outcomes.items()},
             "slowest_s": {k: round(v, 3) for k, v in slowest.items()}}
 

@@ -562,6 +562,11 @@ def zstd_invalid(base: bytes):
     ]
 
 
+#: an extension value of the reserved type code -66 with no data (ext 8), which msgpack-python's
+#: ExtType cannot write
+EXT_NEGATIVE = b"\xc7\x00\xbe"
+
+
 def meta_invalid(base: bytes):
     """Map keys of types spec section 4 forbids, at depth 2, and malformed timestamps."""
     out = [(f"meta-key-{name}", "CORRUPT", f"META: a nested map (under an unknown key) has a {name} key",
@@ -574,6 +579,8 @@ def meta_invalid(base: bytes):
          meta_with_raw(base, "created", timestamp(12, 5, 10 ** 9))),
         ("meta-timestamp-length", "CORRUPT", "META: a timestamp extension of 5 bytes",
          meta_with_raw(base, "created", timestamp(5, 0))),
+        ("meta-key-ext-negative", "CORRUPT", "META: a nested map (under an unknown key) has a key that is an "
+         "extension of the reserved type code -66", meta_with_raw(base, "extra", b"\x81" + EXT_NEGATIVE + b"\x01")),
     ]
 
 
@@ -588,6 +595,9 @@ def meta_valid(base: bytes, two: bytes):
          "META: times [2^53, 2^53 + 1] as two integers: strictly increasing compared exactly (equal in float64)"),
         ("meta-timestamps", meta_with_raw(base, "created", stamps),
          "META: timestamps of 4, 8 (nanoseconds 999,999,999) and 12 bytes (negative seconds) under an unknown key"),
+        ("meta-extensions", meta_with_raw(base, "extra", b"\x93" + EXT_NEGATIVE + b"\xd4\x80\x00" + b"\xc7\x03\x05abc"),
+         "META: extension values of the reserved type codes -66 (ext 8, no data) and -128 (fixext 1) and of "
+         "type 5, under an unknown key: values like any other"),
     ]
 
 

@@ -110,12 +110,21 @@ KEYS = (
 )
 
 
+@dataclass(frozen=True)
+class Extension:
+    """A msgpack extension value other than a timestamp, of any type code (msgpack-python's
+    ExtType refuses the negative codes that msgpack reserves but the spec does not forbid)."""
+
+    code: int
+    data: bytes
+
+
 def _unpack(payload, offset: int) -> dict:
     """"The payload is exactly one msgpack object ..., a map with string keys"."""
     n = len(payload)
     try:
         meta = msgpack.unpackb(bytes(payload), raw=False, strict_map_key=False, use_list=True,
-                               max_str_len=n, max_bin_len=n, max_array_len=n, max_map_len=n, max_ext_len=n)
+                               max_str_len=n, max_bin_len=n, max_array_len=n, max_map_len=n, max_ext_len=n, ext_hook=Extension)
     except TypeError as exc:  # a list or dict as a map key is unhashable
         raise CorruptError(f"META: a map key is an array or a map, expected a string, an integer or nil ({exc})",
                            offset=offset) from None
