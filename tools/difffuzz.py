@@ -20,7 +20,7 @@ fault (a cut-off file with a damaged META, say); such inputs are counted as ``st
 Anything else is a disagreement; a decoder that answers with no typed
 code (99), dies or takes longer than ``--timeout`` seconds on one input is a crash or a hang.
 
-Mutants come from the conformance vectors (tests/vectors/*/*.ssk) by five mutators, each applied
+Mutants come from the conformance vectors (tests/vectors/*/*.ssk) by six mutators, each applied
 1-3 times:
 
 - ``raw``: tools/fuzz_decoder.py's structured byte mutations (flips, insertions, deletions,
@@ -33,6 +33,8 @@ Mutants come from the conformance vectors (tests/vectors/*/*.ssk) by five mutato
 - ``content``: a SKIN, FBLK or RBLK frame decompressed, its content damaged (bytes flipped or set
   to extremes), recompressed with a checksum and the chunk, its CRC and the block index rewritten,
   so that the damage reaches every decoder's value checks;
+- ``values``: as ``content``, but a few bytes move by 1 or 2, so that most mutants stay valid and
+  their frames are compared;
 - ``header``: a field before the zstd frame of a SKIN, FBLK or RBLK payload (counts, predictor,
   widths, steps) set to an edge value, CRC recomputed.
 
@@ -263,6 +265,27 @@ def mutate_content(data: bytes, rng) -> bytes:
     return _replace(data, off, n, p[:at] + _PACK.compress(bytes(raw)))
 
 
+def mutate_values(data: bytes, rng) -> bytes:
+    """Like :func:`mutate_content`, but a few bytes move by a small step, so that the archive
+    mostly stays valid and the decoders' frames, not only their codes, are compared."""
+    c = _pick(data, rng, {layout.SKIN, layout.FBLK, layout.RBLK})
+    if c is None:
+        return data
+    t, off, n = c
+    p = data[off + 8:off + 8 + n]
+    at = _zstd_at(t, p)
+    try:
+        raw = bytearray(_UNPACK.decompressobj().decompress(p[at:]))
+    except zstandard.ZstdError:
+        return data
+    if not raw:
+        return data
+    for _ in range(int(rng.integers(1, 4))):
+        i = int(rng.integers(len(raw)))
+        raw[i] = (raw[i] + int(rng.choice([-2, -1, 1, 2]))) & 0xFF
+    return _replace(data, off, n, p[:at] + _PACK.compress(bytes(raw)))
+
+
 def mutate_header(data: bytes, rng) -> bytes:
     c = _pick(data, rng, {layout.SKIN, layout.FBLK, layout.RBLK})
     if c is None:
@@ -286,13 +309,16 @@ MUTATORS = {
     "meta": mutate_meta,
     "zstd": mutate_zstd,
     "content": mutate_content,
+    "values": mutate_values,
     "header": mutate_header,
 }
 
 
-def make_mutant(seeds: list[bytes], rng) -> tuple[str, bytes]:
+def make_mutant(seeds: dict, rng) -> tuple[str, bytes]:
+    """A mutant of a valid vector (half the time) or of an invalid one (each with one fault)."""
     name = list(MUTATORS)[int(rng.integers(len(MUTATORS)))]
-    data = seeds[int(rng.integers(len(seeds)))]
+    pool = seeds["valid" if rng.integers(2) else "invalid"]
+    data = pool[int(rng.integers(len(pool)))]
     for _ in range(int(rng.integers(1, 4))):
         data = MUTATORS[name](data, rng)
     return name, data
@@ -437,7 +463,9 @@ def compare(path: Path, py_code, py_frames, tau, others: dict, streaming: set) -
 
 def run(args) -> dict:
     rng = np.random.default_rng(args.seed)
-    seeds = [s for s in fuzz_decoder.seeds() if len(s) <= args.max_size or layout.RSDL in s]
+    seeds = {kind: [p.read_bytes() for p in sorted((fuzz_decoder.VECTORS / kind).glob("*.ssk"))
+                    if p.stat().st_size <= args.max_size or layout.RSDL in p.read_bytes()]
+             for kind in ("valid", "invalid")}
     work = Path(tempfile.mkdtemp(prefix="ssk-difffuzz-"))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -447,6 +475,7 @@ def run(args) -> dict:
     names = ["python"] + [d.name for d in decoders]
     outcomes = {n: collections.Counter() for n in names}
     per_mutator = collections.Counter()
+    decoded = collections.Counter()             # mutants that decode, whose frames are compared
     bad = {"failed": 0, "disagreements": 0, "crashes": 0, "hangs": 0}
     slowest = collections.defaultdict(float)
     signal.signal(signal.SIGALRM, _alarm)
@@ -472,6 +501,7 @@ def run(args) -> dict:
                 slowest[d.name] = max(slowest[d.name], time.perf_counter() - t0)
             for n, c in {"python": py_code, **others}.items():
                 outcomes[n][c] += 1
+            decoded[mutator] += py_code == 0
             why, reordered = compare(path, py_code, py_frames, tau, others, streaming)
             for name in reordered:
                 stream_order[name] += 1
@@ -494,7 +524,7 @@ def run(args) -> dict:
         log.close()
         shutil.rmtree(work, ignore_errors=True)
     return {"mutants": args.count, "seed": args.seed, "seconds": round(time.perf_counter() - start, 1),
-            "decoders": names, "mutators": dict(per_mutator), **bad, "stream_order": dict(stream_order),
+            "decoders": names, "mutators": dict(per_mutator), "decoded": dict(decoded), **bad, "stream_order": dict(stream_order),
             "outcomes": {n: {str(k): v for k, v in sorted(c.items())} for n, c in outcomes.items()},
             "slowest_s": {k: round(v, 3) for k, v in slowest.items()}}
 
