@@ -3,8 +3,10 @@
 # of their tests. Needs ./setup.sh --no-demo first. Exit status: 0 only if every suite passed.
 #   python      pytest: codec, vectors, encoder, benchmark measures, glTF, cross-binding, doctests
 #   bench       the rate-distortion benchmark's quick mode (every method's round trip checked)
-#   c           the C decoder under ASan/UBSan, install test, differential test, short fuzz pass
+#   c           the C decoder under ASan/UBSan, install test, short fuzz pass
 #   typescript  the TypeScript decoder's conformance, unit and browser tests
+#   difffuzz    2,000 fixed-seed mutants to the Python, C (ASan build) and TypeScript decoders,
+#               which must agree (tools/difffuzz.py)
 set -uo pipefail
 cd "$(dirname "$0")"
 mkdir -p out/test-logs
@@ -46,6 +48,11 @@ if [ -f bindings/ts/ci.sh ]; then
   suite typescript bash bindings/ts/ci.sh; s=$?
   record typescript $s "$(count '^# pass [0-9]+' $logs/typescript.log)" "$(count '^# fail [0-9]+' $logs/typescript.log)"
 fi
+
+# the ASan build of the c suite when it ran, else setup.sh's release build
+c_batch=bindings/c/build/asan/ssk-batch; [ -x "$c_batch" ] || c_batch=bindings/c/build/ssk-batch
+suite difffuzz .venv/bin/python tools/difffuzz.py --count 2000 --seed 1 --c "$c_batch" --out out/difffuzz; s=$?
+record difffuzz $s "$(count '^[0-9]+ passed, ' $logs/difffuzz.log)" "$(count ' [0-9]+ failed$' $logs/difffuzz.log)"
 
 echo
 echo "== summary"

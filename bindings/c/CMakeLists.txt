@@ -142,8 +142,3 @@ write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/stretchskinConfigVe
 install(FILES ${CMAKE_CURRENT_BINARY_DIR}/stretchskinConfig.cmake
   ${CMAKE_CURRENT_BINARY_DIR}/stretchskinConfigVersion.cmake DESTINATION ${SSK_CMAKE_DIR})
 
-if(SSK_TESTS)
-  add_executable(ssk-codes tests/codes.c)
-  target_link_libraries(ssk-codes PRIVATE stretchskin)
-  set_target_properties(ssk-codes PROPERTIES LINKER_LANGUAGE CXX)
-endif()

@@ -107,23 +107,11 @@ tail -1 "$build/batch.log"
 
 echo "ci.sh: install test (static and shared: cmake --install, then pkg-config and find_package consumers)"
 "$here/tests/install/install_test.sh" "$build/install-test" > "$build/install-test.log" 2>&1 \
-  || { tail -20 "$build/install-test.log"; echo "ci.sh: ssk-batch (the batch protocol of tools/difffuzz.py)"
-"$here/tests/batch_test.sh" "$build/asan/ssk-batch" "$build/asan/ssk-decode" > "$build/batch.log" 2>&1 \
-  || { cat "$build/batch.log"; echo "ci.sh: batch test FAILED"; exit 1; }
-tail -1 "$build/batch.log"
-
-echo "ci.sh: install test FAILED"; exit 1; }
+  || { tail -20 "$build/install-test.log"; echo "ci.sh: install test FAILED"; exit 1; }
 tail -1 "$build/install-test.log"
 
-py="$here/../../.venv/bin/python"
-if [ -x "$py" ] && "$py" -c "import stretchskin, DracoPy" 2>/dev/null; then
-  echo "ci.sh: differential test against the Python reference decoder (2000 mutations, seed 1)"
-  "$py" "$here/tests/differential.py" "$build/asan/ssk-codes" --count 2000 --seed 1 --out "$build/differential" \
-    > "$build/differential.log" || { cat "$build/differential.log"; echo "ci.sh: differential FAILED"; exit 1; }
-  tail -1 "$build/differential.log"
-else
-  echo "ci.sh: no .venv with stretchskin: differential test skipped"
-fi
+# The differential test against the Python and TypeScript decoders is test.sh's difffuzz suite
+# (tools/difffuzz.py), which runs this ASan build's ssk-batch after this script.
 
 echo "ci.sh: building the libFuzzer target with clang"
 CC=clang CXX=clang++ cmake -S "$here" -B "$build/fuzz" -DSSK_FUZZ=ON -DSSK_TESTS=OFF -DCMAKE_BUILD_TYPE=RelWithDebInfo \
