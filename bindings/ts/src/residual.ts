@@ -190,6 +190,11 @@ class BytePlaneStreams {
   finish(): void {
     for (const s of this.streams) s.finish();
   }
+
+  /** Free every stream's context (those finished are freed already). */
+  close(): void {
+    for (const s of this.streams) s.close();
+  }
 }
 
 /**
@@ -211,16 +216,20 @@ export function parseRblk(payload: Uint8Array, offset: number, firstFrame: numbe
   const data = payload.subarray(dataAt);
   const streams = streamed ? new BytePlaneStreams(data, spec) : undefined;
   const whole = streams ? undefined : decompressExact(data, spec);
-  const q = new Int32Array((hi - lo) * vertexCount * RBLK_PLANES);
-  let at = 0;
-  widths.forEach((width, c) => {
-    // "A plane of width 0 holds no bytes and all its values are 0" (so are its sums and q)
-    if (width === 0) return;
-    const starts = Array.from({ length: width }, (_, k) => at + k * perPlane);
-    const bytes = streams ? streams.at(starts) : starts.map((s) => new ArrayCursor(whole!, s));
-    decodePlane({ c, width, predictor, spatial, lo, hi }, bytes, vertexCount, frames, storageOrder, q, offset, firstFrame);
-    at += width * perPlane;
-  });
-  streams?.finish();
-  return { step, lo, frames: hi - lo, q };
+  try {
+    const q = new Int32Array((hi - lo) * vertexCount * RBLK_PLANES);
+    let at = 0;
+    widths.forEach((width, c) => {
+      // "A plane of width 0 holds no bytes and all its values are 0" (so are its sums and q)
+      if (width === 0) return;
+      const starts = Array.from({ length: width }, (_, k) => at + k * perPlane);
+      const bytes = streams ? streams.at(starts) : starts.map((s) => new ArrayCursor(whole!, s));
+      decodePlane({ c, width, predictor, spatial, lo, hi }, bytes, vertexCount, frames, storageOrder, q, offset, firstFrame);
+      at += width * perPlane;
+    });
+    streams?.finish();
+    return { step, lo, frames: hi - lo, q };
+  } finally {
+    streams?.close();    // a value refused leaves the streams mid-frame
+  }
 }

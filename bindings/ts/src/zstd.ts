@@ -27,14 +27,26 @@ import { CorruptError, LimitError } from "./errors.js";
 import { Limits, MAX_ZSTD_WINDOW, VERSION_MINOR_CHECKSUM } from "./layout.js";
 
 let decoder: ZSTDDecoder | undefined;
-let streamDecoder: ZSTDStreamDecoder | undefined;
+let libzstd: Libzstd | undefined;
 let ready: Promise<void> | undefined;
 
-/** Instantiate the zstd wasm modules (once); `openArchive` awaits it. */
+/**
+ * Instantiate the zstd wasm modules (once); `openArchive` awaits it. zstddec/stream hands its
+ * instance to `_init` (declared in its types), where it is taken for {@link FrameStream}: its
+ * own generator copies every output piece to a new array (garbage that the JS engine lets grow
+ * to tens of MB) and cannot free its context after a failure.
+ */
 export function loadZstd(): Promise<void> {
   if (!ready) {
-    const d = new ZSTDDecoder(), s = new ZSTDStreamDecoder();
-    ready = Promise.all([d.init(), s.init()]).then(() => { decoder = d; streamDecoder = s; });
+    const d = new ZSTDDecoder(), s = new ZSTDStreamDecoder(), init = s._init;
+    s._init = (r) => {
+      libzstd = r.instance.exports as unknown as Libzstd;
+      init(r);
+    };
+    ready = Promise.all([d.init(), s.init()]).then(() => {
+      if (!libzstd) throw new Error("zstd: zstddec/stream was initialised before loadZstd, its instance is out of reach");
+      decoder = d;
+    });
   }
   return ready;
 }
@@ -53,6 +65,7 @@ export interface FrameSpec {
 }
 
 const MAGIC = [0x28, 0xb5, 0x2f, 0xfd];
+const EMPTY: Uint8Array = new Uint8Array(0);
 
 /**
  * Every check of spec section 1 that the frame's bytes allow before decompressing, in the order
@@ -137,122 +150,188 @@ export function decompressExact(data: Uint8Array, s: FrameSpec): Uint8Array {
   return out;
 }
 
-/** Compressed bytes handed to libzstd at a time (each slice is copied into its heap). */
-const INPUT_SLICE = 1 << 20;
-const EMPTY: Uint8Array = new Uint8Array(0);
+/**
+ * The functions of libzstd's WebAssembly build in `zstddec/stream` that {@link FrameStream}
+ * calls itself (its size_t is 32 bits: an error code, `(size_t)-code`, reads as `-code`).
+ */
+interface Libzstd {
+  memory: WebAssembly.Memory;
+  malloc(size: number): number;
+  free(ptr: number): void;
+  ZSTD_createDCtx(): number;
+  ZSTD_freeDCtx(dctx: number): number;
+  ZSTD_decompressStream(dctx: number, output: number, input: number): number;
+}
+
+/** libzstd's ZSTD_error_memory_allocation: the wasm heap could not grow, not a fault of the file. */
+const ZSTD_ERROR_MEMORY = 64;
+const ZSTD_ERRORS: Record<number, string> = { 20: "corrupted data", 22: "wrong content checksum" };
+
+/** The wasm heap as bytes and words, views renewed when the memory has grown (its buffer changes). */
+let heapBytes = new Uint8Array(0);
+let heapWords = new DataView(heapBytes.buffer);
+function heap(z: Libzstd): DataView {
+  if (heapBytes.buffer !== z.memory.buffer) {
+    heapBytes = new Uint8Array(z.memory.buffer);
+    heapWords = new DataView(z.memory.buffer);
+  }
+  return heapWords;
+}
+
+/** What one stream holds in the wasm heap, freed by {@link FrameStream.close} or, for a stream
+ * dropped unclosed, when it is collected. */
+interface Held { dctx: number; mem: number }
+const release = (h: Held) => { libzstd!.ZSTD_freeDCtx(h.dctx); libzstd!.free(h.mem); };
+const unclosed = new FinalizationRegistry<Held>(release);
+
+/** Compressed bytes copied into the wasm heap at a time, and decompressed bytes taken per call
+ * (libzstd's block size, ZSTD_DStreamOutSize). */
+const INPUT_SLICE = 1 << 16;
+const OUTPUT_SLICE = 1 << 17;
+/** ZSTD_inBuffer and ZSTD_outBuffer: { pointer, size, pos }, 4 bytes each. */
+const BUFFER_STRUCT = 12;
+const SIZE = 4, POS = 8;
 
 /**
- * The decompressed bytes of one zstd frame, read front to back in pieces of at most libzstd's
- * block size (128 KiB): memory is the window (at most 2^23 bytes, checked before) and a block,
- * whatever the frame's size. The frame is checked as by {@link decompressExact} first; reads past
- * what it produces, and a failure of libzstd (corrupt data, a wrong checksum) are CORRUPT.
- * {@link finish} reads the rest, so that the checksum at the frame's end is verified and libzstd
- * frees its context.
- *
- * zstddec's streaming generator reports no error: after a failure libzstd returns without
- * consuming input or producing output, and the generator calls it again. A call that produces
- * nothing and leaves input unconsumed is therefore the failure; it is seen as a second empty
- * output before the generator asks for more input. The generator is then abandoned, and its
- * context (about the window's size) stays in the wasm heap: zstddec gives no way to free it.
+ * The decompressed bytes of one zstd frame, read front to back: libzstd's ZSTD_decompressStream
+ * called on its own context, the compressed bytes copied in INPUT_SLICE at a time and the output
+ * read from the wasm heap in place. Memory is the context, whose buffer is the frame's window (at
+ * most 2^23 bytes, checked before), and the two slices, whatever the frame's size; nothing is
+ * allocated per read. The frame is checked as by {@link decompressExact} first; reads past what
+ * it produces, and a failure of libzstd (corrupt data, a wrong checksum) are CORRUPT.
+ * {@link finish} reads the rest, so that the checksum at the frame's end is verified. The context
+ * is freed by {@link finish}, by a failure of the stream, or by {@link close} for a stream given up.
  */
 export class FrameStream {
   /** Decompressed bytes read so far. */
   position = 0;
-  private readonly pieces: Generator<Uint8Array>;
-  private piece: Uint8Array = EMPTY;
+  private readonly z: Libzstd;
+  private held: Held | undefined;
+  /** The output not yet read: heap offsets at..end of the stream's output slice (offsets, not a
+   * view: another stream's call may grow the memory and detach a view). */
   private at = 0;
+  private end = 0;
+  private fed = 0;
   private produced = 0;
-  private pulls = 0;
-  private emptyAt = -1;
+  private ended = false;
   private scratch: Uint8Array = EMPTY;
 
   constructor(private readonly data: Uint8Array, private readonly s: FrameSpec) {
     checkFrame(data, s);
-    if (!streamDecoder) throw new Error("zstd: await loadZstd() first");
-    this.pieces = streamDecoder.decodeStreaming(this.input());
-  }
-
-  private *input(): Generator<Uint8Array> {
-    for (let i = 0; i < this.data.length; i += INPUT_SLICE) {
-      this.pulls++;
-      yield this.data.subarray(i, i + INPUT_SLICE);
+    if (!libzstd) throw new Error("zstd: await loadZstd() first");
+    const z = this.z = libzstd;
+    const dctx = z.ZSTD_createDCtx(), mem = dctx && z.malloc(2 * BUFFER_STRUCT + INPUT_SLICE + OUTPUT_SLICE);
+    if (!mem) {
+      if (dctx) z.ZSTD_freeDCtx(dctx);
+      throw new Error("zstd: the wasm heap cannot hold another stream");
     }
+    this.held = { dctx, mem };
+    unclosed.register(this, this.held, this);
+    const h = heap(z), inBuf = mem + 2 * BUFFER_STRUCT;
+    h.setUint32(mem, inBuf, true);
+    h.setUint32(mem + SIZE, 0, true);
+    h.setUint32(mem + POS, 0, true);
+    h.setUint32(mem + BUFFER_STRUCT, inBuf + INPUT_SLICE, true);
+    h.setUint32(mem + BUFFER_STRUCT + SIZE, OUTPUT_SLICE, true);
   }
 
   private corrupt(m: string): CorruptError {
+    this.close();
     return new CorruptError(`${this.s.where}: the zstd frame ${m}`, { offset: this.s.offset });
   }
 
-  /** The next piece of output, or undefined at the frame's end. */
-  private nextPiece(): Uint8Array | undefined {
+  /** Decompress the next piece of output into the output slice (at..end); false at the frame's end. */
+  private nextPiece(): boolean {
+    const z = this.z;
     for (;;) {
-      let r: IteratorResult<Uint8Array>;
-      try {
-        r = this.pieces.next();
-      } catch (e) {
-        throw this.corrupt(`does not decompress (${(e as Error).message})`);
+      if (this.ended) return false;
+      if (!this.held) throw new Error("zstd: the stream is closed");
+      const { dctx, mem } = this.held, inStruct = mem, outStruct = mem + BUFFER_STRUCT;
+      const inBuf = mem + 2 * BUFFER_STRUCT, outBuf = inBuf + INPUT_SLICE;
+      let h = heap(z);
+      if (h.getUint32(inStruct + POS, true) === h.getUint32(inStruct + SIZE, true) && this.fed < this.data.length) {
+        const slice = this.data.subarray(this.fed, this.fed + INPUT_SLICE);
+        heapBytes.set(slice, inBuf);
+        h.setUint32(inStruct + SIZE, slice.length, true);
+        h.setUint32(inStruct + POS, 0, true);
+        this.fed += slice.length;
       }
-      if (r.done) return undefined;
-      const out = r.value;
-      if (out.length > 0) {
-        this.produced += out.length;
-        if (this.produced > this.s.expected) throw this.corrupt(`produces more than its declared ${this.s.expected} bytes`);
-        this.emptyAt = -1;
-        return out;
+      h.setUint32(outStruct + POS, 0, true);
+      const ret = z.ZSTD_decompressStream(dctx, outStruct, inStruct);
+      if (ret < 0) {
+        if (-ret === ZSTD_ERROR_MEMORY) {
+          this.close();
+          throw new Error("zstd: the wasm heap cannot hold the frame's window");
+        }
+        throw this.corrupt(`does not decompress (${ZSTD_ERRORS[-ret] ?? `libzstd error ${-ret}`})`);
       }
-      if (this.emptyAt === this.pulls) throw this.corrupt("does not decompress (corrupt data or a wrong checksum)");
-      this.emptyAt = this.pulls;
+      this.ended = ret === 0;    // "0 when a frame is completely decoded and fully flushed"
+      h = heap(z);               // (the call may have grown the memory)
+      const n = h.getUint32(outStruct + POS, true);
+      if (n === 0) {
+        // with room for output, libzstd produced nothing: it wants input the payload lacks
+        const rest = h.getUint32(inStruct + SIZE, true) - h.getUint32(inStruct + POS, true);
+        if (!this.ended && rest === 0 && this.fed === this.data.length) {
+          throw this.corrupt(`ends after ${this.produced} of its ${this.s.expected} bytes`);
+        }
+        continue;
+      }
+      this.produced += n;
+      if (this.produced > this.s.expected) throw this.corrupt(`produces more than its declared ${this.s.expected} bytes`);
+      this.at = outBuf;
+      this.end = outBuf + n;
+      return true;
     }
   }
 
-  /** The next `k` bytes (a view valid until the next read). */
-  read(k: number): Uint8Array {
-    if (this.piece.length - this.at >= k) {
-      this.at += k;
-      this.position += k;
-      return this.piece.subarray(this.at - k, this.at);
-    }
-    if (this.scratch.length < k) this.scratch = new Uint8Array(k);
+  /** Take `k` bytes: copied to `into` when it is given. */
+  private take(k: number, into?: Uint8Array): void {
     for (let got = 0; got < k;) {
-      if (this.at === this.piece.length) {
-        const p = this.nextPiece();
-        if (!p) throw this.corrupt(`ends after ${this.produced} of its ${this.s.expected} bytes`);
-        this.piece = p;
-        this.at = 0;
+      if (this.at === this.end && !this.nextPiece()) {
+        throw this.corrupt(`ends after ${this.produced} of its ${this.s.expected} bytes`);
       }
-      const n = Math.min(k - got, this.piece.length - this.at);
-      this.scratch.set(this.piece.subarray(this.at, this.at + n), got);
+      const n = Math.min(k - got, this.end - this.at);
+      if (into) {
+        heap(this.z);
+        into.set(heapBytes.subarray(this.at, this.at + n), got);
+      }
       this.at += n;
       got += n;
     }
     this.position += k;
-    return this.scratch.subarray(0, k);
+  }
+
+  /** The next `k` bytes (a view valid until the next read of this stream). They are copied out
+   * of the wasm heap, whose buffer another stream's call may replace. */
+  read(k: number): Uint8Array {
+    if (this.scratch.length < k) this.scratch = new Uint8Array(k);
+    const out = this.scratch.subarray(0, k);
+    this.take(k, out);
+    return out;
   }
 
   /** Read and drop `k` bytes. */
   skip(k: number): void {
-    for (let left = k; left > 0;) {
-      if (this.at === this.piece.length) {
-        const p = this.nextPiece();
-        if (!p) throw this.corrupt(`ends after ${this.produced} of its ${this.s.expected} bytes`);
-        this.piece = p;
-        this.at = 0;
-      }
-      const n = Math.min(left, this.piece.length - this.at);
-      this.at += n;
-      left -= n;
-    }
-    this.position += k;
+    this.take(k);
   }
 
-  /** Read the frame to its end: the checksum verified, exactly the declared size produced. */
+  /** Read the frame to its end: the checksum verified, exactly the declared size produced; the
+   * stream is closed. */
   finish(): void {
     while (this.nextPiece());
     if (this.produced !== this.s.expected) {
       throw this.corrupt(`produces ${this.produced} bytes, it declares ${this.s.expected}`);
     }
-    this.piece = EMPTY;
-    this.at = 0;
+    this.close();
+  }
+
+  /** Free the stream's context and buffers (again: nothing); it reads no more. */
+  close(): void {
+    if (!this.held) return;
+    release(this.held);
+    unclosed.unregister(this);
+    this.held = undefined;
+    this.at = this.end = 0;
   }
 }
 

@@ -108,3 +108,55 @@ test("the checks come in the order of specification 1.2", () => {
   assert.throws(() => checkFrame(new Uint8Array([...f, 0]), spec(2, { minor: 1 })), (e) => e instanceof CorruptError &&
     /1 bytes after it/.test(e.message) && e.offset === 1000 + f.length);
 });
+
+/** A frame of raw blocks with an 8 MiB window, so that libzstd's context holds an 8 MiB buffer:
+ * 2^23 + 1 bytes of `data`, then a content checksum that is wrong (libzstd checks it last). */
+function windowFrame() {
+  const size = MAX_ZSTD_WINDOW + 1, data = new Uint8Array(size).map((_, i) => (i * 7) & 0xff);
+  const parts = [Uint8Array.of(0x28, 0xb5, 0x2f, 0xfd, 0xc4, 13 << 3)];   // 8-byte FCS, checksum; 2^(10+13)
+  const fcs = new Uint8Array(8);
+  new DataView(fcs.buffer).setBigUint64(0, BigInt(size), true);
+  parts.push(fcs);
+  for (let at = 0; at < size; at += 1 << 17) {
+    const n = Math.min(1 << 17, size - at), h = (n << 3) | (at + n >= size ? 1 : 0);
+    parts.push(Uint8Array.of(h & 0xff, (h >> 8) & 0xff, h >> 16), data.subarray(at, at + n));
+  }
+  parts.push(Uint8Array.of(1, 2, 3, 4));
+  const frame = new Uint8Array(parts.reduce((a, p) => a + p.length, 0));
+  parts.reduce((at, p) => (frame.set(p, at), at + p.length), 0);
+  return { frame, data, expected: size };
+}
+
+/** Memory outside the JS heap and its array buffers: the wasm heaps, which never shrink. */
+const wasmBytes = () => { const m = process.memoryUsage(); return m.external - m.arrayBuffers; };
+
+test("a stream that fails, or is closed midway, frees its context: failing again and again does not grow the heap", () => {
+  const { frame, data, expected } = windowFrame();
+  const once = new FrameStream(frame, spec(expected));
+  assert.throws(() => once.finish(), corrupt(/does not decompress \(wrong content checksum\)/));
+  const before = wasmBytes();
+  for (let i = 0; i < 24; i++) {
+    const s = new FrameStream(frame, spec(expected));
+    if (i % 2) {
+      assert.throws(() => s.finish(), corrupt(/wrong content checksum/));
+      assert.throws(() => s.read(1), /closed/, "a failed stream reads no more");
+    } else {
+      assert.deepEqual(s.read(5), data.subarray(0, 5));
+      s.close();
+    }
+  }
+  // 24 contexts left behind would be 24 x 8 MiB
+  assert.ok(wasmBytes() - before < 16 << 20, `the heap grew by ${wasmBytes() - before} bytes`);
+});
+
+test("a stream's bytes survive the wasm memory growing under it (other streams' windows)", () => {
+  const { frame, data, expected } = windowFrame();
+  const a = new FrameStream(frame, spec(expected));
+  assert.deepEqual(a.read(3), data.subarray(0, 3));
+  // each of these allocates its 8 MiB window at its first read
+  const others = Array.from({ length: 12 }, () => new FrameStream(frame, spec(expected)));
+  for (const s of others) s.skip(1);
+  assert.deepEqual(a.read(1 << 18), data.subarray(3, 3 + (1 << 18)), "the piece read before the growth");
+  for (const s of others) s.close();
+  a.close();
+});
