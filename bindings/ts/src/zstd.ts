@@ -196,8 +196,8 @@ const SIZE = 4, POS = 8;
  * The decompressed bytes of one zstd frame, read front to back: libzstd's ZSTD_decompressStream
  * called on its own context, the compressed bytes copied in INPUT_SLICE at a time and the output
  * read from the wasm heap in place. Memory is the context, whose buffer is the frame's window (at
- * most 2^23 bytes, checked before), and the two slices, whatever the frame's size; nothing is
- * allocated per read. The frame is checked as by {@link decompressExact} first; reads past what
+ * most 2^23 bytes, checked before; libzstd allocates it at the first call), and the two slices,
+ * whatever the frame's size; no array is made per piece. The frame is checked as by {@link decompressExact} first; reads past what
  * it produces, and a failure of libzstd (corrupt data, a wrong checksum) are CORRUPT.
  * {@link finish} reads the rest, so that the checksum at the frame's end is verified. The context
  * is freed by {@link finish}, by a failure of the stream, or by {@link close} for a stream given up.
