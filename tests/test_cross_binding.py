@@ -68,3 +68,24 @@ def test_all_decoders_reject_with_the_same_code(vector, code, tmp_path):
         assert proc.returncode != 0, name
         assert not (tmp_path / "x.f32").exists(), f"{name} left a partial output file"
         assert stretchskin.errors.CODES[code].name in proc.stderr, f"{name}: {proc.stderr}"
+
+
+def test_a_wide_block_is_decoded_by_every_binding(tmp_path):
+    """One block of 4096 bones x 1024 frames (every width 0): legal (spec section 12 has no bound
+    on B n), though one binding refused it with a decoded-size limit of its own. Each decoder
+    gives frame 700 (the rest pose) without a LIMIT; not a conformance vector, because decoding
+    all of its 2^22 bone-frames in every conformance and prefix test costs minutes."""
+    import make_memory_cases as mc
+    rig, bind = mc.triangle((0, 2048, 4095))
+    data = mc.assemble(mc.before_strm(rig, bind, 1024, 0.1), mc.strm_head(1024, 1),
+                       [(0, 1024, mc.fblk(0, 1024, 0, [0] * 6, mc.zstd_compressor().compress(b"")))])
+    path = tmp_path / "wide.ssk"
+    path.write_bytes(data)
+    py = stretchskin.open(path).frames(700, 701)
+    np.testing.assert_array_equal(py[0], stretchskin.open(path).rig.vertices)
+    for name, cmd in decoders().items():
+        out = tmp_path / f"{name}.f32"
+        proc = subprocess.run(cmd + [str(path), str(out), "--frames", "700:701"], capture_output=True, text=True,
+                              timeout=120)
+        assert proc.returncode == 0, f"{name}: {proc.stderr}"
+        np.testing.assert_array_equal(np.fromfile(out, dtype="<f4").reshape(py.shape), py)
