@@ -33,7 +33,7 @@ export interface OpenOptions extends DracoOptions {
   /** Lower limits than the format's hard ones (spec section 12). */
   limits?: Partial<Limits>;
   /** How much of a frame block is decoded at once (window.ts): blocks whose decoding holds more
-   * than `streamAbove` bytes (16 MiB) are streamed, keeping `windowBytes` (8 MiB) of frames. */
+   * than `streamAbove` bytes (16 MiB) are streamed, keeping `windowBytes` (4 MiB) of frames. */
   window?: Partial<WindowPolicy>;
   /** Also read and check every frame block now (otherwise blocks are checked when used). */
   verify?: boolean;

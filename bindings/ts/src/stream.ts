@@ -215,34 +215,39 @@ export function parseBlock(payload: Uint8Array, offset: number, h: StreamHeader,
   const spec = { expected: total, offset: offset + dataAt, where: `FBLK ${block}`, limits, minor };
   const data = payload.subarray(dataAt);
   const cursor = streamed ? new FrameStream(data, spec) : new ArrayCursor(decompressExact(data, spec));
-  const out = new Int32Array((hi - lo) * boneCount * planes);
-  const x = new Float64Array(n);
-  for (let c = 0; c < planes; c++) {
-    const w = widths[c];
-    if (w === 0) continue;        // "a plane of width 0 holds no bytes and all its values are 0"
-    for (let j = 0; j < boneCount; j++) {
-      // element j n + f (bone-major, frame-fastest), w bytes little-endian
-      const bytes = cursor.read(w * n), dv = view(bytes);
-      for (let f = 0, e = 0; f < n; f++, e += w) {
-        x[f] = unzigzag(w === 1 ? bytes[e] : w === 2 ? dv.getUint16(e, true) : dv.getUint32(e, true));
-      }
-      const bad = unpredict(predictor, x, n);
-      const end = bad < 0 ? n : bad;
-      // "every value of planes 6-8 MUST satisfy |Scale_Step q| <= 64 (CORRUPT)"
-      for (let f = 0; c >= SCALE_PLANE && f < end; f++) {
-        if (Math.abs(x[f]) * h.scaleStep > MAX_LOG_SCALE) {
-          throw new CorruptError(`FBLK: log-scale ${Math.abs(x[f]) * h.scaleStep} is beyond +-${MAX_LOG_SCALE}`,
-            { offset, frame: first + f, bone: j });
+  try {
+    const out = new Int32Array((hi - lo) * boneCount * planes);
+    const x = new Float64Array(n);
+    for (let c = 0; c < planes; c++) {
+      const w = widths[c];
+      if (w === 0) continue;        // "a plane of width 0 holds no bytes and all its values are 0"
+      for (let j = 0; j < boneCount; j++) {
+        // element j n + f (bone-major, frame-fastest), w bytes little-endian
+        const bytes = cursor.read(w * n), dv = view(bytes);
+        for (let f = 0, e = 0; f < n; f++, e += w) {
+          x[f] = unzigzag(w === 1 ? bytes[e] : w === 2 ? dv.getUint16(e, true) : dv.getUint32(e, true));
         }
+        const bad = unpredict(predictor, x, n);
+        const end = bad < 0 ? n : bad;
+        // "every value of planes 6-8 MUST satisfy |Scale_Step q| <= 64 (CORRUPT)"
+        for (let f = 0; c >= SCALE_PLANE && f < end; f++) {
+          if (Math.abs(x[f]) * h.scaleStep > MAX_LOG_SCALE) {
+            throw new CorruptError(`FBLK: log-scale ${Math.abs(x[f]) * h.scaleStep} is beyond +-${MAX_LOG_SCALE}`,
+              { offset, frame: first + f, bone: j });
+          }
+        }
+        // "Every q MUST satisfy |q| <= 2^28 (CORRUPT)."
+        if (bad >= 0) {
+          throw new CorruptError(`FBLK: plane ${c} value exceeds 2^${Math.log2(QMAX)} in magnitude`,
+            { offset, frame: first + bad, bone: j });
+        }
+        for (let f = lo; f < hi; f++) out[((f - lo) * boneCount + j) * planes + c] = x[f];
       }
-      // "Every q MUST satisfy |q| <= 2^28 (CORRUPT)."
-      if (bad >= 0) {
-        throw new CorruptError(`FBLK: plane ${c} value exceeds 2^${Math.log2(QMAX)} in magnitude`,
-          { offset, frame: first + bad, bone: j });
-      }
-      for (let f = lo; f < hi; f++) out[((f - lo) * boneCount + j) * planes + c] = x[f];
     }
+    if (cursor instanceof FrameStream) cursor.finish();
+    return { lo, hi, q: out };
+  } finally {
+    // a failed check leaves the stream unfinished: free its libzstd context now, not at GC
+    if (cursor instanceof FrameStream) cursor.close();
   }
-  if (cursor instanceof FrameStream) cursor.finish();
-  return { lo, hi, q: out };
 }
