@@ -244,46 +244,36 @@ def mutate_zstd(data: bytes, rng) -> bytes:
     return _replace(data, off, n, bytes(p))
 
 
-def mutate_content(data: bytes, rng) -> bytes:
+def _recompressed(data: bytes, rng, change, count: int) -> bytes:
+    """A SKIN, FBLK or RBLK frame decompressed, ``change(byte, rng)`` applied to 1 to ``count``
+    of its bytes, recompressed with a checksum; chunk, CRC and block index rewritten."""
     c = _pick(data, rng, {layout.SKIN, layout.FBLK, layout.RBLK})
     if c is None:
         return data
     t, off, n = c
     p = data[off + 8:off + 8 + n]
     at = _zstd_at(t, p)
-    if at is None:
-        return data
     try:
         raw = bytearray(_UNPACK.decompressobj().decompress(p[at:]))
     except zstandard.ZstdError:
         return data
     if not raw:
         return data
-    for _ in range(int(rng.integers(1, 6))):
+    for _ in range(int(rng.integers(1, count))):
         i = int(rng.integers(len(raw)))
-        raw[i] = int(rng.choice([0, 1, 0x7F, 0x80, 0xFE, 0xFF, int(rng.integers(256))]))
+        raw[i] = change(raw[i], rng)
     return _replace(data, off, n, p[:at] + _PACK.compress(bytes(raw)))
+
+
+def mutate_content(data: bytes, rng) -> bytes:
+    """Bytes of a frame's content set to extremes, so that the damage reaches the value checks."""
+    return _recompressed(data, rng, lambda b, r: int(r.choice([0, 1, 0x7F, 0x80, 0xFE, 0xFF, int(r.integers(256))])), 6)
 
 
 def mutate_values(data: bytes, rng) -> bytes:
-    """Like :func:`mutate_content`, but a few bytes move by a small step, so that the archive
-    mostly stays valid and the decoders' frames, not only their codes, are compared."""
-    c = _pick(data, rng, {layout.SKIN, layout.FBLK, layout.RBLK})
-    if c is None:
-        return data
-    t, off, n = c
-    p = data[off + 8:off + 8 + n]
-    at = _zstd_at(t, p)
-    try:
-        raw = bytearray(_UNPACK.decompressobj().decompress(p[at:]))
-    except zstandard.ZstdError:
-        return data
-    if not raw:
-        return data
-    for _ in range(int(rng.integers(1, 4))):
-        i = int(rng.integers(len(raw)))
-        raw[i] = (raw[i] + int(rng.choice([-2, -1, 1, 2]))) & 0xFF
-    return _replace(data, off, n, p[:at] + _PACK.compress(bytes(raw)))
+    """A few bytes of a frame's content moved by a small step, so that the archive mostly stays
+    valid and the decoders' frames, not only their codes, are compared."""
+    return _recompressed(data, rng, lambda b, r: (b + int(r.choice([-2, -1, 1, 2]))) & 0xFF, 4)
 
 
 def mutate_header(data: bytes, rng) -> bytes:
