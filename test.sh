@@ -11,6 +11,7 @@ set -uo pipefail
 cd "$(dirname "$0")"
 mkdir -p out/test-logs
 logs=out/test-logs
+rm -f "$logs"/*.log "$logs"/*.rc "$logs"/*.last      # a suite that does not run leaves no old log behind
 summary=()
 total_pass=0
 total_fail=0
@@ -26,32 +27,42 @@ record() {
 # count REGEX FILE: the sum of the first integer of every match of REGEX in FILE
 count() { grep -Eo "$1" "$2" | sed -E 's/^[^0-9]*([0-9]+).*/\1/' | awk '{s+=$1} END {print s+0}'; }
 
-suite() {  # suite NAME COMMAND...: run with output to the log and to the terminal
+# The suites run in three phases, two at a time where they share nothing (the machine's cores are
+# used twice over; the python suite reads the TypeScript build, which the typescript suite
+# rebuilds, so those two never overlap): python | c then bench; then typescript; then difffuzz,
+# which needs the c suite's ASan build and the TypeScript build.
+quiet() {  # quiet NAME COMMAND...: run with output to the suite's log, the exit status to NAME.rc
   local name=$1; shift
-  echo "== $name: $*"
-  "$@" 2>&1 | tee "$logs/$name.log"
-  return "${PIPESTATUS[0]}"
+  echo "== $name: $*  (started $(date +%T))"
+  "$@" > "$logs/$name.log" 2>&1; echo $? > "$logs/$name.rc"
 }
+rc() { cat "$logs/$1.rc" 2>/dev/null || echo 1; }
 
-suite python .venv/bin/python -m pytest -q -p no:cacheprovider --doctest-modules tests codec/src/stretchskin; s=$?
+quiet python .venv/bin/python -m pytest -q -p no:cacheprovider --doctest-modules tests codec/src/stretchskin &
+{
+  [ ! -f bindings/c/ci.sh ] || quiet c bash bindings/c/ci.sh
+  quiet bench .venv/bin/stretchskin bench ../shared/data --quick --out out/bench-quick
+} &
+wait
+for name in python c bench; do [ -f "$logs/$name.log" ] && { echo "== $name: log"; cat "$logs/$name.log"; }; done
 tail -n 1 $logs/python.log > $logs/python.last
-record python $s "$(count '[0-9]+ passed' $logs/python.last)" "$(count '[0-9]+ (failed|errors?)' $logs/python.last)"
-
-suite bench .venv/bin/stretchskin bench ../shared/data --quick --out out/bench-quick; s=$?
-record bench $s "$(count ' [0-9]+ ok[ ,]' $logs/bench.log)" "$(count ' [0-9]+ failed[,;]' $logs/bench.log)"
-
+record python "$(rc python)" "$(count '[0-9]+ passed' $logs/python.last)" "$(count '[0-9]+ (failed|errors?)' $logs/python.last)"
+record bench "$(rc bench)" "$(count ' [0-9]+ ok[ ,]' $logs/bench.log)" "$(count ' [0-9]+ failed[,;]' $logs/bench.log)"
 if [ -f bindings/c/ci.sh ]; then
-  suite c bash bindings/c/ci.sh; s=$?
-  record c $s "$(count '^[0-9]+ passed, ' $logs/c.log)" "$(count ' [0-9]+ failed$' $logs/c.log)"
+  record c "$(rc c)" "$(count '^[0-9]+ passed, ' $logs/c.log)" "$(count ' [0-9]+ failed$' $logs/c.log)"
 fi
+
 if [ -f bindings/ts/ci.sh ]; then
-  suite typescript bash bindings/ts/ci.sh; s=$?
+  echo "== typescript: bash bindings/ts/ci.sh"
+  bash bindings/ts/ci.sh 2>&1 | tee "$logs/typescript.log"; s=${PIPESTATUS[0]}
   record typescript $s "$(count '^# pass [0-9]+' $logs/typescript.log)" "$(count '^# fail [0-9]+' $logs/typescript.log)"
 fi
 
 # the ASan build of the c suite when it ran, else setup.sh's release build
 c_batch=bindings/c/build/asan/ssk-batch; [ -x "$c_batch" ] || c_batch=bindings/c/build/ssk-batch
-suite difffuzz .venv/bin/python tools/difffuzz.py --count 2000 --seed 1 --c "$c_batch" --out out/difffuzz; s=$?
+echo "== difffuzz"
+.venv/bin/python tools/difffuzz.py --count 2000 --seed 1 --c "$c_batch" --out out/difffuzz 2>&1 | tee "$logs/difffuzz.log"
+s=${PIPESTATUS[0]}
 record difffuzz $s "$(count '^[0-9]+ passed, ' $logs/difffuzz.log)" "$(count ' [0-9]+ failed$' $logs/difffuzz.log)"
 
 echo

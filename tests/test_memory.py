@@ -29,11 +29,12 @@ def _still_valid(path) -> bool:
 
 
 def _valid():
-    """The valid vectors, then the archived ones whose bytes are not among them."""
+    """The valid vectors, then the archived ones whose bytes are not among them (frames without
+    checksums); of those, the small ones: the large ones differ from a valid vector only there."""
     paths = [VECTORS / r["path"] for r in ROWS if r["expect"] == "ok"]
     seen = {p.read_bytes() for p in paths}
     for p in sorted((VECTORS / "archive").glob("*/*.ssk")):
-        if _still_valid(p) and p.read_bytes() not in seen:
+        if _still_valid(p) and p.read_bytes() not in seen and p.stat().st_size <= 20_000:
             seen.add(p.read_bytes())
             paths.append(p)
     return [str(p.relative_to(VECTORS)) for p in paths]
