@@ -226,15 +226,24 @@ def mutate_meta(data: bytes, rng) -> bytes:
     return _replace(data, off, n, payload)
 
 
-def mutate_zstd(data: bytes, rng) -> bytes:
+def _framed(data: bytes, rng):
+    """(type, offset, length, payload, where its zstd frame starts) of a random SKIN, FBLK or
+    RBLK chunk, or None when there is none or its payload is too short to say where."""
     c = _pick(data, rng, {layout.SKIN, layout.FBLK, layout.RBLK})
     if c is None:
-        return data
+        return None
     t, off, n = c
-    p = bytearray(data[off + 8:off + 8 + n])
-    at = _zstd_at(t, bytes(p))
-    if at is None or at >= len(p):
+    p = data[off + 8:off + 8 + n]
+    at = _zstd_at(t, p)
+    return None if at is None else (t, off, n, p, at)
+
+
+def mutate_zstd(data: bytes, rng) -> bytes:
+    c = _framed(data, rng)
+    if c is None or c[4] >= len(c[3]):
         return data
+    t, off, n, p, at = c
+    p = bytearray(p)
     for _ in range(int(rng.integers(1, 4))):
         i = at + int(rng.integers(len(p) - at))
         if rng.integers(2):
@@ -247,12 +256,10 @@ def mutate_zstd(data: bytes, rng) -> bytes:
 def _recompressed(data: bytes, rng, change, count: int) -> bytes:
     """A SKIN, FBLK or RBLK frame decompressed, ``change(byte, rng)`` applied to 1 to ``count``
     of its bytes, recompressed with a checksum; chunk, CRC and block index rewritten."""
-    c = _pick(data, rng, {layout.SKIN, layout.FBLK, layout.RBLK})
+    c = _framed(data, rng)
     if c is None:
         return data
-    t, off, n = c
-    p = data[off + 8:off + 8 + n]
-    at = _zstd_at(t, p)
+    t, off, n, p, at = c
     try:
         raw = bytearray(_UNPACK.decompressobj().decompress(p[at:]))
     except zstandard.ZstdError:
@@ -277,14 +284,12 @@ def mutate_values(data: bytes, rng) -> bytes:
 
 
 def mutate_header(data: bytes, rng) -> bytes:
-    c = _pick(data, rng, {layout.SKIN, layout.FBLK, layout.RBLK})
-    if c is None:
+    c = _framed(data, rng)
+    if c is None or not c[3]:
         return data
-    t, off, n = c
-    p = bytearray(data[off + 8:off + 8 + n])
-    at = min(_zstd_at(t, bytes(p)) or 0, len(p))
-    if at == 0:
-        return data
+    t, off, n, p, at = c
+    p = bytearray(p)
+    at = min(at, len(p))                              # a cut-off header: its bytes that are there
     i = int(rng.integers(at))
     if t == layout.RBLK and 8 <= i < 16:                # Step: an edge float64
         v = float(rng.choice([0.0, -1.0, 1e-300, 1e300, float("inf"), float("nan"), 5e-324]))
