@@ -59,11 +59,18 @@ def test_frame_ranges_agree(frames, tmp_path):
         assert np.abs(got.astype(np.float64) - py).max() < 1e-3
 
 
-@pytest.mark.parametrize("vector,code", [("invalid/crc-SKIN.ssk", 5), ("invalid/skin-weights-sum.ssk", 6),
-                                         ("invalid/bad-signature.ssk", 1)])
-def test_all_decoders_reject_with_the_same_code(vector, code, tmp_path):
+DIFFERENTIAL = ROOT / "bindings" / "c" / "fuzz" / "differential"
+
+
+@pytest.mark.parametrize("path,code", [
+    (VECTORS / "invalid/crc-SKIN.ssk", 5), (VECTORS / "invalid/skin-weights-sum.ssk", 6),
+    (VECTORS / "invalid/bad-signature.ssk", 1),
+    # the differential fuzz's Draco-version inputs: Debian's Draco 1.5.5 decodes their bind pose
+    (DIFFERENTIAL / "draco-byte47.ssk", 10), (DIFFERENTIAL / "draco-byte66.ssk", 10),
+    (DIFFERENTIAL / "draco-byte66-fblk.ssk", 10)], ids=lambda v: getattr(v, "name", str(v)))
+def test_all_decoders_reject_with_the_same_code(path, code, tmp_path):
     for name, cmd in decoders().items():
-        proc = subprocess.run(cmd + [str(VECTORS / vector), str(tmp_path / "x.f32")], capture_output=True,
+        proc = subprocess.run(cmd + [str(path), str(tmp_path / "x.f32")], capture_output=True,
                               text=True, timeout=60)
         assert proc.returncode != 0, name
         assert not (tmp_path / "x.f32").exists(), f"{name} left a partial output file"

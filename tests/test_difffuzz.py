@@ -19,14 +19,14 @@ STAND_IN = textwrap.dedent("""
     tag = sys.argv[sys.argv.index("--tag") + 1]
     for line in sys.stdin:
         path = line.strip()
-        code, frames, _ = difffuzz.decode_python(open(path, "rb").read(), 10.0)
+        code, frames, tau = difffuzz.decode_python(open(path, "rb").read(), 10.0)
         if mode == "hang" and path.endswith("m0000002.ssk"):
             import time; time.sleep(60)
         if mode == "code" and code == 6:
             code = 5
         if code == 0:
             if mode == "frames":
-                frames = frames + np.float32(1.0)
+                frames = frames + (2 * tau[:, None, None] + 1).astype(np.float32)   # beyond tau
             frames.astype("<f4").tofile(f"{{path}}.{{tag}}.f32")
         print(code, path, flush=True)
 """)

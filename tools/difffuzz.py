@@ -20,7 +20,7 @@ fault (a cut-off file with a damaged META, say); such inputs are counted as ``st
 Anything else is a disagreement; a decoder that answers with no typed
 code (99), dies or takes longer than ``--timeout`` seconds on one input is a crash or a hang.
 
-Mutants come from the conformance vectors (tests/vectors/*/*.ssk) by six mutators, each applied
+Mutants come from the conformance vectors (tests/vectors/*/*.ssk) by seven mutators, each applied
 1-3 times:
 
 - ``raw``: tools/fuzz_decoder.py's structured byte mutations (flips, insertions, deletions,
@@ -36,7 +36,14 @@ Mutants come from the conformance vectors (tests/vectors/*/*.ssk) by six mutator
 - ``values``: as ``content``, but a few bytes move by 1 or 2, so that most mutants stay valid and
   their frames are compared;
 - ``header``: a field before the zstd frame of a SKIN, FBLK or RBLK payload (counts, predictor,
-  widths, steps) set to an edge value, CRC recomputed.
+  widths, steps) set to an edge value, CRC recomputed;
+- ``draco``: a byte of BIND's Draco bitstream changed (high bit flipped, moved by one, set to 0,
+  255 or a random value), CRC recomputed, so that the Draco libraries of the three decoders
+  (Debian's 1.5.5 with the checks of spec section 5 in C, 1.5.7 in DracoPy, 1.5.9 in draco3d)
+  meet the same damaged bitstreams.
+
+``--sweep FILE`` replaces the random mutants with every one-byte change of FILE's Draco bitstream
+(255 per byte), for an exhaustive comparison of the Draco libraries on one file.
 
 Disagreeing inputs are kept in ``--out`` with a line each in ``--out/disagreements.txt``; the
 report (``--report``, JSON) gives the counts per decoder and mutator. Exit status 1 when any
@@ -299,6 +306,40 @@ def mutate_header(data: bytes, rng) -> bytes:
     return _replace(data, off, n, bytes(p))
 
 
+def _draco(data: bytes, rng):
+    """(chunk offset, payload length, payload, Draco_Size) of the BIND chunk, or None."""
+    c = _pick(data, rng, (layout.BIND,))
+    if c is None:
+        return None
+    _, off, n = c
+    p = data[off + 8:off + 8 + n]
+    d = struct.unpack_from("<I", p)[0] if n >= 4 else 0
+    return (off, n, p, d) if 0 < d <= n - 4 else None
+
+
+def mutate_draco(data: bytes, rng) -> bytes:
+    c = _draco(data, rng)
+    if c is None:
+        return data
+    off, n, p, d = c
+    p = bytearray(p)
+    i = 4 + int(rng.integers(d))
+    p[i] = int(rng.choice([p[i] ^ 0x80, (p[i] + 1) & 0xFF, (p[i] - 1) & 0xFF, 0, 0xFF, int(rng.integers(256))]))
+    return _replace(data, off, n, bytes(p))
+
+
+def draco_sweep(data: bytes):
+    """Every one-byte change of the BIND chunk's Draco bitstream, CRC recomputed, in order."""
+    c = _draco(data, np.random.default_rng(0))
+    if c is None:
+        raise SystemExit("difffuzz: the sweep's file has no BIND chunk with a Draco bitstream")
+    off, n, p, d = c
+    for i in range(4, 4 + d):
+        for v in range(256):
+            if v != p[i]:
+                yield "draco-sweep", _replace(data, off, n, p[:i] + bytes([v]) + p[i + 1:])
+
+
 MUTATORS = {
     "raw": fuzz_decoder.mutate,
     "meta": mutate_meta,
@@ -306,12 +347,13 @@ MUTATORS = {
     "content": mutate_content,
     "values": mutate_values,
     "header": mutate_header,
+    "draco": mutate_draco,
 }
 
 
-def make_mutant(seeds: dict, rng) -> tuple[str, bytes]:
+def make_mutant(seeds: dict, rng, names=tuple(MUTATORS)) -> tuple[str, bytes]:
     """A mutant of a valid vector (half the time) or of an invalid one (each with one fault)."""
-    name = list(MUTATORS)[int(rng.integers(len(MUTATORS)))]
+    name = names[int(rng.integers(len(names)))]
     pool = seeds["valid" if rng.integers(2) else "invalid"]
     data = pool[int(rng.integers(len(pool)))]
     for _ in range(int(rng.integers(1, 4))):
@@ -475,14 +517,20 @@ def run(args) -> dict:
     slowest = collections.defaultdict(float)
     signal.signal(signal.SIGALRM, _alarm)
     log = (out / "disagreements.txt").open("a")
-    it = range(args.count)
+    if args.sweep:
+        mutants = draco_sweep(Path(args.sweep).read_bytes())
+        count = sum(1 for _ in draco_sweep(Path(args.sweep).read_bytes()))
+    else:
+        names = tuple(args.mutators)
+        mutants = (make_mutant(seeds, rng, names) for _ in range(args.count))
+        count = args.count
+    it = enumerate(mutants)
     if args.progress:
         from tqdm import tqdm
-        it = tqdm(it, unit="mutant")
+        it = tqdm(it, unit="mutant", total=count)
     start = time.perf_counter()
     try:
-        for i in it:
-            mutator, data = make_mutant(seeds, rng)
+        for i, (mutator, data) in it:
             per_mutator[mutator] += 1
             path = work / f"m{i:07d}.ssk"
             path.write_bytes(data)
@@ -518,7 +566,7 @@ def run(args) -> dict:
             d.stop()
         log.close()
         shutil.rmtree(work, ignore_errors=True)
-    return {"mutants": args.count, "seed": args.seed, "seconds": round(time.perf_counter() - start, 1),
+    return {"mutants": count, "seed": args.seed, "seconds": round(time.perf_counter() - start, 1),
             "decoders": names, "mutators": dict(per_mutator), "decoded": dict(decoded), **bad, "stream_order": dict(stream_order),
             "outcomes": {n: {str(k): v for k, v in sorted(c.items())} for n, c in outcomes.items()},
             "slowest_s": {k: round(v, 3) for k, v in slowest.items()}}
@@ -538,6 +586,10 @@ def parse(argv=None) -> argparse.Namespace:
     ap.add_argument("--max-size", type=int, default=6000,
                     help="seeds larger than this are left out (speed), except those with a residual layer")
     ap.add_argument("--progress", action="store_true", help="a tqdm bar instead of a line per disagreement")
+    ap.add_argument("--mutators", nargs="+", choices=list(MUTATORS), default=list(MUTATORS),
+                    help="draw from these mutators only")
+    ap.add_argument("--sweep", metavar="FILE", default=None,
+                    help="instead of random mutants: every one-byte change of FILE's Draco bitstream")
     args = ap.parse_args(argv)
     args.extra = []             # more batch decoders: (name, command), for tests
     return args

@@ -394,14 +394,46 @@ def edit_block(data: bytes, fn, nth: int = 0) -> bytes:
     return replace_payload(data, layout.FBLK, bytes(p), nth)
 
 
-def bind_with(data: bytes, source_index: np.ndarray) -> bytes:
-    """Re-encode the minimal vector's Draco mesh with a given GENERIC attribute."""
+def bind_draco(data: bytes, source_index: np.ndarray, *, sequential=False, extra_point=False) -> bytes:
+    """The minimal vector's Draco mesh re-encoded with a given GENERIC attribute: by edgebreaker,
+    or by Draco's order-keeping sequential coder, with the last vertex once more as a point that
+    no triangle uses if ``extra_point``."""
     import DracoPy
     a = stretchskin.open(data)
     v, f = a.rig.vertices, a.rig.faces
-    draco = DracoPy.encode(v, f.astype(np.uint32), quantization_bits=14, compression_level=10,
-                           generic_attributes={1: source_index.astype(np.uint32)[:, None]})
+    if extra_point:
+        v = np.vstack([v, v[-1:]])
+    return DracoPy.encode(v, f.astype(np.uint32), quantization_bits=14, compression_level=10,
+                          preserve_order=sequential, generic_attributes={1: source_index.astype(np.uint32)[:, None]})
+
+
+def with_draco(data: bytes, draco: bytes) -> bytes:
     return replace_payload(data, layout.BIND, struct.pack("<I", len(draco)) + draco + struct.pack("<I", 0))
+
+
+def bind_with(data: bytes, source_index: np.ndarray, **kw) -> bytes:
+    return with_draco(data, bind_draco(data, source_index, **kw))
+
+
+def draco_byte(draco: bytes, at: int, was: int, new: int) -> bytes:
+    """``draco`` with byte ``at`` (which must hold ``was``) set to ``new``."""
+    assert draco[at] == was, f"Draco byte {at} is {draco[at]:#x}, expected {was:#x}"
+    return draco[:at] + bytes([new]) + draco[at + 1:]
+
+
+def draco_versions(base: bytes):
+    """The inputs on which Draco 1.5.5 and 1.5.7 differ (spec section 5)."""
+    eb = payload_of(base, layout.BIND)[4:-4]
+    seq = bind_draco(base, np.arange(3), sequential=True)
+    return [
+        ("bind-draco-prediction-method", "BIND_POSE", "Draco byte 47, the POSITION attribute's prediction method, "
+         "0x01 -> 0x81: Draco 1.5.5 decodes it, 1.5.7 refuses it", with_draco(base, draco_byte(eb, 47, 1, 0x81))),
+        ("bind-sequential-prediction-method", "BIND_POSE", "a sequential Draco mesh whose second attribute's "
+         "prediction method (byte 54) is 0x81", with_draco(base, draco_byte(seq, 54, 0, 0x81))),
+        ("bind-unreferenced-point", "BIND_POSE", "a sequential Draco mesh of 4 points and 1 triangle: point 3 is a "
+         "corner of no triangle (rule 6; Draco 1.5.5 refuses more than 3 F points, 1.5.7 decodes them)",
+         bind_with(base, np.array([0, 1, 2, 2]), sequential=True, extra_point=True)),
+    ]
 
 
 def invalid_vectors(base: bytes, multi: bytes):
@@ -657,6 +689,8 @@ def build():
          "diagonal): OpenWorm rig with scale, 10 frames in 3 blocks, a bulge the skin cannot follow"),
         ("residual-outlier", residual_vector("residual-outlier", res_in), "0,2,3,5,6,8", "1.1 residual layer, bound 0.003 (about 1e-5 of "
          "the diagonal): OpenWorm rig, no scale, 9 frames in 3 blocks, one particle 40 units off the skin"),
+        ("bind-sequential", bind_with(minimal_b, np.arange(3), sequential=True), "all", "minimal with its bind pose "
+         "coded by Draco's sequential mesh coder (one attributes decoder for both attributes)"),
         ("large-translation", large_translation(), "all", "the tolerance reproducer: 4 vertices about 4e3 from the "
          "origin turned half round by 2 bones with pivots at +-9e4 (matrix columns t_j - A_j p_j of 1.8e5: "
          "T_f >> X_f), 3 frames"),
@@ -672,7 +706,8 @@ def build():
                      hashlib.sha256(data).hexdigest(), desc))
     multi = dict((n, d) for n, d, _, _ in valid)["sibernetic-split"]
     residual = dict((n, d) for n, d, _, _ in valid)["residual-split"]
-    invalid = invalid_vectors(minimal_b, multi) + residual_invalid(residual) + zstd_invalid(minimal_b)
+    invalid = (invalid_vectors(minimal_b, multi) + residual_invalid(residual) + zstd_invalid(minimal_b)
+               + draco_versions(minimal_b))
     for name, code, desc, data in invalid + meta_invalid(minimal_b):
         files[f"invalid/{name}.ssk"] = data
         rows.append((f"invalid/{name}.ssk", "error", CODES[code], code, "-", "-", hashlib.sha256(data).hexdigest(), desc))

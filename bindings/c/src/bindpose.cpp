@@ -12,11 +12,174 @@
 #include <cstring>
 #include <memory>
 #include <new>
+#include <vector>
 
-#include <draco/compression/decode.h>
+#include <draco/compression/attributes/linear_sequencer.h>
+#include <draco/compression/attributes/sequential_attribute_decoders_controller.h>
+#include <draco/compression/attributes/sequential_integer_attribute_decoder.h>
+#include <draco/compression/attributes/sequential_quantization_attribute_decoder.h>
+#include <draco/compression/config/compression_shared.h>
+#include <draco/compression/mesh/mesh_edgebreaker_decoder.h>
+#include <draco/compression/mesh/mesh_sequential_decoder.h>
+#include <draco/compression/point_cloud/point_cloud_decoder.h>
+#include <draco/core/varint_decoding.h>
 #include <draco/mesh/mesh.h>
 
 namespace {
+
+/* Spec section 5: a bitstream is decodable when Draco 1.5.7 decodes it. Debian's libdraco is
+ * 1.5.5, which lacks two checks of 1.5.6/1.5.7 that a stretchskin BIND (a triangle mesh with a
+ * POSITION and a GENERIC attribute) reaches; they are added here, at the points where 1.5.7 makes
+ * them (with a newer Draco they are redundant). 1.5.7's other new decoder checks concern
+ * attributes, predictors and point clouds that section 5 refuses anyway, and its one relaxation
+ * (sequential meshes with more points than 3 x faces) is refused by rule 6 for every decoder. */
+namespace draco157 {
+
+/* "Check that decoded prediction scheme method type is valid" (SequentialIntegerAttributeDecoder):
+ * the first byte an integer-coded attribute reads. */
+bool prediction_method_valid(const draco::DecoderBuffer *in) {
+    int8_t method;
+    draco::DecoderBuffer peek = *in;
+    if (!peek.Decode(&method)) return true; /* Draco fails on the short buffer itself */
+    return method >= draco::PREDICTION_NONE && method < draco::NUM_PREDICTION_SCHEMES;
+}
+
+template <class Base>
+struct CheckedValues : Base {
+    bool DecodeValues(const std::vector<draco::PointIndex> &ids, draco::DecoderBuffer *in) override {
+        return prediction_method_valid(in) && Base::DecodeValues(ids, in);
+    }
+};
+
+/* The sequential mesh coder's attributes decoder, as Draco builds it, with checked integer and
+ * quantized attributes. Debian's package lacks a header that the normals coder needs, so a
+ * normals-coded attribute is checked only when it is the decoder's first. */
+struct CheckedController : draco::SequentialAttributeDecodersController {
+    using draco::SequentialAttributeDecodersController::SequentialAttributeDecodersController;
+    bool DecodeAttributes(draco::DecoderBuffer *in) override {
+        if (!coders_.empty() && coders_[0] == draco::SEQUENTIAL_ATTRIBUTE_ENCODER_NORMALS &&
+            !prediction_method_valid(in))
+            return false;
+        return draco::SequentialAttributeDecodersController::DecodeAttributes(in);
+    }
+
+  protected:
+    std::unique_ptr<draco::SequentialAttributeDecoder> CreateSequentialDecoder(uint8_t type) override {
+        coders_.push_back(type);
+        switch (type) {
+        case draco::SEQUENTIAL_ATTRIBUTE_ENCODER_INTEGER:
+            return std::unique_ptr<draco::SequentialAttributeDecoder>(
+                new CheckedValues<draco::SequentialIntegerAttributeDecoder>());
+        case draco::SEQUENTIAL_ATTRIBUTE_ENCODER_QUANTIZATION:
+            return std::unique_ptr<draco::SequentialAttributeDecoder>(
+                new CheckedValues<draco::SequentialQuantizationAttributeDecoder>());
+        default:
+            return draco::SequentialAttributeDecodersController::CreateSequentialDecoder(type);
+        }
+    }
+
+  private:
+    std::vector<uint8_t> coders_;
+};
+
+struct SequentialDecoder : draco::MeshSequentialDecoder {
+  protected:
+    bool CreateAttributesDecoder(int32_t id) override {
+        return SetAttributesDecoder(id, std::unique_ptr<draco::AttributesDecoder>(new CheckedController(
+                                            std::unique_ptr<draco::PointsSequencer>(
+                                                new draco::LinearSequencer(point_cloud()->num_points())))));
+    }
+};
+
+/* The edgebreaker coder builds its attributes decoders inside Draco, so the check is made as each
+ * decoder starts, where its first attribute's values begin. Draco's encoder gives every attribute
+ * with its own connectivity a decoder of its own (a stretchskin BIND has two, one attribute each);
+ * a later attribute of a shared decoder is not reached by this check. */
+struct EdgebreakerDecoder : draco::MeshEdgebreakerDecoder {
+  protected:
+    /* "It is impossible to construct a manifold mesh with these properties": the connectivity's
+     * first fields, read as 1.5.7 reads them, before Draco reads them itself. */
+    bool DecodeConnectivity() override {
+        draco::DecoderBuffer in = *buffer();
+        const bool old = bitstream_version() < DRACO_BITSTREAM_VERSION(2, 0);
+        auto field = [&](uint32_t *v) { return old ? in.Decode(v) : draco::DecodeVarint(v, &in); };
+        uint32_t new_vertices, vertices, faces;
+        bool read = (bitstream_version() >= DRACO_BITSTREAM_VERSION(2, 2) || field(&new_vertices)) &&
+                    field(&vertices) && field(&faces);
+        if (read && faces <= 0xffffffffu / 3 && vertices <= faces * 3) {
+            const uint64_t v = vertices;
+            if (v * (v - 1) / 2 < 3 * faces / 2) return false;
+        }
+        return draco::MeshEdgebreakerDecoder::DecodeConnectivity();
+    }
+    bool CreateAttributesDecoder(int32_t id) override {
+        if (!draco::MeshEdgebreakerDecoder::CreateAttributesDecoder(id)) return false;
+        data_at_ = buffer()->data_head(); /* after the last one, the decoders' data begin */
+        return true;
+    }
+    bool DecodeAllAttributes() override {
+        std::vector<uint8_t> coder;
+        if (!first_coders(&coder)) return false;
+        for (int i = 0; i < num_attributes_decoders(); i++) {
+            auto *d = const_cast<draco::AttributesDecoderInterface *>(attributes_decoder(i));
+            if (!d) return false;
+            if (coder[i] != draco::SEQUENTIAL_ATTRIBUTE_ENCODER_GENERIC && !prediction_method_valid(buffer()))
+                return false;
+            if (!d->DecodeAttributes(buffer())) return false;
+        }
+        return true;
+    }
+
+  private:
+    const char *data_at_ = nullptr;
+
+    /* The coder of each decoder's first attribute, from the decoders' data that Draco has just
+     * read (AttributesDecoder::DecodeAttributesDecoderData, then one coder byte per attribute). */
+    bool first_coders(std::vector<uint8_t> *coder) {
+        if (!data_at_) return false;
+        draco::DecoderBuffer in;
+        in.Init(data_at_, (size_t)(buffer()->data_head() - data_at_));
+        const uint16_t version = bitstream_version();
+        for (int i = 0; i < num_attributes_decoders(); i++) {
+            uint32_t count;
+            if (!(version < DRACO_BITSTREAM_VERSION(2, 0) ? in.Decode(&count) : draco::DecodeVarint(&count, &in)))
+                return false;
+            if (count == 0 || (int64_t)count != attributes_decoder(i)->GetNumAttributes()) return false;
+            for (uint32_t j = 0; j < count; j++) {
+                uint8_t descriptor[4];
+                uint16_t id16;
+                uint32_t id;
+                if (!in.Decode(descriptor, sizeof descriptor) ||
+                    !(version < DRACO_BITSTREAM_VERSION(1, 3) ? in.Decode(&id16) : draco::DecodeVarint(&id, &in)))
+                    return false;
+            }
+            uint8_t first = 0;
+            for (uint32_t j = 0; j < count; j++) {
+                uint8_t c;
+                if (!in.Decode(&c)) return false;
+                if (j == 0) first = c;
+            }
+            coder->push_back(first);
+        }
+        return true;
+    }
+};
+
+/* draco::Decoder::DecodeMeshFromBuffer with the checked decoders. */
+bool decode_mesh(draco::DecoderBuffer *in, draco::Mesh *mesh) {
+    draco::DecoderBuffer head = *in;
+    draco::DracoHeader header;
+    if (!draco::PointCloudDecoder::DecodeHeader(&head, &header).ok()) return false;
+    if (header.encoder_type != draco::TRIANGULAR_MESH) return false;
+    std::unique_ptr<draco::MeshDecoder> decoder;
+    if (header.encoder_method == draco::MESH_SEQUENTIAL_ENCODING) decoder.reset(new SequentialDecoder());
+    else if (header.encoder_method == draco::MESH_EDGEBREAKER_ENCODING) decoder.reset(new EdgebreakerDecoder());
+    else return false;
+    draco::DecoderOptions options;
+    return decoder->Decode(options, in, mesh).ok();
+}
+
+}  // namespace draco157
 
 struct DracoMesh {
     uint32_t points = 0;        /* P */
@@ -36,11 +199,8 @@ const char *draco_decode(const uint8_t *data, size_t size, DracoMesh *out) {
     try {
         draco::DecoderBuffer buffer;
         buffer.Init(reinterpret_cast<const char *>(data), size);
-        draco::Decoder decoder;
-        auto result = decoder.DecodeMeshFromBuffer(&buffer);
-        if (!result.ok()) return "the Draco bitstream does not decode as a mesh";
-        std::unique_ptr<draco::Mesh> mesh = std::move(result).value();
-        if (!mesh) return "the Draco bitstream does not decode as a mesh";
+        std::unique_ptr<draco::Mesh> mesh(new draco::Mesh());
+        if (!draco157::decode_mesh(&buffer, mesh.get())) return "the Draco bitstream does not decode as a mesh";
         /* "exactly one attribute of type POSITION ... and exactly one attribute of type
          * GENERIC with 1 component of data type UINT32" */
         const draco::PointAttribute *pos = nullptr, *gen = nullptr;
@@ -75,14 +235,19 @@ const char *draco_decode(const uint8_t *data, size_t size, DracoMesh *out) {
             std::memcpy(out->pos + 3 * (size_t)p, xyz, sizeof xyz);
             out->src[p] = s;
         }
+        /* rule 6: "every Draco point MUST be a corner of at least one triangle" */
+        std::vector<uint8_t> used(points);
         for (uint32_t t = 0; t < tris; t++) {
             const draco::Mesh::Face &face = mesh->face(draco::FaceIndex(t));
             for (int c = 0; c < 3; c++) {
                 uint32_t v = face[c].value();
                 if (v >= points) return "a Draco triangle names a point that does not exist";
                 out->tri[3 * (size_t)t + c] = v;
+                used[v] = 1;
             }
         }
+        for (uint64_t p = 0; p < points; p++)
+            if (!used[p]) return "a Draco point is a corner of no triangle";
         return nullptr;
     } catch (const std::bad_alloc &) {
         return "out of memory while decoding Draco";

@@ -13,7 +13,7 @@ import { BIND_FIELD, BIND_FIXED_SIZE, LOOSE_FIELD, LOOSE_RECORD_SIZE, MAX_MAGNIT
 export type DracoDecoderModule = any;
 
 export interface DracoOptions {
-  /** An already created draco3d decoder module. */
+  /** An already created draco3d decoder module: of draco3d 1.5.7, whose acceptance spec section 5 makes normative. */
   dracoModule?: DracoDecoderModule;
   /** The bytes of `draco_decoder.wasm` (browsers: fetch it and pass it here). */
   dracoWasm?: ArrayBuffer | Uint8Array;
@@ -183,16 +183,21 @@ function checkPositions(as: Assign, offset: number): void {
   }
 }
 
-/** Apply the five rules of spec section 5. */
+/** Apply the six rules of spec section 5. */
 export function decodeBindPose(M: DracoDecoderModule, payload: Uint8Array, offset: number,
                                vertexCount: number, faceCount: number): BindPose {
   const { draco, looseCount, looseAt, dv } = splitPayload(payload, offset);
   const dracoAt = offset + BIND_FIELD.draco;
   const { points, src, tri } = dracoDecode(M, draco, dracoAt);
   const n = vertexCount, np = src.length;
+  // 6. "every Draco point MUST be a corner of at least one triangle"
+  const used = new Uint8Array(np);
   for (let t = 0; t < tri.length; t++) {
     if (tri[t] >= np) throw new BindPoseError("BIND: a Draco triangle names a point that does not exist", { offset: dracoAt });
+    used[tri[t]] = 1;
   }
+  const unused = used.indexOf(0);
+  if (unused >= 0) throw new BindPoseError(`BIND: Draco point ${unused} is a corner of no triangle`, { offset: dracoAt });
   const as: Assign = { vertices: new Float32Array(n * 3), seen: new Uint8Array(n), sigma: new Uint32Array(n), count: 0 };
   assignPoints(as, points, src, dracoAt);
   const loose = assignLoose(as, dv, looseAt, looseCount, offset);

@@ -63,7 +63,7 @@ def _draco_decode(draco: bytes, offset: int):
 
 
 def decode_bind_pose(payload, offset: int, vertex_count: int, face_count: int) -> BindPose:
-    """Apply the five rules of spec section 5."""
+    """Apply the six rules of spec section 5."""
     draco, loose_idx, loose_pos = split_payload(payload, offset)
     points, src, tri = _draco_decode(draco, offset + 4)
     n = vertex_count
@@ -72,6 +72,11 @@ def decode_bind_pose(payload, offset: int, vertex_count: int, face_count: int) -
         raise BindPoseError(f"BIND: Draco point {d} has source index {src[d]}, expected < {n}", offset=offset + 4)
     if len(tri) and (tri.min() < 0 or tri.max() >= len(points)):
         raise BindPoseError("BIND: a Draco triangle names a point that does not exist", offset=offset + 4)
+    # 6. every Draco point is a corner of a triangle
+    used = np.zeros(len(points), dtype=bool)
+    used[tri.ravel()] = True
+    if not used.all():
+        raise BindPoseError(f"BIND: Draco point {int(np.argmin(used))} is a corner of no triangle", offset=offset + 4)
     uniq, first = np.unique(src, return_index=True)
     order = np.sort(first)                     # first occurrences in point order
     sigma_draco = src[order]
