@@ -85,7 +85,7 @@ if(SSK_TESTS)
 endif()
 
 add_executable(ssk-bench bench/bench.c)
-target_link_libraries(ssk-bench PRIVATE stretchskin m)
+target_link_libraries(ssk-bench PRIVATE stretchskin PkgConfig::SSK_ZSTD m)
 set_target_properties(ssk-bench PROPERTIES LINKER_LANGUAGE CXX)
 
 if(SSK_FUZZ)

@@ -8,11 +8,20 @@
  * fps is over all repeats (wall clock); best_wall / best_cpu are the fastest single pass in
  * wall-clock and process CPU seconds (the latter is robust on a shared machine).
  * The last run's frames are written to OUT.f32 so the caller can check the round trip.
+ *
+ * A second line gives the throughput per core (one thread) of the reconstructed float32 bytes
+ * against two baselines measured in the same process on the same bytes: memcpy of the frames,
+ * and ZSTD_decompress of the frames compressed at level 19 (checked byte for byte):
+ *   c-gbps bytes=B decode=X memcpy=Y zstd19=Z decode/memcpy=R1 decode/zstd19=R2
+ * (GB/s = 1e9 bytes per second, from the fastest pass in process CPU time).
  */
 #define _POSIX_C_SOURCE 200809L
 #include <stdio.h>
 #include <stdlib.h>
+#include <string.h>
 #include <time.h>
+
+#include <zstd.h>
 
 #include "stretchskin.h"
 
@@ -67,6 +76,36 @@ int main(int argc, char **argv) {
     } while (t < budget);
     printf("c frames=%u vertices=%u repeats=%ld seconds=%.4f fps=%.1f best_wall=%.6f best_cpu=%.6f\n", nf, n,
            repeats, t, nf * repeats / t, best_wall, best_cpu);
+    /* the baselines, on the decoded bytes */
+    const size_t bytes = (size_t)nf * n * 3 * sizeof(float);
+    unsigned char *copy = malloc(bytes ? bytes : 1);
+    size_t cap = ZSTD_compressBound(bytes);
+    unsigned char *packed = malloc(cap);
+    if (!copy || !packed) return 71;
+    size_t packed_size = ZSTD_compress(packed, cap, out, bytes, 19);
+    if (ZSTD_isError(packed_size)) return 70;
+    double memcpy_cpu = 1e30, zstd_cpu = 1e30;
+    for (double b0 = now(); now() - b0 < budget || memcpy_cpu == 1e30;) {
+        double c0 = cpu();
+        memcpy(copy, out, bytes);
+        double c1 = cpu() - c0;
+        if (c1 < memcpy_cpu) memcpy_cpu = c1;
+    }
+    for (double b0 = now(); now() - b0 < budget || zstd_cpu == 1e30;) {
+        double c0 = cpu();
+        size_t got = ZSTD_decompress(copy, bytes, packed, packed_size);
+        double c1 = cpu() - c0;
+        if (ZSTD_isError(got) || got != bytes || memcmp(copy, out, bytes)) {
+            fprintf(stderr, "zstd round trip failed\n");
+            return 70;
+        }
+        if (c1 < zstd_cpu) zstd_cpu = c1;
+    }
+    const double gb = bytes / 1e9;
+    printf("c-gbps bytes=%zu decode=%.3f memcpy=%.3f zstd19=%.3f decode/memcpy=%.4f decode/zstd19=%.3f\n", bytes,
+           gb / best_cpu, gb / memcpy_cpu, gb / zstd_cpu, memcpy_cpu / best_cpu, zstd_cpu / best_cpu);
+    free(copy);
+    free(packed);
     FILE *o = fopen(argv[3], "wb");
     fwrite(out, sizeof(float), (size_t)nf * n * 3, o);
     fclose(o);

@@ -10,7 +10,8 @@
 # the vector's expected frames within the spec tolerance and each other, and prints one
 # fixed-width line per decoder and the ratios. Both sides report the same statistics: the
 # fastest pass in wall-clock time and in process CPU time (robust when the machine is shared),
-# and the mean over all passes.
+# and the mean over all passes. A last line gives the C decoder's float32 output in GB/s per core
+# next to memcpy and zstd -19 decompression of the same bytes, measured by ssk-bench.
 set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 root="$here/../.."
@@ -22,8 +23,10 @@ cmake -S "$here" -B "$build" -DCMAKE_BUILD_TYPE=Release -DCMAKE_C_FLAGS_RELEASE=
   -DSSK_TESTS=OFF >/dev/null
 cmake --build "$build" -j"$(nproc)" --target ssk-bench >/dev/null
 out="$build/bench-out.f32"
-c_line="$("$build/ssk-bench" "$archive" "$seconds" "$out")"
-PYTHONPATH="$root/codec/src${PYTHONPATH:+:$PYTHONPATH}" "$python" - "$archive" "$out" "$c_line" "$seconds" <<'PY'
+c_all="$("$build/ssk-bench" "$archive" "$seconds" "$out")"
+c_line="$(sed -n 1p <<<"$c_all")"
+g_line="$(sed -n 2p <<<"$c_all")"
+PYTHONPATH="$root/codec/src${PYTHONPATH:+:$PYTHONPATH}" "$python" - "$archive" "$out" "$c_line" "$seconds" "$g_line" <<'PY'
 import sys, time, csv, os
 import numpy as np
 import stretchskin
@@ -73,4 +76,9 @@ print(f"{'c':<8} {n:>6} {nv:>8} {cw:>15.0f} {cc:>14.0f} {cm:>10.0f} {c['repeats'
 print(f"{'python':<8} {n:>6} {nv:>8} {pw:>15.0f} {pc:>14.0f} {pm:>10.0f} {passes:>7} {worst['python']:>8.3f}")
 print(f"speedup c/python: {cw / pw:.2f}x (best wall), {cc / pc:.2f}x (best cpu), {cm / pm:.2f}x (mean); "
       f"max |c - python| = {cp:.3g} ({os.path.basename(path)})")
+g = dict(kv.split("=") for kv in sys.argv[5].split()[1:])
+print(f"C, one core, float32 bytes out per second ({int(g['bytes']):,} bytes; fastest pass in CPU time): "
+      f"reconstruction {float(g['decode']):.3f} GB/s, memcpy {float(g['memcpy']):.3f} GB/s "
+      f"({float(g['decode/memcpy']):.3f}x), zstd -19 decompress {float(g['zstd19']):.3f} GB/s "
+      f"({float(g['decode/zstd19']):.3f}x)")
 PY
