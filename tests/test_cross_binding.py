@@ -67,7 +67,9 @@ DIFFERENTIAL = ROOT / "bindings" / "c" / "fuzz" / "differential"
     (VECTORS / "invalid/bad-signature.ssk", 1),
     # the differential fuzz's Draco-version inputs: Debian's Draco 1.5.5 decodes their bind pose
     (DIFFERENTIAL / "draco-byte47.ssk", 10), (DIFFERENTIAL / "draco-byte66.ssk", 10),
-    (DIFFERENTIAL / "draco-byte66-fblk.ssk", 10)], ids=lambda v: getattr(v, "name", str(v)))
+    (DIFFERENTIAL / "draco-byte66-fblk.ssk", 10),
+    # STRM's Block_Offset constraint is checked before RSDL's reserved bytes (file order)
+    (DIFFERENTIAL / "strm-offset-rsdl-reserved.ssk", 6)], ids=lambda v: getattr(v, "name", str(v)))
 def test_all_decoders_reject_with_the_same_code(path, code, tmp_path):
     for name, cmd in decoders().items():
         proc = subprocess.run(cmd + [str(path), str(tmp_path / "x.f32")], capture_output=True,

@@ -16,7 +16,9 @@ the tolerance of spec section 10,
 per frame and coordinate. One difference is allowed: a streaming reader, which spec section 3
 lets interleave the chunk-reading steps 1-6 with the payload checks of step 7, may report a
 payload fault of an earlier chunk where the whole-file decoders report a later chunk's step 1-6
-fault (a cut-off file with a damaged META, say); such inputs are counted as ``stream_order``.
+fault (a cut-off file with a damaged META, say), or, as it checks STRM's Block_Offset constraints
+when each block arrives, a fault of RSDL or of an earlier block where they report those
+(``CORRUPT``); such inputs are counted as ``stream_order``.
 Anything else is a disagreement; a decoder that answers with no typed
 code (99), dies or takes longer than ``--timeout`` seconds on one input is a crash or a hang.
 
@@ -465,7 +467,8 @@ def batch_decoders(args) -> list[BatchDecoder]:
 
 #: codes of chunk-reading steps 1-6 (spec section 3), which a whole-file decoder reports for the
 #: whole file before any payload's own check (step 7), and which a streaming decoder, which MAY
-#: interleave the steps, may find after a payload fault in an earlier chunk
+#: interleave the steps, may find after a payload fault in an earlier chunk (CORRUPT also for
+#: STRM's Block_Offset constraints, which a streaming decoder checks as the blocks arrive)
 CHUNK_STEP_CODES = {4, 5, 6, 7, 8, 9}
 TYPED = set(range(1, 11))
 

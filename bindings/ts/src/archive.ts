@@ -136,6 +136,7 @@ export class Archive {
     const bones = parseBones(p.get(BONE)!, at(BONE), b);
     const skin = parseSkin(p.get(SKIN)!, at(SKIN), n, b, bp.storageOrder, limits, scanner.minor);
     this.stream = parseStrm(p.get(STRM)!, at(STRM), f, limits);
+    this.checkBlocks(scanner.done);            // STRM's Block_Offset constraints, before RSDL's (file order)
     this.maxError = scanner.hasResidual ? parseRsdl(p.get(RSDL)!, at(RSDL)) : null;
     this.frameCount = f;
     this.rig = {
@@ -147,7 +148,6 @@ export class Archive {
     this.orient = orientationMatrices(bones.orientations);
     this.skinner = new Skinner(bp.vertices, skin.indices, skin.quantizedWeights, skin.weightMax, skin.influences);
     this.prediction = new Float64Array(this.maxError === null ? 0 : 3 * n);
-    this.checkBlocks(scanner.done);
   }
 
   /** True when the archive has a residual layer (RSDL, RBLK: spec section 15). */
