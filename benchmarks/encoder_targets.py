@@ -9,6 +9,9 @@
   mode and the ratios to ``none``;
 * ``horse``: ``mesh-animations/horse-gallop.npz``, default options: KG, bits per frame per
   vertex, encode seconds;
+* ``monotonic`` (not in the default run: 64 encodes): archive bytes over eight bounds (1e-5 to
+  3e-2 of the diagonal) on each shared data set, with and without the residual layer; a looser
+  bound must never give a bigger file;
 * ``speed``: the 5,695-vertex OpenWorm worm: rig set-up seconds (SDF, skeleton, weights) and
   the per-frame fit rate on 400 frames skinned from the published rig and rotations (frames
   0..399 of ``worm_quaternions.npz``).
@@ -130,13 +133,48 @@ def speed(shared: Path) -> None:
           f"{fps:.0f} frames/s over {len(x)} frames (target >= 200)  KG {kg:.3f}  total {r.report['seconds']:.1f} s")
 
 
+MONOTONIC_BOUNDS = (1e-5, 3e-5, 1e-4, 3e-4, 1e-3, 3e-3, 1e-2, 3e-2)
+MONOTONIC_DATA = {"worm-alone-halfres": ("sibernetic", "worm-alone-halfres.npz"),
+                  "horse-gallop": ("mesh-animations", "horse-gallop.npz"),
+                  "pcow": ("mesh-animations", "pcow.npz"),
+                  "chickenCrossing": ("mesh-animations", "chickenCrossing.npz")}
+
+
+def monotonic(shared: Path) -> None:
+    """Archive bytes over eight bounds on every shared data set, with the residual layer and
+    skin only (default options otherwise): a looser bound must never give a bigger file. Each
+    residual archive is checked against its bound on every coordinate."""
+    failed = []
+    for name, parts in MONOTONIC_DATA.items():
+        src = open_input(shared.joinpath(*parts))
+        x = src.frames(0, src.frame_count)
+        diag = metrics.bbox_diagonal(x[0])
+        for residual in (True, False):
+            sizes = []
+            for rel in MONOTONIC_BOUNDS:
+                data = api.encode_source(src, None, api.EncodeOptions(max_error_rel=rel, residual=residual)).data
+                sizes.append(len(data))
+                if residual:
+                    err = float(np.abs(stretchskin.open(data).frames(0, src.frame_count).astype(np.float64) - x).max())
+                    if err > rel * diag * (1 + 1e-9):
+                        raise SystemExit(f"{name} at {rel:g}: error {err:.6g} beyond the bound {rel * diag:.6g}")
+            ok = all(b <= a for a, b in zip(sizes, sizes[1:]))
+            if not ok:
+                failed.append(f"{name} {'residual' if residual else 'skin only'}")
+            print(f"{name:18s} {'residual ' if residual else 'skin only'}  " + "  ".join(
+                f"{rel:g}:{n}" for rel, n in zip(MONOTONIC_BOUNDS, sizes)) + f"  {'monotonic' if ok else 'NOT MONOTONIC'}",
+                flush=True)
+    print("rate control monotonic on every data set" if not failed else "not monotonic: " + ", ".join(failed))
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--shared", type=Path, default=ROOT.parent / "shared" / "data")
-    ap.add_argument("--only", default="worm,pair,horse,speed")
+    ap.add_argument("--only", default="worm,pair,horse,speed",
+                    help="comma-separated targets: worm, pair, horse, speed, monotonic")
     args = ap.parse_args(argv)
     for name in args.only.split(","):
-        {"worm": worm, "pair": pair, "horse": horse, "speed": speed}[name](args.shared)
+        {"worm": worm, "pair": pair, "horse": horse, "speed": speed, "monotonic": monotonic}[name](args.shared)
     return 0
 
 

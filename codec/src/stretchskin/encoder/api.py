@@ -115,6 +115,7 @@ class RestPose:
     max_error: float              # the archive's bound (with a residual) or quantization budget
     bbox_diagonal: float
     skin_error: float             # the skin's quantization budget (== max_error without a residual)
+    source: np.ndarray | None = None   # float32 [N, 3] the input's first frame, before Draco
 
 
 @dataclass(frozen=True)
@@ -168,7 +169,7 @@ def prepare_rest(first_frame, faces, opts: EncodeOptions) -> RestPose:
     bits = opts.bind_bits if opts.bind_bits is not None else qz.bind_bits(first_frame, bind_error)
     bind = encode_bind_pose(first_frame, faces, int(bits))
     return RestPose(np.asarray(bind.vertices, dtype=np.float32), np.asarray(faces), bind, max_error, diag,
-                    skin_error)
+                    skin_error, np.asarray(first_frame, dtype=np.float32))
 
 
 def _quantized(w: wt.Weights, min_weight: float, weight_bits: int) -> wt.Weights:
@@ -200,9 +201,15 @@ def _fit(rest, frames, weights: wt.Weights, skel: sk.Skeleton, mode: str, scales
 
 
 def build_rig(rest: RestPose, sample, opts: EncodeOptions, up=None, skeleton: sk.Skeleton | None = None) -> RigBuild:
-    """Skeleton (unless given), weights and (optionally) their refit against ``sample`` frames [S, N, 3]."""
+    """Skeleton (unless given), weights and (optionally) their refit against ``sample`` frames [S, N, 3].
+
+    They are made from the input's first frame, not from the bind pose Draco gives back: the
+    weights' refit would otherwise learn Draco's rounding, and at loose bounds (few Draco bits)
+    noisy weights cost more in SKIN than the coarser bind pose saves (horse-gallop, 12 frames,
+    skin only, 3e-2 of the diagonal: 29.5 KB of weights against 15.4 KB at 1e-5), so that a looser
+    bound gave a bigger file. The rig then skins the decoded bind pose, as a decoder does."""
     t0 = time.perf_counter()
-    v = rest.vertices.astype(np.float64)
+    v = (rest.source if rest.source is not None else rest.vertices).astype(np.float64)
     x = np.asarray(sample, dtype=np.float64)
     if up is None:
         up = sk.estimate_up(x)
