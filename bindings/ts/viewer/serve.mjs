@@ -31,7 +31,7 @@ export async function build() {
     outfile: join(here, "dist", "main.js"),
     sourcemap: true,
     minify: true,
-    external: ["node:fs"],          // draco3d's Node-only branch, never taken in a browser
+    external: ["fs", "path"],       // draco3d 1.5.7's Node-only branch, never taken in a browser
     logLevel: "warning",
   });
 }
