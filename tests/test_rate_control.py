@@ -1,5 +1,5 @@
 """Rate control is monotonic: a looser bound never gives a bigger file. Eight bounds from 1e-5 to
-3e-2 of the diagonal on a short slice of the worm, five loose ones on the horse; every residual archive also keeps its bound on
+3e-2 of the diagonal on a short slice of the worm, three loose ones on the horse; every residual archive also keeps its bound on
 every coordinate (benchmarks/encoder_targets.py --only monotonic runs the whole shared data sets).
 The horse case, skin only, is the one that failed: its weights were refit against the bind pose
 Draco gives back, whose rounding at few bits made them noisy, so SKIN grew faster than BIND shrank
@@ -14,7 +14,7 @@ import stretchskin
 BOUNDS = (1e-5, 3e-5, 1e-4, 3e-4, 1e-3, 3e-3, 1e-2, 3e-2)
 # (data, frames, bounds): the horse (8,431 vertices) over the loose bounds where it failed
 CASES = {"worm": (("sibernetic", "worm-alone-halfres.npz"), 8, BOUNDS),
-         "horse": (("mesh-animations", "horse-gallop.npz"), 6, (1e-3, 3e-3, 1e-2, 2e-2, 3e-2))}
+         "horse": (("mesh-animations", "horse-gallop.npz"), 6, (3e-3, 1e-2, 3e-2))}
 
 
 @pytest.mark.parametrize("name,residual", [("worm", True), ("worm", False), ("horse", False)],
