@@ -28,7 +28,7 @@
 namespace {
 
 /* Spec section 5: a bitstream is decodable when Draco 1.5.7 decodes it. Debian's libdraco is
- * 1.5.5, which lacks two checks of 1.5.6/1.5.7 that a stretchskin BIND (a triangle mesh with a
+ * 1.5.5, which lacks two checks added in 1.5.7 that a stretchskin BIND (a triangle mesh with a
  * POSITION and a GENERIC attribute) reaches; they are added here, at the points where 1.5.7 makes
  * them (with a newer Draco they are redundant). 1.5.7's other new decoder checks concern
  * attributes, predictors and point clouds that section 5 refuses anyway, and its one relaxation
