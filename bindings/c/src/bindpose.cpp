@@ -30,9 +30,10 @@ namespace {
 /* Spec section 5: a bitstream is decodable when Draco 1.5.7 decodes it. Debian's libdraco is
  * 1.5.5, which lacks two checks added in 1.5.7 that a stretchskin BIND (a triangle mesh with a
  * POSITION and a GENERIC attribute) reaches; they are added here, at the points where 1.5.7 makes
- * them (with a newer Draco they are redundant). 1.5.7's other new decoder checks concern
- * attributes, predictors and point clouds that section 5 refuses anyway, and its one relaxation
- * (sequential meshes with more points than 3 x faces) is refused by rule 6 for every decoder. */
+ * them (with a newer Draco they are redundant). 1.5.7's other new decoder checks concern the
+ * predictors of normals and texture coordinates and point clouds; the sweeps of spec section 5
+ * found no outcome they change on a stretchskin bitstream. Its one relaxation (sequential meshes
+ * with more points than 3 x faces) is refused by rule 6 for every decoder. */
 namespace draco157 {
 
 /* "Check that decoded prediction scheme method type is valid" (SequentialIntegerAttributeDecoder):
