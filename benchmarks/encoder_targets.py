@@ -155,7 +155,7 @@ def monotonic(shared: Path) -> None:
                 data = api.encode_source(src, None, api.EncodeOptions(max_error_rel=rel, residual=residual)).data
                 sizes.append(len(data))
                 if residual:
-                    err = float(np.abs(stretchskin.open(data).frames(0, src.frame_count).astype(np.float64) - x).max())
+                    err = metrics.max_abs_error(stretchskin.open(data).frames(0, src.frame_count), x)
                     if err > rel * diag * (1 + 1e-9):
                         raise SystemExit(f"{name} at {rel:g}: error {err:.6g} beyond the bound {rel * diag:.6g}")
             ok = all(b <= a for a, b in zip(sizes, sizes[1:]))

@@ -331,15 +331,15 @@ def mutate_draco(data: bytes, rng) -> bytes:
 
 
 def draco_sweep(data: bytes):
-    """Every one-byte change of the BIND chunk's Draco bitstream, CRC recomputed, in order."""
+    """(count, mutants): every one-byte change of the BIND chunk's Draco bitstream, CRC
+    recomputed, in order (255 per byte)."""
     c = _draco(data, np.random.default_rng(0))
     if c is None:
         raise SystemExit("difffuzz: the sweep's file has no BIND chunk with a Draco bitstream")
     off, n, p, d = c
-    for i in range(4, 4 + d):
-        for v in range(256):
-            if v != p[i]:
-                yield "draco-sweep", _replace(data, off, n, p[:i] + bytes([v]) + p[i + 1:])
+    mutants = (("draco-sweep", _replace(data, off, n, p[:i] + bytes([v]) + p[i + 1:]))
+               for i in range(4, 4 + d) for v in range(256) if v != p[i])
+    return 255 * d, mutants
 
 
 MUTATORS = {
@@ -521,8 +521,7 @@ def run(args) -> dict:
     signal.signal(signal.SIGALRM, _alarm)
     log = (out / "disagreements.txt").open("a")
     if args.sweep:
-        mutants = draco_sweep(Path(args.sweep).read_bytes())
-        count = sum(1 for _ in draco_sweep(Path(args.sweep).read_bytes()))
+        count, mutants = draco_sweep(Path(args.sweep).read_bytes())
     else:
         names = tuple(args.mutators)
         mutants = (make_mutant(seeds, rng, names) for _ in range(args.count))

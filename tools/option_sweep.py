@@ -23,6 +23,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "codec" / "src"))
 
 import stretchskin  # noqa: E402
+from stretchskin import metrics  # noqa: E402
 
 DEFAULT = ROOT.parent / "shared" / "data" / "mesh-animations" / "chickenCrossing.npz"
 GRID = {"skeleton": ("auto", "chain", "clusters"), "stretch": ("none", "physical", "fitted"),
@@ -43,10 +44,10 @@ def main(argv=None) -> int:
         kw = {k: v for k, v in zip(GRID, values) if v is not None}
         try:
             a = stretchskin.open(stretchskin.encode(x, faces, **kw))
-            y = a.frames().astype(np.float64)
-            if kw["residual"] and not np.abs(y - x).max() <= a.max_error:
+            err = metrics.max_abs_error(a.frames(), x)
+            if kw["residual"] and not err <= a.max_error:
                 counts["bound"] += 1
-                print(f"BOUND {kw}: error {np.abs(y - x).max():.6g} > {a.max_error:.6g}", flush=True)
+                print(f"BOUND {kw}: error {err:.6g} > {a.max_error:.6g}", flush=True)
             else:
                 counts["ok"] += 1
         except stretchskin.StretchSkinError as exc:

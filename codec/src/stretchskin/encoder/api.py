@@ -115,7 +115,7 @@ class RestPose:
     max_error: float              # the archive's bound (with a residual) or quantization budget
     bbox_diagonal: float
     skin_error: float             # the skin's quantization budget (== max_error without a residual)
-    source: np.ndarray | None = None   # float32 [N, 3] the input's first frame, before Draco
+    source: np.ndarray            # float32 [N, 3] the input's first frame, before Draco
 
 
 @dataclass(frozen=True)
@@ -209,7 +209,7 @@ def build_rig(rest: RestPose, sample, opts: EncodeOptions, up=None, skeleton: sk
     skin only, 3e-2 of the diagonal: 29.5 KB of weights against 15.4 KB at 1e-5), so that a looser
     bound gave a bigger file. The rig then skins the decoded bind pose, as a decoder does."""
     t0 = time.perf_counter()
-    v = (rest.source if rest.source is not None else rest.vertices).astype(np.float64)
+    v = rest.source.astype(np.float64)
     x = np.asarray(sample, dtype=np.float64)
     if up is None:
         up = sk.estimate_up(x)
