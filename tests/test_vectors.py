@@ -56,6 +56,34 @@ def test_valid_vector_decodes(row):
         assert (np.abs(got.astype(np.float64) - expected) <= ulp).all()
     for i, f in enumerate(frames):          # random access gives the same frames
         np.testing.assert_array_equal(a.frame(f), got[i])
+    sidecar = VECTORS / row["path"].replace(".ssk", ".groups.json")
+    assert sidecar.exists() == (a.version[1] >= 3)          # a file with particle groups (spec 16)
+    if sidecar.exists():
+        check_group_sidecars(a, sidecar, frames, tau)
+
+
+def check_group_sidecars(a, sidecar, frames, tau):
+    """The groups of spec section 16 as NAME.groups.json lists them, and their listed frames as
+    NAME.groups.f32 holds them (within one float32 step: float64 prediction, one rounding)."""
+    import json
+    listed = json.loads(sidecar.read_text())["groups"]
+    assert [(g.name, g.kind, g.count, g.max_error) for g in a.groups] == \
+        [(g["name"], g["kind"], g["count"], g["max_error"]) for g in listed]
+    for g, want in zip(a.groups, listed):
+        assert g.ids.tolist() == want["ids"]
+        assert (g.attribute is None) == (want["attribute"] is None)
+        if g.attribute is not None:
+            np.testing.assert_array_equal(g.attribute, np.float32(want["attribute"]))
+    expected = np.fromfile(str(sidecar).replace(".json", ".f32"), dtype="<f4")
+    at = 0
+    for i, f in enumerate(frames):
+        for g in a.groups[1:]:
+            want = expected[at:at + 3 * g.count].reshape(g.count, 3).astype(np.float64)
+            at += 3 * g.count
+            got = a.frame(f, group=g.name).astype(np.float64)
+            ulp = np.spacing(np.abs(want).astype(np.float32)).astype(np.float64)
+            assert (np.abs(got - want) <= np.minimum(ulp, tau[i])).all(), (g.name, f)
+    assert at == expected.size
 
 
 @pytest.mark.parametrize("name", ["residual-split", "residual-scaled", "residual-outlier"])
@@ -73,12 +101,16 @@ def test_residual_vector_keeps_its_bound(name):
     assert make_vectors.residual_vector(name, inputs) == (VECTORS / "valid" / f"{name}.ssk").read_bytes()
 
 
+def decode_all(a):
+    """Every frame of every particle group (the surface first): a full decode (spec 13)."""
+    return [a.frames(group=g) for g in range(len(a.groups))]
+
+
 @pytest.mark.parametrize("row", INVALID, ids=[r["path"] for r in INVALID])
 def test_invalid_vector_raises_its_code(row):
     data = (VECTORS / row["path"]).read_bytes()
     with pytest.raises(stretchskin.StretchSkinError) as info:
-        a = stretchskin.open(data)
-        a.frames()
+        decode_all(stretchskin.open(data))
     assert info.value.code == int(row["code"]), f"{row['path']}: {info.value}"
     assert type(info.value).name == row["error"]
 
@@ -88,7 +120,7 @@ def test_every_prefix_is_truncated(row):
     data = (VECTORS / row["path"]).read_bytes()
     for n in range(len(data)):
         try:
-            stretchskin.open(data[:n]).frames()
+            decode_all(stretchskin.open(data[:n]))
         except stretchskin.TruncatedError:
             continue
         except stretchskin.StretchSkinError as exc:

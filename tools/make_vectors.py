@@ -643,6 +643,236 @@ def fblk_garbage(base: bytes) -> bytes:
 
 
 # --------------------------------------------------------------------------------------------
+# particle groups (spec section 16)
+
+
+def groups_inputs(surface_record: bool = True):
+    """The residual-split rig and frames as the surface (Sibernetic particle ids), with groups:
+    40 interior particles, 30 liquid ones (a looser bound) and 50 boundary particles (static),
+    real Sibernetic data; or, without ``surface_record``, only the liquid group."""
+    from stretchskin.encoder import groups as grp
+    from stretchskin.ingest import GroupSource, open_input
+    d = np.load(SHARED / "sibernetic" / "worm-alone-halfres.npz")
+    rig, motion, x, bound, options = residual_inputs()["residual-split"]
+    surface_ids = np.concatenate([d["particle_ids"], [99999]])
+    types = d["all_particle_types"]
+    interior = np.setdiff1d(np.arange(2290), d["particle_ids"])[::20][:40]
+    raw = open_input(SHARED / "sibernetic" / "raw-sample")
+    boundary = raw.groups[2]
+    sources = [GroupSource("liquid", "carried", 2290 + np.arange(30), lambda a, b: d["liquid_positions"][a:b, :30])]
+    if surface_record:
+        sources = [GroupSource("interior", "interior", interior, lambda a, b: d["all_positions"][a:b][:, interior],
+                               types[interior])] + sources + [
+            GroupSource("boundary", "static", boundary.ids[:50], lambda a, b: boundary.reader(a, b)[:, :50],
+                        boundary.attribute[:50])]
+    bounds = {"interior": bound, "liquid": 2 * bound, "boundary": bound}
+    encoded = []
+    if surface_record:
+        encoded.append(grp.EncodedGroup("cuticle", layout.KIND_SURFACE, 0, rig.vertex_count, bound,
+                                        grp.surface_payload("cuticle", rig.vertex_count, bound,
+                                                            np.concatenate([d["particle_types"], [2.3]])), None, None))
+    for s in sources:
+        encoded.append(grp.encode_group(s, len(encoded), rig, bounds[s.name]))
+    moving = [s.frames(0, motion.frame_count) for s, e in zip(sources, encoded[len(encoded) - len(sources):])
+              if e.moving]
+    return rig, motion, x, bound, options, surface_ids, encoded, moving
+
+
+def groups_vector(surface_record: bool = True) -> bytes:
+    from stretchskin.encoder.writer import ArchiveWriter, _plan
+    rig, motion, x, bound, options, surface_ids, encoded, moving = groups_inputs(surface_record)
+    steps, bits, has_scale = _plan(rig, motion, dict(max_error=options["max_error"]))
+    meta = {"producer": "make_vectors groups", "unit": "sibernetic", "source_ids": surface_ids.tolist()}
+    w = ArchiveWriter(rig, steps, has_scale=has_scale, metadata=meta, block_frames=options["block_frames"],
+                      bind_bits=bits, max_error=bound, groups=encoded)
+    w.add(motion, positions=x, groups=moving)
+    return w.finish()
+
+
+def group_sidecars(data: bytes, frames: list[int]) -> tuple[bytes, bytes]:
+    """NAME.groups.json (every group's name, kind, count, bound, ids, attribute; the surface
+    first) and NAME.groups.f32 (the listed frames of every group after the surface, each
+    [G, 3], float64 results rounded to float32: the prediction of spec 16.3 plus Step q)."""
+    import json
+    from stretchskin.decode.groups import parse_pblk
+    a = stretchskin.open(data)
+    desc = [{"name": g.name, "kind": g.kind, "count": g.count, "max_error": g.max_error, "ids": g.ids.tolist(),
+             "attribute": None if g.attribute is None else [float(v) for v in g.attribute]} for g in a.groups]
+    out = []
+    for f in frames:
+        m = a.bone_matrices(f, f + 1)
+        i = a.header.block_of(f)
+        k = f - int(a.header.first_frames[i])
+        for g in a.groups[1:]:
+            if not g.moving:
+                out.append(g.positions.astype("<f4"))
+                continue
+            p = positions_exact(g.positions, g.weights[0], g.weights[1], m)[0]
+            ref = a._table.group_blocks[i][a._moving[g.index]]
+            step, q = parse_pblk(bytes(a._src.read(ref.payload_offset, ref.length)), ref.payload_offset, g,
+                                 int(a.header.first_frames[i]), int(a.header.block_frames[i]), layout.HARD_LIMITS,
+                                 a.version[1])
+            out.append((p + step * q[k].T).astype("<f4"))
+    return (json.dumps({"groups": desc}, indent=1) + "\n").encode(), b"".join(o.tobytes() for o in out)
+
+
+def pgrp_edit(data: bytes, nth: int, fn) -> bytes:
+    p = bytearray(payload_of(data, layout.PGRP, nth))
+    fn(p)
+    return replace_payload(data, layout.PGRP, bytes(p), nth)
+
+
+def pgrp_fields(p: bytes):
+    """[(offset of the Size, Size)] of the four fields of a PGRP payload."""
+    at, out = layout.PGRP_HEAD.size + p[1], []
+    for _ in range(4):
+        (size,) = layout.FIELD_SIZE.unpack_from(p, at)
+        out.append((at, size))
+        at += 4 + size
+    return out
+
+
+def pgrp_with_field(data: bytes, nth: int, field_no: int, new: bytes) -> bytes:
+    p = payload_of(data, layout.PGRP, nth)
+    at, size = pgrp_fields(p)[field_no]
+    return replace_payload(data, layout.PGRP, p[:at] + layout.FIELD_SIZE.pack(len(new)) + new + p[at + 4 + size:],
+                           nth)
+
+
+def pgrp_with_name(data: bytes, nth: int, name: bytes) -> bytes:
+    p = payload_of(data, layout.PGRP, nth)
+    h = layout.PGRP_HEAD.size
+    return replace_payload(data, layout.PGRP, p[:1] + bytes([len(name)]) + p[2:h] + name + p[h + p[1]:], nth)
+
+
+def move_chunk(data: bytes, ctype: bytes, nth: int, before: bytes) -> bytes:
+    """The ``nth`` chunk of ``ctype`` moved to just before the (first) chunk ``before``."""
+    _, off, n = find(data, ctype, nth)
+    moved = data[off:off + 12 + n]
+    rest = data[:off] + data[off + 12 + n:]
+    _, at, _ = find(rest, before)
+    return reindex(rest[:at] + moved + rest[at:])
+
+
+def groups_invalid(base: bytes, implied: bytes):
+    """Faults of the particle groups, one each, on the groups vector (PGRP 0 cuticle, 1 interior,
+    2 liquid, 3 boundary; 2 blocks, each FBLK RBLK PBLK PBLK) and on groups-implied-surface."""
+    z = zstd_compressor()
+    ids1 = np.frombuffer(zstandard.ZstdDecompressor().decompress(
+        pgrp_fields_data(base, 1, 0)), dtype="<u4").copy()
+    out = [
+        ("pgrp-without-rsdl", "CHUNK_ORDER", "the RSDL chunk removed: a PGRP in a file without a residual layer",
+         remove_chunk(base, layout.RSDL)),
+        ("pgrp-after-fblk", "CHUNK_ORDER", "the boundary's PGRP moved after the blocks, before SEND",
+         move_chunk(base, layout.PGRP, 3, layout.SEND)),
+        ("pblk-missing", "CHUNK_ORDER", "block 0's first PBLK removed (one PBLK fewer than moving groups)",
+         reindex(remove_chunk(base, layout.PBLK))),
+        ("pblk-ancillary-between", "CHUNK_ORDER", "an ancillary chunk between block 0's RBLK and its first PBLK",
+         insert_chunk(base, layout.PBLK, b"teXt", b"not here")),
+        ("pgrp-kind-count", "CHUNK_ORDER", "the interior group's Kind set to 3 (static): the blocks then hold one "
+         "PBLK more than the moving groups", pgrp_edit(base, 1, lambda p: p.__setitem__(0, 3))),
+        ("pgrp-kind-reserved", "RESERVED", "the boundary group's Kind set to 9",
+         pgrp_edit(base, 3, lambda p: p.__setitem__(0, 9))),
+        ("pgrp-reserved", "RESERVED", "a PGRP Reserved byte set",
+         pgrp_edit(base, 3, lambda p: p.__setitem__(2, 1))),
+        ("pgrp-name-size-0", "CORRUPT", "Name_Size 0", pgrp_with_name(base, 3, b"")),
+        ("pgrp-name-control", "CORRUPT", "a group name with a tab", pgrp_with_name(base, 3, b"box\tes")),
+        ("pgrp-name-utf8", "CORRUPT", "a group name that is not UTF-8", pgrp_with_name(base, 3, b"box\xff")),
+        ("pgrp-name-duplicate", "CORRUPT", "the boundary group named interior", pgrp_with_name(base, 3, b"interior")),
+        ("pgrp-name-surface", "CORRUPT", "a file without a Kind 0 PGRP whose group is named surface",
+         pgrp_with_name(implied, 0, b"surface")),
+        ("pgrp-count-zero", "CORRUPT", "the boundary group's Count 0",
+         pgrp_edit(base, 3, lambda p: struct.pack_into("<I", p, 4, 0))),
+        ("pgrp-count-limit", "LIMIT", "the boundary group's Count 2^24 + 1",
+         pgrp_edit(base, 3, lambda p: struct.pack_into("<I", p, 4, (1 << 24) + 1))),
+        ("pgrp-surface-count", "CORRUPT", "the surface group's Count N + 1",
+         pgrp_edit(base, 0, lambda p: struct.pack_into("<I", p, 4, struct.unpack_from("<I", p, 4)[0] + 1))),
+        ("pgrp-surface-max-error", "CORRUPT", "the surface group's Max_Error differs from RSDL's",
+         pgrp_edit(base, 0, lambda p: struct.pack_into("<d", p, 8, 1.25))),
+        ("pgrp-surface-second", "CORRUPT", "a second Kind 0 PGRP (named skin, otherwise valid) after the interior "
+         "group's", insert_after(base, layout.PGRP, 1, chunk(layout.PGRP, surface_record(base, "skin")))),
+        ("pgrp-max-error-nan", "CORRUPT", "the liquid group's Max_Error NaN",
+         pgrp_edit(base, 2, lambda p: struct.pack_into("<d", p, 8, float("nan")))),
+        ("pgrp-field-overrun", "CORRUPT", "the boundary group's Ids Size one byte beyond the payload",
+         pgrp_edit(base, 3, lambda p: struct.pack_into("<I", p, pgrp_fields(p)[0][0], len(p)))),
+        ("pgrp-trailing", "CORRUPT", "one byte after the boundary group's Weights field",
+         replace_payload(base, layout.PGRP, payload_of(base, layout.PGRP, 3) + b"\0", 3)),
+        ("pgrp-ids-duplicate", "CORRUPT", "an interior particle with the id of a surface particle",
+         pgrp_with_field(base, 1, 0, z.compress(np.concatenate([[0], ids1[1:]]).astype("<u4").tobytes()))),
+        ("pgrp-ids-size", "CORRUPT", "the interior group's Ids decompress to 4 bytes fewer than 4 Count",
+         pgrp_with_field(base, 1, 0, z.compress(ids1[:-1].astype("<u4").tobytes()))),
+        ("pgrp-attribute-nan", "CORRUPT", "a NaN in the boundary group's Attribute",
+         pgrp_with_field(base, 3, 1, z.compress(np.concatenate([[np.nan], np.ones(49)]).astype("<f4").tobytes()))),
+        ("pgrp-surface-ids", "CORRUPT", "a surface group with an Ids field",
+         pgrp_with_field(base, 0, 0, z.compress(bytes(4 * 1422)))),
+        ("pgrp-static-weights", "CORRUPT", "a static group with a Weights field",
+         pgrp_with_field(base, 3, 3, pgrp_fields_data(base, 1, 3))),
+        ("pgrp-positions-frames", "CORRUPT", "the boundary group's Positions declare Block_Frames 2",
+         pgrp_edit(base, 3, lambda p: struct.pack_into("<I", p, pgrp_fields(p)[2][0] + 8, 2))),
+        ("pgrp-positions-magnitude", "CORRUPT", "the interior group's Max_Error and Positions Step 2^47: "
+         "coordinates beyond 2^48", pgrp_edit(base, 1, lambda p: (struct.pack_into("<d", p, 8, 2.0 ** 47),
+                                                                 struct.pack_into("<d", p, pgrp_fields(p)[2][0] + 12,
+                                                                                  2.0 ** 47)))),
+        ("pgrp-weights-bone", "CORRUPT", "an interior particle's weight names bone B",
+         pgrp_with_field(base, 1, 3, skin_with_bone(pgrp_fields_data(base, 1, 3), 3))),
+        ("pblk-group", "CORRUPT", "block 0's first PBLK names group 2",
+         replace_payload(base, layout.PBLK, struct.pack("<I", 2) + payload_of(base, layout.PBLK)[4:])),
+        ("pblk-step", "CORRUPT", "block 1's liquid PBLK Step above 2 Max_Error",
+         replace_payload(base, layout.PBLK, (lambda p: p[:12] + struct.pack("<d", 6.5) + p[20:])(
+             payload_of(base, layout.PBLK, 3)), 3)),
+        ("pblk-frames", "CORRUPT", "block 1's interior PBLK declares First_Frame 0",
+         replace_payload(base, layout.PBLK, (lambda p: p[:4] + struct.pack("<I", 0) + p[8:])(
+             payload_of(base, layout.PBLK, 2)), 2)),
+        ("crc-PGRP", "CHECKSUM", "one bit of the interior group's PGRP CRC flipped", flip_crc_nth(base, layout.PGRP, 1)),
+        ("crc-PBLK", "CHECKSUM", "one bit of block 1's last PBLK CRC flipped", flip_crc_nth(base, layout.PBLK, 3)),
+        ("pgrp-256", "LIMIT", "256 PGRP chunks (253 one-particle static groups added)", many_groups(base, 253)),
+    ]
+    return out
+
+
+def surface_record(data: bytes, name: str) -> bytes:
+    from stretchskin.encoder import groups as grp
+    a = stretchskin.open(data)
+    return grp.surface_payload(name, a.rig.vertex_count, a.max_error, None)
+
+
+def insert_after(data: bytes, ctype: bytes, nth: int, raw: bytes) -> bytes:
+    _, off, n = find(data, ctype, nth)
+    return reindex(data[:off + 12 + n] + raw + data[off + 12 + n:])
+
+
+def pgrp_fields_data(data: bytes, nth: int, field_no: int) -> bytes:
+    p = payload_of(data, layout.PGRP, nth)
+    at, size = pgrp_fields(p)[field_no]
+    return p[at + 4:at + 4 + size]
+
+
+def skin_with_bone(skin: bytes, bone: int) -> bytes:
+    """A SKIN payload whose first index is ``bone``."""
+    raw = bytearray(zstandard.ZstdDecompressor().decompress(skin[4:]))
+    raw[0] = bone
+    return skin[:4] + zstd_compressor().compress(bytes(raw))
+
+
+def flip_crc_nth(data: bytes, ctype: bytes, nth: int) -> bytes:
+    _, off, n = find(data, ctype, nth)
+    at = off + 8 + n
+    return data[:at] + bytes([data[at] ^ 1]) + data[at + 1:]
+
+
+def many_groups(base: bytes, extra: int) -> bytes:
+    """``base`` with ``extra`` one-particle static groups after its last PGRP."""
+    from stretchskin.encoder import groups as grp
+    from stretchskin.ingest import GroupSource
+    a = stretchskin.open(base)
+    chunks = b"".join(chunk(layout.PGRP, grp.encode_group(
+        GroupSource(f"g{i}", "static", [100000 + i], lambda a_, b_: np.zeros((b_ - a_, 1, 3), np.float32)),
+        len(a.groups) + i, a.rig, 1.0).payload) for i in range(extra))
+    _, at, _ = find(base, layout.FBLK)
+    return reindex(base[:at] + chunks + base[at:])
+
+
+# --------------------------------------------------------------------------------------------
 
 
 def exact_frames(data: bytes, frames: list[int]) -> tuple[np.ndarray, np.ndarray]:
@@ -696,18 +926,26 @@ def build():
          "T_f >> X_f), 3 frames"),
     ]
     valid += [(name, data, "all", desc) for name, data, desc in meta_valid(minimal_b, two_frames())]
+    groups_b, implied_b = groups_vector(), groups_vector(surface_record=False)
+    valid += [("groups", groups_b, "all", "1.3 particle groups: the residual-split surface (named cuticle, with "
+               "Sibernetic type codes and ids) plus 40 interior particles, 30 liquid particles (bound 3.0, no "
+               "attribute) and 50 static boundary particles, real Sibernetic data, 3 frames in 2 blocks"),
+              ("groups-implied-surface", implied_b, "all", "1.3 particle groups without a Kind 0 PGRP: the surface "
+               "is named surface; one carried group (30 liquid particles)")]
     for name, data, frames, desc in valid:
         a = stretchskin.open(data)
         flist = list(range(a.frame_count)) if frames == "all" else [int(x) for x in frames.split(",")]
         files[f"valid/{name}.ssk"] = data
         exact, tau = exact_frames(data, flist)
         files[f"valid/{name}.expected.f32"] = exact.astype("<f4").tobytes()
+        if a.version[1] >= layout.VERSION_MINOR_GROUPS:
+            files[f"valid/{name}.groups.json"], files[f"valid/{name}.groups.f32"] = group_sidecars(data, flist)
         rows.append((f"valid/{name}.ssk", "ok", 0, "-", ",".join(map(str, flist)), ",".join(map(repr, tau.tolist())),
                      hashlib.sha256(data).hexdigest(), desc))
     multi = dict((n, d) for n, d, _, _ in valid)["sibernetic-split"]
     residual = dict((n, d) for n, d, _, _ in valid)["residual-split"]
     invalid = (invalid_vectors(minimal_b, multi) + residual_invalid(residual) + zstd_invalid(minimal_b)
-               + draco_versions(minimal_b))
+               + draco_versions(minimal_b) + groups_invalid(groups_b, implied_b))
     for name, code, desc, data in invalid + meta_invalid(minimal_b):
         files[f"invalid/{name}.ssk"] = data
         rows.append((f"invalid/{name}.ssk", "error", CODES[code], code, "-", "-", hashlib.sha256(data).hexdigest(), desc))

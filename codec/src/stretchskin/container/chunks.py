@@ -19,9 +19,10 @@ def zstd_compressor() -> zstandard.ZstdCompressor:
                                     write_dict_id=False, threads=0)
 
 
-def header() -> bytes:
-    """Signature, version and flags (spec section 2): Version_Minor 2 for every file."""
-    return layout.SIGNATURE + layout.HEADER.pack(layout.VERSION_MAJOR, layout.VERSION_MINOR, 0)
+def header(minor: int = layout.VERSION_MINOR) -> bytes:
+    """Signature, version and flags (spec section 2): Version_Minor 3 for a file with particle
+    groups, 2 for every other."""
+    return layout.SIGNATURE + layout.HEADER.pack(layout.VERSION_MAJOR, minor, 0)
 
 
 def chunk(ctype: bytes, payload: bytes) -> bytes:
@@ -30,16 +31,26 @@ def chunk(ctype: bytes, payload: bytes) -> bytes:
 
 
 def assemble(fixed: list[tuple[bytes, bytes]], strm_head: bytes, blocks: list[tuple[int, int, bytes]],
-             residual: tuple[bytes, list[bytes]] | None = None) -> bytes:
+             residual: tuple[bytes, list[bytes]] | None = None,
+             groups: tuple[list[bytes], list[list[bytes]]] | None = None) -> bytes:
     """The whole archive from the payloads before STRM (``[(type, payload)]`` in order), the STRM
     payload's fixed part and the blocks ``[(first_frame, frame_count, FBLK payload)]``: the
     block index gets each FBLK chunk's file offset (spec section 8). With ``residual`` =
     (RSDL payload, [RBLK payload per block]) the file has a residual layer: RSDL after STRM and
-    each RBLK right after its FBLK (spec sections 3 and 15)."""
-    head = header()
+    each RBLK right after its FBLK (spec sections 3 and 15). With ``groups`` = ([PGRP payload],
+    [[PBLK payload] per block]) it has particle groups: the PGRP chunks after RSDL, each block's
+    PBLK chunks right after its RBLK (spec section 16)."""
+    head = header(layout.VERSION_MINOR_GROUPS if groups else layout.VERSION_MINOR)
     before = b"".join(chunk(t, p) for t, p in fixed)
     rsdl = b"" if residual is None else chunk(layout.RSDL, residual[0])
+    if groups and residual is None:
+        raise ValueError("particle groups need a residual layer")
+    rsdl += b"" if not groups else b"".join(chunk(layout.PGRP, p) for p in groups[0])
     rblks = [b""] * len(blocks) if residual is None else [chunk(layout.RBLK, p) for p in residual[1]]
+    if groups:
+        if len(groups[1]) != len(blocks):
+            raise ValueError(f"{len(blocks)} blocks but {len(groups[1])} lists of PBLK payloads")
+        rblks = [r + b"".join(chunk(layout.PBLK, p) for p in per) for r, per in zip(rblks, groups[1])]
     if len(rblks) != len(blocks):
         raise ValueError(f"{len(blocks)} blocks but {len(rblks)} residual blocks")
     offset = len(head) + len(before) + layout.CHUNK_OVERHEAD + layout.strm_entry_offset(len(blocks)) + len(rsdl)

@@ -12,7 +12,8 @@ from dataclasses import dataclass
 
 SIGNATURE = b"\x89SSK\r\n\x1a\n"
 VERSION_MAJOR = 1
-VERSION_MINOR = 2                              # what a writer writes, residual or not (spec section 2)
+VERSION_MINOR = 2                              # what a writer writes for a file without particle groups (spec 2)
+VERSION_MINOR_GROUPS = 3                       # ... and for a file with particle groups (1.3, spec section 16)
 VERSION_MINOR_CHECKSUM = 2                     # from this minor on every zstd frame has its checksum (spec 1)
 HEADER = struct.Struct("<BBH")                 # Version_Major, Version_Minor, Flags
 HEADER_SIZE = len(SIGNATURE) + HEADER.size     # 12
@@ -30,13 +31,15 @@ FBLK = b"FBLK"
 SEND = b"SEND"
 RSDL = b"RSDL"                                 # residual parameters (1.1, spec section 15)
 RBLK = b"RBLK"                                 # the residual of one block (1.1)
+PGRP = b"PGRP"                                 # one particle group (1.3, spec section 16)
+PBLK = b"PBLK"                                 # a moving group's residual for one block (1.3)
 #: Critical chunks that come once each, in this order, before the frame blocks (spec section 3).
 FIXED_ORDER = (META, BIND, BONE, SKIN, STRM)
 #: Every critical chunk type of the format (order: FIXED_ORDER, optional RSDL, FBLK [RBLK] x
 #: Block_Count, SEND).
-CRITICAL_TYPES = FIXED_ORDER + (RSDL, FBLK, RBLK, SEND)
+CRITICAL_TYPES = FIXED_ORDER + (RSDL, PGRP, FBLK, RBLK, PBLK, SEND)
 #: Chunks whose CRC a decoder may check when it decodes them rather than when it scans.
-LAZY_TYPES = (FBLK, RBLK)
+LAZY_TYPES = (FBLK, RBLK, PBLK)
 
 BONE_RECORD = struct.Struct("<i3f4f")          # Parent, Pivot, Orientation
 LOOSE_RECORD = struct.Struct("<I3f")           # Index, X, Y, Z
@@ -46,6 +49,9 @@ STRM_ENTRY = struct.Struct("<QII")             # Block_Offset, First_Frame, Bloc
 FBLK_HEAD = struct.Struct("<IIBB")             # First_Frame, Block_Frames, Predictor, Plane_Count
 RSDL_PAYLOAD = struct.Struct("<d8s")           # Max_Error, Reserved (spec 15.1)
 RBLK_HEAD = struct.Struct("<IIdBB3s3s")        # First_Frame, Block_Frames, Step, Predictor, Spatial, Width, Reserved
+PGRP_HEAD = struct.Struct("<BB2sId")           # Kind, Name_Size, Reserved, Count, Max_Error (spec 16.1)
+FIELD_SIZE = struct.Struct("<I")               # the Size before each of PGRP's four fields
+PBLK_HEAD = struct.Struct("<I")                # Group (spec 16.2)
 
 SCALE_NONE = 0                                 # Scale_Mode (spec 8)
 SCALE_AXIS = 1
@@ -64,6 +70,19 @@ SPATIAL_NONE, SPATIAL_PREVIOUS = 0, 1          # RBLK Spatial (spec 15.2)
 SPATIALS = (SPATIAL_NONE, SPATIAL_PREVIOUS)
 RESIDUAL_SUM_MAX = 1 << 30                     # |y| after the spatial running sum (spec 15.2)
 MAX_ZSTD_WINDOW = 1 << 23                      # Window_Size of every zstd frame (spec 1, 12)
+KIND_SURFACE, KIND_INTERIOR, KIND_CARRIED, KIND_STATIC = 0, 1, 2, 3    # PGRP Kind (spec 16.1)
+KINDS = {KIND_SURFACE: "surface", KIND_INTERIOR: "interior", KIND_CARRIED: "carried", KIND_STATIC: "static"}
+MOVING_KINDS = (KIND_INTERIOR, KIND_CARRIED)   # the kinds with a PBLK per block
+MAX_GROUPS = 255                               # PGRP chunks (spec 12)
+MAX_GROUP_COUNT = 1 << 24                      # Count of one group (spec 12)
+MAX_GROUP_NAME = 64                            # Name_Size (spec 16.1)
+SURFACE_NAME = "surface"                       # the surface group's name without a Kind 0 PGRP
+
+
+def pgrp_moving(payload) -> bool:
+    """Whether a PGRP chunk's payload has a PBLK per block: its Kind (first byte, an empty
+    payload counting as Kind 0) is 1 or 2 (spec section 3)."""
+    return len(payload) > 0 and payload[0] in MOVING_KINDS
 
 
 def strm_entry_offset(block: int) -> int:

@@ -160,6 +160,8 @@ class ChunkTable:
     minor: int
     payloads: dict       # type -> CRC-checked payload, for the critical chunks that occur once
     residuals: list      # RBLK ChunkRefs, one per block, when the file has RSDL; else empty
+    groups: list = field(default_factory=list)        # PGRP (ChunkRef, payload) in file order
+    group_blocks: list = field(default_factory=list)  # per block, its PBLK ChunkRefs (spec 16.2)
 
     @property
     def has_residual(self) -> bool:
@@ -175,41 +177,45 @@ def _expected(position: int, blocks: list, residual: bool) -> str:
     if position < len(layout.FIXED_ORDER):
         return layout.FIXED_ORDER[position].decode()
     if not blocks:
-        return "FBLK" if residual else "RSDL or FBLK"
+        return "PGRP or FBLK" if residual else "RSDL or FBLK"
     return "FBLK or SEND"
 
 
 class _Order:
     """Step 6 of spec section 3, one chunk at a time in file order: the chunks of
-    ``FIXED_ORDER`` once each, an optional RSDL, then FBLK chunks, each immediately followed by
-    its RBLK when RSDL is present, then SEND; ancillary chunks anywhere after META except
-    between an FBLK and its RBLK."""
+    ``FIXED_ORDER`` once each, an optional RSDL, with it PGRP chunks (at most 255), then FBLK
+    chunks, each immediately followed by its RBLK when RSDL is present and then by a PBLK for
+    each PGRP of Kind 1 or 2, then SEND; ancillary chunks anywhere after META except inside a
+    block's FBLK, RBLK and PBLK run."""
 
     def __init__(self, minor: int):
         self.minor = minor
         self.chunks, self.critical, self.blocks, self.residuals, self.payloads = [], {}, [], [], {}
+        self.groups, self.group_blocks = [], []
         self.position = 0                   # how many of FIXED_ORDER have been seen
-        self.need_rblk = False              # the previous chunk was an FBLK of a file with RSDL
+        self.need = []                      # the chunk types the current block still needs, in order
+        self.moving = 0                     # PGRP chunks of Kind 1 or 2 (spec section 3)
 
     def accept(self, ref: ChunkRef, payload) -> None:
         self.chunks.append(ref)
         critical = self.critical
         residual = layout.RSDL in critical
         fixed = len(layout.FIXED_ORDER)
+        need = self.need[0].decode() if self.need else None
+        where = "right after its FBLK" if need == "RBLK" else "after the block's RBLK"
         if not layout.is_critical(ref.type):
             if not self.chunks[:-1]:
                 raise ChunkOrderError(f"expected chunk META first, found ancillary {ref.name}", offset=ref.offset)
-            if self.need_rblk:
-                raise ChunkOrderError(f"expected chunk RBLK right after its FBLK, found ancillary {ref.name}",
-                                      offset=ref.offset)
+            if need:
+                raise ChunkOrderError(f"expected chunk {need} {where}, found ancillary {ref.name}", offset=ref.offset)
         elif ref.type not in layout.CRITICAL_TYPES:
             raise UnknownCriticalChunkError(f"critical chunk {ref.name} is not defined by format 1.{self.minor}",
                                             offset=ref.offset)
-        elif self.need_rblk:
-            if ref.type != layout.RBLK:
-                raise ChunkOrderError(f"expected chunk RBLK right after its FBLK, found {ref.name}", offset=ref.offset)
-            self.residuals.append(ref)
-            self.need_rblk = False
+        elif need:
+            if ref.type.decode() != need:
+                raise ChunkOrderError(f"expected chunk {need} {where}, found {ref.name}", offset=ref.offset)
+            (self.residuals if ref.type == layout.RBLK else self.group_blocks[-1]).append(ref)
+            self.need.pop(0)
         elif self.position < fixed and ref.type == layout.FIXED_ORDER[self.position]:
             critical[ref.type] = ref
             self.payloads[ref.type] = payload
@@ -217,17 +223,25 @@ class _Order:
         elif self.position == fixed and ref.type == layout.RSDL and not self.blocks and not residual:
             critical[ref.type] = ref
             self.payloads[ref.type] = payload
+        elif self.position == fixed and ref.type == layout.PGRP and residual and not self.blocks:
+            if len(self.groups) == layout.MAX_GROUPS:
+                raise LimitError(f"more than {layout.MAX_GROUPS} PGRP chunks", offset=ref.offset)
+            self.groups.append((ref, payload))
+            self.moving += layout.pgrp_moving(payload)
         elif self.position == fixed and ref.type == layout.FBLK:
             self.blocks.append(ref)
-            self.need_rblk = residual
+            self.group_blocks.append([])
+            self.need = ([layout.RBLK] + [layout.PBLK] * self.moving) if residual else []
         elif ref.type == layout.SEND and self.blocks:
             critical[ref.type] = ref
         else:
-            raise ChunkOrderError(f"expected chunk {_expected(self.position, self.blocks, residual)}, found {ref.name}",
-                                  offset=ref.offset)
+            hint = " (PGRP needs a file with RSDL, before the first FBLK)" if ref.type == layout.PGRP else ""
+            raise ChunkOrderError(f"expected chunk {_expected(self.position, self.blocks, residual)}, found "
+                                  f"{ref.name}{hint}", offset=ref.offset)
 
     def table(self) -> ChunkTable:
-        return ChunkTable(self.chunks, self.critical, self.blocks, self.minor, self.payloads, self.residuals)
+        return ChunkTable(self.chunks, self.critical, self.blocks, self.minor, self.payloads, self.residuals,
+                          self.groups, self.group_blocks)
 
 
 def _check_send(src: Source, ref: ChunkRef) -> None:
@@ -392,8 +406,8 @@ class _BlockIndex:
     request on first use and checked: an FBLK chunk at Block_Offset[b], its RBLK right after
     when the file has RSDL, then only ancillary chunks (CRC checked) up to the next block."""
 
-    def __init__(self, src: RangeSource, limits: layout.Limits, offsets: list[int], residual: bool):
-        self.src, self.limits, self.offsets, self.residual = src, limits, offsets, residual
+    def __init__(self, src: RangeSource, limits: layout.Limits, offsets: list[int], residual: bool, moving: int):
+        self.src, self.limits, self.offsets, self.residual, self.moving = src, limits, offsets, residual, moving
         self.end = src.size - layout.CHUNK_OVERHEAD                # where SEND starts
         self.refs: dict[int, tuple] = {}
 
@@ -401,7 +415,7 @@ class _BlockIndex:
         return self.offsets[b], self.offsets[b + 1] if b + 1 < len(self.offsets) else self.end
 
     def locate(self, b: int) -> tuple:
-        """(FBLK ref, RBLK ref or None) of block ``b``, its bytes in the source's cache."""
+        """(FBLK ref, RBLK ref or None, [PBLK refs]) of block ``b``, its bytes in the source's cache."""
         lo, hi = self.range(b)
         self.src.fetch(lo, hi - lo)
         if b not in self.refs:
@@ -419,19 +433,25 @@ class _BlockIndex:
         fblk = read_chunk_head(src, lo, limits)
         if fblk.type != layout.FBLK or fblk.end > hi:
             return None
-        at, rblk = fblk.end, None
+        at, rblk, pblks = fblk.end, None, []
         if self.residual:
             rblk = read_chunk_head(src, at, limits)
             if rblk.type != layout.RBLK or rblk.end > hi:
                 return None
             at = rblk.end
+        for _ in range(self.moving):
+            ref = read_chunk_head(src, at, limits)
+            if ref.type != layout.PBLK or ref.end > hi:
+                return None
+            pblks.append(ref)
+            at = ref.end
         while at < hi:
             ref = read_chunk_head(src, at, limits)
             if layout.is_critical(ref.type) or ref.end > hi:
                 return None
             check_crc(src, ref)
             at = ref.end
-        return fblk, rblk
+        return fblk, rblk, pblks
 
     def _disagree(self):
         """The chunks and the index disagree: the whole file is scanned, as a local file is,
@@ -447,7 +467,8 @@ class _BlockIndex:
 
 
 class _IndexedRefs:
-    """``table.blocks`` (``which`` 0) or ``table.residuals`` (1) of an :class:`IndexedTable`."""
+    """``table.blocks`` (``which`` 0), ``table.residuals`` (1) or ``table.group_blocks`` (2) of an
+    :class:`IndexedTable`."""
 
     def __init__(self, index: _BlockIndex, which: int):
         self.index, self.which = index, which
@@ -527,8 +548,9 @@ def scan_indexed(src: RangeSource, limits: layout.Limits) -> ChunkTable:
     src.fetch(send, layout.CHUNK_OVERHEAD)
     if bytes(src.read(send, layout.CHUNK_OVERHEAD)) != SEND_CHUNK:
         return _scan_in_full(src, limits)
-    index = _BlockIndex(src, limits, offsets, layout.RSDL in order.critical)
+    index = _BlockIndex(src, limits, offsets, layout.RSDL in order.critical, order.moving)
     send_ref = ChunkRef(layout.SEND, send, 0)
     order.critical[layout.SEND] = send_ref
     return IndexedTable(order.chunks + [send_ref], order.critical, _IndexedRefs(index, 0), minor, order.payloads,
-                        _IndexedRefs(index, 1) if index.residual else [], index)
+                        _IndexedRefs(index, 1) if index.residual else [], order.groups, _IndexedRefs(index, 2),
+                        index)

@@ -19,6 +19,7 @@ from ..geometry import quat_to_matrix
 from ..model import Motion, Rig
 from .bindpose import decode_bind_pose
 from .bones import parse_bones
+from .groups import Group, parse_groups, parse_pblk, stream_pblk
 from .meta import frame_times, parse_meta, source_ids
 from .motion import affine, reconstruct
 from .residual import parse_rblk, parse_rsdl, stream_rblk
@@ -47,6 +48,7 @@ class SectionSizes:
     other: int
     total: int
     residual: int = 0      # RSDL and the RBLK chunks (spec section 15)
+    groups: int = 0        # the PGRP and PBLK chunks (spec section 16)
 
 
 class Archive:
@@ -55,7 +57,9 @@ class Archive:
     Attributes: ``rig`` (:class:`Rig`), ``metadata`` (dict), ``frame_count``, ``times``,
     ``version`` ((major, minor)), ``chunks`` (chunk table), ``bytes_read`` (so far),
     ``max_error`` (the bound every decoded coordinate meets, spec section 15; None for an archive
-    without a residual layer, whose error is what the skin leaves).
+    without a residual layer, whose error is what the skin leaves), ``groups`` (the particle
+    groups, spec section 16: the surface first, then the others; a file without PGRP chunks has
+    the surface alone).
     """
 
     def __init__(self, src: Source, limits: layout.Limits, verify: bool):
@@ -101,6 +105,11 @@ class Archive:
             self._prediction = ResidualPrediction(bp.vertices, idx, wq.astype(np.float64) / wmax, b, bp.storage_order)
         else:
             self._skinner = Skinner(bp.vertices, idx, wq.astype(np.float64) / wmax, b)
+        surface_ids = source_ids(self.metadata)
+        surface_ids = np.arange(n) if surface_ids is None else surface_ids
+        self.groups: list[Group] = parse_groups(table.groups, n, b, surface_ids, self.max_error, limits, table.minor)
+        self._moving = {g.index: j for j, g in enumerate(g for g in self.groups if g.moving)}
+        self._group_predictions: dict = {}
         self.frame_count = f
         self.times = frame_times(self.metadata)
         self._cache = (None, None)
@@ -110,6 +119,9 @@ class Archive:
                 self._block_values(i, 0, 0)
                 if self.has_residual:
                     self._block_residual(i, 0, 0)
+                for g in self.groups:
+                    if g.moving:
+                        self._group_residual(i, g, 0, 0)
 
     # -- blocks ---------------------------------------------------------------------------
     # A block whose payload, or what the whole-block path makes of it, exceeds STREAM_BYTES is
@@ -155,6 +167,48 @@ class Archive:
                                                   self.max_error, self.limits, self.version[1]))
         step, q = self._residual_cache[1]
         return step, q[lo:hi]
+
+    def _group_residual(self, i: int, g: Group, lo: int = 0, hi: int | None = None) -> tuple[float, np.ndarray]:
+        """(Step, q [hi - lo, 3, G]) of moving group ``g`` in block ``i`` (its PBLK, spec 16.2)."""
+        ref, h = self._table.group_blocks[i][self._moving[g.index]], self.header
+        first, n = int(h.first_frames[i]), int(h.block_frames[i])
+        hi = n if hi is None else hi
+        if self._streamed(ref, n * 3 * g.count * 8):
+            return stream_pblk(self._src, ref.payload_offset, ref.length, g, first, n, self.limits, self.version[1],
+                               lo, hi)
+        step, q = parse_pblk(read_payload(self._src, ref), ref.payload_offset, g, first, n, self.limits,
+                             self.version[1])
+        return step, q[lo:hi]
+
+    def group(self, group) -> Group:
+        """The group named ``group`` (a str) or at place ``group`` (an int) of :attr:`groups`."""
+        if isinstance(group, str):
+            for g in self.groups:
+                if g.name == group:
+                    return g
+            raise KeyError(f"no group named {group!r}; the archive has {', '.join(g.name for g in self.groups)}")
+        if not isinstance(group, (int, np.integer)) or not 0 <= group < len(self.groups):
+            raise IndexError(f"group {group!r} is not one of 0..{len(self.groups) - 1}")
+        return self.groups[int(group)]
+
+    def _group_frames(self, g: Group, start: int, stop: int, residual: bool) -> np.ndarray:
+        """Frames ``start:stop`` of a group other than the surface (spec 16.3), float32 [n, G, 3]."""
+        if g.kind == layout.KIND_STATIC:
+            return np.broadcast_to(g.positions, (stop - start, g.count, 3)).copy()
+        pred = self._group_predictions.get(g.index)
+        if pred is None:
+            pred = ResidualPrediction(g.positions, g.weights[0], g.weights[1], self.rig.bone_count,
+                                      np.arange(g.count))
+            self._group_predictions[g.index] = pred
+        out = np.empty((stop - start, g.count, 3), dtype=np.float32)
+        for i, lo, hi, first in self._blocks_in(start, stop):
+            _, t, _, a = self._block_motion(i, lo, hi)
+            p = pred.predict(affine(a, t, self._pivots, first), first)
+            if residual:
+                step, q = self._group_residual(i, g, lo, hi)
+                p += step * q
+            pred.output(p, out[first - start:first - start + hi - lo])
+        return out
 
     def _reconstruct(self, q: np.ndarray):
         h = self.header
@@ -214,12 +268,18 @@ class Archive:
             out.append(affine(a, t, self._pivots, first))
         return np.concatenate(out) if out else np.zeros((0, self.rig.bone_count, 3, 4))
 
-    def frames(self, start: int = 0, stop: int | None = None, *, residual: bool = True) -> np.ndarray:
+    def frames(self, start: int = 0, stop: int | None = None, *, residual: bool = True, group=0) -> np.ndarray:
         """Decoded vertex positions, float32 [stop - start, N, 3], in the input's vertex order.
 
         With a residual layer every coordinate is within :attr:`max_error` of the original;
-        ``residual=False`` gives the skinned prediction alone (what GPU skinning shows)."""
+        ``residual=False`` gives the skinned prediction alone (what GPU skinning shows).
+        ``group`` (a name or a place in :attr:`groups`; default the surface) gives that particle
+        group's positions instead, [stop - start, G, 3] in the group's order (its ``ids``), each
+        within the group's ``max_error``."""
         start, stop = self._range(start, stop)
+        g = self.group(group)
+        if g is not self.groups[0]:
+            return self._group_frames(g, start, stop, residual)
         out = np.empty((stop - start, self.rig.vertex_count, 3), dtype=np.float32)
         batch, at = [], start
         for part in self._blocks_in(start, stop):
@@ -262,13 +322,13 @@ class Archive:
                 self._prediction.output(step * q, out[first - start:first - start + hi - lo])
         return out
 
-    def frame(self, i: int) -> np.ndarray:
-        """Decoded vertex positions of frame ``i``, float32 [N, 3]."""
+    def frame(self, i: int, *, group=0) -> np.ndarray:
+        """Decoded positions of frame ``i``, float32 [N, 3] (a group's: [G, 3])."""
         if not isinstance(i, (int, np.integer)):
             raise TypeError("frame index must be an integer")
         if i < 0:
             i += self.frame_count
-        return self.frames(i, i + 1)[0]
+        return self.frames(i, i + 1, group=group)[0]
 
     def iter_blocks(self):
         """Yield (first_frame, positions [n, N, 3]) block by block."""
@@ -291,7 +351,7 @@ class Archive:
 
     def section_sizes(self) -> SectionSizes:
         size = {t: 0 for t in (layout.META, layout.BIND, layout.BONE, layout.SKIN, layout.STRM, layout.FBLK,
-                               layout.RSDL, layout.RBLK)}
+                               layout.RSDL, layout.RBLK, layout.PGRP, layout.PBLK)}
         other = 0
         for ref in self.chunks:
             n = layout.CHUNK_OVERHEAD + ref.length
@@ -301,7 +361,7 @@ class Archive:
                 other += n
         return SectionSizes(layout.HEADER_SIZE, size[layout.META], size[layout.BIND], size[layout.BONE],
                             size[layout.SKIN], size[layout.STRM], size[layout.FBLK], other, self._src.size,
-                            size[layout.RSDL] + size[layout.RBLK])
+                            size[layout.RSDL] + size[layout.RBLK], size[layout.PGRP] + size[layout.PBLK])
 
     def close(self):
         self._src.close()

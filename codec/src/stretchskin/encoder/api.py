@@ -36,6 +36,7 @@ from ..errors import InputError
 from ..geometry import quat_to_matrix
 from ..ingest import Source, from_arrays
 from ..model import Motion, Rig
+from . import groups as grp
 from . import quantize as qz
 from . import skeleton as sk
 from . import stretch as st
@@ -78,6 +79,10 @@ class EncodeOptions:
     sample_frames: int = 64
     refine_iterations: int = 5
     bone_sweeps: int | None = None         # None: 0 for a chain (no gain with its 2 influences), 2 for clusters
+    groups: bool = True                    # keep the input's particle groups (interior, liquid, boundary)
+    group_max_error: dict | None = None    # group name -> its bound in scene units (default: max_error)
+    group_max_error_rel: dict | None = None  # group name -> its bound as a fraction of the bbox diagonal
+    group_weighting: str = "surface"       # surface | bone (encoder.groups.WEIGHTINGS; docs/groups.md)
 
     def check(self) -> "EncodeOptions":
         def bad(what, value):
@@ -103,6 +108,14 @@ class EncodeOptions:
             bad(f"block_frames (expected an integer 1..{max_block})", self.block_frames)
         if self.up is not None and (np.shape(self.up) != (3,) or np.linalg.norm(self.up) == 0):
             bad("up (expected 3 numbers, not all zero)", self.up)
+        for name in ("group_max_error", "group_max_error_rel"):
+            v = getattr(self, name)
+            if v is not None and not (isinstance(v, dict) and all(
+                    isinstance(k, str) and isinstance(e, (int, float)) and math.isfinite(e) and e > 0
+                    for k, e in v.items())):
+                bad(f"{name} (expected a map of group names to numbers > 0)", v)
+        if self.group_weighting not in grp.WEIGHTINGS:
+            bad(f"group_weighting (expected {' or '.join(grp.WEIGHTINGS)})", self.group_weighting)
         return self
 
 
@@ -498,6 +511,25 @@ def _residual_report(coder, rest: RestPose, measured: bool, outliers: list[int])
     return out
 
 
+def _groups_report(prep: Prepared, writer: ArchiveWriter, size: int, frame_count: int) -> list[dict]:
+    """Per group: kind, count, bound, bytes (a group's PGRP and PBLK chunks; the surface's, the
+    rest of the file) and bits per particle per frame; a moving group's measured error."""
+    out, coders = [], iter(writer.group_coders)
+    for g in prep.groups:
+        row = {"name": g.name, "kind": layout.KINDS[g.kind], "count": g.count, "bound": g.max_error,
+               "bytes": len(g.payload) + layout.CHUNK_OVERHEAD}
+        if g.moving:
+            coder = next(coders)
+            row["bytes"] += coder.stats.bytes + layout.CHUNK_OVERHEAD * len(writer._group_residuals)
+            if coder.measure is not None:
+                row["max_abs_error"] = coder.measure.max_abs
+        out.append(row)
+    out[0]["bytes"] = size - sum(r["bytes"] for r in out[1:])
+    for row in out:
+        row["bits_per_particle_frame"] = 8 * row["bytes"] / (row["count"] * frame_count)
+    return out
+
+
 #: Frames of the trial encodes that choose between skins (the first ones of the input; see
 #: :func:`choose_influences` for why 48).
 TRIAL_FRAMES = 48
@@ -582,6 +614,8 @@ class Prepared:
     trial: dict
     setup_seconds: float               # the rig (stages 1-2)
     seconds: float                     # stages 1-3
+    groups: list = field(default_factory=list)     # encoder.groups.EncodedGroup, in PGRP order
+    group_sources: list = field(default_factory=list)   # the GroupSource of each moving group, in order
 
     @property
     def block_frames(self) -> int:
@@ -605,7 +639,8 @@ class Prepared:
         opts = self.opts
         return ArchiveWriter(self.rb.rig, self.steps, has_scale=self.plan.mode != "none", metadata=metadata,
                              block_frames=self.block_frames, weight_bits=opts.weight_bits, bind_pose=self.rest.bind,
-                             max_error=self.rest.max_error if opts.residual else None, first_frame=first_frame)
+                             max_error=self.rest.max_error if opts.residual else None, first_frame=first_frame,
+                             groups=self.groups)
 
 
 @dataclass
@@ -620,6 +655,7 @@ class EncodedRange:
     measured: _Measure | None
     flagged: set
     fit_seconds: float
+    group_stats: list = field(default_factory=list)    # per moving group: (ResidualStats, ErrorAccumulator)
 
 
 def prepare(source: Source, options: EncodeOptions | None = None, *, times=None, progress=None) -> Prepared:
@@ -644,8 +680,48 @@ def prepare(source: Source, options: EncodeOptions | None = None, *, times=None,
     bar.passes(2 if curvature_pass else 1, "stretching model" if curvature_pass else "fitting")
     plan = plan_stretch(fitting, rb, opts, scene_unit, sample, bar)
     steps = qz.steps_for_error(rb.rig, rest.skin_error, None if plan.mode == "none" else plan.max_scale)
+    groups, moving = prepare_groups(source, rb, rest, opts)
     return Prepared(source, opts, frame_times, cleaner, rest, rb, plan, steps, scene_unit, trial, setup_seconds,
-                    time.perf_counter() - t_start)
+                    time.perf_counter() - t_start, groups, moving)
+
+
+def group_bound(name: str, rest: RestPose, opts: EncodeOptions) -> float:
+    """A group's bound: its own (``group_max_error``, ``group_max_error_rel``) or the archive's."""
+    if opts.group_max_error and name in opts.group_max_error:
+        return float(opts.group_max_error[name])
+    if opts.group_max_error_rel and name in opts.group_max_error_rel:
+        return float(opts.group_max_error_rel[name]) * rest.bbox_diagonal
+    return rest.max_error
+
+
+def prepare_groups(source: Source, rb: RigBuild, rest: RestPose, opts: EncodeOptions) -> tuple[list, list]:
+    """The PGRP payloads of the input's particle groups (spec section 16), the surface's first,
+    and the sources of the moving ones; none without a residual layer or with ``groups`` off."""
+    if not (opts.groups and opts.residual and source.groups):
+        return [], []
+    names = [source.surface_name] + [g.name for g in source.groups]
+    unknown = set(opts.group_max_error or {}) | set(opts.group_max_error_rel or {})
+    unknown -= set(names)
+    if unknown:
+        raise InputError(f"{source.name}: no group named {', '.join(sorted(unknown))}; the input has "
+                         f"{', '.join(names)}")
+    if len(set(names)) != len(names):
+        raise InputError(f"{source.name}: group names must differ, found {names}")
+    if len(names) > layout.MAX_GROUPS:
+        raise InputError(f"{source.name}: {len(names)} groups, at most {layout.MAX_GROUPS}")
+    surface_bound = group_bound(source.surface_name, rest, opts)
+    if surface_bound != rest.max_error:
+        raise InputError(f"{source.name}: the surface's bound is the archive's (max_error), not a group bound")
+    encoded = [grp.EncodedGroup(source.surface_name, layout.KIND_SURFACE, 0, rb.rig.vertex_count, rest.max_error,
+                                grp.surface_payload(source.surface_name, rb.rig.vertex_count, rest.max_error,
+                                                    source.attribute), None, None)]
+    moving = []
+    for i, gs in enumerate(source.groups, start=1):
+        encoded.append(grp.encode_group(gs, i, rb.rig, group_bound(gs.name, rest, opts),
+                                        weighting=opts.group_weighting, weight_size=opts.weight_bits // 8))
+        if encoded[-1].moving:
+            moving.append(gs)
+    return encoded, moving
 
 
 def encode_range(prep: Prepared, start: int, stop: int, *, measure: bool = True, progress=None) -> EncodedRange:
@@ -658,21 +734,24 @@ def encode_range(prep: Prepared, start: int, stop: int, *, measure: bool = True,
     opts, source, cleaner = prep.opts, prep.source, prep.cleaner
     writer = prep.writer(first_frame=start)
     if measure and writer.residual is not None:
-        writer.residual.measure = metrics.ErrorAccumulator()
+        for coder in [writer.residual] + writer.group_coders:
+            coder.measure = metrics.ErrorAccumulator()
     measured = _Measure(prep.rb, prep.plan) if measure else None
     fit_seconds = 0.0
     for s0, block in source.chunks(opts.chunk_frames, start, stop):
         t0 = time.perf_counter()
         motion = fit_chunk(prep.rb, prep.plan, s0, cleaner(block)[0], prep.frame_times[s0:s0 + len(block)], opts)
         fit_seconds += time.perf_counter() - t0
-        decoded = writer.add(motion, positions=block if opts.residual else None)
+        group_x = [g.frames(s0, s0 + len(block)) for g in prep.group_sources]
+        decoded = writer.add(motion, positions=block if opts.residual else None, groups=group_x)
         if measured is not None:
             measured.add(s0, block, motion, decoded)
         if progress is not None:
             progress.update(len(block))
     coder = writer.residual
     return EncodedRange(start, stop, writer.take_blocks(), None if coder is None else coder.stats,
-                        None if coder is None else coder.measure, measured, set(cleaner.flagged), fit_seconds)
+                        None if coder is None else coder.measure, measured, set(cleaner.flagged), fit_seconds,
+                        [(c.stats, c.measure) for c in writer.group_coders])
 
 
 def _collect(writer: ArchiveWriter, parts: list[EncodedRange]) -> tuple[_Measure | None, set, float]:
@@ -691,11 +770,13 @@ def _collect(writer: ArchiveWriter, parts: list[EncodedRange]) -> tuple[_Measure
             else:
                 measured.merge(part.measured)
         if coder is not None:
-            coder.stats.merge(part.residual_stats)
-            if part.residual_measure is not None:
-                if coder.measure is None:
-                    coder.measure = metrics.ErrorAccumulator()
-                coder.measure.merge(part.residual_measure)
+            for c, (stats, measure) in zip([coder] + writer.group_coders,
+                                           [(part.residual_stats, part.residual_measure)] + part.group_stats):
+                c.stats.merge(stats)
+                if measure is not None:
+                    if c.measure is None:
+                        c.measure = metrics.ErrorAccumulator()
+                    c.measure.merge(measure)
     return measured, flagged, fit_seconds
 
 
@@ -742,6 +823,8 @@ def encode_source(source: Source, path=None, options: EncodeOptions | None = Non
         report.update(measured.report(rest.bbox_diagonal))
     if writer.residual is not None:
         report.update(_residual_report(writer.residual, rest, measured is not None, sorted(flagged)))
+    if prep.groups:
+        report["groups"] = _groups_report(prep, writer, len(data), source.frame_count)
     return EncodeResult(None if path is not None else data, Path(path) if path is not None else None, rb.rig, report)
 
 

@@ -80,13 +80,15 @@ class ResidualCoder:
     vertex order) and the prediction ``p`` of ``prediction`` (float64 [n, 3, N], storage order:
     :class:`stretchskin.decode.skinning.ResidualPrediction`, the reference decoder's own)."""
 
-    def __init__(self, max_error: float, prediction: ResidualPrediction, rest_magnitude: float):
+    def __init__(self, max_error: float, prediction: ResidualPrediction, rest_magnitude: float, *,
+                 prefix: bytes = b""):
         if not (math.isfinite(max_error) and 0 < max_error <= layout.MAX_MAGNITUDE):
             raise InputError(f"max_error must be a finite number > 0 and at most 2^48, got {max_error!r}")
         self.max_error = float(max_error)
         self.prediction = prediction
         self.sigma = prediction.storage_order
         self.rest_magnitude = float(rest_magnitude)
+        self.prefix = prefix               # bytes before the RBLK layout (a PBLK's Group, spec 16.2)
         self.stats = ResidualStats()
         self.measure = None                # a metrics.ErrorAccumulator, to measure what decodes
         self._pool = None
@@ -116,7 +118,7 @@ class ResidualCoder:
         predictor, spatial = self._choose(q3)
         widths, data = _planes(q3, predictor, spatial)
         n = x.shape[0]
-        head = layout.RBLK_HEAD.pack(first, n, step, predictor, spatial, bytes(widths), b"\0\0\0")
+        head = self.prefix + layout.RBLK_HEAD.pack(first, n, step, predictor, spatial, bytes(widths), b"\0\0\0")
         st = self.stats
         st.max_abs_residual = max(st.max_abs_residual, float(np.abs(r).max(initial=0)))
         if self.measure is not None:

@@ -15,7 +15,7 @@ Rate control is :func:`stretchskin.encoder.quantize.plan`; the payloads are
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +33,7 @@ from ..geometry import quat_to_matrix
 from ..model import Motion, Rig
 from . import payloads
 from .bindpose import EncodedBindPose, encode_bind_pose
+from .groups import pblk_coder
 from .quantize import DEFAULT_BIND_BITS, ChainQuantizer, Steps, plan
 from .residual import ResidualCoder
 
@@ -54,7 +55,7 @@ class ArchiveWriter:
     def __init__(self, rig: Rig, steps: Steps, *, has_scale: bool, metadata: dict | None = None,
                  block_frames: int = DEFAULT_BLOCK_FRAMES, weight_bits: int = 8,
                  bind_pose: EncodedBindPose | None = None, bind_bits: int = DEFAULT_BIND_BITS,
-                 max_error: float | None = None, first_frame: int = 0):
+                 max_error: float | None = None, first_frame: int = 0, groups: list | None = None):
         max_block = layout.HARD_LIMITS.max_block_frames
         if not isinstance(block_frames, int) or not 1 <= block_frames <= max_block:
             raise InputError(f"block_frames must be an integer in 1..{max_block}, got {block_frames!r}")
@@ -75,6 +76,11 @@ class ArchiveWriter:
         self._quantize = _quantizer(self._bone, rig.bone_count, steps, has_scale)
         self._blocks: list[tuple[int, int, bytes]] = []
         self._residuals: list[bytes] = []
+        self.groups = list(groups or [])        # encoder.groups.EncodedGroup, in PGRP order (spec 16)
+        self._group_residuals: list[list] = []  # per block, its PBLK payloads
+        self.group_coders = []
+        if self.groups and max_error is None:
+            raise InputError("particle groups need a residual layer (a bound)")
         self._pending = None
         self._times = []
         self.first_frame = int(first_frame)     # the number of the first frame added
@@ -94,15 +100,17 @@ class ArchiveWriter:
                                               self.rig.bone_count, self._bind.storage_order)
         rest = float(np.abs(self.rig.vertices.astype(np.float64)).max())
         self.residual = ResidualCoder(max_error, self._prediction, rest)
+        self.group_coders = [pblk_coder(g, self.rig.bone_count) for g in self.groups if g.moving]
 
     @property
     def static_bytes(self) -> int:
         """Payload bytes stored once whatever the frame count: bind pose, bones, weights."""
         return len(self._bind.payload) + len(self._bone) + len(self._skin)
 
-    def add(self, motion: Motion, positions=None) -> Motion:
+    def add(self, motion: Motion, positions=None, groups=None) -> Motion:
         """Quantize and store frames; returns their decoded motion. With a residual layer,
-        ``positions`` [n, N, 3] are the input frames the motion was fitted to."""
+        ``positions`` [n, N, 3] are the input frames the motion was fitted to, and ``groups``
+        the frames [n, G, 3] of each moving particle group, in PGRP order."""
         if motion.bone_count != self.rig.bone_count:
             raise InputError(f"motion has {motion.bone_count} bones, the rig {self.rig.bone_count}")
         if (motion.scales is not None) != self.has_scale:
@@ -117,10 +125,18 @@ class ArchiveWriter:
         if positions is not None and np.shape(positions) != (motion.frame_count, self.rig.vertex_count, 3):
             raise InputError(f"positions: expected [{motion.frame_count}, {self.rig.vertex_count}, 3], "
                              f"found {list(np.shape(positions))}", frame=self.frame_count)
+        groups = list(groups or [])
+        if len(groups) != len(self.group_coders):
+            raise InputError(f"expected the frames of {len(self.group_coders)} moving groups, found {len(groups)}")
+        for coder, gx in zip(self.group_coders, groups):
+            if np.shape(gx) != (motion.frame_count, len(coder.sigma), 3):
+                raise InputError(f"group frames: expected [{motion.frame_count}, {len(coder.sigma)}, 3], found "
+                                 f"{list(np.shape(gx))}", frame=self.frame_count)
         q, decoded = self._quantize(motion, self.first_frame + self.frame_count)
         self._times.append(np.asarray(motion.times))
         parts = [q] if positions is None else [q, decoded.rotations, decoded.translations,
                                                decoded.scales, np.asarray(positions, dtype=np.float32)]
+        parts += [np.asarray(gx, dtype=np.float32) for gx in groups]
         if self._pending is not None:
             parts = [p if p is None else np.concatenate([old, p]) for old, p in zip(self._pending, parts)]
         start, total = 0, len(q) + (0 if self._pending is None else len(self._pending[0]))
@@ -138,11 +154,16 @@ class ArchiveWriter:
         first = self.first_frame + sum(count for _, count, _ in self._blocks)
         self._blocks.append((first, len(q), payloads.block_payload(q, first)))
         if self.residual is not None:
-            _, g, t, s, x = parts
+            _, g, t, s, x, *group_x = parts
             m = affine(linear_parts(g, s, self._orient), t, self._pivots, first)
             prediction = self._prediction.predict(m, first)
-            payload, _ = self.residual.block(x, prediction, first, float(np.abs(m[..., 3]).max()))
+            translation = float(np.abs(m[..., 3]).max())
+            payload, _ = self.residual.block(x, prediction, first, translation)
             self._residuals.append(payload)
+            if self.groups:
+                self._group_residuals.append([coder.block(gx, coder.prediction.predict(m, first), first,
+                                                          translation)[0]
+                                              for coder, gx in zip(self.group_coders, group_x)])
 
     def take_blocks(self) -> "EncodedBlocks":
         """The blocks coded so far (the last one possibly short) and their frame times; for
@@ -150,7 +171,7 @@ class ArchiveWriter:
         self._flush()
         self._settle()
         return EncodedBlocks(self.first_frame, self._blocks, self._residuals,
-                             np.concatenate(self._times) if self._times else np.zeros(0))
+                             np.concatenate(self._times) if self._times else np.zeros(0), self._group_residuals)
 
     def add_blocks(self, part: "EncodedBlocks") -> None:
         """Append blocks that a writer with the same rig, steps and options coded from frame
@@ -165,8 +186,11 @@ class ArchiveWriter:
         if len(part.times) and self._times and part.times[0] <= self._times[-1][-1]:
             raise InputError(f"times must increase across chunks: {part.times[0]} after {self._times[-1][-1]}",
                              frame=part.first_frame)
+        if len(part.group_residuals) != (len(part.blocks) if self.groups else 0):
+            raise InputError("appended blocks must have the PBLK payloads of this archive's groups")
         self._blocks.extend(part.blocks)
         self._residuals.extend(part.residuals)
+        self._group_residuals.extend(part.group_residuals)
         if len(part.times):
             self._times.append(np.asarray(part.times))
         self.frame_count += len(part.times)
@@ -181,6 +205,10 @@ class ArchiveWriter:
         if self.residual is not None:
             self._residuals = self.residual.settle(self._residuals)
             self.residual.close()
+            for j, coder in enumerate(self.group_coders):
+                for per, payload in zip(self._group_residuals, coder.settle([p[j] for p in self._group_residuals])):
+                    per[j] = payload
+                coder.close()
 
     def finish(self) -> bytes:
         """The whole archive."""
@@ -196,8 +224,9 @@ class ArchiveWriter:
         head = payloads.strm_head(self.frame_count, len(self._blocks), self.steps, self.has_scale)
         if self.residual is None:
             return assemble(fixed, head, self._blocks)
+        groups = ([g.payload for g in self.groups], self._group_residuals) if self.groups else None
         return assemble(fixed, head, self._blocks, residual=(payloads.rsdl_payload(self.residual.max_error),
-                                                             self._residuals))
+                                                             self._residuals), groups=groups)
 
 
 @dataclass
@@ -208,6 +237,7 @@ class EncodedBlocks:
     blocks: list
     residuals: list
     times: np.ndarray
+    group_residuals: list = field(default_factory=list)     # per block, its PBLK payloads
 
 
 def _plan(rig: Rig, motion: Motion, quantization: dict) -> tuple[Steps, int, bool]:

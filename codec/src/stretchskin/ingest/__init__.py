@@ -38,6 +38,58 @@ DEFAULT_FPS = 30.0                  # frame rate of inputs without frame times
 UP_AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
 
 
+GROUP_KINDS = ("interior", "carried", "static")     # the kinds a source's particle groups may have
+
+
+@dataclass(frozen=True)
+class GroupSource:
+    """A particle group of an input besides the surface (spec section 16): ``count`` particles
+    with their ``ids`` in the producer's numbering (Sibernetic particle indices), an optional
+    per-particle ``attribute`` (Sibernetic's type code) and frames read on demand: ``reader(a, b)``
+    gives float32 [b - a, count, 3]; a ``static`` group is read only at frame 0 (Sibernetic logs
+    its boundary once). ``kind``: interior (the body's own particles inside the surface),
+    carried (particles the body carries along, e.g. liquid) or static."""
+
+    name: str
+    kind: str
+    ids: np.ndarray = field(repr=False)
+    reader: Callable[[int, int], np.ndarray] = field(repr=False)
+    attribute: np.ndarray | None = field(default=None, repr=False)
+
+    @property
+    def count(self) -> int:
+        return len(self.ids)
+
+    def frames(self, start: int, stop: int) -> np.ndarray:
+        block = np.asarray(self.reader(start, stop), dtype=np.float32)
+        if block.shape != (stop - start, self.count, 3):
+            raise InputError(f"group {self.name!r}: expected frames [{stop - start}, {self.count}, 3], found "
+                             f"{list(block.shape)}", frame=start)
+        bad = ~np.isfinite(block) | (np.abs(block) > MAX_COORDINATE)
+        if bad.any():
+            f, i, _ = np.argwhere(bad)[0]
+            raise InputError(f"group {self.name!r}: particle {int(self.ids[i])} has a coordinate that is not finite "
+                             f"or beyond 2^48", frame=start + int(f))
+        return block
+
+
+def check_group(group: GroupSource, name: str) -> GroupSource:
+    """A group's own fields checked (kind, name, ids, attribute)."""
+    if group.kind not in GROUP_KINDS:
+        raise InputError(f"{name}: group {group.name!r} has kind {group.kind!r}; expected one of {', '.join(GROUP_KINDS)}")
+    raw = group.name.encode("utf-8")
+    if not 1 <= len(raw) <= 64 or min(raw) < 0x20:
+        raise InputError(f"{name}: group name {group.name!r}: expected 1..64 bytes of UTF-8 without control characters")
+    ids = np.asarray(group.ids).reshape(-1)
+    if not len(ids) or ids.min() < 0 or ids.max() >= 1 << 32:
+        raise InputError(f"{name}: group {group.name!r}: expected at least one particle id, each in 0..2^32-1")
+    if group.attribute is not None and (np.shape(group.attribute) != (len(ids),)
+                                        or not np.isfinite(group.attribute).all()):
+        raise InputError(f"{name}: group {group.name!r}: expected {len(ids)} finite attribute values")
+    return replace(group, ids=ids.astype(np.uint32),
+                   attribute=None if group.attribute is None else np.asarray(group.attribute, dtype=np.float32))
+
+
 @dataclass(frozen=True)
 class Source:
     """Frames of one input, read on demand.
@@ -55,6 +107,12 @@ class Source:
         Archive metadata the input provides ("unit", "unit_m", "dt", "gravity", "up", ...).
     source_ids : int [N] or None
         Index of each vertex in the producer's own numbering (Sibernetic particle indices).
+    attribute : float32 [N] or None
+        A per-vertex value the producer gives (Sibernetic's particle type code).
+    groups : tuple of :class:`GroupSource`
+        The input's other particles (interior, liquid, boundary), each kept as a particle group.
+    surface_name : str
+        The surface group's name.
     """
 
     name: str
@@ -66,6 +124,9 @@ class Source:
     metadata: dict = field(default_factory=dict)
     source_ids: np.ndarray | None = None
     iterator: Callable[[int, int, int], Iterator[tuple[int, np.ndarray]]] | None = field(default=None, repr=False)
+    attribute: np.ndarray | None = None
+    groups: tuple = ()
+    surface_name: str = "surface"
 
     def frames(self, start: int = 0, stop: int | None = None) -> np.ndarray:
         """Frames ``start:stop`` as float32 [n, N, 3], validated."""

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from . import Source, check_faces, check_frame_count, check_times
+from . import GroupSource, Source, check_faces, check_frame_count, check_times
 
 
 class NpyMember:
@@ -142,6 +142,8 @@ def open_npz(path, **_options) -> Source:
             v = _small(z, key)
             if v is not None and np.shape(v) == (3,):
                 meta[key] = [float(x) for x in v]
+        z_files = set(z.files)
+        small = {"all_particle_types": _small(z, "all_particle_types")}
     try:
         member = NpyMember(path, "positions.npy")
     except (KeyError, ValueError) as exc:
@@ -158,5 +160,44 @@ def open_npz(path, **_options) -> Source:
         ids = np.asarray(ids).reshape(-1)
         if len(ids) != n:
             raise InputError(f"{name}: expected {n} particle ids, found {len(ids)}")
+    surface_attr, groups = _groups(path, z_files, ids, int(n), int(frame_count), small)
     return Source(name=name, faces=faces, vertex_count=int(n), frame_count=int(frame_count),
-                  reader=member.read, iterator=member.iterate, times=times, metadata=meta, source_ids=ids)
+                  reader=member.read, iterator=member.iterate, times=times, metadata=meta, source_ids=ids,
+                  attribute=surface_attr, groups=groups, surface_name="cuticle" if groups else "surface")
+
+
+def _member(path: Path, key: str, frame_count: int) -> NpyMember:
+    try:
+        m = NpyMember(path, f"{key}.npy")
+    except (KeyError, ValueError) as exc:
+        raise InputError(f"{path}: cannot read member {key}: {exc}") from None
+    if len(m.shape) != 3 or m.shape[0] != frame_count or m.shape[2] != 3:
+        raise InputError(f"{path}: expected {key} of shape [{frame_count}, P, 3], found {list(m.shape)}")
+    return m
+
+
+def _groups(path: Path, files: set, ids, n: int, frame_count: int, small: dict):
+    """The surface's attribute and the particle groups of a Sibernetic npz (see
+    ../shared/data/sibernetic/README.md): ``all_positions`` [F, E, 3] holds every elastic
+    particle, of which the surface (``positions``) has the ``particle_ids``: the others are the
+    ``interior`` group; ``liquid_positions`` [F, L, 3] is the ``liquid`` group (ids E .. E+L-1,
+    Sibernetic's order); ``all_particle_types`` [E] gives the elastic particles' type codes."""
+    groups, attr = [], None
+    types = small.get("all_particle_types")
+    if "all_positions" in files and ids is not None:
+        elastic = _member(path, "all_positions", frame_count)
+        e = elastic.shape[1]
+        if ids.min() < 0 or ids.max() >= e or len(np.unique(ids)) != n:
+            raise InputError(f"{path}: particle_ids must be {n} distinct indices into all_positions' {e} particles")
+        if types is not None and np.shape(types) != (e,):
+            raise InputError(f"{path}: expected all_particle_types of shape [{e}], found {list(np.shape(types))}")
+        interior = np.setdiff1d(np.arange(e), ids)
+        attr = None if types is None else types[ids]
+        if len(interior):
+            groups.append(GroupSource("interior", "interior", interior,
+                                      lambda a, b: elastic.read(a, b)[:, interior],
+                                      None if types is None else types[interior]))
+        if "liquid_positions" in files:
+            liquid = _member(path, "liquid_positions", frame_count)
+            groups.append(GroupSource("liquid", "carried", np.arange(e, e + liquid.shape[1]), liquid.read))
+    return attr, tuple(groups)

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from . import Source, check_faces, check_frame_count
+from . import GroupSource, Source, check_faces, check_frame_count
 from .winding import orient_faces
 
 HEADER_LINES = 11
@@ -76,12 +76,13 @@ def _frame_offsets(path: Path, frame0_lines: int, frame_lines: int):
     return offsets, lines_seen, size
 
 
-def _parse(text: bytes, lines: int, name: str, frame: int) -> np.ndarray:
+def _parse(text: bytes, lines: int, name: str, frame: int, columns: int = 3) -> np.ndarray:
+    """The first ``columns`` of a frame's lines of ``x, y, z, type``."""
     values = np.fromstring(text.decode("ascii", "replace"), dtype=np.float64, sep=" ")
     if values.size != lines * 4:
         raise InputError(f"{name}: frame {frame} has {values.size} numbers; expected {lines} lines of "
                          "x, y, z, type", frame=frame)
-    return values.reshape(lines, 4)[:, :3]
+    return values.reshape(lines, 4)[:, :columns]
 
 
 def open_sibernetic(folder, **_options) -> Source:
@@ -131,21 +132,50 @@ def open_sibernetic(folder, **_options) -> Source:
     check_frame_count(frame_count, str(pos_path))
     name = str(pos_path)
 
-    def read_frame(fh, i):
-        s, e = complete[i]
-        fh.seek(s)
-        xyz = _parse(fh.read(e - s), frame0_lines if i == 0 else frame_lines, name, i)
-        return xyz[ids]
+    cache = {}
+
+    def parsed(start, stop):
+        """float64 [stop - start, lines, 4] of frames start:stop (frame 0 cut to the elastic and
+        liquid lines), parsed once for the surface and the groups that ask for the same range."""
+        if (start, stop) not in cache:
+            cache.clear()
+            with open(pos_path, "rb") as fh:
+                rows = []
+                for i in range(start, stop):
+                    s, e = complete[i]
+                    fh.seek(s)
+                    rows.append(_parse(fh.read(e - s), frame0_lines if i == 0 else frame_lines, name, i)[:frame_lines])
+            cache[(start, stop)] = np.stack(rows)
+        return cache[(start, stop)]
 
     def reader(start, stop):
-        with open(pos_path, "rb") as fh:
-            return np.stack([read_frame(fh, i) for i in range(start, stop)]).astype(np.float32)
+        return parsed(start, stop)[:, ids, :3].astype(np.float32)
 
     def iterator(start, stop, size_):
-        with open(pos_path, "rb") as fh:
-            for s in range(start, stop, size_):
-                yield s, np.stack([read_frame(fh, i) for i in range(s, min(s + size_, stop))]).astype(np.float32)
+        for s in range(start, stop, size_):
+            yield s, reader(s, min(s + size_, stop))
 
+    with open(pos_path, "rb") as fh:
+        s0, e0 = complete[0]
+        fh.seek(s0)
+        frame0 = _parse(fh.read(e0 - s0), frame0_lines, name, 0, columns=4)
+    types = frame0[:, 3].astype(np.float32)
+    interior = np.setdiff1d(np.arange(elastic), ids)
+
+    def rows_of(index):
+        return lambda a, b: parsed(a, b)[:, index, :3].astype(np.float32)
+
+    groups = []
+    if len(interior):
+        groups.append(GroupSource("interior", "interior", interior, rows_of(interior), types[interior]))
+    if liquid:
+        lq = np.arange(elastic, elastic + liquid)
+        groups.append(GroupSource("liquid", "carried", lq, rows_of(lq), types[lq]))
+    if boundary:
+        bd = np.arange(elastic + liquid, frame0_lines)
+        box_xyz = frame0[bd, :3].astype(np.float32)
+        groups.append(GroupSource("boundary", "static", bd, lambda a, b: box_xyz[None].repeat(b - a, 0),
+                                  types[bd]))
     faces = orient_faces(reader(0, 1)[0], faces)      # the membranes are wound inconsistently
     times = (np.arange(frame_count, dtype=np.float64) * log_step + 1) * dt
     meta = {"unit": "sibernetic", "unit_m": SIBERNETIC_UNIT_M, "dt": float(dt * log_step),
@@ -153,4 +183,5 @@ def open_sibernetic(folder, **_options) -> Source:
             "producer": "Sibernetic", "sibernetic": {"box": box, "elastic": elastic, "liquid": liquid,
                                                      "boundary": boundary, "dt": dt, "log_step": log_step}}
     return Source(name=name, faces=faces, vertex_count=len(ids), frame_count=frame_count, reader=reader,
-                  iterator=iterator, times=times, metadata=meta, source_ids=ids)
+                  iterator=iterator, times=times, metadata=meta, source_ids=ids, attribute=types[ids],
+                  groups=tuple(groups), surface_name="cuticle")

@@ -1,0 +1,150 @@
+"""Particle groups' encoder (spec section 16): the PGRP payload of each group, and the
+weights with which an interior or carried group is skinned.
+
+A moving group's rest positions are its first frame, stored at the group's bound (an RBLK
+payload of one frame with a prediction of 0); its weights come from the surface's weights
+(:func:`group_weights`); every block then codes its residual against that skinned prediction
+with the surface's own residual coder (:class:`stretchskin.encoder.residual.ResidualCoder`).
+A static group's positions are stored once, the same way.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..container import layout
+from ..container.chunks import zstd_compressor
+from ..decode.groups import parse_pgrp
+from ..decode.skinning import ResidualPrediction
+from ..errors import InputError
+from ..ingest import GroupSource
+from ..model import Rig
+from .quantize import quantize_weights
+from .residual import ResidualCoder
+
+KIND_CODES = {"interior": layout.KIND_INTERIOR, "carried": layout.KIND_CARRIED, "static": layout.KIND_STATIC}
+#: How interior and carried groups are weighted (measured in docs/groups.md):
+#: ``surface`` blends the weights of the NEIGHBOURS nearest surface vertices by inverse squared
+#: distance; ``bone`` binds each particle rigidly to the main bone of its nearest surface vertex.
+WEIGHTINGS = ("surface", "bone")
+NEIGHBOURS = 8
+
+
+def group_weights(points: np.ndarray, rig: Rig, method: str = "surface", influences: int | None = None):
+    """Bone indices int [G, K] and weights float64 [G, K] (rows sum to 1, decreasing) for
+    particles at ``points`` [G, 3] from the surface's rest positions and weights."""
+    if method not in WEIGHTINGS:
+        raise InputError(f"group weighting {method!r}: expected one of {', '.join(WEIGHTINGS)}")
+    rest = np.asarray(rig.vertices, dtype=np.float64)
+    tree = cKDTree(rest)
+    k = int(influences or rig.influences)
+    if method == "bone":
+        _, near = tree.query(points, k=1)
+        main = rig.weight_indices[near, np.argmax(rig.weight_values[near], axis=1)]
+        return main[:, None].astype(np.int32), np.ones((len(points), 1))
+    nb = min(NEIGHBOURS, len(rest))
+    d, near = tree.query(points, k=nb)
+    d, near = d.reshape(len(points), nb), near.reshape(len(points), nb)
+    w = 1.0 / np.maximum(d, 1e-12) ** 2
+    w /= w.sum(1, keepdims=True)
+    per_bone = np.zeros((len(points), rig.bone_count))
+    rows = np.arange(len(points))[:, None]
+    for j in range(rig.influences):
+        np.add.at(per_bone, (np.repeat(rows, nb, 1), rig.weight_indices[near, j]), w * rig.weight_values[near, j])
+    k = min(k, rig.bone_count)
+    order = np.argsort(-per_bone, axis=1, kind="stable")[:, :k]
+    values = np.take_along_axis(per_bone, order, axis=1)
+    values /= values.sum(1, keepdims=True)
+    return order.astype(np.int32), values
+
+
+def _sized(data: bytes) -> bytes:
+    return layout.FIELD_SIZE.pack(len(data)) + data
+
+
+def _points_payload(points: np.ndarray, max_error: float) -> bytes:
+    """An RBLK payload of one frame holding ``points`` [G, 3] at ``max_error`` with a prediction
+    of 0 (spec 16.1, field 3); the bound is checked on what decodes."""
+    g = len(points)
+    zero = ResidualPrediction(points, np.zeros((g, 1), np.int32), np.ones((g, 1)), 1, np.arange(g))
+    coder = ResidualCoder(max_error, zero, 0.0)
+    try:
+        payload, _ = coder.block(points[None], np.zeros((1, 3, g)), 0, 0.0)
+        return payload.result()
+    finally:
+        coder.close()
+
+
+@dataclass(frozen=True)
+class EncodedGroup:
+    """One group as the writer stores it: its PGRP payload and, for a moving group, the decoded
+    rest positions and weights that its prediction uses (parsed back from the payload, as a
+    decoder sees them)."""
+
+    name: str
+    kind: int
+    index: int                         # its PGRP's group index
+    count: int
+    max_error: float
+    payload: bytes
+    rest: np.ndarray | None            # float32 [G, 3] (moving groups)
+    weights: tuple | None              # (indices [G, K], weights float64 [G, K])
+
+    @property
+    def moving(self) -> bool:
+        return self.kind in layout.MOVING_KINDS
+
+    def prediction(self, bone_count: int) -> ResidualPrediction:
+        return ResidualPrediction(self.rest, self.weights[0], self.weights[1], bone_count, np.arange(self.count))
+
+
+def surface_payload(name: str, vertex_count: int, max_error: float, attribute) -> bytes:
+    """The Kind 0 PGRP (spec 16.1) that names the surface and carries its attribute."""
+    raw = name.encode("utf-8")
+    attr = b"" if attribute is None else zstd_compressor().compress(np.asarray(attribute, "<f4").tobytes())
+    return (layout.PGRP_HEAD.pack(layout.KIND_SURFACE, len(raw), b"\0\0", vertex_count, float(max_error)) + raw
+            + _sized(b"") + _sized(attr) + _sized(b"") + _sized(b""))
+
+
+def encode_group(group: GroupSource, index: int, rig: Rig, max_error: float, *, weighting: str = "surface",
+                 weight_size: int = 1) -> EncodedGroup:
+    """The PGRP payload of ``group`` (group index ``index``), its first frame as the rest pose."""
+    kind = KIND_CODES[group.kind]
+    first = group.frames(0, 1)[0].astype(np.float64)
+    raw = group.name.encode("utf-8")
+    z = zstd_compressor()
+    ids = z.compress(np.asarray(group.ids, "<u4").tobytes())
+    attr = b"" if group.attribute is None else z.compress(np.asarray(group.attribute, "<f4").tobytes())
+    positions = _points_payload(first, max_error)
+    weights = b""
+    if kind in layout.MOVING_KINDS:
+        # the weights of the rest positions as a decoder has them
+        decoded = _decoded_points(positions, group.count, max_error)
+        idx, w = group_weights(decoded.astype(np.float64), rig, weighting)
+        qi, qw = quantize_weights(idx, w, weight_size)
+        isz = 1 if rig.bone_count <= layout.MAX_U8_BONES else 2
+        planes = (np.ascontiguousarray(qi.T).astype(f"<u{isz}").tobytes()
+                  + np.ascontiguousarray(qw.T).astype(f"<u{weight_size}").tobytes())
+        weights = layout.SKIN_HEAD.pack(idx.shape[1], isz, weight_size, 0) + z.compress(planes)
+    payload = (layout.PGRP_HEAD.pack(kind, len(raw), b"\0\0", group.count, float(max_error)) + raw
+               + _sized(ids) + _sized(attr) + _sized(positions) + _sized(weights))
+    g = parse_pgrp(memoryview(payload), 0, index, rig.vertex_count, rig.bone_count, max_error, layout.HARD_LIMITS,
+                   layout.VERSION_MINOR_GROUPS)
+    return EncodedGroup(group.name, kind, index, group.count, float(max_error), payload,
+                        g.positions if g.moving else None, g.weights)
+
+
+def _decoded_points(positions: bytes, count: int, max_error: float) -> np.ndarray:
+    from ..decode.residual import parse_rblk
+    step, q = parse_rblk(memoryview(positions), 0, 0, 1, count, max_error, layout.HARD_LIMITS,
+                         layout.VERSION_MINOR_GROUPS)
+    return (step * q[0].astype(np.float64)).T.astype(np.float32)
+
+
+def pblk_coder(group: EncodedGroup, bone_count: int) -> ResidualCoder:
+    """The residual coder of a moving group's PBLK chunks (spec 16.2)."""
+    rest = float(np.abs(group.rest.astype(np.float64)).max())
+    return ResidualCoder(group.max_error, group.prediction(bone_count), rest,
+                         prefix=layout.PBLK_HEAD.pack(group.index))
