@@ -379,21 +379,21 @@ def test_frames_messages(tmp_path, capsys, frames, message):
 # --------------------------------------------------------------------------------------------- exit statuses
 
 def test_exit_status_is_the_spec_code():
+    """info and a decode of everything (.npz: every particle group) exit with the code of every
+    invalid vector (a .f32 of the surface alone does not read a fault in a group's PBLK)."""
     rows = [r for r in read_manifest() if r["expect"] == "error"]
     codes = set()
     with tempfile.TemporaryDirectory() as tmp:
         for r in rows:
             for argv in (["info", str(VECTORS / r["path"])],
-                         ["decode", "-f", str(VECTORS / r["path"]), os.path.join(tmp, "o.f32")]):
+                         ["decode", "-f", str(VECTORS / r["path"]), os.path.join(tmp, "o.npz")]):
                 assert main(argv) == int(r["code"]), (argv, r["error"])
             codes.add(int(r["code"]))
     assert codes == set(range(1, 11))
 
 
 def test_usage_errors_are_64_and_documented(capsys):
-    with pytest.raises(SystemExit) as info:
-        main(["decode", str(WORM)])                        # OUT missing
-    assert info.value.code == 64
+    assert main(["decode", str(WORM)]) == 64               # OUT missing (and no --sibernetic DIR)
     with pytest.raises(SystemExit) as info:
         main(["encode", "a.npz", "b.ssk", "--fps", "30", "--dt", "0.1"])
     assert info.value.code == 64 and "not allowed with argument" in capsys.readouterr().err

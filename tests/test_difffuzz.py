@@ -25,9 +25,10 @@ STAND_IN = textwrap.dedent("""
         if mode == "code" and code == 6:
             code = 5
         if code == 0:
+            parts = frames if isinstance(frames, list) else [frames]     # particle groups: one after another
             if mode == "frames":
-                frames = frames + (2 * tau[:, None, None] + 1).astype(np.float32)   # beyond tau
-            frames.astype("<f4").tofile(f"{{path}}.{{tag}}.f32")
+                parts = [p + (2 * tau[:, None, None] + 1).astype(np.float32) for p in parts]   # beyond tau
+            np.concatenate([p.astype("<f4").ravel() for p in parts]).tofile(f"{{path}}.{{tag}}.f32")
         print(code, path, flush=True)
 """)
 

@@ -70,6 +70,7 @@ def decode(a, start, stop):
     out = [a.frames(start, stop), a.bone_matrices(start, stop), m.rotations, m.translations]
     if a.has_residual:
         out += [a.frames(start, stop, residual=False), a.residuals(start, stop)]
+    out += [a.frames(start, stop, group=g) for g in range(1, len(a.groups))]       # particle groups (spec 16)
     return out + ([] if m.scales is None else [m.scales])
 
 
@@ -90,7 +91,8 @@ def test_streamed_blocks_give_the_same_codes(row, streamed):
     data = (VECTORS / row["path"]).read_bytes()
     with pytest.raises(stretchskin.StretchSkinError) as info:
         a = stretchskin.open(data)
-        a.frames()
+        for g in range(len(a.groups)):              # every particle group (spec 16): PBLKs streamed too
+            a.frames(group=g)
     assert info.value.code == int(row["code"]), f"{row['path']}: {info.value}"
 
 

@@ -112,7 +112,7 @@ def test_every_conformance_vector_gives_the_local_result_remotely():
     def outcome(source):
         try:
             a = stretchskin.open(source)
-            return 0, a.frames()
+            return 0, [a.frames(group=g) for g in range(len(a.groups))]     # every particle group
         except StretchSkinError as exc:
             return exc.code, None
 
@@ -122,7 +122,8 @@ def test_every_conformance_vector_gives_the_local_result_remotely():
             remote_code, remote_frames = outcome(server.url(path))
             assert local_code == remote_code == int(code), path
             if local_code == 0:
-                assert np.array_equal(local_frames, remote_frames), path
+                assert len(local_frames) == len(remote_frames), path
+                assert all(np.array_equal(x, y) for x, y in zip(local_frames, remote_frames)), path
     assert len(rows) > 90
 
 

@@ -376,21 +376,26 @@ def _alarm(signum, frame):
 
 
 def decode_python(data: bytes, timeout: float):
-    """(code, frames float32 [F, N, 3] or None, tau [F] or None), in the batch protocol's order."""
+    """(code, frames float32 [F, N, 3] or None, tau [F] or None), in the batch protocol's order;
+    for a file with particle groups (spec 16) the frames are a list: the surface's [F, N, 3],
+    then every other group's [F, G, 3], the order in which a batch decoder writes them."""
     signal.setitimer(signal.ITIMER_REAL, timeout)
     try:
         a = stretchskin.open(data, limits=fuzz_decoder.FUZZ_LIMITS)
         h = a.header
-        parts = []
-        for b in range(h.block_count):
-            first = int(h.first_frames[b])
-            parts.append(a.frames(first, first + int(h.block_frames[b])))
-        frames = np.concatenate(parts)
+        groups = []
+        for g in range(len(a.groups)):
+            parts = []
+            for b in range(h.block_count):
+                first = int(h.first_frames[b])
+                parts.append(a.frames(first, first + int(h.block_frames[b]), group=g))
+            groups.append(np.concatenate(parts))
+        frames = groups[0]
         v = a.rig.vertices.astype(np.float64)
         diag = float(np.linalg.norm(v.max(0) - v.min(0)))
         x = np.abs(frames.astype(np.float64)).max(axis=(1, 2))
         t = np.abs(a.bone_matrices()[..., 3]).max(axis=(1, 2))
-        return 0, frames, 1e-5 * diag + 1e-6 * (x + t)
+        return 0, frames if len(groups) == 1 else groups, 1e-5 * diag + 1e-6 * (x + t)
     except stretchskin.StretchSkinError as exc:
         return exc.code, None, None
     except _Timeout:
@@ -489,15 +494,21 @@ def compare(path: Path, py_code, py_frames, tau, others: dict, streaming: set) -
                 return "codes " + " ".join(f"{k}={v}" for k, v in {**whole, **others}.items()), []
     if py_code != 0:
         return None, reordered
+    segments = py_frames if isinstance(py_frames, list) else [py_frames]
+    size = sum(p.size for p in segments)
     for name in others:
         f = Path(f"{path}.{name}.f32")
         got = np.fromfile(f, dtype="<f4") if f.exists() else np.zeros(0, np.float32)
-        if got.size != py_frames.size:
-            return f"{name}: {got.size} floats, python {py_frames.size}", []
-        err = np.abs(got.reshape(py_frames.shape).astype(np.float64) - py_frames).max(axis=(1, 2))
-        if not (err <= tau).all():              # NaN in either fails too
-            k = int(np.argmax(~(err <= tau)))
-            return f"{name}: frame {k} differs by {err[k]:.6g}, tau {tau[k]:.6g}", []
+        if got.size != size:
+            return f"{name}: {got.size} floats, python {size}", []
+        at = 0
+        for g, want in enumerate(segments):
+            part = got[at:at + want.size].reshape(want.shape).astype(np.float64)
+            at += want.size
+            err = np.abs(part - want).max(axis=(1, 2)) if want.shape[1] else np.zeros(len(want))
+            if not (err <= tau).all():              # NaN in either fails too
+                k = int(np.argmax(~(err <= tau)))
+                return f"{name}: group {g} frame {k} differs by {err[k]:.6g}, tau {tau[k]:.6g}", []
     return None, reordered
 
 

@@ -769,8 +769,9 @@ def groups_invalid(base: bytes, implied: bytes):
          reindex(remove_chunk(base, layout.PBLK))),
         ("pblk-ancillary-between", "CHUNK_ORDER", "an ancillary chunk between block 0's RBLK and its first PBLK",
          insert_chunk(base, layout.PBLK, b"teXt", b"not here")),
-        ("pgrp-kind-count", "CHUNK_ORDER", "the interior group's Kind set to 3 (static): the blocks then hold one "
-         "PBLK more than the moving groups", pgrp_edit(base, 1, lambda p: p.__setitem__(0, 3))),
+        ("pgrp-kind-count", "CHUNK_ORDER", "the interior group made a valid static one (Kind 3, its Weights "
+         "removed): the blocks then hold one PBLK more than the moving groups",
+         pgrp_edit(pgrp_with_field(base, 1, 3, b""), 1, lambda p: p.__setitem__(0, 3))),
         ("pgrp-kind-reserved", "RESERVED", "the boundary group's Kind set to 9",
          pgrp_edit(base, 3, lambda p: p.__setitem__(0, 9))),
         ("pgrp-reserved", "RESERVED", "a PGRP Reserved byte set",

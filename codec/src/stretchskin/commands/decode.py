@@ -23,11 +23,19 @@ Reconstruct the frames of an archive. OUT's extension picks the format:
 
 The vertices keep the order of the encoder's input. A single frame (--frames N) may be written
 to a name without a %d field (pose.obj). The output folder must exist. An existing output is
-left untouched unless -f/--force is given."""
+left untouched unless -f/--force is given.
+
+An archive with particle groups (interior, liquid, boundary: format 1.3) writes every group into
+the .npz, under the keys of the Sibernetic npz (all_positions, liquid_positions, particle_ids,
+...) and as NAME_positions, NAME_ids, NAME_attribute; --group NAME writes one group's positions
+to .f32/.obj/.ply instead of the surface (points only). --sibernetic DIR writes DIR/position_buffer.txt and
+DIR/membranes_buffer.txt in Sibernetic's own text layout (OUT is then not given)."""
 
 EXAMPLES = """\
 examples:
   stretchskin decode worm.ssk worm.npz
+  stretchskin decode run.ssk --sibernetic run-decoded/          (Sibernetic's position_buffer.txt)
+  stretchskin decode run.ssk liquid.f32 --group liquid
   stretchskin decode worm.ssk frames.f32 --frames 0:100
   stretchskin decode horse.ssk obj/horse_%04d.obj --frames 10:20    (horse_0010.obj .. horse_0019.obj)"""
 
@@ -41,9 +49,13 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("decode", help="reconstruct frames into .npz, raw .f32, or OBJ/PLY files",
                               description=DESCRIPTION, epilog=EXAMPLES)
     p.add_argument("input", metavar="IN.ssk", help="the archive")
-    p.add_argument("output", metavar="OUT", help="file to write: .npz, .f32 or - (standard output), "
-                                                 "or an OBJ/PLY name with a %%d frame-number field")
+    p.add_argument("output", metavar="OUT", nargs="?", help="file to write: .npz, .f32 or - (standard output), "
+                                                             "or an OBJ/PLY name with a %%d frame-number field")
     p.add_argument("--frames", default=None, metavar="A:B", help=FRAMES_HELP)
+    p.add_argument("--group", default=None, metavar="NAME", help="decode this particle group instead of the surface "
+                   "(.f32, .obj, .ply: the group's particles, in its ids' order, without faces)")
+    p.add_argument("--sibernetic", default=None, metavar="DIR", help="write Sibernetic's position_buffer.txt and "
+                   "membranes_buffer.txt into DIR (every particle of every group)")
     add_force(p)
     p.set_defaults(func=run)
 
@@ -109,16 +121,31 @@ def write_ply(fh, vertices: np.ndarray, faces: np.ndarray, comment: str) -> None
 
 def run(args) -> int:
     from ..container.atomic import atomic_output
+    if (args.output is None) == (args.sibernetic is None):
+        raise UsageError("give OUT or --sibernetic DIR (one of them)")
+    if args.sibernetic is not None:
+        return _run_sibernetic(args)
     kind = output_kind(args.output)
     archive = open_archive(args.input)
     with archive:
         start, stop = frame_range(args.frames, archive.frame_count)
         faces = np.asarray(archive.rig.faces, dtype=np.int32)
         n = archive.rig.vertex_count
+        group = 0
+        if args.group is not None:
+            if kind == ".npz":
+                raise UsageError("--group: an .npz holds every group already; give .f32, .obj or .ply")
+            try:
+                group = archive.group(args.group).name
+            except KeyError as exc:
+                raise UsageError(str(exc.args[0])) from None
+            faces = np.zeros((0, 3), dtype=np.int32)
+            n = archive.group(group).count
+        frames_of = lambda a, b: archive.frames(a, b, group=group)  # noqa: E731
         if args.output == "-":
             out = sys.stdout.buffer
             for s in range(start, stop, BATCH):
-                out.write(np.ascontiguousarray(archive.frames(s, min(s + BATCH, stop)), dtype="<f4").tobytes())
+                out.write(np.ascontiguousarray(frames_of(s, min(s + BATCH, stop)), dtype="<f4").tobytes())
             out.flush()
             print(f"-: frames {start}:{stop} ({stop - start} x {n} vertices, raw float32)", file=sys.stderr)
             return 0
@@ -128,7 +155,7 @@ def run(args) -> int:
                 refuse_existing(names)
             writer = write_obj if kind == ".obj" else write_ply
             for s in range(start, stop, BATCH):
-                block = archive.frames(s, min(s + BATCH, stop))
+                block = frames_of(s, min(s + BATCH, stop))
                 for k, frame in enumerate(block):
                     with atomic_output(names[s + k - start], overwrite=args.force) as fh:
                         writer(fh, frame, faces, f"stretchskin: {args.input} frame {s + k}")
@@ -138,9 +165,31 @@ def run(args) -> int:
         with atomic_output(args.output, overwrite=args.force) as fh:
             if kind == ".npz":
                 times = archive.times[start:stop]
-                np.savez(fh, positions=archive.frames(start, stop), faces=faces, times=times)
+                from ..decode.sibernetic import npz_arrays
+                extra = npz_arrays(archive, start, stop) if len(archive.groups) > 1 else {}
+                np.savez(fh, positions=archive.frames(start, stop), faces=faces, times=times, **extra)
             else:
                 for s in range(start, stop, BATCH):
-                    fh.write(np.ascontiguousarray(archive.frames(s, min(s + BATCH, stop)), dtype="<f4").tobytes())
-    print(f"{args.output}: frames {start}:{stop} ({stop - start} x {n} vertices, {kind[1:]})")
+                    fh.write(np.ascontiguousarray(frames_of(s, min(s + BATCH, stop)), dtype="<f4").tobytes())
+    groups = f", {len(archive.groups)} particle groups" if kind == ".npz" and len(archive.groups) > 1 else ""
+    print(f"{args.output}: frames {start}:{stop} ({stop - start} x {n} vertices, {kind[1:]}{groups})")
+    return 0
+
+
+def _run_sibernetic(args) -> int:
+    from ..errors import InputError
+    from ..decode.sibernetic import write_sibernetic
+    archive = open_archive(args.input)
+    with archive:
+        start, stop = frame_range(args.frames, archive.frame_count)
+        if not args.force:
+            refuse_existing([os.path.join(args.sibernetic, "position_buffer.txt"),
+                             os.path.join(args.sibernetic, "membranes_buffer.txt")])
+        try:
+            write_sibernetic(archive, args.sibernetic, start=start, stop=stop, overwrite=args.force)
+        except InputError as exc:
+            raise UsageError(f"{args.input}: cannot write Sibernetic's layout: {exc}") from None
+        total = sum(g.count for g in archive.groups)
+    print(f"{args.sibernetic}: position_buffer.txt and membranes_buffer.txt, frames {start}:{stop}, "
+          f"{total} particles in {len(archive.groups)} groups")
     return 0

@@ -103,12 +103,14 @@ def register(subparsers) -> None:
     p.add_argument("--block-frames", type=int, default=None,
                    help="frames per stream block, the unit of random access (default: 128 with the residual, "
                         "32 without)")
-    err = p.add_mutually_exclusive_group()
-    err.add_argument("--max-error", type=float, default=None, metavar="E",
-                     help="the bound on every coordinate of every particle, in scene units (with --residual "
-                          "none: the most that quantization may add)")
-    err.add_argument("--max-error-rel", type=float, default=None, metavar="R",
-                     help="the same as a fraction of the first frame's bounding-box diagonal (default: 0.002)")
+    p.add_argument("--max-error", type=_bound, action="append", default=None, metavar="E | GROUP=E",
+                   help="the bound on every coordinate of every particle, in scene units (with --residual "
+                        "none: the most that quantization may add); GROUP=E sets one particle group's own bound "
+                        "(e.g. liquid=0.5; repeat for more groups)")
+    p.add_argument("--max-error-rel", type=_bound, action="append", default=None, metavar="R | GROUP=R",
+                   help="the same as a fraction of the first frame's bounding-box diagonal (default: 0.002)")
+    p.add_argument("--no-groups", dest="groups", action="store_false",
+                   help="keep only the surface of an input with particle groups (interior, liquid, boundary)")
     p.add_argument("--residual", choices=("bound", "none"), default="bound",
                    help="bound: code the residual, so the archive keeps the bound (default); none: the skin "
                         "alone, no bound on the result")
@@ -136,6 +138,34 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
+def _bound(text: str):
+    """``E`` (a number) or ``GROUP=E``: (None or the group's name, E)."""
+    name, _, value = text.rpartition("=")
+    try:
+        e = float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number or GROUP=NUMBER, got {text!r}") from None
+    return (name or None), e
+
+
+def _bounds(args) -> dict:
+    """The encoder options of --max-error and --max-error-rel: the archive's bound (one of them,
+    at most once) and the groups' own (``group_max_error``, ``group_max_error_rel``)."""
+    out = {}
+    for flag, key in (("max_error", "max_error"), ("max_error_rel", "max_error_rel")):
+        values = getattr(args, flag) or []
+        whole = [e for name, e in values if name is None]
+        if len(whole) > 1:
+            raise UsageError(f"--{flag.replace('_', '-')} given {len(whole)} times without a group name")
+        out[key] = whole[0] if whole else None
+        groups = {name: e for name, e in values if name is not None}
+        if groups:
+            out[f"group_{key}"] = groups
+    if out["max_error"] is not None and out["max_error_rel"] is not None:
+        raise UsageError("give --max-error or --max-error-rel for the archive's bound, not both")
+    return out
+
+
 def run(args) -> int:
     import json
 
@@ -144,8 +174,8 @@ def run(args) -> int:
     from ..encoder.parallel import cluster_client
     from ..ingest import open_input, with_conventions
     opts = {k: getattr(args, k) for k in ("bones", "skeleton", "stretch", "refine_weights", "influences",
-                                           "block_frames", "max_error", "max_error_rel", "bind_bits",
-                                           "scene_unit", "calibrate")}
+                                           "block_frames", "bind_bits", "scene_unit", "calibrate", "groups")}
+    opts.update(_bounds(args))
     opts["residual"] = args.residual == "bound"
     if args.E is not None:
         opts["E"] = args.E
@@ -184,6 +214,13 @@ def run(args) -> int:
         else:
             print("  no residual layer (--residual none): the error above is what the skin leaves, with no bound",
                   file=sys.stdout)
+        if rep.get("groups"):
+            print(f"  every particle of every group: {sum(g['count'] for g in rep['groups'])} particles, "
+                  f"{rep['ratio_all_particles']:.1f}x smaller than float32 (static groups once)", file=sys.stdout)
+        for g in rep.get("groups", []):
+            measured = f", largest error {g['max_abs_error']:.4g}" if "max_abs_error" in g else ""
+            print(f"  group {g['name']} ({g['kind']}, {g['count']} particles): bound {g['bound']:.4g}{measured}, "
+                  f"{g['bytes']} bytes, {g['bits_per_particle_frame']:.3f} bits/particle/frame", file=sys.stdout)
     return 0
 
 

@@ -58,7 +58,9 @@ def run(args) -> int:
     else:
         s = a.section_sizes()
         n, f = a.rig.vertex_count, a.frame_count
-        raw = f * n * 12
+        # every particle of every frame as float32 (a static group once: it is logged once)
+        raw = sum(12 * g.count * (1 if g.kind == layout.KIND_STATIC else f) for g in a.groups)
+        particles = sum(g.count for g in a.groups)
         report.update({
             "vertices": n, "faces": a.rig.face_count, "bones": a.rig.bone_count, "influences": a.rig.influences,
             "frames": f, "blocks": a.header.block_count, "scale": a.header.scale_mode == layout.SCALE_AXIS,
@@ -67,10 +69,12 @@ def run(args) -> int:
                       "scale_log": a.header.scale_step},
             "bytes": {"total": s.total, "header": s.header, "meta": s.meta, "bind_pose": s.bind, "bones": s.bones,
                       "weights": s.skin, "stream_index": s.stream_index, "frame_blocks": s.blocks,
-                      "residual": s.residual, "other": s.other},
+                      "residual": s.residual, "groups": s.groups, "other": s.other},
+            "groups": [{"name": g.name, "kind": g.kind_name, "count": g.count, "max_error": g.max_error,
+                        "attribute": g.attribute is not None} for g in a.groups],
             "max_error": a.max_error,
             "bytes_per_frame": (s.blocks + s.residual) / f, "raw_float32_bytes": raw, "ratio": raw / s.total,
-            "bits_per_frame_per_vertex": 8 * s.total / (f * n),
+            "bits_per_frame_per_vertex": 8 * s.total / (f * particles),
             "metadata": {k: v for k, v in a.metadata.items() if k not in ("source_ids", "source_id_runs", "times")},
         })
         a.close()
@@ -89,13 +93,18 @@ def run(args) -> int:
           f"influences, {report['frames']} frames in {report['blocks']} blocks, scale: {'yes' if report['scale'] else 'no'}")
     print(f"  bytes: total {b['total']} = bind pose {b['bind_pose']} + weights {b['weights']} + bones {b['bones']} "
           f"+ meta {b['meta']} + index {b['stream_index']} + blocks {b['frame_blocks']} + residual {b['residual']} "
-          f"+ other {b['other'] + b['header']}")
+          + (f"+ groups {b['groups']} " if b["groups"] else "") + f"+ other {b['other'] + b['header']}")
+    if len(report["groups"]) > 1:
+        for g in report["groups"]:
+            print(f"  group {g['name']}: {g['kind']}, {g['count']} particles, bound {g['max_error']:.6g}"
+                  + (", with attribute" if g["attribute"] else ""))
     if report["max_error"] is None:
         print("  no residual layer: no bound on the error (what the skin leaves)")
     else:
         print(f"  residual layer: every coordinate within {report['max_error']:.6g} of the original")
     print(f"  {report['bytes_per_frame']:.1f} bytes per frame, ratio {report['ratio']:.1f} against raw float32, "
-          f"{report['bits_per_frame_per_vertex']:.3f} bits per frame per vertex")
+          f"{report['bits_per_frame_per_vertex']:.3f} bits per frame per "
+          + ("particle (every group)" if len(report["groups"]) > 1 else "vertex"))
     return status
 
 

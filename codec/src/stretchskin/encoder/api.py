@@ -825,6 +825,8 @@ def encode_source(source: Source, path=None, options: EncodeOptions | None = Non
         report.update(_residual_report(writer.residual, rest, measured is not None, sorted(flagged)))
     if prep.groups:
         report["groups"] = _groups_report(prep, writer, len(data), source.frame_count)
+        raw = sum(12 * g["count"] * (1 if g["kind"] == "static" else source.frame_count) for g in report["groups"])
+        report["ratio_all_particles"] = raw / len(data)
     return EncodeResult(None if path is not None else data, Path(path) if path is not None else None, rb.rig, report)
 
 
