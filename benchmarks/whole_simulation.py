@@ -18,6 +18,7 @@ bone), bytes of each group's PGRP and PBLK chunks. Written to OUT/whole_simulati
 from __future__ import annotations
 
 import argparse
+import resource
 import time
 from pathlib import Path
 
@@ -133,6 +134,7 @@ def main(argv=None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "whole_simulation.md").write_text("\n".join(lines + per_group + weight_rows) + "\n")
     print("\n".join(lines + per_group + weight_rows))
+    print(f"peak RSS of this process: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB")
     if failures:
         print(f"ratio above 0.5 at: {', '.join(failures)}")
     return 0

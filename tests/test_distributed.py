@@ -157,3 +157,24 @@ def test_without_dask_the_cluster_paths_say_so_in_one_line(inputs, tmp_path, mon
         encode_many(inputs[:1], tmp_path, workers=2)
     # everything else still works
     assert main(["encode", str(inputs[0]), str(tmp_path / "y.ssk"), "--quiet"]) == 0
+
+
+def test_block_parallel_encode_of_every_particle_group_is_the_one_process_encode(client, shared, tmp_path):
+    """Particle groups (spec 16) on the cluster: the interior and liquid groups' PBLK chunks are
+    coded by the workers' ranges, to the bytes of the one-process encode."""
+    with np.load(shared / "sibernetic" / "worm-alone-halfres.npz") as z:
+        keys = ("positions", "all_positions", "liquid_positions")
+        arrays = {k: np.concatenate([z[k], z[k][-2:0:-1], z[k][:70]]) for k in keys}       # 380 frames
+        arrays.update(faces=z["faces"], particle_ids=z["particle_ids"], all_particle_types=z["all_particle_types"])
+    path = tmp_path / "groups.npz"
+    np.savez(path, **arrays)
+    source = with_conventions(open_input(path))
+    options = EncodeOptions(max_error_rel=1e-3)
+    one = encode_source(source, None, options)
+    many = encode_source(source, None, options, client=client)
+    assert many.data == one.data and many.report["ranges"] == 3
+    assert many.report["groups"] == one.report["groups"]
+    a = stretchskin.open(many.data)
+    assert [g.name for g in a.groups] == ["cuticle", "interior", "liquid"]
+    ids = a.group("interior").ids
+    assert np.abs(a.frames(group="interior").astype(np.float64) - arrays["all_positions"][:, ids]).max() <= a.max_error

@@ -30,34 +30,39 @@ KIND_CODES = {"interior": layout.KIND_INTERIOR, "carried": layout.KIND_CARRIED, 
 #: distance; ``bone`` binds each particle rigidly to the main bone of its nearest surface vertex.
 WEIGHTINGS = ("surface", "bone")
 NEIGHBOURS = 8
+SLICE = 1 << 14                        # particles weighted at a time ([SLICE, B] float64 per bone)
 
 
 def group_weights(points: np.ndarray, rig: Rig, method: str = "surface", influences: int | None = None):
     """Bone indices int [G, K] and weights float64 [G, K] (rows sum to 1, decreasing) for
-    particles at ``points`` [G, 3] from the surface's rest positions and weights."""
+    particles at ``points`` [G, 3] from the surface's rest positions and weights; in slices of
+    :data:`SLICE` particles, so memory stays bounded whatever G."""
     if method not in WEIGHTINGS:
         raise InputError(f"group weighting {method!r}: expected one of {', '.join(WEIGHTINGS)}")
-    rest = np.asarray(rig.vertices, dtype=np.float64)
-    tree = cKDTree(rest)
-    k = int(influences or rig.influences)
-    if method == "bone":
-        _, near = tree.query(points, k=1)
-        main = rig.weight_indices[near, np.argmax(rig.weight_values[near], axis=1)]
-        return main[:, None].astype(np.int32), np.ones((len(points), 1))
-    nb = min(NEIGHBOURS, len(rest))
-    d, near = tree.query(points, k=nb)
-    d, near = d.reshape(len(points), nb), near.reshape(len(points), nb)
-    w = 1.0 / np.maximum(d, 1e-12) ** 2
-    w /= w.sum(1, keepdims=True)
-    per_bone = np.zeros((len(points), rig.bone_count))
-    rows = np.arange(len(points))[:, None]
-    for j in range(rig.influences):
-        np.add.at(per_bone, (np.repeat(rows, nb, 1), rig.weight_indices[near, j]), w * rig.weight_values[near, j])
-    k = min(k, rig.bone_count)
-    order = np.argsort(-per_bone, axis=1, kind="stable")[:, :k]
-    values = np.take_along_axis(per_bone, order, axis=1)
-    values /= values.sum(1, keepdims=True)
-    return order.astype(np.int32), values
+    tree = cKDTree(np.asarray(rig.vertices, dtype=np.float64))
+    k = min(int(influences or rig.influences), rig.bone_count)
+    nb = 1 if method == "bone" else min(NEIGHBOURS, rig.vertex_count)
+    out_idx = np.zeros((len(points), 1 if method == "bone" else k), dtype=np.int32)
+    out_w = np.zeros(out_idx.shape)
+    for a in range(0, len(points), SLICE):
+        p = points[a:a + SLICE]
+        d, near = tree.query(p, k=nb)
+        d, near = d.reshape(len(p), nb), near.reshape(len(p), nb)
+        if method == "bone":
+            out_idx[a:a + SLICE, 0] = rig.weight_indices[near[:, 0], np.argmax(rig.weight_values[near[:, 0]], axis=1)]
+            out_w[a:a + SLICE, 0] = 1.0
+            continue
+        w = 1.0 / np.maximum(d, 1e-12) ** 2
+        w /= w.sum(1, keepdims=True)
+        per_bone = np.zeros((len(p), rig.bone_count))
+        rows = np.repeat(np.arange(len(p))[:, None], nb, 1)
+        for j in range(rig.influences):
+            np.add.at(per_bone, (rows, rig.weight_indices[near, j]), w * rig.weight_values[near, j])
+        order = np.argsort(-per_bone, axis=1, kind="stable")[:, :k]
+        values = np.take_along_axis(per_bone, order, axis=1)
+        out_idx[a:a + SLICE] = order
+        out_w[a:a + SLICE] = values / values.sum(1, keepdims=True)
+    return out_idx, out_w
 
 
 def _sized(data: bytes) -> bytes:
