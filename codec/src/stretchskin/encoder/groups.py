@@ -25,11 +25,15 @@ from .quantize import quantize_weights
 from .residual import ResidualCoder
 
 KIND_CODES = {"interior": layout.KIND_INTERIOR, "carried": layout.KIND_CARRIED, "static": layout.KIND_STATIC}
-#: How interior and carried groups are weighted (measured in docs/groups.md):
-#: ``surface`` blends the weights of the NEIGHBOURS nearest surface vertices by inverse squared
-#: distance; ``bone`` binds each particle rigidly to the main bone of its nearest surface vertex.
-WEIGHTINGS = ("surface", "bone")
+#: How interior and carried groups are weighted (measured by tools/measure_group_weights.py,
+#: docs/groups.md): ``surface`` blends the weights of the NEIGHBOURS nearest surface vertices by
+#: inverse squared distance; ``bone`` binds each particle rigidly to the main bone of its nearest
+#: surface vertex; ``harmonic`` solves for weights harmonic through the volume: the Laplace
+#: equation on the graph of every point's HARMONIC_NEIGHBOURS nearest points (edges weighted
+#: 1 / length), the surface's weights fixed.
+WEIGHTINGS = ("surface", "bone", "harmonic")
 NEIGHBOURS = 8
+HARMONIC_NEIGHBOURS = 16
 SLICE = 1 << 14                        # particles weighted at a time ([SLICE, B] float64 per bone)
 
 
@@ -39,8 +43,10 @@ def group_weights(points: np.ndarray, rig: Rig, method: str = "surface", influen
     :data:`SLICE` particles, so memory stays bounded whatever G."""
     if method not in WEIGHTINGS:
         raise InputError(f"group weighting {method!r}: expected one of {', '.join(WEIGHTINGS)}")
-    tree = cKDTree(np.asarray(rig.vertices, dtype=np.float64))
     k = min(int(influences or rig.influences), rig.bone_count)
+    if method == "harmonic":
+        return _strongest(harmonic_weights(points, rig), k)
+    tree = cKDTree(np.asarray(rig.vertices, dtype=np.float64))
     nb = 1 if method == "bone" else min(NEIGHBOURS, rig.vertex_count)
     out_idx = np.zeros((len(points), 1 if method == "bone" else k), dtype=np.int32)
     out_w = np.zeros(out_idx.shape)
@@ -58,11 +64,42 @@ def group_weights(points: np.ndarray, rig: Rig, method: str = "surface", influen
         rows = np.repeat(np.arange(len(p))[:, None], nb, 1)
         for j in range(rig.influences):
             np.add.at(per_bone, (rows, rig.weight_indices[near, j]), w * rig.weight_values[near, j])
-        order = np.argsort(-per_bone, axis=1, kind="stable")[:, :k]
-        values = np.take_along_axis(per_bone, order, axis=1)
-        out_idx[a:a + SLICE] = order
-        out_w[a:a + SLICE] = values / values.sum(1, keepdims=True)
+        out_idx[a:a + SLICE], out_w[a:a + SLICE] = _strongest(per_bone, k)
     return out_idx, out_w
+
+
+def _strongest(per_bone: np.ndarray, k: int):
+    """The ``k`` largest weights of each row of ``per_bone`` [G, B] and their bones, renormalized."""
+    order = np.argsort(-per_bone, axis=1, kind="stable")[:, :k]
+    values = np.take_along_axis(per_bone, order, axis=1)
+    return order.astype(np.int32), values / values.sum(1, keepdims=True)
+
+
+def harmonic_weights(points: np.ndarray, rig: Rig) -> np.ndarray:
+    """Per-bone weights float64 [G, B] harmonic on the nearest-neighbour graph of the surface's
+    rest vertices and ``points``, equal to the surface's weights on the surface (the discrete
+    Laplace equation, one sparse LU for every bone; by the maximum principle each row is in
+    [0, 1] and sums to 1)."""
+    import scipy.sparse as sparse
+    from scipy.sparse.linalg import splu
+    rest = np.asarray(rig.vertices, dtype=np.float64)
+    nodes = np.concatenate([rest, np.asarray(points, dtype=np.float64)])
+    n, k = len(rest), min(HARMONIC_NEIGHBOURS, len(nodes) - 1)
+    d, near = cKDTree(nodes).query(nodes, k=k + 1)
+    w = sparse.coo_matrix((1.0 / np.maximum(d[:, 1:].ravel(), 1e-12), (np.repeat(np.arange(len(nodes)), k),
+                                                                       near[:, 1:].ravel())),
+                          shape=(len(nodes),) * 2).tocsr()
+    w = w.maximum(w.T)
+    lap = (sparse.diags(np.asarray(w.sum(1)).ravel()) - w).tocsr()
+    fixed = np.zeros((n, rig.bone_count))
+    for j in range(rig.influences):
+        np.add.at(fixed, (np.arange(n), rig.weight_indices[:, j]), rig.weight_values[:, j])
+    try:
+        lu = splu(lap[n:, n:].tocsc())
+    except RuntimeError:                        # a cluster of particles with no path to the surface
+        raise InputError("harmonic group weights: some particles of the group are not linked to the surface "
+                         f"through their {k} nearest neighbours; use group_weighting='surface'") from None
+    return np.clip(lu.solve(-(lap[n:, :n] @ fixed)), 0.0, None)
 
 
 def _sized(data: bytes) -> bytes:
