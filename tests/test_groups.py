@@ -137,3 +137,25 @@ def test_a_url_reads_every_group_like_the_file(run, tmp_path):
     local, remote = stretchskin.open(ssk), stretchskin.open("file://" + os.fspath(ssk))
     for g in range(len(local.groups)):
         np.testing.assert_array_equal(remote.frames(5, 9, group=g), local.frames(5, 9, group=g))
+
+
+@pytest.mark.parametrize("method", ["surface", "bone", "harmonic"])
+def test_group_weights_are_convex_and_follow_the_nearest_surface(run, method):
+    """Every weighting gives each particle weights >= 0 summing to 1 on real bones; an interior
+    particle mostly follows the bones of the surface around it (its nearest vertex's main bone
+    among its own), and a particle at a surface vertex takes that vertex's weights."""
+    from scipy.spatial import cKDTree
+    from stretchskin.encoder.api import prepare
+    from stretchskin.encoder.groups import group_weights
+    src, z = run
+    rig = prepare(src, EncodeOptions(max_error_rel=1e-3, groups=False)).rb.rig
+    interior = z["all_positions"][0][np.setdiff1d(np.arange(2290), z["particle_ids"])].astype(np.float64)
+    idx, w = group_weights(interior, rig, method)
+    assert (w >= 0).all() and np.allclose(w.sum(1), 1.0) and (idx < rig.bone_count).all()
+    near = cKDTree(rig.vertices).query(interior)[1]
+    main = rig.weight_indices[near, np.argmax(rig.weight_values[near], axis=1)]
+    assert (idx == main[:, None]).any(1).mean() > 0.9
+    at_vertex = np.asarray(rig.vertices[:50], dtype=np.float64)
+    idx, w = group_weights(at_vertex, rig, method)
+    top = rig.weight_indices[np.arange(50), np.argmax(rig.weight_values[:50], axis=1)]
+    assert (idx[:, 0] == top).mean() > 0.9
