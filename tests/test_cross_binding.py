@@ -98,3 +98,30 @@ def test_a_wide_block_is_decoded_by_every_binding(tmp_path):
                               timeout=120)
         assert proc.returncode == 0, f"{name}: {proc.stderr}"
         np.testing.assert_array_equal(np.fromfile(out, dtype="<f4").reshape(py.shape), py)
+
+
+GROUP_VECTORS = [r for r in VALID if (VECTORS / r["path"].replace(".ssk", ".groups.json")).exists()]
+
+
+@pytest.mark.parametrize("row", GROUP_VECTORS, ids=[r["path"] for r in GROUP_VECTORS])
+def test_all_decoders_agree_on_every_particle_group(row, tmp_path):
+    """The batch decoders (tools/difffuzz.py's protocol: the surface's frames, then every other
+    group's, [F, G, 3] each) give every group of a vector with particle groups (spec 16) as
+    Python does, within the spec's tolerance."""
+    import difffuzz
+    assert len(GROUP_VECTORS) >= 2
+    path = tmp_path / "v.ssk"
+    path.write_bytes((VECTORS / row["path"]).read_bytes())
+    code, frames, tau = difffuzz.decode_python(path.read_bytes(), 60.0)
+    assert code == 0 and isinstance(frames, list) and len(frames) == len(stretchskin.open(path).groups)
+    args = type("Args", (), {"c": difffuzz.C_BATCH, "ts": difffuzz.TS_BATCH, "ts_stream": True, "extra": [],
+                             "timeout": 60.0})()
+    for batch in difffuzz.batch_decoders(args):
+        try:
+            got = batch.decode(path)
+        finally:
+            batch.stop()
+        assert got == 0, batch.name
+        others = {batch.name: got}
+        why, _ = difffuzz.compare(path, code, frames, tau, others, {"ts-stream"} & {batch.name})
+        assert why is None, f"{batch.name}: {why}"

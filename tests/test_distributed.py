@@ -164,12 +164,12 @@ def test_block_parallel_encode_of_every_particle_group_is_the_one_process_encode
     coded by the workers' ranges, to the bytes of the one-process encode."""
     with np.load(shared / "sibernetic" / "worm-alone-halfres.npz") as z:
         keys = ("positions", "all_positions", "liquid_positions")
-        arrays = {k: np.concatenate([z[k], z[k][-2:0:-1], z[k][:70]]) for k in keys}       # 380 frames
+        arrays = {k: np.concatenate([z[k], z[k][-2:-37:-1]]) for k in keys}                # 192 frames
         arrays.update(faces=z["faces"], particle_ids=z["particle_ids"], all_particle_types=z["all_particle_types"])
     path = tmp_path / "groups.npz"
     np.savez(path, **arrays)
     source = with_conventions(open_input(path))
-    options = EncodeOptions(max_error_rel=1e-3)
+    options = EncodeOptions(max_error_rel=1e-3, block_frames=64)          # 3 ranges of 64 frames
     one = encode_source(source, None, options)
     many = encode_source(source, None, options, client=client)
     assert many.data == one.data and many.report["ranges"] == 3
