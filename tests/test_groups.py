@@ -4,6 +4,7 @@ layout written back and read again; the npz written back under the input's keys.
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 
 import numpy as np
@@ -86,6 +87,11 @@ def test_the_sibernetic_text_layout_round_trip(shared, tmp_path, capsys):
     assert main(["encode", str(raw), str(ssk), "--max-error-rel", "1e-3", "--quiet"]) == 0
     assert main(["decode", str(ssk), "--sibernetic", str(out)]) == 0
     assert "34086 particles in 4 groups" in capsys.readouterr().out
+    assert main(["verify", str(ssk), str(raw), "--json"]) == 0         # every group within its bound
+    report = json.loads(capsys.readouterr().out)
+    assert [(g["name"], g["bound_kept"]) for g in report["groups"]] == [
+        ("interior", True), ("liquid", True), ("boundary", True)]
+    assert all(0 < g["max_abs_error"] <= g["bound"] for g in report["groups"])
     a = stretchskin.open(ssk)
     before, after = open_input(raw), open_input(out)
     assert after.frame_count == before.frame_count == 6

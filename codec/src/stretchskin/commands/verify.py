@@ -22,8 +22,10 @@ archive's size, their ratio, bits per frame per vertex, the largest error of one
 (all also relative to the bounding-box diagonal of the first original frame) and the KG error,
 100 ||A - A'|| / ||A - per-frame centroid|| (Frobenius norms over all frames). An archive with a
 residual layer states a bound on every coordinate: verify checks it and exits 1 if it is broken.
-An archive without one (encoded with --residual none) promises no bound. ORIGINAL is anything
-"stretchskin encode" reads; it is read a chunk of frames at a time."""
+An archive without one (encoded with --residual none) promises no bound. An archive with
+particle groups (interior, liquid, boundary) has every group checked against the original's group
+of that name, within that group's bound. ORIGINAL is anything "stretchskin encode" reads; it is
+read a chunk of frames at a time."""
 
 
 def register(subparsers) -> None:
@@ -53,14 +55,40 @@ def verify(archive_path, original_path, chunk: int = 64) -> dict:
         acc.add(block, archive.frames(first, first + len(block)))
     size = archive.file_size
     raw = source.frame_count * source.vertex_count * 3 * 4
-    return {"archive": str(archive_path), "original": str(original_path), "frames": source.frame_count,
+    groups = _verify_groups(archive, source, chunk)
+    return {"groups": groups, "archive": str(archive_path), "original": str(original_path), "frames": source.frame_count,
             "vertices": source.vertex_count, "raw_bytes": raw, "archive_bytes": size, "ratio": raw / size,
             "bits_per_frame_vertex": 8.0 * size / (source.frame_count * source.vertex_count),
             "rmse": acc.rmse, "max_error": acc.max_error, "bbox_diagonal": diag,
             "rmse_rel": acc.rmse / diag if diag else float("nan"),
             "max_error_rel": acc.max_error / diag if diag else float("nan"), "kg": acc.kg,
             "max_abs_error": acc.max_abs, "max_abs_error_rel": acc.max_abs / diag if diag else float("nan"),
-            "bound": archive.max_error, "bound_kept": None if archive.max_error is None else acc.max_abs <= archive.max_error}
+            "bound": archive.max_error,
+            "bound_kept": None if archive.max_error is None else (acc.max_abs <= archive.max_error
+                                                                  and all(g["bound_kept"] for g in groups))}
+
+
+def _verify_groups(archive, source, chunk: int) -> list[dict]:
+    """Each particle group of the archive other than the surface (spec 16) against the input's
+    group of that name: kind, ids, the largest coordinate error against the group's bound."""
+    from .. import metrics
+    theirs = {g.name: g for g in source.groups}
+    out = []
+    for g in archive.groups[1:]:
+        mine = theirs.get(g.name)
+        if mine is None:
+            raise InputError(f"the archive has a group {g.name!r}, the original has "
+                             f"{', '.join(theirs) or 'no groups'}")
+        if mine.count != g.count or not (mine.ids == g.ids).all():
+            raise InputError(f"group {g.name!r}: the original's particle ids differ from the archive's")
+        acc = metrics.ErrorAccumulator()
+        frames = 1 if g.kind_name == "static" else archive.frame_count
+        for first in range(0, frames, chunk):
+            stop = min(first + chunk, frames)
+            acc.add(mine.frames(first, stop), archive.frames(first, stop, group=g.name))
+        out.append({"name": g.name, "kind": g.kind_name, "count": g.count, "bound": g.max_error,
+                    "max_abs_error": acc.max_abs, "rmse": acc.rmse, "bound_kept": acc.max_abs <= g.max_error})
+    return out
 
 
 def run(args) -> int:
@@ -85,7 +113,11 @@ def run(args) -> int:
     else:
         verdict = "kept" if r["bound_kept"] else "BROKEN"
         print(f"bound          {r['bound']:.6g} per coordinate: {verdict}")
+    for g in r["groups"]:
+        print(f"group {g['name']:<8} {g['kind']}, {g['count']} particles: max coordinate {g['max_abs_error']:.6g}, "
+              f"RMSE {g['rmse']:.6g}; bound {g['bound']:.6g}: {'kept' if g['bound_kept'] else 'BROKEN'}")
     if broken:
-        print(f"stretchskin verify: a coordinate is {r['max_abs_error']:.6g} from the original, beyond the "
-              f"archive's bound {r['bound']:.6g}", file=sys.stderr)
+        worst = max([r] + r["groups"], key=lambda x: x["max_abs_error"] - x["bound"])
+        print(f"stretchskin verify: a coordinate is {worst['max_abs_error']:.6g} from the original, beyond the "
+              f"bound {worst['bound']:.6g}", file=sys.stderr)
     return 1 if broken else 0
