@@ -1,16 +1,22 @@
 /**
- * Opening an archive: the decoder's public object (spec sections 2-10 and 15).
+ * Opening an archive: the decoder's public object (spec sections 2-10, 15 and 16).
  *
  * `openArchive(bytes)` scans the whole chunk table first (spec section 3, steps 1-6; so a
  * cut-off file is TRUNCATED before anything else), decodes and checks everything before the
- * first block (META, BIND, BONE, SKIN, STRM, and RSDL when the file has a residual layer), and
- * decodes a frame block (FBLK, then its RBLK), after checking its CRC, only when a frame in it
- * is asked for; the block index in STRM gives random access.
+ * first block (META, BIND, BONE, SKIN, STRM, and RSDL and the PGRP chunks when the file has a
+ * residual layer and particle groups), and decodes a frame block (FBLK, then its RBLK and PBLK
+ * chunks), after checking its CRC, only when a frame in it is asked for; the block index in
+ * STRM gives random access.
  *
  * Without a residual layer a frame is the skinned motion (spec section 10), computed in
  * float64 and rounded to float32. With one, the skinned motion is the prediction P, kept in
  * float64, and frame `f` of vertex `sigma[e]` is `P_c + Step q[c][e][f]` rounded once to
  * float32 (spec section 15.2): every coordinate is then within `maxError` of the original.
+ *
+ * Particle groups (spec section 16): `groups` lists the surface first, then one group per PGRP;
+ * `groupPositions(g, f)` gives group `g`'s frame `f`: for Kinds 1 and 2 the float64 skinning of
+ * its rest positions with its weights and the frame's bone matrices plus `Step q` of its PBLK,
+ * rounded once to float32; for Kind 3 its stored positions.
  */
 import { CorruptError, StretchSkinError } from "./errors.js";
 import {
@@ -26,6 +32,8 @@ import { StreamHeader, blockOf, parseBlock, parseStrm } from "./stream.js";
 import { BlockMotion, orientationMatrices, reconstruct } from "./motion.js";
 import { Skinner } from "./skinning.js";
 import { BlockResidual, parseRblk, parseRsdl } from "./residual.js";
+import { GroupData, ParticleGroup, isStatic, parseGroups, parsePblk } from "./groups.js";
+import { sourceIds } from "./meta.js";
 import { DEFAULT_WINDOW_POLICY, WindowPolicy } from "./window.js";
 import { loadZstd } from "./zstd.js";
 
@@ -87,6 +95,8 @@ export interface BlockChunks {
   fblk: ChunkRef;
   /** Its RBLK, with a residual layer. */
   rblk?: ChunkRef;
+  /** Its PBLK chunks, one per group of Kind 1 or 2 in file order (with particle groups). */
+  pblks?: ChunkRef[];
   /** Bytes holding both chunks: `bytes[0]` is the byte at file offset `base`. */
   bytes: Uint8Array;
   base: number;
@@ -106,6 +116,17 @@ export class Archive {
    * an archive without a residual layer, whose error is what the skin leaves (no bound).
    */
   readonly maxError: number | null;
+  /**
+   * The particle groups (spec section 16): the surface group first (the mesh: named by a Kind 0
+   * PGRP, else "surface"), then one per PGRP chunk in file order. Only the surface for an archive
+   * without PGRP chunks.
+   */
+  readonly groups: readonly ParticleGroup[];
+  private readonly groupData: GroupData[];
+  /** Per group (list index): its skinning (Kinds 1, 2), float64 prediction, the last residual
+   * decoded from its PBLK. */
+  private readonly groupState = new Map<number, { skinner: Skinner; prediction: Float64Array; moving: number;
+    cache?: { block: number; residual: BlockResidual } }>();
   private readonly orient: Float64Array;
   private readonly skinner: Skinner;
   private readonly policy: WindowPolicy;
@@ -138,6 +159,10 @@ export class Archive {
     this.stream = parseStrm(p.get(STRM)!, at(STRM), f, limits);
     this.checkBlocks(scanner.done);            // STRM's Block_Offset constraints, before RSDL's (file order)
     this.maxError = scanner.hasResidual ? parseRsdl(p.get(RSDL)!, at(RSDL)) : null;
+    this.groupData = parseGroups(scanner.groupPayloads, scanner.groups.map(payloadOffset), {
+      vertexCount: n, boneCount: b, maxError: this.maxError, surfaceIds: sourceIds(meta), limits, minor: scanner.minor,
+    });
+    this.groups = this.groupData.map((d) => d.group);
     this.frameCount = f;
     this.rig = {
       vertexCount: n, faceCount: m, boneCount: b, vertices: bp.vertices, faces: bp.faces,
@@ -191,13 +216,13 @@ export class Archive {
     return blockOf(this.stream, this.frameIndex(f));
   }
 
-  /** Stored bytes of the block holding frame `f` (its whole FBLK chunk, and RBLK chunk with a
-   * residual layer) over its frame count; NaN before the block has arrived. */
+  /** Stored bytes of the block holding frame `f` (its whole FBLK chunk, and RBLK and PBLK chunks
+   * with a residual layer and moving groups) over its frame count; NaN before the block has arrived. */
   bytesPerFrame(f: number): number {
     const b = this.blockOf(f);
     const c = this.blockChunks(b);
     if (!c) return NaN;
-    const size = c.fblk.length + CHUNK_OVERHEAD + (c.rblk ? c.rblk.length + CHUNK_OVERHEAD : 0);
+    const size = [c.fblk, c.rblk, ...(c.pblks ?? [])].reduce((a, r) => a + (r ? r.length + CHUNK_OVERHEAD : 0), 0);
     return size / this.stream.blockFrames[b];
   }
 
@@ -215,7 +240,8 @@ export class Archive {
   /** Block `block`'s chunks, or undefined while its bytes are not at hand (not arrived yet). */
   protected blockChunks(block: number): BlockChunks | undefined {
     if (block >= this.checkedBlocks) return undefined;
-    return { fblk: this.scanner.blocks[block], rblk: this.scanner.residuals[block], bytes: this.bytes(), base: 0 };
+    const s = this.scanner;
+    return { fblk: s.blocks[block], rblk: s.residuals[block], pblks: s.groupBlocks[block], bytes: this.bytes(), base: 0 };
   }
 
   /** The error for a block whose bytes are not at hand. */
@@ -280,11 +306,87 @@ export class Archive {
     }
   }
 
-  /** Check block `b` now: CRCs, headers, zstd frames and every value of its FBLK (and RBLK). */
+  /** Check block `b` now: CRCs, headers, zstd frames and every value of its FBLK (and RBLK, and
+   * PBLK chunks), in file order. */
   protected checkBlock(b: number): void {
     const f = this.stream.firstFrames[b];
     this.motionAt(f);
     if (this.hasResidual) this.residualAt(f);
+    this.groupData.forEach((d, g) => { if (d.skin) this.groupResidualAt(g, f); });
+  }
+
+  /** The list index of group `group` (an index into {@link groups}, or a name). */
+  groupIndex(group: number | string): number {
+    const g = typeof group === "string" ? this.groups.findIndex((x) => x.name === group) : group;
+    if (typeof group === "string" && g < 0) throw new RangeError(`no group named '${group}'`);
+    if (!(Number.isInteger(g) && g >= 0 && g < this.groups.length)) {
+      throw new RangeError(`group ${group} is outside 0..${this.groups.length - 1}`);
+    }
+    return g;
+  }
+
+  /** Skinning, prediction buffer and PBLK position of moving group `g` (list index). */
+  private groupStateOf(g: number) {
+    let st = this.groupState.get(g);
+    if (!st) {
+      const d = this.groupData[g], k = d.skin!;
+      st = { skinner: new Skinner(d.positions!, k.indices, k.quantizedWeights, k.weightMax, k.influences),
+        prediction: new Float64Array(d.positions!.length), moving: this.scanner.moving.indexOf(d.pgrp) };
+      this.groupState.set(g, st);
+    }
+    return st;
+  }
+
+  /** Decoded residual of moving group `g` (list index) for frames of `f`'s block, `f` among them,
+   * from its PBLK (the last ones are cached), and `f`'s index in it. */
+  private groupResidualAt(g: number, f: number): { residual: BlockResidual; i: number } {
+    const st = this.groupStateOf(g), d = this.groupData[g];
+    const b = this.blockOf(f), i = f - this.stream.firstFrames[b];
+    const c = st.cache;
+    if (c?.block === b && i >= c.residual.lo && i < c.residual.lo + c.residual.frames) {
+      return { residual: c.residual, i: i - c.residual.lo };
+    }
+    const chunks = this.chunksAtHand(b), ref = chunks.pblks![st.moving], h = this.stream;
+    const residual = this.once(`P${d.pgrp}:${b}`, () => {
+      // "MUST make it [the CRC check] before it uses any byte of that payload"
+      const payload = readPayload(chunks.bytes, ref, chunks.base);
+      return parsePblk(payload, payloadOffset(ref), d.pgrp, d, h.firstFrames[b], h.blockFrames[b], this.limits,
+        this.scanner.minor, i, this.policy);
+    });
+    st.cache = { block: b, residual };
+    return { residual, i: i - residual.lo };
+  }
+
+  /**
+   * Positions of group `group` (an index into {@link groups}, or its name) in frame `f`, float32
+   * [G * 3] in group order, into `out` when given. The surface group's are {@link positions}. A
+   * group of Kind 1 or 2: "the prediction P of section 10 step 6 for the rest positions u_e (as
+   * float32) and the weights of the group, with the bone matrices of frame f, computed in float64
+   * ..., plus Step q of the group's PBLK, as in section 15.2, rounded to float32"; Kind 3: "its
+   * Positions, for every f".
+   */
+  groupPositions(group: number | string, f: number, out?: Float32Array): Float32Array {
+    const g = this.groupIndex(group), d = this.groupData[g];
+    if (g === 0) return this.positions(f, out);
+    const res = out ?? new Float32Array(3 * d.group.count);
+    if (isStatic(d)) {
+      this.blockOf(f);
+      res.set(d.positions!);
+      return res;
+    }
+    const m = this.matricesOf(f), st = this.groupStateOf(g);
+    const { residual: r, i } = this.groupResidualAt(g, f);
+    const p = st.skinner.prediction(m, st.prediction);
+    // "plus Step q of the group's PBLK ... rounded to float32"
+    const per = p.length, q = r.q, step = r.step;
+    for (let k = 0, o = i * per; k < per; k++, o++) res[k] = p[k] + step * q[o];
+    return res;
+  }
+
+  /** Frames `start..stop-1` of {@link groupPositions} of group `group`, float32 [(stop - start) * G * 3]. */
+  groupFrames(group: number | string, start = 0, stop = this.frameCount): Float32Array {
+    const g = this.groupIndex(group);
+    return this.range(start, stop, (f, out) => this.groupPositions(g, f, out), 3 * this.groups[g].count);
   }
 
   /** Bone motion of frame `f`: rotations, pivot positions, scales and 3x4 bone matrices. */
@@ -379,15 +481,15 @@ export class Archive {
     }
   }
 
-  private range(start: number, stop: number, one: (f: number, out: Float32Array) => Float32Array): Float32Array {
+  private range(start: number, stop: number, one: (f: number, out: Float32Array) => Float32Array,
+                per = this.rig.vertexCount * 3): Float32Array {
     this.checkRange(start, stop);
-    const per = this.rig.vertexCount * 3;
     const out = new Float32Array((stop - start) * per);
     for (let f = start; f < stop; f++) one(f, out.subarray((f - start) * per, (f - start + 1) * per));
     return out;
   }
 
-  /** Decode every block now (checks every FBLK and RBLK: CRC, header, zstd, |q|, in file order). */
+  /** Decode every block now (checks every FBLK, RBLK and PBLK: CRC, header, zstd, |q|, in file order). */
   verifyBlocks(): void {
     for (let b = 0; b < this.stream.blockCount; b++) this.checkBlock(b);
   }

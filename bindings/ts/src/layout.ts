@@ -12,6 +12,8 @@ export const VERSION_MAJOR = 1;
 /** What a writer writes, with or without a residual layer (spec section 2). A decoder accepts any
  * Version_Minor. */
 export const VERSION_MINOR = 2;
+/** What a writer writes for a file with particle groups (PGRP, PBLK: spec section 16). */
+export const VERSION_MINOR_GROUPS = 3;
 /** From this Version_Minor on, every zstd frame MUST have its content checksum (spec section 1). */
 export const VERSION_MINOR_CHECKSUM = 2;
 /** Offsets in the file of the header's fields (u8 Version_Major, u8 Version_Minor, u16 Flags). */
@@ -41,13 +43,18 @@ export const SEND = "SEND";
 export const RSDL = "RSDL";
 /** The residual of one block (version 1.1, spec section 15.2). */
 export const RBLK = "RBLK";
+/** One particle group (version 1.3, spec section 16.1). */
+export const PGRP = "PGRP";
+/** A moving group's residual for one block (version 1.3, spec section 16.2). */
+export const PBLK = "PBLK";
 /** Critical chunks that come once each, in this order, before the frame blocks (spec section 3). */
 export const FIXED_ORDER: readonly string[] = [META, BIND, BONE, SKIN, STRM];
-/** Every critical chunk type of the format: FIXED_ORDER, an optional RSDL, then FBLK (each
- * immediately followed by its RBLK when RSDL is present) Block_Count times, then SEND. */
-export const CRITICAL_TYPES: readonly string[] = [...FIXED_ORDER, RSDL, FBLK, RBLK, SEND];
+/** Every critical chunk type of the format: FIXED_ORDER, an optional RSDL, with it PGRP chunks,
+ * then FBLK (each immediately followed by its RBLK when RSDL is present, and the RBLK by a PBLK
+ * per moving group) Block_Count times, then SEND. */
+export const CRITICAL_TYPES: readonly string[] = [...FIXED_ORDER, RSDL, PGRP, FBLK, RBLK, PBLK, SEND];
 /** Chunks whose CRC may be checked when their block is decoded rather than when scanned (step 5). */
-export const LAZY_TYPES: readonly string[] = [FBLK, RBLK];
+export const LAZY_TYPES: readonly string[] = [FBLK, RBLK, PBLK];
 
 // --- META (spec section 4) -------------------------------------------------------------------
 /** "dt >= 2^-40 max(|t0|, |t0 + dt (F - 1)|)", so that the frame times are distinct. */
@@ -144,6 +151,33 @@ export const SPATIAL_PREVIOUS = 1;
 export const SPATIALS: readonly number[] = [SPATIAL_NONE, SPATIAL_PREVIOUS];
 /** "every resulting |y| MUST be at most 2^30" after the spatial running sum. */
 export const RESIDUAL_SUM_MAX = 2 ** 30;
+
+// --- PGRP and PBLK: particle groups (spec section 16) ---------------------------------------
+/** PGRP: u8 Kind, u8 Name_Size, u8[2] Reserved, u32 Count, f64 Max_Error, then Name (S bytes)
+ * and four fields, each a u32 Size then Size bytes: Ids, Attribute, Positions, Weights. */
+export const PGRP_FIELD = { kind: 0, nameSize: 1, reserved: 2, count: 4, maxError: 8, name: 16 } as const;
+export const PGRP_RESERVED_SIZE = 2;
+/** The u32 Size before each of the four fields. */
+export const PGRP_SIZE_SIZE = 4;
+/** Kind 0 surface, 1 interior, 2 carried, 3 static; other values RESERVED. */
+export const KIND_SURFACE = 0;
+export const KIND_INTERIOR = 1;
+export const KIND_CARRIED = 2;
+export const KIND_STATIC = 3;
+export const KINDS: readonly number[] = [KIND_SURFACE, KIND_INTERIOR, KIND_CARRIED, KIND_STATIC];
+/** Kinds that move: they are skinned and have a PBLK after every RBLK. */
+export const MOVING_KINDS: readonly number[] = [KIND_INTERIOR, KIND_CARRIED];
+/** Name_Size S: 1 <= S <= 64. */
+export const MAX_GROUP_NAME = 64;
+/** Names below this byte are not allowed ("no byte below 0x20"). */
+export const MIN_NAME_BYTE = 0x20;
+/** The surface group's name without a Kind 0 PGRP (no other group may have it). */
+export const SURFACE_NAME = "surface";
+/** At most 255 PGRP chunks; Count G of a group at most 2^24 (spec section 12: LIMIT). */
+export const MAX_GROUPS = 255;
+export const MAX_GROUP_COUNT = 2 ** 24;
+/** PBLK: u32 Group, then an RBLK payload. */
+export const PBLK_FIELD = { group: 0, residual: 4 } as const;
 
 // --- zstd frames (spec sections 1 and 12) ----------------------------------------------------
 /** The largest Window_Size of a zstd frame (a single-segment frame's is its Frame_Content_Size). */

@@ -3,12 +3,13 @@
  *
  * Takes the bytes of an archive, or the bytes of one received so far; runs the signature and
  * header checks and steps 1-6 of "Reading a chunk" for every chunk, in file order, checking the
- * CRC of every chunk but FBLK and RBLK before it reads the next header (their payloads are
+ * CRC of every chunk but FBLK, RBLK and PBLK before it reads the next header (their payloads are
  * CRC-checked when their block is decoded: spec section 3, step 5 allows it). It gives a table
  * of chunk references; it copies and allocates nothing sized by the file.
  *
- * Order (spec section 3): META, BIND, BONE, SKIN, STRM once each, an optional RSDL, then the
- * FBLK chunks, each immediately followed by its RBLK when RSDL is present, then SEND.
+ * Order (spec section 3): META, BIND, BONE, SKIN, STRM once each, an optional RSDL, with RSDL up
+ * to 255 PGRP chunks, then the FBLK chunks, each immediately followed by its RBLK when RSDL is
+ * present and the RBLK by one PBLK per PGRP of Kind 1 or 2 (moving groups), then SEND.
  *
  * The scanner is incremental: `advance(bytes, final)` goes as far as the bytes allow and says
  * whether it reached SEND. With `final` false a structure cut off by the end of the bytes
@@ -26,7 +27,8 @@ import {
 } from "./errors.js";
 import {
   CHUNK_CRC_SIZE, CHUNK_HEAD_SIZE, CHUNK_LENGTH_AT, CHUNK_OVERHEAD, CHUNK_TYPE_SIZE, CRITICAL_TYPES, FBLK, FIXED_ORDER,
-  HEADER_FIELD, HEADER_SIZE, LAZY_TYPES, Limits, RBLK, RSDL, SEND, SIGNATURE, VERSION_MAJOR, crc32, isCritical, view,
+  HEADER_FIELD, HEADER_SIZE, KIND_SURFACE, LAZY_TYPES, Limits, MAX_GROUPS, MOVING_KINDS, PBLK, PGRP, PGRP_FIELD, RBLK, RSDL,
+  SEND, SIGNATURE, VERSION_MAJOR, crc32, isCritical, view,
 } from "./layout.js";
 
 /** Where one chunk lies in the file. */
@@ -75,6 +77,13 @@ export class ChunkScanner {
   readonly blocks: ChunkRef[] = [];
   /** RBLK chunks in file order, one per block, when the file has RSDL (else empty). */
   readonly residuals: ChunkRef[] = [];
+  /** PGRP chunks in file order, and their CRC-checked payloads. */
+  groups: ChunkRef[] = [];
+  groupPayloads: Uint8Array[] = [];
+  /** Group index (among the PGRP chunks) of each group of Kind 1 or 2, in file order. */
+  moving: number[] = [];
+  /** The PBLK chunks of each block whose RBLK has been scanned, in the order of {@link moving}. */
+  readonly groupBlocks: ChunkRef[][] = [];
   /** Ancillary chunks (their CRC checked). */
   readonly ancillary: ChunkRef[] = [];
   minor = -1;
@@ -82,6 +91,8 @@ export class ChunkScanner {
   private offset = HEADER_SIZE;
   private position = 0;          // how many of FIXED_ORDER have been seen
   private needRblk = false;      // the last chunk was an FBLK of a file with RSDL
+  private needPblk = 0;          // PBLK chunks still to come after the last RBLK
+  private complete = 0;          // blocks whose chunks have all been scanned
   private pending = "";          // type of a chunk whose header is in but not yet the rest of it
   private pendingLength = -1;    // and its Length
   private blocksBefore = 0;      // blocks of the file before the first one this scanner sees
@@ -100,6 +111,9 @@ export class ChunkScanner {
     s.offset = at;
     s.blocksBefore = block;
     for (const [k, v] of this.critical) s.critical.set(k, v);
+    s.groups = this.groups;
+    s.groupPayloads = this.groupPayloads;
+    s.moving = this.moving;
     return s;
   }
 
@@ -165,8 +179,8 @@ export class ChunkScanner {
       }
       const ref: ChunkRef = { type, offset, length };
       this.pending = "";
-      // Step 5: the CRC "MUST be made before the next chunk header is read, except for FBLK
-      // and RBLK chunks".
+      // Step 5: the CRC "MUST be made before the next chunk header is read, except for FBLK,
+      // RBLK and PBLK chunks".
       const payload = LAZY_TYPES.includes(type) ? undefined : readPayload(bytes, ref, base);
       // Step 6: order.
       this.order(ref, payload);
@@ -254,9 +268,9 @@ export class ChunkScanner {
     const at = { offset: ref.offset };
     if (!isCritical(type)) {
       // "Ancillary chunks MAY appear between any two chunks after META and before SEND, except
-      // between an FBLK and its RBLK"
+      // between an FBLK and its RBLK and among the PBLK chunks that follow it"
       if (this.chunks.length === 0) throw new ChunkOrderError(`expected chunk META first, found ancillary ${type}`, at);
-      if (this.needRblk) throw new ChunkOrderError(`expected chunk RBLK right after its FBLK, found ancillary ${type}`, at);
+      if (this.needRblk || this.needPblk) throw new ChunkOrderError(`expected chunk ${this.expected()}, found ancillary ${type}`, at);
       this.ancillary.push(ref);
       return;
     }
@@ -270,6 +284,15 @@ export class ChunkScanner {
       if (type !== RBLK) throw new ChunkOrderError(`expected chunk RBLK right after its FBLK, found ${type}`, at);
       this.residuals.push(ref);
       this.needRblk = false;
+      this.groupBlocks.push([]);
+      this.needPblk = this.moving.length;
+      if (this.needPblk === 0) this.complete++;
+    } else if (this.needPblk) {
+      // "an RBLK followed by more or fewer PBLK chunks than the file has PGRP chunks whose Kind
+      // is 1 or 2" is CHUNK_ORDER
+      if (type !== PBLK) throw new ChunkOrderError(`expected chunk ${this.expected()}, found ${type}`, at);
+      this.groupBlocks[this.groupBlocks.length - 1].push(ref);
+      if (--this.needPblk === 0) this.complete++;
     } else if (this.position < fixed && type === FIXED_ORDER[this.position]) {
       this.critical.set(type, ref);
       this.payloads.set(type, payload!);
@@ -277,21 +300,43 @@ export class ChunkScanner {
     } else if (this.position === fixed && type === RSDL && this.blockCount === 0 && !this.hasResidual) {
       this.critical.set(type, ref);
       this.payloads.set(type, payload!);
+    } else if (this.position === fixed && type === PGRP && this.blockCount === 0 && this.hasResidual) {
+      this.group(ref, payload!);
     } else if (this.position === fixed && type === FBLK) {
       this.blocks.push(ref);
       this.needRblk = this.hasResidual;
+      if (!this.needRblk) this.complete++;
     } else if (type === SEND && this.blockCount > 0) {
       this.critical.set(type, ref);
     } else {
-      // an RBLK in a file without RSDL, a second RSDL, RSDL after an FBLK, ... included
+      // an RBLK in a file without RSDL, a second RSDL, RSDL after an FBLK, a PGRP in a file
+      // without RSDL or after the first FBLK, a PBLK beyond its block's count ... included
       throw new ChunkOrderError(`expected chunk ${this.expected()}, found ${type}`, at);
     }
+  }
+
+  /** A PGRP in its place: at most MAX_GROUPS of them (LIMIT); "For this count a decoder reads
+   * Kind (the first payload byte) of each PGRP chunk after that chunk's CRC check (step 5); ...
+   * a PGRP payload of 0 bytes as Kind 0". */
+  private group(ref: ChunkRef, payload: Uint8Array): void {
+    if (this.groups.length >= MAX_GROUPS) {
+      throw new LimitError(`the file has more than ${MAX_GROUPS} PGRP chunks`, { offset: ref.offset });
+    }
+    const kind = payload.length > PGRP_FIELD.kind ? payload[PGRP_FIELD.kind] : KIND_SURFACE;
+    if (MOVING_KINDS.includes(kind)) this.moving.push(this.groups.length);
+    this.groups.push(ref);
+    this.groupPayloads.push(payload);
   }
 
   /** What the order allows next, for messages. */
   private expected(): string {
     if (this.position < FIXED_ORDER.length) return FIXED_ORDER[this.position];
-    if (this.blockCount === 0) return this.hasResidual ? "FBLK" : "RSDL or FBLK";
+    if (this.needRblk) return "RBLK right after its FBLK";
+    if (this.needPblk) {
+      const g = this.moving[this.moving.length - this.needPblk];
+      return `PBLK of group ${g} (${this.moving.length - this.needPblk + 1} of ${this.moving.length} after the RBLK)`;
+    }
+    if (this.blockCount === 0) return this.hasResidual ? "PGRP or FBLK" : "RSDL or FBLK";
     return "FBLK or SEND";
   }
 
@@ -305,18 +350,19 @@ export class ChunkScanner {
     return this.critical.has(RSDL);
   }
 
-  /** Blocks whose chunks have all arrived: FBLK, and its RBLK when the file has RSDL. */
+  /** Blocks whose chunks have all arrived: FBLK, its RBLK when the file has RSDL, and the RBLK's
+   * PBLK chunks. */
   get completeBlocks(): number {
-    return this.hasResidual ? this.residuals.length : this.blocks.length;
+    return this.complete;
   }
 
   /**
-   * True once everything before the first FBLK has been scanned: META..STRM, and whether an
-   * RSDL is present, which is known at RSDL, or at the first FBLK's header (RSDL precedes it).
+   * True once everything before the first FBLK has been scanned: META..STRM, an RSDL and PGRP
+   * chunks when present, which is known at the first FBLK's header (they precede it).
    */
   get headComplete(): boolean {
     if (this.position < FIXED_ORDER.length) return false;
-    return this.done || this.hasResidual || this.blocks.length > 0 || this.pending === FBLK;
+    return this.done || this.blocks.length > 0 || this.pending === FBLK;
   }
 }
 

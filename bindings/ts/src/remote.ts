@@ -2,11 +2,11 @@
  * Random access to a remote archive over HTTP range requests (spec section 3, informative: "The
  * block index in STRM gives random access (for example with HTTP range requests): the bytes
  * from Block_Offset of block b to Block_Offset of block b+1 (or to SEND) hold its FBLK and, with
- * a residual layer, its RBLK").
+ * a residual layer, its RBLK and PBLK chunks").
  *
  * `openArchiveUrl(url)` fetches, with `Range: bytes=a-b` requests, everything before block 0
  * (signature, header, META, BIND, BONE, SKIN, STRM with the block index, RSDL, ancillary
- * chunks) and the file's last 12 bytes, and gives a {@link RemoteArchive}: the same object as
+ * chunks, and the PGRP chunks of particle groups) and the file's last 12 bytes, and gives a {@link RemoteArchive}: the same object as
  * `openArchive`'s, whose `load(f)` fetches the one block that holds frame `f`. It never walks
  * the chunk heads of the blocks (that would be one request per block): the index says where
  * each block lies.
@@ -19,13 +19,15 @@
  *   payloads of META .. RSDL and the index's other constraints (sections 4-8, 15.1), as
  *   `openArchive` parses them;
  * - at the first use of a block (`load`): steps 1-6 over its bytes alone, which must be its FBLK
- *   at Block_Offset, its RBLK right after with a residual layer, then only ancillary chunks
- *   (CRCs checked) up to the next block (or SEND); then the CRCs of FBLK and RBLK and their
- *   payloads (sections 9 and 15.2), before `load` resolves.
+ *   at Block_Offset, its RBLK right after with a residual layer, its PBLK chunks (one per group
+ *   of Kind 1 or 2) right after that, then only ancillary chunks (CRCs checked) up to the next
+ *   block (or SEND); then the CRCs of FBLK, RBLK and PBLK and their payloads (sections 9, 15.2
+ *   and 16.2), before `load` resolves. Group frames come as the surface's: `load(f)`, then
+ *   `groupPositions(g, f)`, or `loadGroupFrames`.
  * A file whose chunks disagree with its index (a check of the index or of a block's chunks
- * fails) or that does not end with SEND is then scanned in full, fetched a window at a time, and
- * checked as `openArchive` checks it, so that its fault has `openArchive`'s code; only such a
- * file costs a whole download. A file that the first request brings whole is opened as
+ * fails), that does not end with SEND, or whose chunks before block 0 fail a payload check, is
+ * then scanned in full, fetched a window at a time, and checked as `openArchive` checks it, so
+ * that its fault has `openArchive`'s code; only such a file costs a whole download. A file that the first request brings whole is opened as
  * `openArchive` opens it.
  *
  * A server that does not answer with exactly the bytes asked for (HTTP 200 for a ranged request,
@@ -335,13 +337,20 @@ export class RemoteArchive extends Archive {
   }
 
   /** Frames `start..stop-1` of {@link positions}, fetching their blocks one after another. */
-  async loadFrames(start = 0, stop = this.frameCount): Promise<Float32Array> {
+  loadFrames(start = 0, stop = this.frameCount): Promise<Float32Array> {
+    return this.loadGroupFrames(0, start, stop);
+  }
+
+  /** Frames `start..stop-1` of {@link groupPositions} of group `group` (an index into
+   * {@link groups} or a name; 0 is the surface), fetching their blocks one after another. */
+  async loadGroupFrames(group: number | string, start = 0, stop = this.frameCount): Promise<Float32Array> {
+    const g = this.groupIndex(group);
     this.checkRange(start, stop);
-    const per = this.rig.vertexCount * 3, out = new Float32Array((stop - start) * per);
+    const per = this.groups[g].count * 3, out = new Float32Array((stop - start) * per);
     for (let f = start; f < stop;) {
       const b = this.blockOf(f), end = Math.min(stop, this.stream.firstFrames[b] + this.stream.blockFrames[b]);
       await this.loadBlock(b);
-      for (; f < end; f++) this.positions(f, out.subarray((f - start) * per, (f - start + 1) * per));
+      for (; f < end; f++) this.groupPositions(g, f, out.subarray((f - start) * per, (f - start + 1) * per));
     }
     return out;
   }
@@ -400,14 +409,15 @@ export class RemoteArchive extends Archive {
   }
 
   /** Steps 1-6 over block `b`'s bytes `start..end-1` alone; its chunks, or null unless they are
-   * an FBLK at `start`, its RBLK with a residual layer, then only ancillary chunks up to `end`. */
+   * an FBLK at `start`, its RBLK with a residual layer, its PBLK chunks with moving groups, then
+   * only ancillary chunks up to `end`. */
   private scanBlock(b: number, bytes: Uint8Array, start: number, end: number): BlockChunks | null {
     const s = this.scanner.forBlock(b, start);
     if (s.advance(bytes, false, start) || s.next !== end) return null;     // SEND, or a chunk past the end
     const fblk = s.blocks[0];
     if (!fblk || fblk.offset !== start || s.blocks.length > 1) return null;
-    if (this.hasResidual && s.residuals.length === 0) return null;
-    return { fblk, rblk: s.residuals[0], bytes, base: start };
+    if (s.completeBlocks !== 1) return null;                               // its RBLK or a PBLK missing
+    return { fblk, rblk: s.residuals[0], pblks: s.groupBlocks[0], bytes, base: start };
   }
 }
 
@@ -436,7 +446,17 @@ export async function openArchiveUrl(url: string, opts: RemoteOptions = {}): Pro
     const tail = plausible && (src.size <= bytes.length ? bytes.subarray(sendAt) : await src.get(sendAt, src.size));
     if (!tail || !tail.every((c, i) => c === SEND_CHUNK[i])) await disagreement(src, limits, draco);
   }
-  const a = new RemoteArchive(draco, scanner, bytes, limits, src, whole, cacheBlocks, cacheBytes, opts.window);
+  let a: RemoteArchive;
+  try {
+    a = new RemoteArchive(draco, scanner, bytes, limits, src, whole, cacheBlocks, cacheBytes, opts.window);
+  } catch (e) {
+    // "when a check of 1 or 2 fails, MUST report the error that steps 1-6 over the whole file ...
+    // report" (spec section 3; a PGRP whose Kind the chunks of the blocks contradict, for one):
+    // the file scanned in full gives openArchive's code
+    if (whole || !(e instanceof StretchSkinError)) throw e;
+    await disagreement(src, limits, draco);
+    throw e;
+  }
   if (opts.verify) for (let b = 0; b < a.stream.blockCount; b++) await a.loadBlock(b);
   return a;
 }

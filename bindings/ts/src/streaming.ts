@@ -4,9 +4,10 @@
  *
  * `openArchiveStream(response)` reads a fetch Response, a ReadableStream or an async iterable
  * of byte chunks; it resolves as soon as META..STRM (and RSDL, for an archive with a residual
- * layer) have arrived and are decoded, which is known at the first FBLK's chunk header, and
- * keeps reading in the background: `framesAvailable` grows block by block (a block counts once
- * its FBLK and, with a residual layer, its RBLK have arrived: the RBLK follows its FBLK),
+ * layer, and its PGRP chunks) have arrived and are decoded, which is known at the first FBLK's
+ * chunk header, and keeps reading in the background: `framesAvailable` grows block by block (a
+ * block counts once its FBLK and, with a residual layer, its RBLK and PBLK chunks have arrived:
+ * they follow the FBLK), and the frames of every group come with it (`groupPositions`),
  * `complete` resolves once SEND has been read and checked (or rejects with the error that ended
  * the stream). Chunks are scanned with the same steps 1-6 as `openArchive`, interleaved with
  * the payload checks as the spec allows a streaming decoder. What arrives is kept, but for the
@@ -45,7 +46,7 @@ export class StreamingArchive extends Archive {
   protected override blockChunks(block: number): BlockChunks | undefined {
     const c = super.blockChunks(block);
     if (!c) return undefined;
-    // the segment holding the block's FBLK holds its RBLK too: nothing comes between them
+    // the segment holding the block's FBLK holds its RBLK and PBLK chunks too: nothing comes between them
     const at = c.fblk.offset;
     let seg = this._segments[0];
     for (const g of this._segments) if (g.base <= at) seg = g;
@@ -194,7 +195,8 @@ class Download {
   }
 }
 
-/** Read until META..STRM, and RSDL when there is one, are in (or the stream ends). */
+/** Read until META..STRM, and RSDL and PGRP chunks when there are, are in: at the first FBLK's
+ * chunk header (or the stream's end). */
 async function readHead(d: Download): Promise<void> {
   for (;;) {
     const { done, value } = await d.it.next();

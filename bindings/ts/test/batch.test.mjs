@@ -1,6 +1,7 @@
 // ssk-batch, the batch decoder of the differential fuzz harness: one line `CODE PATH` per input
 // line (the manifest's code for every vector, 99 for a file that cannot be read), PATH.TAG.f32
-// with every frame for the valid ones and nothing for the others, through openArchive and
+// with every frame for the valid ones (then every frame of each particle group after the
+// surface) and nothing for the others, through openArchive and
 // through the streaming reader (--stream).
 import { test, after } from "node:test";
 import assert from "node:assert/strict";
@@ -37,7 +38,9 @@ for (const [args, tag] of [[[], "ts"], [["--stream"], "ts-stream"], [["--tag", "
       if (row.expect !== "ok") continue;
       const a = await openArchive(readFileSync(paths[i]));
       const b = readFileSync(out);
-      assert.deepEqual(new Float32Array(b.buffer.slice(b.byteOffset, b.byteOffset + b.byteLength)), a.frames(), out);
+      // the surface's frames [F][N][3], then each group's after it [F][G][3]
+      const want = concat(a.groups.map((_, g) => new Uint8Array(a.groupFrames(g).buffer)));
+      assert.deepEqual(new Uint8Array(b), want, out);
     }
   });
 }

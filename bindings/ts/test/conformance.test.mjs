@@ -1,15 +1,18 @@
-// Conformance: every vector of tests/vectors/manifest.tsv (spec sections 10, 13 and 15).
+// Conformance: every vector of tests/vectors/manifest.tsv (spec sections 10, 13, 15 and 16).
 // Valid vectors decode (all frames) to the expected positions: within tau_f (the manifest's `tau`
 // column) without a residual layer; with one (the float64 prediction plus Step q, rounded once), within 1 float32 ulp of
-// the reference decoder's, and so within the file's Max_Error of what it promises. Invalid ones
-// give exactly their code (open, then decode every frame); every proper prefix of every valid
+// the reference decoder's, and so within the file's Max_Error of what it promises. A vector with
+// particle groups has sidecars (NAME.groups.json, NAME.groups.f32): every group's name, kind,
+// count, max_error, ids and attribute, and its listed frames within tau. Invalid ones give exactly
+// their code (open, then decode every frame of every group); every proper prefix of every valid
 // vector gives TRUNCATED. The valid vectors of every archived format version still decode.
 import { test } from "node:test";
 import assert from "node:assert/strict";
 import { openArchive, StretchSkinError, loadDraco } from "../dist/src/index.js";
 import { VERSION_MINOR, VERSION_MINOR_CHECKSUM } from "../dist/src/layout.js";
 import {
-  archivedManifests, bboxDiagonal, frameError, largestTranslation, manifest, readExpected, readVector, ulpDistance,
+  archivedManifests, bboxDiagonal, frameError, largestTranslation, manifest, readExpected, readGroups, readVector,
+  ulpDistance,
 } from "./vectors.mjs";
 
 const rows = manifest();
@@ -18,7 +21,10 @@ const draco = await loadDraco();
 async function decodeAll(bytes) {
   const a = await openArchive(bytes, { dracoModule: draco });
   const frames = [];
-  for (let f = 0; f < a.frameCount; f++) frames.push(a.positions(f));
+  for (let f = 0; f < a.frameCount; f++) {
+    frames.push(a.positions(f));
+    for (let g = 1; g < a.groups.length; g++) a.groupPositions(g, f);
+  }
   return { a, frames };
 }
 
@@ -48,13 +54,42 @@ async function checkValid(row) {
       assert.ok(err <= bound, `frame ${f}: max error ${err} > tau ${bound}`);
     }
   });
+  checkGroups(row, a);
   return a;
+}
+
+/** The groups of a vector with sidecars: each one's fields, and its listed frames within tau. */
+function checkGroups(row, a) {
+  const side = readGroups(row);
+  if (!side) {
+    assert.equal(a.groups.length, 1, "a vector with groups has sidecars");
+    return;
+  }
+  assert.equal(a.groups.length, side.groups.length, "groups");
+  side.groups.forEach((want, g) => {
+    const got = a.groups[g], at = `group ${g} '${want.name}'`;
+    assert.deepEqual([got.name, got.kind, got.count, got.maxError], [want.name, want.kind, want.count, want.max_error], at);
+    assert.deepEqual([...got.ids], want.ids, `${at}: ids`);
+    assert.deepEqual(got.attribute && [...got.attribute], want.attribute && want.attribute.map(Math.fround), `${at}: attribute`);
+  });
+  const per = side.groups.slice(1).reduce((n, g) => n + 3 * g.count, 0);
+  assert.equal(side.frames.length, row.frames.length * per, "groups.f32 size");
+  let at = 0;
+  row.frames.forEach((f, k) => {
+    for (let g = 1; g < a.groups.length; g++) {
+      const n = 3 * a.groups[g].count, want = side.frames.subarray(at, at + n), got = a.groupPositions(g, f);
+      at += n;
+      let err = 0;
+      for (let i = 0; i < n; i++) err = Math.max(err, Math.abs(got[i] - want[i]));
+      assert.ok(err <= row.tau[k], `group ${g} frame ${f}: max error ${err} > tau ${row.tau[k]}`);
+    }
+  });
 }
 
 for (const row of rows.filter((r) => r.expect === "ok")) {
   test(`valid ${row.path}: ${row.description}`, async () => {
     const a = await checkValid(row);
-    assert.equal(a.hasResidual, row.path.startsWith("valid/residual-"), "residual vectors are named residual-*");
+    assert.equal(a.hasResidual, /^valid\/(residual|groups)-?/.test(row.path), "residual vectors are named residual-* or groups*");
     assert.ok(row.tau, "the manifest gives tau for valid vectors");
   });
 }

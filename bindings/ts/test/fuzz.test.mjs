@@ -1,5 +1,5 @@
 // Untrusted input: random damage to the valid vectors, with every chunk's CRC recomputed so
-// that the damage reaches the payload parsers (META, Draco, zstd, FBLK, RSDL, RBLK), must give a
+// that the damage reaches the payload parsers (META, Draco, zstd, FBLK, RSDL, RBLK, PGRP, PBLK), must give a
 // StretchSkinError or a clean decode, never another exception. Deterministic (seeded).
 import { test } from "node:test";
 import assert from "node:assert/strict";
@@ -56,8 +56,10 @@ for (const row of manifest().filter((r) => r.expect === "ok")) {
       try {
         const a = await openArchive(b, { dracoModule: draco });
         for (let f = 0; f < a.frameCount; f++) {
-          const p = a.positions(f);
-          for (let i = 0; i < p.length; i++) assert.ok(Number.isFinite(p[i]), `frame ${f}: non-finite position`);
+          for (let g = 0; g < a.groups.length; g++) {
+            const p = a.groupPositions(g, f);
+            for (let i = 0; i < p.length; i++) assert.ok(Number.isFinite(p[i]), `frame ${f} group ${g}: non-finite position`);
+          }
         }
         codes.set(0, (codes.get(0) ?? 0) + 1);
       } catch (e) {

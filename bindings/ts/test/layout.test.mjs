@@ -96,8 +96,25 @@ test("layout.ts agrees with the Python package's container/layout.py", () => {
   assert.equal(L.RBLK_FIELD.reserved + L.RBLK_RESERVED_SIZE, L.RBLK_HEAD_SIZE);
   assert.equal(L.RBLK_FIELD.data, L.RBLK_HEAD_SIZE);
   assert.deepEqual([...L.FIXED_ORDER], ["META", "BIND", "BONE", "SKIN", "STRM"]);
-  assert.deepEqual([...L.CRITICAL_TYPES], [...L.FIXED_ORDER, "RSDL", "FBLK", "RBLK", "SEND"]);
-  assert.deepEqual([...L.LAZY_TYPES], ["FBLK", "RBLK"]);
+  assert.deepEqual([...L.CRITICAL_TYPES], [...L.FIXED_ORDER, "RSDL", "PGRP", "FBLK", "RBLK", "PBLK", "SEND"]);
+  assert.deepEqual([...L.LAZY_TYPES], ["FBLK", "RBLK", "PBLK"]);
+  // particle groups (spec sections 2, 12 and 16)
+  same("VERSION_MINOR_GROUPS", L.VERSION_MINOR_GROUPS);
+  same("PGRP", [...L.PGRP].map((c) => c.charCodeAt(0)));
+  same("PBLK", [...L.PBLK].map((c) => c.charCodeAt(0)));
+  same("PGRP_HEAD", L.PGRP_FIELD.name);
+  same("FIELD_SIZE", L.PGRP_SIZE_SIZE);
+  same("PBLK_HEAD", L.PBLK_FIELD.residual);
+  same("KIND_SURFACE", L.KIND_SURFACE);
+  same("KIND_INTERIOR", L.KIND_INTERIOR);
+  same("KIND_CARRIED", L.KIND_CARRIED);
+  same("KIND_STATIC", L.KIND_STATIC);
+  assert.deepEqual([...L.MOVING_KINDS], [L.KIND_INTERIOR, L.KIND_CARRIED]);
+  same("MAX_GROUPS", L.MAX_GROUPS);
+  same("MAX_GROUP_COUNT", L.MAX_GROUP_COUNT);
+  same("MAX_GROUP_NAME", L.MAX_GROUP_NAME);
+  assert.deepEqual([L.PGRP_FIELD.name, L.PGRP_FIELD.reserved + L.PGRP_RESERVED_SIZE], [16, L.PGRP_FIELD.count]);
+  assert.deepEqual([...L.KINDS], [L.KIND_SURFACE, L.KIND_INTERIOR, L.KIND_CARRIED, L.KIND_STATIC]);
   for (const [py_, ts] of [["max_chunk_length", "maxChunkLength"], ["max_vertices", "maxVertices"],
     ["max_faces", "maxFaces"], ["max_bones", "maxBones"], ["max_frames", "maxFrames"],
     ["max_block_frames", "maxBlockFrames"], ["max_decompressed", "maxDecompressed"], ["max_depth", "maxDepth"]]) {

@@ -237,7 +237,7 @@ test("a damaged block, or a damaged end of file, gives the local decoder's code"
   }
 });
 
-test("every vector of the manifest gives its code through range requests, in any request size", async () => {
+test("every vector of the manifest gives its code through range requests, in any request size (the frames of every group)", async () => {
   for (const row of manifest()) {
     const v = readVector(row);
     for (const firstRequestBytes of [1, 16, 64 << 10]) {
@@ -245,10 +245,14 @@ test("every vector of the manifest gives its code through range requests, in any
       let frames;
       const code = await codeOf(async () => {
         const r = await openArchiveUrl("mem:", { fetch: memoryFetch(v, log), firstRequestBytes, cacheBlocks: 1 });
-        frames = await r.loadFrames();
+        frames = [];
+        for (let g = 0; g < r.groups.length; g++) frames.push(await r.loadGroupFrames(g));
       });
       assert.equal(code, row.expect === "ok" ? 0 : row.code, `${row.path} (first request ${firstRequestBytes} bytes)`);
-      if (row.expect === "ok") assert.ok(sameFloats(frames, (await openArchive(v)).frames()), row.path);
+      if (row.expect !== "ok") continue;
+      const a = await openArchive(v);
+      assert.equal(frames.length, a.groups.length, row.path);
+      frames.forEach((got, g) => assert.ok(sameFloats(got, a.groupFrames(g)), `${row.path}: group ${g}`));
     }
   }
 });

@@ -20,9 +20,10 @@ export function chunksOf(bytes) {
   return { header: bytes.slice(0, 12), chunks: out };
 }
 
-/** One zstd frame of raw blocks holding `data` (Single_Segment, 8-byte Frame_Content_Size). */
-export function rawZstd(data) {
-  const parts = [Uint8Array.of(0x28, 0xb5, 0x2f, 0xfd, 0xe0)];
+/** One zstd frame of raw blocks holding `data` (Single_Segment, 8-byte Frame_Content_Size), with
+ * the content checksum (required from Version_Minor 2 on) when `checksum`. */
+export function rawZstd(data, checksum = false) {
+  const parts = [Uint8Array.of(0x28, 0xb5, 0x2f, 0xfd, checksum ? 0xe4 : 0xe0)];
   const fcs = new Uint8Array(8);
   new DataView(fcs.buffer).setBigUint64(0, BigInt(data.length), true);
   parts.push(fcs);
@@ -34,7 +35,42 @@ export function rawZstd(data) {
     parts.push(Uint8Array.of(h & 0xff, (h >> 8) & 0xff, (h >> 16) & 0xff), data.subarray(at, at + size));
     at += size;
   } while (at < data.length);
+  if (checksum) {
+    const c = new Uint8Array(4);
+    new DataView(c.buffer).setUint32(0, Number(xxh64(data) & 0xffffffffn), true);
+    parts.push(c);
+  }
   return concat(parts);
+}
+
+const M64 = (1n << 64n) - 1n;
+const P1 = 11400714785074694791n, P2 = 14029467366897019727n, P3 = 1609587929392839161n;
+const P4 = 9650029242287828579n, P5 = 2870177450012600261n;
+const rotl = (x, r) => ((x << BigInt(r)) | (x >> BigInt(64 - r))) & M64;
+const round = (acc, lane) => (rotl((acc + lane * P2) & M64, 31) * P1) & M64;
+const merge = (h, v) => ((h ^ round(0n, v)) * P1 + P4) & M64;
+
+/** XXH64 of `b` with seed 0 (the zstd content checksum is its low 32 bits). */
+export function xxh64(b) {
+  const dv = new DataView(b.buffer, b.byteOffset, b.byteLength), len = b.length;
+  const lane = (i) => dv.getBigUint64(i, true);
+  let i = 0, h;
+  if (len >= 32) {
+    let v1 = (P1 + P2) & M64, v2 = P2, v3 = 0n, v4 = (M64 + 1n - P1) & M64;
+    for (; i + 32 <= len; i += 32) {
+      v1 = round(v1, lane(i)); v2 = round(v2, lane(i + 8)); v3 = round(v3, lane(i + 16)); v4 = round(v4, lane(i + 24));
+    }
+    h = (rotl(v1, 1) + rotl(v2, 7) + rotl(v3, 12) + rotl(v4, 18)) & M64;
+    h = merge(merge(merge(merge(h, v1), v2), v3), v4);
+  } else {
+    h = P5;
+  }
+  h = (h + BigInt(len)) & M64;
+  for (; i + 8 <= len; i += 8) h = (rotl(h ^ round(0n, lane(i)), 27) * P1 + P4) & M64;
+  if (i + 4 <= len) { h = (rotl(h ^ ((BigInt(dv.getUint32(i, true)) * P1) & M64), 23) * P2 + P3) & M64; i += 4; }
+  for (; i < len; i++) h = (rotl(h ^ ((BigInt(b[i]) * P5) & M64), 11) * P1) & M64;
+  h ^= h >> 33n; h = (h * P2) & M64; h ^= h >> 29n; h = (h * P3) & M64; h ^= h >> 32n;
+  return h;
 }
 
 export function concat(parts) {
@@ -65,7 +101,7 @@ function temporal(q, predictor) {
  * frame f; `head` overrides header fields ({ first, n, step, predictor, spatial, widths,
  * reserved }); `u` overrides one stored value: { c, e, f, value } (after the coding).
  */
-export function rblk({ first, n, vertexCount, step, predictor = 0, spatial = 0, q, widths, reserved = [0, 0, 0], u }) {
+export function rblk({ first, n, vertexCount, step, predictor = 0, spatial = 0, q, widths, reserved = [0, 0, 0], u, checksum = false }) {
   const planes = [];
   for (let c = 0; c < 3; c++) {
     const t = [];
@@ -98,7 +134,7 @@ export function rblk({ first, n, vertexCount, step, predictor = 0, spatial = 0, 
   head[17] = spatial;
   head.set(w, 18);
   head.set(reserved, 21);
-  return concat([head, rawZstd(data)]);
+  return concat([head, rawZstd(data, checksum)]);
 }
 
 /** The FBLK header's First_Frame and Block_Frames. */
@@ -109,9 +145,10 @@ export function blockFrames(fblk) {
 
 /**
  * A residual archive from a 1.0 archive: RSDL after STRM, an RBLK after each FBLK, made by
- * `block(b, first, n)` (returning rblk()'s options), Version_Minor 1.
+ * `block(b, first, n)` (returning rblk()'s options), Version_Minor 1 (with `checksum`, zstd
+ * frames with their checksum and Version_Minor 2, for a 1.2 archive).
  */
-export function withResidual(bytes, { maxError, vertexCount, block }) {
+export function withResidual(bytes, { maxError, vertexCount, block, checksum = false }) {
   const { header, chunks } = chunksOf(bytes);
   const out = [];
   let b = 0;
@@ -120,10 +157,10 @@ export function withResidual(bytes, { maxError, vertexCount, block }) {
     if (ch.type === "STRM") out.push({ type: "RSDL", payload: rsdl(maxError) });
     if (ch.type === "FBLK") {
       const { first, n } = blockFrames(ch.payload);
-      out.push({ type: "RBLK", payload: rblk({ first, n, vertexCount, ...block(b++, first, n) }) });
+      out.push({ type: "RBLK", payload: rblk({ first, n, vertexCount, checksum, ...block(b++, first, n) }) });
     }
   }
-  header[9] = 1;
+  header[9] = checksum ? 2 : 1;
   return assemble(header, out);
 }
 

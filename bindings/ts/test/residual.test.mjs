@@ -222,14 +222,14 @@ test("chunk order: RSDL and RBLK where spec section 3 puts them, CHUNK_ORDER els
     ["RBLK in a file without RSDL", (cs) => drop(cs, "RSDL"), /expected chunk FBLK or SEND, found RBLK/],
     ["FBLK not followed by its RBLK", (cs) => drop(cs, "RBLK"), /expected chunk RBLK right after its FBLK, found SEND/],
     ["an ancillary chunk between FBLK and RBLK", (cs) => insertAt(cs, idx(cs, "RBLK"), anc), /found ancillary tEXt/],
-    ["RSDL twice", (cs) => insertAt(cs, idx(cs, "RSDL"), cs[idx(cs, "RSDL")]), /expected chunk FBLK, found RSDL/],
+    ["RSDL twice", (cs) => insertAt(cs, idx(cs, "RSDL"), cs[idx(cs, "RSDL")]), /expected chunk PGRP or FBLK, found RSDL/],
     ["RSDL before STRM", (cs) => { const r = cs[idx(cs, "RSDL")]; const d = drop(cs, "RSDL"); return insertAt(d, idx(d, "STRM"), r); },
       /expected chunk STRM, found RSDL/],
     ["RSDL after the FBLK", (cs) => { const r = cs[idx(cs, "RSDL")]; const d = drop(cs, "RSDL"); return insertAt(d, idx(d, "FBLK") + 1, r); },
       /expected chunk FBLK or SEND, found RSDL/],
     ["RBLK twice", (cs) => insertAt(cs, idx(cs, "RBLK"), cs[idx(cs, "RBLK")]), /expected chunk FBLK or SEND, found RBLK/],
     ["RBLK before its FBLK", (cs) => { const r = cs[idx(cs, "RBLK")]; const d = drop(cs, "RBLK"); return insertAt(d, idx(d, "FBLK"), r); },
-      /expected chunk FBLK, found RBLK/],
+      /expected chunk PGRP or FBLK, found RBLK/],
   ];
   for (const [what, f, re] of cases) {
     const e = await rejects(move(f), "CHUNK_ORDER", re);

@@ -1,6 +1,6 @@
 // Shared helpers: the conformance manifest (tests/vectors/manifest.tsv) and the tolerance of
 // spec section 10.
-import { readFileSync, readdirSync } from "node:fs";
+import { existsSync, readFileSync, readdirSync } from "node:fs";
 import { createHash } from "node:crypto";
 import { dirname, join } from "node:path";
 import { fileURLToPath } from "node:url";
@@ -42,6 +42,17 @@ export function readExpected(row) {
   const p = join(row.dir ?? VECTORS, row.path.replace(/\.ssk$/, ".expected.f32"));
   const b = readFileSync(p);
   return new Float32Array(b.buffer.slice(b.byteOffset, b.byteOffset + b.byteLength));
+}
+
+/** The sidecars of a valid vector with particle groups (NAME.groups.json, NAME.groups.f32): its
+ * groups in decoder list order, the surface first, and for each listed frame, in order, for each
+ * group after the surface, [G][3] positions; null for a vector without groups. */
+export function readGroups(row) {
+  const base = join(row.dir ?? VECTORS, row.path.replace(/\.ssk$/, ".groups"));
+  if (!existsSync(`${base}.json`)) return null;
+  const { groups } = JSON.parse(readFileSync(`${base}.json`, "utf8"));
+  const b = readFileSync(`${base}.f32`);
+  return { groups, frames: new Float32Array(b.buffer.slice(b.byteOffset, b.byteOffset + b.byteLength)) };
 }
 
 /** D: diagonal of the bounding box of the rest positions. */

@@ -1,6 +1,6 @@
 // Streamed blocks (window.ts): with the threshold lowered so that every block is streamed, a
 // window of frames kept at a time, every valid vector decodes bit for bit as the whole-block path
-// does (frames in order, backwards and in strides, motion too), and every invalid vector gives the
+// does (frames in order, backwards and in strides, motion and particle groups too), and every invalid vector gives the
 // same code. The residual archives of residual-writer.mjs add 1-, 2- and 4-byte planes, Spatial 1
 // and all three predictors.
 import { test } from "node:test";
@@ -17,7 +17,10 @@ const STREAMED = [{ streamAbove: 0, windowBytes: 1 }, { streamAbove: 0, windowBy
 async function framesOf(bytes, window, order) {
   const a = await openArchive(bytes, { dracoModule: draco, window });
   const out = new Map();
-  for (const f of order(a.frameCount)) out.set(f, { p: a.positions(f), m: a.motion(f), r: a.residual(f), s: a.skinPositions(f) });
+  for (const f of order(a.frameCount)) {
+    out.set(f, { p: a.positions(f), m: a.motion(f), r: a.residual(f), s: a.skinPositions(f),
+      g: a.groups.slice(1).map((_, g) => a.groupPositions(g + 1, f)) });
+  }
   return out;
 }
 
@@ -50,7 +53,7 @@ test("every invalid vector gives the whole-block path's code when streamed", asy
   const decode = async (bytes, window) => {
     try {
       const a = await openArchive(bytes, { dracoModule: draco, window });
-      for (let f = 0; f < a.frameCount; f++) a.positions(f);
+      for (let f = 0; f < a.frameCount; f++) for (let g = 0; g < a.groups.length; g++) a.groupPositions(g, f);
       return 0;
     } catch (e) {
       if (!(e instanceof StretchSkinError)) throw e;

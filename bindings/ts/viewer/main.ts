@@ -8,7 +8,9 @@
  * read with range requests (src/remote.ts): the part before the first block at once, then the
  * block of each frame shown, with a loading state while it arrives (and the next block fetched
  * ahead while playing); from a server without range support it is streamed whole instead, and
- * plays while it downloads. Test hooks live on `window.__ssk`.
+ * plays while it downloads. An archive with particle groups (format 1.3) shows the surface
+ * translucent and every other group as points, one colour a group, each with a checkbox. Test
+ * hooks live on `window.__ssk`.
  */
 import * as THREE from "three";
 import { OrbitControls } from "three/examples/jsm/controls/OrbitControls.js";
@@ -37,6 +39,12 @@ interface Hooks {
   residualMax?: number;
   /** What the mesh colours show. */
   colourMap: "none" | "error" | "residual";
+  /** The particle groups drawn as points (all groups but the surface): name, colour, shown. */
+  groups: { name: string; colour: string; visible: boolean; count: number }[];
+  /** The positions the points of group `g` (an index into archive.groups, >= 1) show. */
+  groupPoints: (g: number) => Float32Array;
+  /** Tick or untick group `g`'s checkbox, as a user would. */
+  setGroupVisible: (g: number, on: boolean) => void;
   THREE: typeof THREE;
   bench: (n: number, opts?: { render?: boolean; pose?: boolean }) => { frames: number; ms: number; fps: number };
   setPlaying: (p: boolean) => void;
@@ -48,7 +56,8 @@ interface Hooks {
 const hooks: Hooks = {
   state: "idle", frame: -1, loading: false, framesShown: 0, renderedFrames: 0, fps: 0, errors: [], colourMap: "none", THREE,
   bench: () => ({ frames: 0, ms: 0, fps: 0 }), setPlaying: () => undefined, showFrame: () => undefined,
-  setResidualApplied: () => undefined, setResidualMap: () => undefined,
+  setResidualApplied: () => undefined, setResidualMap: () => undefined, groups: [],
+  groupPoints: () => new Float32Array(0), setGroupVisible: () => undefined,
 };
 (window as unknown as { __ssk: Hooks }).__ssk = hooks;
 /** Skinned positions of the shown frame read back from the GPU (three/readback.ts). */
@@ -109,6 +118,10 @@ let wanted = -1;              // a frame whose block is being fetched, shown whe
 let cpu = new Float32Array(0);
 let residual = new Float32Array(0);
 let dracoModule: unknown;
+/** The points of each particle group but the surface: [group index, its Points]. */
+let groupPoints: [number, THREE.Points][] = [];
+/** One colour a group (the surface is drawn translucent in its own colour). */
+const GROUP_COLOURS = [0x4fc3f7, 0xff8a65, 0x9ccc65, 0xba68c8, 0xffd54f, 0x4db6ac, 0xf06292, 0x7986cb];
 
 async function draco() {
   if (!dracoModule) {
@@ -134,6 +147,7 @@ function describe(a: Archive, size: number | undefined) {
       : "none (skin only, no bound)"],
     ["unit", `${m.unit}${m.unit_m ? ` (${m.unit_m} m)` : ""}`],
     ["file size", size ? `${size} bytes${a instanceof RemoteArchive ? " (range requests)" : ""}` : "(streaming)"],
+    ["particle groups", a.groups.length > 1 ? a.groups.map((g) => `${g.name} (${g.count})`).join(", ") : "surface only"],
     ["producer", String(m.producer ?? "-")],
     ["format", `${a.version[0]}.${a.version[1]}`],
   ];
@@ -164,6 +178,64 @@ function formatValue(v: unknown, depth = 0): string {
 function escapeHtml(s: string) {
   return s.replace(/[&<>"]/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;" }[c]!));
 }
+
+/** Points for every group but the surface, a checkbox each; the surface translucent when there are any. */
+function installGroups(a: Archive, radius: number) {
+  for (const [, p] of groupPoints) { world.remove(p); p.geometry.dispose(); (p.material as THREE.Material).dispose(); }
+  groupPoints = [];
+  hooks.groups = [];
+  const list = $("groups");
+  list.innerHTML = "";
+  $("groups-section").classList.toggle("hidden", a.groups.length < 2);
+  if (a.groups.length < 2) return;
+  const mat = player!.mesh.material as THREE.MeshStandardMaterial;
+  mat.transparent = true;
+  mat.opacity = 0.35;
+  mat.depthWrite = false;
+  const kinds = ["surface", "interior", "carried", "static"];
+  a.groups.forEach((g, i) => {
+    if (i === 0) return;
+    const colour = GROUP_COLOURS[(i - 1) % GROUP_COLOURS.length];
+    const geom = new THREE.BufferGeometry();
+    geom.setAttribute("position", new THREE.BufferAttribute(new Float32Array(3 * g.count), 3));
+    const points = new THREE.Points(geom, new THREE.PointsMaterial({ color: colour, size: radius / 60 }));
+    points.name = `group:${g.name}`;
+    points.frustumCulled = false;
+    world.add(points);
+    groupPoints.push([i, points]);
+    const hex = `#${colour.toString(16).padStart(6, "0")}`;
+    hooks.groups.push({ name: g.name, colour: hex, visible: true, count: g.count });
+    const label = document.createElement("label");
+    const box = document.createElement("input");
+    box.type = "checkbox";
+    box.checked = true;
+    box.id = `group-${i}`;
+    box.addEventListener("change", () => {
+      points.visible = box.checked;
+      hooks.groups[i - 1].visible = box.checked;
+    });
+    const dot = document.createElement("span");
+    dot.textContent = "\u25cf";
+    dot.style.color = hex;
+    label.append(box, " ", dot, ` ${g.name} (${kinds[g.kind]}, ${g.count})`);
+    list.appendChild(label);
+  });
+}
+
+/** The group points of the frame shown. */
+function updateGroups(f: number) {
+  for (const [g, points] of groupPoints) {
+    const attr = points.geometry.getAttribute("position") as THREE.BufferAttribute;
+    archive!.groupPositions(g, f, attr.array as Float32Array);
+    attr.needsUpdate = true;
+  }
+}
+hooks.groupPoints = (g) => {
+  const p = groupPoints.find(([i]) => i === g);
+  if (!p) throw new Error(`no points for group ${g}`);
+  return (p[1].geometry.getAttribute("position").array as Float32Array).slice();
+};
+hooks.setGroupVisible = (g, on) => setCheckbox(`group-${g}`, on);
 
 function install(a: Archive, size?: number) {
   if (player) {
@@ -200,6 +272,7 @@ function install(a: Archive, size?: number) {
   camera.near = radius / 100; camera.far = radius * 100;
   camera.updateProjectionMatrix();
   controls.update();
+  installGroups(a, radius);
   describe(a, size);
   playTime = a.time(0);
   shown = -1;
@@ -307,6 +380,7 @@ function showFrame(f: number) {
     if (playing) fetchAhead(archive, f);
   }
   player.setFrame(f);
+  updateGroups(f);
   shown = f;
   hooks.frame = f;
   hooks.framesShown++;

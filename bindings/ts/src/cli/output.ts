@@ -32,13 +32,14 @@ export function ioFailure(what: string, path: string, e: unknown): Failure {
   return new Failure(EXIT_IO, `cannot ${what} ${path}: ${reason}`);
 }
 
-/** Frames a..b-1 to the open file `fd`, little-endian whatever the host. */
-export function writeFrames(a: Archive, [start, stop]: [number, number], fd: number, path: string): void {
-  const frame = new Float32Array(a.rig.vertexCount * 3);
+/** Frames a..b-1 of group `group` (an index into `a.groups`; 0, the surface: `a.positions`) to
+ * the open file `fd`, little-endian whatever the host. */
+export function writeFrames(a: Archive, [start, stop]: [number, number], fd: number, path: string, group = 0): void {
+  const frame = new Float32Array(a.groups[group].count * 3);
   const bytes = new Uint8Array(frame.buffer);
   const bigEndian = new Uint8Array(new Uint16Array([1]).buffer)[0] === 0;
   for (let f = start; f < stop; f++) {
-    a.positions(f, frame);
+    a.groupPositions(group, f, frame);
     if (bigEndian) {
       const dv = new DataView(frame.buffer);
       for (let i = 0; i < frame.length; i++) dv.setFloat32(4 * i, frame[i], true);

@@ -6,7 +6,9 @@
  * Reads archive paths from standard input, one a line, until its end. For each it opens the
  * archive with the fuzz limits, decodes every frame block by block in file order (with the
  * residual when there is one, in the input's vertex order), writes them as raw little-endian
- * float32 [F][N][3] to `PATH.TAG.f32` when everything succeeded (a file that appears only then),
+ * float32 [F][N][3] to `PATH.TAG.f32`, followed, for an archive with particle groups (spec
+ * section 16), by the frames [F][G][3] of each group after the surface in list order, when
+ * everything succeeded (a file that appears only then),
  * and prints one line `CODE PATH`: 0, the spec's error code (section 13), or 99 for anything
  * else (a file that cannot be read, a caught exception that is not a decoder error). It never
  * stops on bad input and exits 0 at the end of its input.
@@ -36,7 +38,7 @@ const HELP = `${USAGE}
 Decodes each archive named on standard input (one path a line) with the fuzz limits
 (N <= 2^16, M <= 2^17, F <= 2^12, frames per block <= 2^10, a zstd frame <= 2^24 bytes),
 every frame, block by block. On success writes PATH.TAG.f32 (raw little-endian float32
-[F][N][3]). Prints one line "CODE PATH" per input line: 0, the stretchskin error code
+[F][N][3], then [F][G][3] for each particle group after the surface). Prints one line "CODE PATH" per input line: 0, the stretchskin error code
 (1-10), or ${OTHER_FAILURE} for any other failure. Exits 0 at the end of the input.
 
   --tag TAG   the output's tag (default "ts", or "ts-stream" with --stream)
@@ -75,13 +77,17 @@ async function open(path: string, args: Args, dracoModule: DracoDecoderModule): 
   return a;
 }
 
-/** Decode one archive; its line's code. Frames come in frame order, so block by block. A failure
- * leaves no output (an earlier run's is removed). */
+/** Decode one archive; its line's code. Frames come in frame order, so block by block; with
+ * particle groups every block (FBLK, RBLK, PBLK chunks) is checked first, in file order. A
+ * failure leaves no output (an earlier run's is removed). */
 async function decodeOne(path: string, args: Args, draco: DracoDecoderModule): Promise<number> {
   const out = `${path}.${args.tag}.f32`;
   try {
     const a = await open(path, args, draco);
-    writeAtomically(out, (fd) => writeFrames(a, [0, a.frameCount], fd, out));
+    if (a.groups.length > 1) a.verifyBlocks();
+    writeAtomically(out, (fd) => {
+      for (let g = 0; g < a.groups.length; g++) writeFrames(a, [0, a.frameCount], fd, out, g);
+    });
     return 0;
   } catch (e) {
     rmSync(out, { force: true });

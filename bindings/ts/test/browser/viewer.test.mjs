@@ -7,7 +7,9 @@
 // not, and test-results/viewer-residual.png shows the residual magnitude as a colour map. A
 // 5 MB archive (tools/make_remote_archive.py, in a temporary folder) opened with `?src=` is read
 // by range requests: the viewer shows a middle frame after fetching its block alone, with a
-// loading state meanwhile, and the frame is the local decoder's.
+// loading state meanwhile, and the frame is the local decoder's. An archive with particle groups
+// (tests/vectors/valid/groups.ssk) shows each group but the surface as points with a checkbox,
+// the decoder's group positions, and test-results/viewer-groups.png.
 //
 // Which positions are checked, each against the expected (Python decoder) positions:
 // (a) read back from the GPU: three/readback.ts draws the vertices as points with three.js's
@@ -195,6 +197,46 @@ test("the residual colour map (screenshot)", async () => {
   await page.screenshot({ path: join(results, "viewer-residual.png") });
   // unticked, the plain colour comes back
   assert.equal(await page.evaluate(() => { window.__ssk.setResidualMap(false); return window.__ssk.colourMap; }), "none");
+  assert.deepEqual(consoleErrors, [], "no console error");
+});
+
+test("an archive with particle groups: the surface translucent, each other group as points with a toggle (screenshot)", async () => {
+  const row = manifest().find((r) => r.path === "valid/groups.ssk");
+  await openPaused(row);
+  const f = row.frames[row.frames.length - 1];
+  const state = await page.evaluate((f) => {
+    window.__ssk.showFrame(f);
+    const a = window.__ssk.archive;
+    const points = a.groups.slice(1).map((_, k) => {
+      const shown = window.__ssk.groupPoints(k + 1), want = a.groupPositions(k + 1, f);
+      return { n: shown.length, same: shown.every((v, i) => v === want[i]) };
+    });
+    const pts = [];
+    window.__ssk.player.mesh.parent.traverse((o) => { if (o.isPoints && o.name.startsWith("group:")) pts.push([o.name, o.visible]); });
+    return { groups: window.__ssk.groups, points, pts, opacity: window.__ssk.player.mesh.material.opacity,
+      boxes: document.querySelectorAll("#groups input[type=checkbox]").length };
+  }, f);
+  assert.deepEqual(state.groups.map((g) => g.name), ["interior", "liquid", "boundary"]);
+  assert.equal(new Set(state.groups.map((g) => g.colour)).size, 3, "one colour a group");
+  assert.deepEqual(state.pts, [["group:interior", true], ["group:liquid", true], ["group:boundary", true]]);
+  assert.ok(state.points.every((p, k) => p.n === 3 * state.groups[k].count && p.same), JSON.stringify(state.points));
+  assert.ok(state.opacity < 1, "the surface is translucent");
+  assert.equal(state.boxes, 3);
+  await page.waitForTimeout(300);
+  mkdirSync(results, { recursive: true });
+  await page.screenshot({ path: join(results, "viewer-groups.png") });
+  // unticked, a group's points are hidden
+  const hidden = await page.evaluate(() => {
+    window.__ssk.setGroupVisible(2, false);
+    const out = [];
+    window.__ssk.player.mesh.parent.traverse((o) => { if (o.isPoints && o.name.startsWith("group:")) out.push(o.visible); });
+    return { out, hook: window.__ssk.groups[1].visible };
+  });
+  assert.deepEqual(hidden, { out: [true, false, true], hook: false });
+  // an archive without groups has no points and an opaque surface
+  await openPaused(manifest().find((r) => r.path === "valid/residual-split.ssk"));
+  const plain = await page.evaluate(() => ({ groups: window.__ssk.groups.length, opacity: window.__ssk.player.mesh.material.opacity }));
+  assert.deepEqual(plain, { groups: 0, opacity: 1 });
   assert.deepEqual(consoleErrors, [], "no console error");
 });
 
