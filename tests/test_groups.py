@@ -165,3 +165,15 @@ def test_group_weights_are_convex_and_follow_the_nearest_surface(run, method):
     idx, w = group_weights(at_vertex, rig, method)
     top = rig.weight_indices[np.arange(50), np.argmax(rig.weight_values[:50], axis=1)]
     assert (idx[:, 0] == top).mean() > 0.9
+
+
+def test_a_callers_vertex_limit_bounds_every_group():
+    """Spec 16.1: Count above the caller's limit on N is LIMIT, before anything is allocated."""
+    from conftest import VECTORS
+    from stretchskin.container import layout
+    from stretchskin.decode.groups import parse_groups
+    a = stretchskin.open(VECTORS / "valid" / "groups-implied-surface.ssk")       # one group of 30 particles
+    args = (a._table.groups, a.rig.vertex_count, a.rig.bone_count, a.groups[0].ids, a.max_error)
+    assert [g.count for g in parse_groups(*args, layout.Limits(max_vertices=30), 3)] == [1422, 30]
+    with pytest.raises(stretchskin.errors.LimitError, match="PGRP 0: Count 30 is above the limit 29"):
+        parse_groups(*args, layout.Limits(max_vertices=29), 3)

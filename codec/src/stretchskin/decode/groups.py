@@ -100,8 +100,9 @@ def parse_pgrp(payload, offset: int, index: int, vertex_count: int, bone_count: 
         raise ReservedValueError(f"{where}: Reserved bytes must be 0, found {reserved.hex()}", offset=offset + 2)
     if count == 0:
         raise CorruptError(f"{where}: Count must be at least 1", offset=offset + 4)
-    if count > layout.MAX_GROUP_COUNT:
-        raise LimitError(f"{where}: Count {count} is above the limit 2^24", offset=offset + 4)
+    if count > min(layout.MAX_GROUP_COUNT, limits.max_vertices):
+        raise LimitError(f"{where}: Count {count} is above the limit {min(layout.MAX_GROUP_COUNT, limits.max_vertices)}",
+                         offset=offset + 4)
     if kind == layout.KIND_SURFACE and count != vertex_count:
         raise CorruptError(f"{where}: the surface group has Count {count}, the archive {vertex_count} vertices",
                            offset=offset + 4)
