@@ -35,7 +35,7 @@ endif()
 
 add_library(stretchskin
   src/reader.c src/zstd.c src/meta.c src/bindpose.cpp src/bones.c src/skin.c
-  src/stream.c src/residual.c src/motion.c src/skinning.c src/archive.c)
+  src/stream.c src/residual.c src/groups.c src/motion.c src/skinning.c src/archive.c)
 target_include_directories(stretchskin PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)

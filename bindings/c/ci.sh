@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # bindings/c/ci.sh - build libstretchskin under AddressSanitizer + UBSan, run the conformance
-# vectors (1.2 and the archived releases, residual layer included), the META, residual, CLI and
+# vectors (1.3 and the archived releases, residual layer and particle groups included), the META, residual, CLI and
 # batch tests, again with every block streamed, and a short fixed-seed libFuzzer pass. Exits
 # non-zero on any failure.
 # Installs its Debian packages itself (apt-get, as root or through sudo) when some are missing.
@@ -93,7 +93,20 @@ for v in "$vectors"/valid/*.ssk "$vectors"/archive/*/*.ssk "$build"/residual/res
   fi
   same=$((same + 1))
 done
-echo "$same files: the same exit status and bytes streamed and whole"
+# every particle group of the vectors that have them (its names from the sidecar)
+for v in "$vectors"/valid/*.ssk; do
+  [ -f "${v%.ssk}.groups.json" ] || continue
+  for g in $(grep -o '"name": "[^"]*"' "${v%.ssk}.groups.json" | cut -d'"' -f4); do
+    whole_rc=0 stream_rc=0
+    "$build/asan/ssk-decode" "$v" "$build/whole.f32" --group "$g" 2>/dev/null || whole_rc=$?
+    "$build/asan-stream/ssk-decode" "$v" "$build/stream.f32" --group "$g" 2>/dev/null || stream_rc=$?
+    if [ "$whole_rc" != 0 ] || [ "$stream_rc" != 0 ] || ! cmp -s "$build/whole.f32" "$build/stream.f32"; then
+      echo "ci.sh: $v group $g: streamed blocks give exit $stream_rc, whole blocks $whole_rc (or other bytes)"; exit 1
+    fi
+    same=$((same + 1))
+  done
+done
+echo "$same files and groups: the same exit status and bytes streamed and whole"
 
 echo "ci.sh: ssk-decode CLI (output, exit codes, an existing output kept on failure)"
 "$here/tests/cli_test.sh" "$build/asan/ssk-decode" > "$build/cli.log" 2>&1 \

@@ -1,6 +1,6 @@
 /* fuzz_decode.c - libFuzzer target over the whole decode path: ssk_open_memory, then every
- * frame through ssk_decode_frames, the bone matrices of the last frame, and random access back
- * to frame 0.
+ * frame through ssk_decode_frames, the bone matrices of the last frame, random access back to
+ * frame 0, and every particle group's info and frames (last frame first, then the first).
  *
  * Each input is decoded twice: as it is, and (when that fails with CHECKSUM) from a copy whose
  * chunk CRCs the harness has recomputed, so that mutations reach the payload parsers instead of
@@ -28,6 +28,14 @@ static int decode(const uint8_t *data, size_t size) {
     for (uint32_t f = 0; f < nf && rc == 0; f++) rc = ssk_decode_frames(a, f, 1, out);
     if (rc == 0) rc = ssk_bone_matrices(a, nf - 1, mat);
     if (rc == 0) rc = ssk_decode_frames(a, 0, 1, out);
+    for (uint32_t g = 1; rc == 0 && g < ssk_group_count(a); g++) {
+        ssk_group info;
+        rc = ssk_group_info(a, g, &info);
+        float *pos = rc ? NULL : (float *)malloc((size_t)info.count * 3 * sizeof(float));
+        if (pos) rc = ssk_decode_group_frames(a, g, nf - 1, 1, pos);
+        for (uint32_t f = 0; pos && rc == 0 && f < nf; f++) rc = ssk_decode_group_frames(a, g, f, 1, pos);
+        free(pos);
+    }
     (void)ssk_archive_error_message(a);
     free(out);
     free(mat);

@@ -5,7 +5,7 @@
  *
  * SAFETY. Every function that takes archive bytes (ssk_open_memory, ssk_open_file) and every
  * function that decodes frame blocks (ssk_decode_frames, ssk_skin_frames, ssk_residual_frames,
- * ssk_bone_matrices, ssk_bone_motion, ssk_verify) is SAFE ON UNTRUSTED INPUT: any byte sequence gives either success or one of
+ * ssk_decode_group_frames, ssk_bone_matrices, ssk_bone_motion, ssk_verify) is SAFE ON UNTRUSTED INPUT: any byte sequence gives either success or one of
  * the negative codes below, never a crash, an out-of-bounds access, or an allocation whose
  * size comes from a header before that size was checked against the bytes present and the
  * limits (spec section 12). Memory grows with what the input actually holds, within the
@@ -18,7 +18,10 @@
  * 60 + 12 K bytes per vertex with the skinning plan, plus 80 bytes per vertex while opening;
  * 56 + 8 K more per vertex with a residual layer, whose frames come from a cursor over the block, never
  * from an array of N x Block_Frames), and msgpack-c's object tree (at most about 48 bytes per
- * META payload byte, freed at open).
+ * META payload byte, freed at open); with particle groups (spec section 16), per particle of a
+ * group its id and attribute (8 bytes), its positions (12), and for a moving group its weights
+ * (10 K) and the state of its residual cursor (56), plus 4 bytes per particle of all groups while
+ * opening (the check that ids are distinct).
  *
  * Preconditions on the CALLER (violating them is undefined behaviour, not a decode error):
  *  - pointer arguments documented as "must not be NULL" are valid;
@@ -49,7 +52,7 @@ extern "C" {
 #endif
 
 #define SSK_VERSION_MAJOR 1   /* format major version this library decodes */
-#define SSK_VERSION_MINOR 2   /* format minor version it was written against (any minor decodes) */
+#define SSK_VERSION_MINOR 3   /* format minor version it was written against (any minor decodes) */
 #define SSK_LIBRARY_VERSION "0.1.0"
 
 /* ---- error codes (spec section 13, negated) ------------------------------------------- */
@@ -104,10 +107,12 @@ typedef struct ssk_archive ssk_archive;
 /* Opens an archive held in memory. Safe on untrusted input.
  *
  * Runs spec section 3 steps 1-6 over the whole file (signature, header, every chunk header,
- * the CRC of every chunk but FBLK and RBLK, chunk order), then decodes and checks META, BIND, BONE,
- * SKIN, STRM and RSDL when present (step 7) and the block index against the FBLK chunks found.
- * FBLK payloads, with the RBLK after each in a file with a residual layer, are read,
- * CRC-checked and decoded when a frame in them is first asked for (or by ssk_verify).
+ * the CRC of every chunk but FBLK, RBLK and PBLK, chunk order), then decodes and checks META,
+ * BIND, BONE, SKIN, STRM, RSDL when present and every PGRP (step 7), the block index against the
+ * FBLK chunks found, and that the particle ids of all groups are distinct. FBLK payloads, with
+ * the RBLK after each in a file with a residual layer, are read, CRC-checked and decoded when a
+ * frame in them is first asked for (or by ssk_verify); a PBLK, when a frame of its group in its
+ * block is (ssk_decode_group_frames, or ssk_verify).
  *
  * data:   the archive's bytes; may be NULL only when size is 0. NOT copied: it must stay valid
  *         and unchanged until ssk_close(*out).
@@ -239,9 +244,57 @@ int ssk_skin_frames(ssk_archive *archive, uint32_t first, uint32_t count, float 
  * then within tau_f (spec 10) of ssk_decode_frames. */
 int ssk_residual_frames(ssk_archive *archive, uint32_t first, uint32_t count, float *out);
 
-/* Reads and validates every frame block now (CRC, header, zstd, |q| bound), with its RBLK in a
- * file with a residual layer (CRC, header, zstd, running-sum and |q| bounds). */
+/* Reads and validates every frame block now (CRC, header, zstd, |q| bound), with its RBLK and
+ * PBLK chunks in a file with a residual layer (CRC, header, zstd, running-sum and |q| bounds). */
 int ssk_verify(ssk_archive *archive);
+
+/* ---- particle groups (spec section 16, format 1.3) ---------------------------------------
+ * A file lists its particles in groups: group 0 is the surface (the mesh of every function
+ * above), then one group per PGRP chunk that is not the surface's, in file order. A file
+ * without PGRP chunks (any file before 1.3) has the surface group alone. */
+
+/* The number of groups, the surface included: 1 + the PGRP chunks of Kind 1, 2 or 3. */
+uint32_t ssk_group_count(const ssk_archive *archive);
+
+/* Kind of a group (PGRP Kind). */
+enum { SSK_GROUP_SURFACE = 0, SSK_GROUP_INTERIOR = 1, SSK_GROUP_CARRIED = 2, SSK_GROUP_STATIC = 3 };
+
+/* What a group is, as ssk_group_info gives it (pointers owned by the archive, valid until
+ * ssk_close). */
+typedef struct ssk_group {
+    const char *name;       /* UTF-8, NUL-terminated, 1..64 bytes, distinct across groups; the
+                               surface's is its Kind 0 PGRP's Name, else "surface" */
+    int kind;               /* SSK_GROUP_*: 0 surface, 1 interior, 2 carried, 3 static */
+    uint32_t count;         /* G, the group's particles (N for the surface) */
+    double max_error;       /* the group's bound (scene units): every coordinate
+                               ssk_decode_group_frames gives is within it of the writer's input;
+                               the surface's is RSDL's Max_Error (ssk_max_error: 0 without RSDL) */
+    const uint32_t *ids;    /* [G] particle ids in group order (e.g. Sibernetic indices), distinct
+                               across all groups of a file with PGRP chunks; the surface's, in
+                               vertex order, are META's source_ids or source_id_runs, or 0..N-1
+                               (an id outside 0..2^32-1 is given as its low 32 bits) */
+    const float *attribute; /* [G] one finite float32 per particle (vertex order for the
+                               surface), NULL when the group has none */
+} ssk_group;
+
+/* Fills *out for group 0..ssk_group_count()-1. Cannot fail otherwise: SSK_ERR_ARGUMENT for a
+ * NULL archive or out, or a group out of range (recorded in the thread only). */
+int ssk_group_info(const ssk_archive *archive, uint32_t group, ssk_group *out);
+
+/* The positions of group `group` in frames first..first+count-1, float32 [count][G][3]
+ * frame-major in group order, into out (3 G count floats). Group 0 is the surface: exactly
+ * ssk_decode_frames. Interior and carried groups (Kinds 1, 2): their rest positions skinned in
+ * float64 with their own weights and the bone matrices of ssk_bone_matrices_f64, plus Step q of
+ * their PBLK, rounded to float32 (spec 16.3); static groups (Kind 3): their stored positions in
+ * every frame. For a moving group, each frame's block is read and validated as for
+ * ssk_decode_frames (FBLK, RBLK), then the group's own PBLK of that block (CRC, header, zstd,
+ * running-sum and |q| bounds; the last block used stays cached per group); other groups' PBLK
+ * chunks are not read (ssk_verify reads them all), nor a static group's blocks, whose positions
+ * were checked at open. SSK_ERR_ARGUMENT for a group out of range,
+ * first + count > F, or out NULL with count > 0. On a decode error, the frames before the
+ * failing one are written. Cost per frame: O(B) for the bone transforms (shared by the groups of
+ * a frame only when the frame is decoded for one group after another), O(G K) skinning, O(G). */
+int ssk_decode_group_frames(ssk_archive *archive, uint32_t group, uint32_t first, uint32_t count, float *out);
 
 #ifdef __cplusplus
 }

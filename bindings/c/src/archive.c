@@ -1,9 +1,10 @@
-/* archive.c - opening an archive and the public API (spec sections 2-10, 15).
+/* archive.c - opening an archive and the public API (spec sections 2-10, 15, 16).
  *
  * ssk_open_* scans the chunk table (reader.c), decodes everything before the first block and
- * checks it (meta.c, bindpose.cpp, bones.c, skin.c, stream.c, residual.c) and the block index
- * against the FBLK chunks found; frame blocks (with their RBLK) are read, CRC-checked and decoded
- * when a frame in them is asked for (stream.c, residual.c, motion.c, skinning.c).
+ * checks it (meta.c, bindpose.cpp, bones.c, skin.c, stream.c, residual.c, groups.c) and the block
+ * index against the FBLK chunks found; frame blocks (with their RBLK and PBLK chunks) are read,
+ * CRC-checked and decoded when a frame in them is asked for (stream.c, residual.c, groups.c,
+ * motion.c, skinning.c).
  */
 #include "internal.h"
 
@@ -45,12 +46,17 @@ static void apply_limits(ssk_limits *out, const ssk_limits *user) {
 void ssk_close(ssk_archive *a) {
     if (!a) return;
     if (a->file) fclose(a->file);
-    for (int i = 0; i < SSK_C_FBLK; i++) free(a->payload[i]);
+    for (int i = 0; i <= SSK_C_RSDL; i++) free(a->payload[i]);
     free(a->blocks);
     free(a->rblocks);
+    free(a->pblocks);
     free(a->times);
     free(a->unit);
     free(a->producer);
+    free(a->surface_ids);
+    free(a->wide_id);
+    free(a->wide);
+    ssk__groups_free(a);
     free(a->rest);
     free(a->faces);
     free(a->sigma);
@@ -89,7 +95,7 @@ static int open_common(ssk_archive *a) {
     if (rc) return rc;
     /* payloads of META..STRM and RSDL: in memory mode the scan has checked their CRCs; in file
      * mode they are read again and re-checked (the file may have changed) */
-    for (int i = 0; i < SSK_C_FBLK; i++) {
+    for (int i = 0; i <= SSK_C_RSDL; i++) {
         const ssk_chunk *c = &a->crit[i];
         if (i == SSK_C_RSDL && !a->has_residual) continue;
         if (a->file) {
@@ -117,7 +123,7 @@ static int open_common(ssk_archive *a) {
                              (unsigned long long)a->block_offset[b], (unsigned long long)a->blocks[b].offset);
     if (a->has_residual && (rc = ssk__parse_rsdl(a, PL(SSK_C_RSDL))) != 0) return rc;
 #undef PL
-    for (int i = SSK_C_BIND; i < SSK_C_FBLK; i++) {   /* keep only META's payload */
+    for (int i = SSK_C_BIND; i <= SSK_C_RSDL; i++) {  /* keep only META's payload */
         free(a->payload[i]);
         a->payload[i] = NULL;
         a->pl[i] = NULL;
@@ -136,6 +142,8 @@ static int open_common(ssk_archive *a) {
     if (!a->q || !a->q1 || !a->q2 || !a->g || !a->t || !a->s || !a->a || !a->mat || !a->mat64)
         return ssk__fail(a, SSK_ERR_NO_MEMORY, -1, "cannot allocate the frame scratch");
     if (a->has_residual && (rc = ssk__residual_open(a)) != 0) return rc;
+    /* the PGRP chunks, which follow RSDL (section 16.1) */
+    if ((rc = ssk__groups_open(a)) != 0) return rc;
     return ssk__skin_plan(a);
 }
 
@@ -296,9 +304,9 @@ static int skinned_frames(ssk_archive *a, uint32_t first, uint32_t count, float 
             continue;
         }
         /* section 10 "With a residual layer": the prediction in float64, then section 15.2 */
-        ssk__skin64(a, a->mat64, a->pred64);
+        ssk__skin64(a->rest, a->n, a->k, a->joints, a->w64, a->mat64, a->pred64);
         if (residual) {
-            ssk__residual_frame(a, first + i, a->pred64, o);
+            ssk__residual_frame(a->res, first + i, a->pred64, o);
         } else {
             for (size_t k = 0; k < per; k++) o[k] = (float)a->pred64[k];
         }
@@ -322,16 +330,44 @@ int ssk_residual_frames(ssk_archive *a, uint32_t first, uint32_t count, float *o
         const uint32_t frame = first + i;
         const uint32_t block = ssk__block_of(a, frame);
         if ((rc = ssk__load_block(a, block, frame - a->first_frame[block])) != 0) return rc;
-        if (a->has_residual) ssk__residual_frame(a, frame, NULL, out + per * i);
+        if (a->has_residual) ssk__residual_frame(a->res, frame, NULL, out + per * i);
         else memset(out + per * i, 0, per * sizeof(float));
     }
     return SSK_OK;
+}
+
+/* ---- particle groups (section 16) ---------------------------------------------------------- */
+
+uint32_t ssk_group_count(const ssk_archive *a) { return a->ngroups; }
+
+int ssk_group_info(const ssk_archive *a, uint32_t group, ssk_group *out) {
+    if (!a || !out) return ssk__fail(NULL, SSK_ERR_ARGUMENT, -1, "archive or out is NULL");
+    if (group >= a->ngroups) return ssk__fail(NULL, SSK_ERR_ARGUMENT, -1, "group %u outside 0:%u", group, a->ngroups);
+    const ssk_group_data *g = &a->groups[group];
+    out->name = g->name;
+    out->kind = (int)g->kind;
+    out->count = g->count;
+    out->max_error = g->max_error;
+    out->ids = g->ids;
+    out->attribute = g->attribute;
+    return SSK_OK;
+}
+
+int ssk_decode_group_frames(ssk_archive *a, uint32_t group, uint32_t first, uint32_t count, float *out) {
+    if (!a) return ssk__fail(NULL, SSK_ERR_ARGUMENT, -1, "archive is NULL");
+    if (group >= a->ngroups) return ssk__fail(a, SSK_ERR_ARGUMENT, -1, "group %u outside 0:%u", group, a->ngroups);
+    if (group == 0) return ssk_decode_frames(a, first, count, out);
+    int rc = check_frames(a, first, count, out);
+    const size_t per = (size_t)a->groups[group].count * 3;
+    for (uint32_t i = 0; !rc && i < count; i++) rc = ssk__group_frame(a, group, first + i, out + per * i);
+    return rc;
 }
 
 int ssk_verify(ssk_archive *a) {
     if (!a) return ssk__fail(NULL, SSK_ERR_ARGUMENT, -1, "archive is NULL");
     for (uint32_t b = 0; b < a->block_count; b++) {
         int rc = ssk__load_block(a, b, -1);
+        if (!rc) rc = ssk__verify_groups(a, b);
         if (rc) return rc;
     }
     return SSK_OK;

@@ -27,10 +27,15 @@ struct ssk_archive {
 
     /* chunk table (section 3) */
     ssk_chunk crit[SSK_C_COUNT];       /* META..STRM, RSDL (when has_residual), SEND */
-    uint8_t *payload[SSK_C_FBLK];      /* file mode: owned copies of META..RSDL payloads */
-    const uint8_t *pl[SSK_C_FBLK];     /* CRC-checked payloads of META..RSDL */
+    uint8_t *payload[SSK_C_RSDL + 1];  /* file mode: owned copies of META..RSDL payloads */
+    const uint8_t *pl[SSK_C_RSDL + 1]; /* CRC-checked payloads of META..RSDL */
+    ssk_chunk pgrp[SSK_HARD_GROUPS];   /* PGRP chunks in file order (section 16) */
+    uint8_t pgrp_kind[SSK_HARD_GROUPS]; /* their Kind as the scan read it (0 for an empty payload) */
+    uint32_t npgrp;
+    uint32_t nmoving;                  /* PGRP chunks of Kind 1 or 2: PBLK chunks per block */
     ssk_chunk *blocks;                 /* FBLK chunks in file order */
     ssk_chunk *rblocks;                /* rblocks[b]: the RBLK after blocks[b] (when has_residual) */
+    ssk_chunk *pblocks;                /* pblocks[b nmoving + k]: the k-th PBLK after rblocks[b] */
     uint32_t nblocks;
     uint32_t cap_blocks;
 
@@ -40,6 +45,13 @@ struct ssk_archive {
     double dt, t0, unit_m;
     double *times;                     /* [F] when has_times */
     char *unit, *producer;
+    /* the surface's ids (section 16.1 Ids, Kind 0): source_ids, source_id_runs or 0..N-1, each
+     * as its low 32 bits; ids outside 0..2^32-1 are marked in wide_id [N] (NULL when none) and
+     * listed exactly in wide (hi, lo pairs of the 128-bit value), for the distinctness rule */
+    uint32_t *surface_ids;             /* [N] */
+    uint8_t *wide_id;
+    int64_t *wide;                     /* [nwide][2]: hi, then lo as int64 bits */
+    uint32_t nwide;
 
     /* BIND (section 5) */
     float *rest;                       /* [N][3] */
@@ -98,6 +110,10 @@ struct ssk_archive {
     double *pred64;                    /* [N][3] float64 prediction of one frame (residual archives) */
     double *w64;                       /* [N][K] W / W_max in float64 (residual archives) */
 
+    /* particle groups (section 16, groups.c): the decoder's list, the surface first */
+    struct ssk_group_data *groups;
+    uint32_t ngroups;
+
     /* last error */
     int err;
     int64_t err_offset;
@@ -129,6 +145,25 @@ int ssk__fail(ssk_archive *a, int code, int64_t offset, const char *fmt, ...)
     __attribute__((format(printf, 4, 5)))
 #endif
     ;
+
+/* One particle group of the decoder's list (section 16.1; groups.c). The surface (list index 0)
+ * borrows the archive's arrays. */
+typedef struct ssk_group_data {
+    unsigned kind;                     /* 0 surface, 1 interior, 2 carried, 3 static */
+    uint32_t count;                    /* G */
+    double max_error;
+    char name[SSK_PGRP_NAME_MAX + 1];
+    uint32_t index;                    /* its group index (the PGRP's place among the PGRP chunks) */
+    uint32_t moving;                   /* Kinds 1, 2: which PBLK of a block is its own */
+    uint32_t *ids;                     /* [G] */
+    float *attribute;                  /* [G] or NULL */
+    float *positions;                  /* [G][3]: Kinds 1, 2 the rest positions u_e, Kind 3 every frame's */
+    uint32_t k;                        /* Kinds 1, 2: influences */
+    uint16_t *joints;                  /* [G][K] */
+    double *w64;                       /* [G][K] W / W_max */
+    struct ssk_residual *res;          /* Kinds 1, 2: the PBLK of the loaded block */
+    double *pred64;                    /* [G][3] */
+} ssk_group_data;
 
 /* little-endian readers */
 static inline uint16_t ssk__u16(const uint8_t *p) { return (uint16_t)(p[0] | (p[1] << 8)); }
@@ -184,6 +219,12 @@ int ssk__parse_bind(ssk_archive *a, const uint8_t *p, size_t n, uint64_t offset)
 int ssk__parse_bones(ssk_archive *a, const uint8_t *p, size_t n, uint64_t offset);
 /* skin.c (section 7) */
 int ssk__parse_skin(ssk_archive *a, const uint8_t *p, size_t n, uint64_t offset);
+/* A SKIN payload for `points` points, entry e belonging to point sigma[e] (e when sigma is NULL):
+ * *k, *wmax and joints, quantized weights [points][K] (malloc'ed) in point order. `what` names
+ * it in messages ("SKIN", "PGRP 1 Weights"). */
+int ssk__parse_weights(ssk_archive *a, const uint8_t *p, size_t n, uint64_t offset, uint32_t points,
+                       const uint32_t *sigma, const char *what, uint32_t *k, uint32_t *wmax, uint16_t **joints,
+                       uint16_t **wq);
 /* stream.c (sections 8, 9) */
 int ssk__parse_strm(ssk_archive *a, const uint8_t *p, size_t n, uint64_t offset);
 /* Loads block `block` (FBLK and, with a residual layer, RBLK), all its values checked, so that
@@ -200,19 +241,41 @@ int ssk__block_motion(ssk_archive *a, uint32_t block);
 int ssk__skin_plan(ssk_archive *a);
 void ssk__skin_plan_free(struct ssk_skin_plan *p);
 void ssk__skin(const ssk_archive *a, const float *mat, float *out);
-/* float64 skinning, the prediction P of a residual archive: [N][3] in vertex order */
-void ssk__skin64(const ssk_archive *a, const double *mat64, double *out);
+/* float64 skinning, the prediction P of a residual archive or of a group: [n][3] of the points
+ * rest [n][3] with k influences (joints, w64 = W / W_max, [n][k]) */
+void ssk__skin64(const float *rest, uint32_t n, uint32_t k, const uint16_t *joints, const double *w64,
+                 const double *mat64, double *out);
 /* residual.c (section 15) */
 int ssk__parse_rsdl(ssk_archive *a, const uint8_t *p, size_t n, uint64_t offset);
-int ssk__residual_open(ssk_archive *a);             /* per-vertex state, after BIND and RSDL */
+int ssk__residual_open(ssk_archive *a);             /* the surface's state, after BIND and RSDL */
+/* The state of a residual over n points, entry e belonging to point sigma[e] (e when sigma is
+ * NULL), read with max_error; NULL when out of memory (recorded). */
+struct ssk_residual *ssk__residual_new(ssk_archive *a, uint32_t n, const uint32_t *sigma, double max_error);
 void ssk__residual_free(struct ssk_residual *r);
-/* RBLK of block, after its FBLK, as ssk__load_block; a streamed RBLK is passed over again when
- * `frame` is outside its window */
-int ssk__load_residual(ssk_archive *a, uint32_t block, int64_t frame);
-void ssk__residual_drop(ssk_archive *a);            /* forget the cached RBLK */
+/* Block `block`'s RBLK (group < 0) or PBLK of group index `group` in chunk c (its CRC checked
+ * here), as ssk__load_block; a streamed one is passed over again when `frame` is outside its
+ * window */
+int ssk__load_residual(ssk_archive *a, struct ssk_residual *r, const ssk_chunk *c, int64_t group, uint32_t block,
+                       int64_t frame);
+void ssk__residual_drop(struct ssk_residual *r);     /* forget the cached block */
 /* frame `frame` of the loaded block: out[v][c] = P + Step q (float64, rounded to float32), or
- * Step q alone when pred is NULL; pred is [N][3] in vertex order */
-void ssk__residual_frame(ssk_archive *a, uint32_t frame, const double *pred, float *out);
+ * Step q alone when pred is NULL; pred and out are [n][3] in point order */
+void ssk__residual_frame(struct ssk_residual *r, uint32_t frame, const double *pred, float *out);
+/* A PGRP's Positions (section 16.1): the RBLK payload p[0..n) at file offset `offset` for
+ * `points` points, one frame, read with max_error, as float32 Step q (each |Step q| <= 2^48)
+ * into out [points][3]. */
+int ssk__residual_positions(ssk_archive *a, const uint8_t *p, size_t n, uint64_t offset, uint32_t points,
+                            double max_error, const char *what, float *out);
+/* groups.c (section 16): the PGRP chunks after RSDL, then the list of groups (the surface first) */
+int ssk__groups_open(ssk_archive *a);
+void ssk__groups_free(ssk_archive *a);
+/* loads and checks every PBLK of block `block` (ssk_verify) */
+int ssk__verify_groups(ssk_archive *a, uint32_t block);
+void ssk__groups_drop(ssk_archive *a);
+/* frame `frame` of list entry `group` (>= 1): [G][3] float32 into out (section 16.3) */
+int ssk__group_frame(ssk_archive *a, uint32_t group, uint32_t frame, float *out);
+/* meta.c: the UTF-8 rule of msgpack strings (RFC 3629: no overlong form, no surrogate, <= U+10FFFF) */
+int ssk__utf8_valid(const uint8_t *s, size_t n);
 
 #ifdef __cplusplus
 }

@@ -1,5 +1,5 @@
 /* layout.h - every constant of the format, for this binding: the single source, as
- * codec/src/stretchskin/container/layout.py is for the Python package (spec sections 2-12, 15).
+ * codec/src/stretchskin/container/layout.py is for the Python package (spec sections 2-12, 15, 16).
  *
  * Signature, chunk types, the sizes and field offsets of every fixed record, the assigned
  * values of every enumerated field, and the bounds and hard limits. The decoder's files use
@@ -28,21 +28,24 @@
 #define SSK_ANCILLARY_BIT 0x20u          /* bit 5 of the first type byte: 1 for ancillary chunks */
 
 /* The critical chunks in the order they must appear: META..STRM once each, RSDL at most once
- * (version 1.1), FBLK Block_Count times, each immediately followed by its RBLK exactly when RSDL
- * is present, then SEND. */
+ * (version 1.1), PGRP 0..255 times (version 1.3, only with RSDL), FBLK Block_Count times, each
+ * immediately followed by its RBLK exactly when RSDL is present and after it one PBLK per PGRP of
+ * Kind 1 or 2, then SEND. */
 enum {
-    SSK_C_META, SSK_C_BIND, SSK_C_BONE, SSK_C_SKIN, SSK_C_STRM, SSK_C_RSDL, SSK_C_FBLK, SSK_C_RBLK, SSK_C_SEND,
-    SSK_C_COUNT
+    SSK_C_META, SSK_C_BIND, SSK_C_BONE, SSK_C_SKIN, SSK_C_STRM, SSK_C_RSDL, SSK_C_PGRP, SSK_C_FBLK, SSK_C_RBLK,
+    SSK_C_PBLK, SSK_C_SEND, SSK_C_COUNT
 };
 static inline const char *ssk__chunk_name(int kind) {
-    static const char *const names[SSK_C_COUNT] = {"META", "BIND", "BONE", "SKIN", "STRM",
-                                                   "RSDL", "FBLK", "RBLK", "SEND"};
+    static const char *const names[SSK_C_COUNT] = {"META", "BIND", "BONE", "SKIN", "STRM", "RSDL",
+                                                   "PGRP", "FBLK", "RBLK", "PBLK", "SEND"};
     return names[kind];
 }
-/* Step 5: "This check MUST be made before the next chunk header is read, except for FBLK and
- * RBLK chunks: a decoder MAY postpone it until it decodes the block" - the chunk kinds whose CRC
- * the scan leaves to the block's decoding. */
-static inline int ssk__crc_deferred(int kind) { return kind == SSK_C_FBLK || kind == SSK_C_RBLK; }
+/* Step 5: "This check MUST be made before the next chunk header is read, except for FBLK, RBLK
+ * and PBLK chunks: a decoder MAY postpone it until it decodes the block" - the chunk kinds whose
+ * CRC the scan leaves to the block's decoding. */
+static inline int ssk__crc_deferred(int kind) {
+    return kind == SSK_C_FBLK || kind == SSK_C_RBLK || kind == SSK_C_PBLK;
+}
 
 /* ---- section 4: META --------------------------------------------------------------------- */
 #define SSK_DT_MIN_EXPONENT (-40)        /* dt >= 2^-40 max(|t0|, |t0 + dt (F - 1)|) */
@@ -129,6 +132,28 @@ static inline int ssk__valid_width(unsigned w) { return w == 0 || w == 1 || w ==
 #define SSK_SPATIAL_COUNT 2u
 #define SSK_RESIDUAL_SUM_MAX (1LL << 30) /* |y| <= 2^30 after step 2 (the running sum with Spatial 1) */
 
+/* ---- section 16: PGRP and PBLK, particle groups ------------------------------------------- */
+#define SSK_PGRP_HEAD 16u                /* Kind, Name_Size, Reserved[2], Count (u32), Max_Error (f64) */
+#define SSK_PGRP_KIND_AT 0u
+#define SSK_PGRP_NAME_SIZE_AT 1u
+#define SSK_PGRP_RESERVED_AT 2u
+#define SSK_PGRP_RESERVED_SIZE 2u
+#define SSK_PGRP_COUNT_AT 4u
+#define SSK_PGRP_MAX_ERROR_AT 8u
+#define SSK_PGRP_NAME_AT 16u             /* Name_Size bytes, then the four fields */
+#define SSK_PGRP_NAME_MAX 64u            /* 1 <= Name_Size <= 64 */
+#define SSK_PGRP_NAME_MIN_BYTE 0x20u     /* "no byte below 0x20" */
+#define SSK_PGRP_FIELD_SIZE 4u           /* each field: Size (u32), then Size bytes */
+#define SSK_SURFACE_NAME "surface"       /* the surface group's name without a Kind 0 PGRP */
+#define SSK_KIND_SURFACE 0u              /* Kind values; others are RESERVED */
+#define SSK_KIND_INTERIOR 1u
+#define SSK_KIND_CARRIED 2u
+#define SSK_KIND_STATIC 3u
+#define SSK_KIND_COUNT 4u
+/* Kinds 1 and 2 move: one PBLK per block each (a PGRP payload of 0 bytes counts as Kind 0) */
+static inline int ssk__kind_moves(unsigned kind) { return kind == SSK_KIND_INTERIOR || kind == SSK_KIND_CARRIED; }
+#define SSK_PBLK_HEAD 4u                 /* Group (u32), then an RBLK payload */
+
 /* ---- sections 5, 10 and 15.1: the bound of rest positions, bone-matrix entries and Max_Error */
 #define SSK_COORD_BOUND 281474976710656.0   /* 2^48 */
 
@@ -141,6 +166,8 @@ static inline int ssk__valid_width(unsigned w) { return w == 0 || w == 1 || w ==
 #define SSK_HARD_BLOCK_FRAMES 65536u
 #define SSK_HARD_DECOMPRESSED (1ull << 30)
 #define SSK_HARD_DEPTH 32u
+#define SSK_HARD_GROUPS 255u            /* PGRP chunks */
+#define SSK_HARD_GROUP_COUNT (1u << 24)  /* Count of a particle group */
 #define SSK_HARD_ZSTD_WINDOW (1u << 23)  /* Window_Size of a zstd frame (a single-segment frame: its content size) */
 
 /* ---- section 1: zstd frames ---------------------------------------------------------------- */

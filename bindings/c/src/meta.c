@@ -22,7 +22,7 @@
 
 /* ---- pass 1: structure --------------------------------------------------------------- */
 
-static int utf8_valid(const uint8_t *s, size_t n) {
+int ssk__utf8_valid(const uint8_t *s, size_t n) {
     size_t i = 0;
     while (i < n) {
         uint8_t c = s[i];
@@ -104,7 +104,7 @@ static int check_structure(ssk_archive *a, const uint8_t *p, size_t n, uint64_t 
         left -= head - 1;
         if (len > left) BAD("META: a string, binary or extension of %llu bytes is longer than the payload",
                             (unsigned long long)len);
-        if (str && !utf8_valid(p + at + head, (size_t)len)) BAD("META: a string is not valid UTF-8");
+        if (str && !ssk__utf8_valid(p + at + head, (size_t)len)) BAD("META: a string is not valid UTF-8");
         if (ext && (int8_t)p[at + head - 1] == -1) {          /* timestamp: 4, 8 or 12 bytes */
             const uint8_t *d = p + at + head;
             if (len != 4 && len != 8 && len != 12) BAD("META: a timestamp extension of %llu bytes",
@@ -434,6 +434,44 @@ static int check_together(ssk_archive *a, const msgpack_object *found[K_COUNT], 
     return SSK_OK;
 }
 
+/* Id number i (0..N-1) of the surface from source_ids (ids) or source_id_runs (runs, run r
+ * covering ids j0 .. j0 + count - 1 from vertex j0's place), exactly, as a 128-bit value hi:lo. */
+static void id_of(const msgpack_object *o, uint64_t plus, int64_t *hi, uint64_t *lo) {
+    const int neg = o->type == MSGPACK_OBJECT_NEGATIVE_INTEGER;
+    *lo = (neg ? (uint64_t)o->via.i64 : o->via.u64) + plus;
+    *hi = (neg ? -1 : 0) + (*lo < plus);                     /* the carry of the addition */
+}
+
+/* The surface's ids (section 16.1, Ids of Kind 0): "META's source_ids or source_id_runs, or
+ * 0 .. N-1 when META has neither", as their low 32 bits; those outside 0..2^32-1 exactly too. */
+static int keep_ids(ssk_archive *a, const msgpack_object *ids, const msgpack_object *runs) {
+    const uint32_t n = a->n;
+    a->surface_ids = (uint32_t *)malloc((size_t)n * sizeof(uint32_t));
+    if (!a->surface_ids) return ssk__fail(a, SSK_ERR_NO_MEMORY, -1, "cannot allocate the surface ids");
+    const msgpack_object *run = runs ? runs->via.array.ptr : NULL;
+    uint64_t in_run = 0;
+    for (uint32_t i = 0; i < n; i++) {
+        int64_t hi = 0;
+        uint64_t lo = i;
+        if (ids) {
+            id_of(&ids->via.array.ptr[i], 0, &hi, &lo);
+        } else if (run) {
+            while (in_run == run[1].via.u64) run += 2, in_run = 0;    /* counts >= 1 summing to N */
+            id_of(&run[0], in_run++, &hi, &lo);
+        }
+        a->surface_ids[i] = (uint32_t)lo;
+        if (hi == 0 && lo <= 0xffffffffu) continue;
+        if (!a->wide_id && !(a->wide_id = (uint8_t *)calloc(n, 1)))
+            return ssk__fail(a, SSK_ERR_NO_MEMORY, -1, "cannot allocate the surface ids");
+        if (!a->wide && !(a->wide = (int64_t *)malloc((size_t)n * 2 * sizeof(int64_t))))
+            return ssk__fail(a, SSK_ERR_NO_MEMORY, -1, "cannot allocate the surface ids");
+        a->wide_id[i] = 1;
+        a->wide[2 * (size_t)a->nwide] = hi;
+        a->wide[2 * (size_t)a->nwide++ + 1] = (int64_t)lo;
+    }
+    return SSK_OK;
+}
+
 /* Keeps what the API gives: frame times, unit, producer, unit_m (N, M, B, F are set already). */
 static int keep_values(ssk_archive *a, const msgpack_object *found[K_COUNT]) {
     if (found[K_DT]) {
@@ -452,7 +490,7 @@ static int keep_values(ssk_archive *a, const msgpack_object *found[K_COUNT]) {
     if (found[K_PRODUCER] && !(a->producer = dup_str(found[K_PRODUCER])))
         return ssk__fail(a, SSK_ERR_NO_MEMORY, -1, "out of memory");
     if (found[K_UNIT_M]) a->unit_m = as_double(found[K_UNIT_M]);
-    return SSK_OK;
+    return keep_ids(a, found[K_SOURCE_IDS], found[K_SOURCE_ID_RUNS]);
 }
 
 static int check_types(ssk_archive *a, const msgpack_object *meta, uint64_t offset) {

@@ -1,9 +1,10 @@
 /* reader.c - bounds-checked source access and the chunk scan (spec sections 2 and 3).
  *
  * Takes the archive's source (memory or a file); gives the chunk table: the offsets and
- * lengths of META, BIND, BONE, SKIN, STRM, the optional RSDL, SEND, of every FBLK and of the
- * RBLK after each (when RSDL is present), with the CRC of every chunk but FBLK and RBLK checked
- * (those are checked when their block is decoded). Runs steps 1-6 of "Reading a
+ * lengths of META, BIND, BONE, SKIN, STRM, the optional RSDL, the PGRP chunks (with the Kind of
+ * each), SEND, of every FBLK and of the RBLK and PBLK chunks after each (when RSDL is present),
+ * with the CRC of every chunk but FBLK, RBLK and PBLK checked (those are checked when their block
+ * is decoded). Runs steps 1-6 of "Reading a
  * chunk" over the whole file before any payload is interpreted, as the reference does.
  */
 #include "internal.h"
@@ -223,6 +224,10 @@ static int add_block(ssk_archive *a, const ssk_chunk *c) {
         ssk_chunk *nr = (ssk_chunk *)realloc(a->rblocks, (size_t)cap * sizeof *nr);
         if (!nr) return ssk__fail(a, SSK_ERR_NO_MEMORY, -1, "cannot grow the block table");
         a->rblocks = nr;
+        /* the PGRP chunks all come before the first FBLK, so nmoving is final here */
+        ssk_chunk *np = (ssk_chunk *)realloc(a->pblocks, (size_t)cap * (a->nmoving ? a->nmoving : 1) * sizeof *np);
+        if (!np) return ssk__fail(a, SSK_ERR_NO_MEMORY, -1, "cannot grow the block table");
+        a->pblocks = np;
         a->cap_blocks = cap;
     }
     a->rblocks[a->nblocks] = (ssk_chunk){0, 0};
@@ -267,12 +272,13 @@ static int chunk_head(ssk_archive *a, uint64_t offset, uint8_t type[SSK_CHUNK_TY
 typedef struct scan_state {
     int position;        /* META..STRM: the next expected of them; SSK_C_RSDL once STRM was seen */
     int need_rblk;       /* the previous chunk was an FBLK of a file with RSDL */
+    uint32_t need_pblk;  /* PBLK chunks still due after the last RBLK */
     int first;           /* the chunk is the first of the file */
 } scan_state;
 
 /* What may come after STRM, for messages. */
 static const char *expected_after_strm(const ssk_archive *a) {
-    if (a->nblocks == 0) return a->has_residual ? "at least one FBLK" : "RSDL or at least one FBLK";
+    if (a->nblocks == 0) return a->has_residual ? "PGRP or at least one FBLK" : "RSDL or at least one FBLK";
     return "FBLK or SEND";
 }
 
@@ -284,11 +290,15 @@ static int place_chunk(ssk_archive *a, const ssk_chunk *c, const uint8_t type[SS
         if (st->first)
             return ssk__fail(a, SSK_ERR_CHUNK_ORDER, offset, "expected chunk META first, found ancillary %.4s",
                              (const char *)type);
-        /* "except between an FBLK and its RBLK: an RBLK MUST immediately follow its FBLK" */
+        /* "except between an FBLK and its RBLK and among the PBLK chunks that follow it" */
         if (st->need_rblk)
             return ssk__fail(a, SSK_ERR_CHUNK_ORDER, offset,
                              "expected chunk RBLK right after the FBLK of block %u, found ancillary %.4s",
                              a->nblocks - 1, (const char *)type);
+        if (st->need_pblk)
+            return ssk__fail(a, SSK_ERR_CHUNK_ORDER, offset,
+                             "expected chunk PBLK %u of block %u right after its RBLK, found ancillary %.4s",
+                             a->nmoving - st->need_pblk, a->nblocks - 1, (const char *)type);
         return SSK_OK;
     }
     if (kind < 0)
@@ -301,6 +311,17 @@ static int place_chunk(ssk_archive *a, const ssk_chunk *c, const uint8_t type[SS
                              a->nblocks - 1, (const char *)type);
         a->rblocks[a->nblocks - 1] = *c;
         st->need_rblk = 0;
+        st->need_pblk = a->nmoving;
+        return SSK_OK;
+    }
+    if (st->need_pblk) {
+        /* "an RBLK followed by more or fewer PBLK chunks than the file has PGRP chunks whose Kind
+         * is 1 or 2" is CHUNK_ORDER */
+        if (kind != SSK_C_PBLK)
+            return ssk__fail(a, SSK_ERR_CHUNK_ORDER, offset,
+                             "expected chunk PBLK %u of block %u (%u PGRP chunks of Kind 1 or 2), found %.4s",
+                             a->nmoving - st->need_pblk, a->nblocks - 1, a->nmoving, (const char *)type);
+        a->pblocks[(size_t)(a->nblocks - 1) * a->nmoving + a->nmoving - st->need_pblk--] = *c;
         return SSK_OK;
     }
     if (st->position < SSK_C_RSDL) {                 /* META..STRM, once each in this order */
@@ -316,6 +337,29 @@ static int place_chunk(ssk_archive *a, const ssk_chunk *c, const uint8_t type[SS
         a->has_residual = 1;
         return SSK_OK;
     }
+    if (kind == SSK_C_PGRP) {
+        /* "a PGRP in a file without RSDL, a PGRP after the first FBLK" are CHUNK_ORDER */
+        if (!a->has_residual) return ssk__fail(a, SSK_ERR_CHUNK_ORDER, offset, "found chunk PGRP in a file without RSDL");
+        if (a->nblocks > 0)
+            return ssk__fail(a, SSK_ERR_CHUNK_ORDER, offset, "found chunk PGRP after the first FBLK");
+        if (a->npgrp == SSK_HARD_GROUPS)
+            return ssk__fail(a, SSK_ERR_LIMIT, offset, "more than %u PGRP chunks", SSK_HARD_GROUPS);
+        /* "a decoder reads Kind (the first payload byte) of each PGRP chunk after that chunk's CRC
+         * check (step 5); ... a PGRP payload of 0 bytes [counts] as Kind 0" */
+        uint8_t kind_byte = 0;
+        if (c->length) {
+            const uint8_t *d;
+            uint8_t *own;
+            int rc = ssk__read(a, c->offset + SSK_CHUNK_HEAD + SSK_PGRP_KIND_AT, 1, &d, &own);
+            if (rc) return rc;
+            kind_byte = d[0];
+            free(own);
+        }
+        a->pgrp[a->npgrp] = *c;
+        a->pgrp_kind[a->npgrp++] = kind_byte;
+        a->nmoving += ssk__kind_moves(kind_byte);
+        return SSK_OK;
+    }
     if (kind == SSK_C_FBLK) {
         st->need_rblk = a->has_residual;
         return add_block(a, c);
@@ -327,6 +371,10 @@ static int place_chunk(ssk_archive *a, const ssk_chunk *c, const uint8_t type[SS
     /* "an RBLK in a file without RSDL" is CHUNK_ORDER */
     if (kind == SSK_C_RBLK && !a->has_residual)
         return ssk__fail(a, SSK_ERR_CHUNK_ORDER, offset, "found chunk RBLK in a file without RSDL");
+    if (kind == SSK_C_PBLK)
+        return ssk__fail(a, SSK_ERR_CHUNK_ORDER, offset,
+                         "found chunk PBLK where none is due (after an RBLK: one per PGRP of Kind 1 or 2, %u here)",
+                         a->nmoving);
     return ssk__fail(a, SSK_ERR_CHUNK_ORDER, offset, "expected chunk %s, found %.4s", expected_after_strm(a),
                      (const char *)type);
 }
@@ -335,7 +383,7 @@ int ssk__scan(ssk_archive *a) {
     int rc = read_header(a);
     if (rc) return rc;
     uint64_t offset = SSK_HEADER_SIZE;
-    scan_state st = {SSK_C_META, 0, 1};
+    scan_state st = {SSK_C_META, 0, 0, 1};
     for (;; st.first = 0) {
         uint8_t type[SSK_CHUNK_TYPE_SIZE];
         uint32_t length = 0;

@@ -1,9 +1,13 @@
-/* residual.c - RSDL and RBLK chunks: the residual layer (spec section 15; version 1.1).
+/* residual.c - RSDL and RBLK chunks: the residual layer (spec section 15; version 1.1), and the
+ * RBLK payloads that particle groups hold (section 16): a PBLK's Residual and a PGRP's Positions.
  *
  * Takes the CRC-checked RSDL payload (Max_Error) and, per block, its RBLK payload; gives, for
  * each frame of the block, the integers q[c][e] of every vertex and the corrected positions
  * "P_c + Step q[c][e][f], computed in float64 from the prediction P of section 10 ... and
- * rounded to float32" (the float64 prediction is skinning.c's ssk__skin64).
+ * rounded to float32" (the float64 prediction is skinning.c's ssk__skin64). The same state,
+ * made for G points in group order (sigma the identity) and the group's Max_Error, reads a
+ * group's PBLK ("an RBLK payload (section 15.2) for the group's G points") and its Positions
+ * (one frame, a prediction of 0).
  *
  * A plane of width w is w byte planes of N n bytes (byte k of every value, in element order).
  *
@@ -22,6 +26,10 @@
 #include <string.h>
 
 struct ssk_residual {
+    uint32_t n;                         /* points: N, or a group's G */
+    const uint32_t *sigma;              /* entry e belongs to point sigma[e]; NULL: to point e */
+    double max_error;                   /* RSDL's, or the group's */
+    char what[48];                      /* for messages: "RBLK of block 3", "PBLK of block 3 (group 1)" */
     int64_t cached;                     /* block whose RBLK is loaded, -1 for none */
     uint8_t *data;                      /* decompressed Data */
     uint64_t plane_off[SSK_RBLK_PLANES];
@@ -75,30 +83,42 @@ void ssk__residual_free(struct ssk_residual *r) {
     free(r);
 }
 
-/* The cursor's state, sized by N (confirmed by the bind pose). */
-int ssk__residual_open(ssk_archive *a) {
+/* The cursor's state, sized by the points (N confirmed by the bind pose, G by its Ids). */
+struct ssk_residual *ssk__residual_new(ssk_archive *a, uint32_t n, const uint32_t *sigma, double max_error) {
     struct ssk_residual *r = (struct ssk_residual *)calloc(1, sizeof *r);
-    if (!r) return ssk__fail(a, SSK_ERR_NO_MEMORY, -1, "cannot allocate the residual state");
-    a->res = r;
-    r->cached = -1;
-    r->cursor = -1;
-    const size_t nv = a->n ? a->n : 1;
-    for (unsigned c = 0; c < SSK_RBLK_PLANES; c++) {
+    const size_t nv = n ? n : 1;
+    int ok = r != NULL;
+    for (unsigned c = 0; ok && c < SSK_RBLK_PLANES; c++) {
         r->q[c] = (int32_t *)calloc(nv, sizeof(int32_t));
         r->q1[c] = (int32_t *)calloc(nv, sizeof(int32_t));
-        if (!r->q[c] || !r->q1[c]) return ssk__fail(a, SSK_ERR_NO_MEMORY, -1, "cannot allocate the residual state");
+        ok = r->q[c] && r->q1[c];
     }
-    r->y = (int64_t *)malloc(nv * sizeof(int64_t));
+    if (ok) ok = (r->y = (int64_t *)malloc(nv * sizeof(int64_t))) != NULL;
+    if (!ok) {
+        ssk__residual_free(r);
+        ssk__fail(a, SSK_ERR_NO_MEMORY, -1, "cannot allocate the residual state");
+        return NULL;
+    }
+    r->n = n;
+    r->sigma = sigma;
+    r->max_error = max_error;
+    r->cached = -1;
+    r->cursor = -1;
+    return r;
+}
+
+int ssk__residual_open(ssk_archive *a) {
+    if (!(a->res = ssk__residual_new(a, a->n, a->sigma, a->max_error))) return SSK_ERR_NO_MEMORY;
+    const size_t nv = a->n ? a->n : 1;
     a->pred64 = (double *)malloc(nv * 3 * sizeof(double));
     a->w64 = (double *)malloc(nv * a->k * sizeof(double));
-    if (!r->y || !a->pred64 || !a->w64)
+    if (!a->pred64 || !a->w64)
         return ssk__fail(a, SSK_ERR_NO_MEMORY, -1, "cannot allocate the prediction scratch");
     for (size_t i = 0; i < nv * a->k; i++) a->w64[i] = a->wq[i] / (double)a->wmax;   /* W_k / W_max */
     return SSK_OK;
 }
 
-void ssk__residual_drop(ssk_archive *a) {
-    struct ssk_residual *r = a->res;
+void ssk__residual_drop(struct ssk_residual *r) {
     if (!r) return;
     free(r->data);
     r->data = NULL;
@@ -113,45 +133,45 @@ void ssk__residual_drop(ssk_archive *a) {
 /* ---- RBLK (section 15.2) ----------------------------------------------------------------- */
 
 /* The header, in the order of the table, against the FBLK it follows (whose First_Frame and
- * Block_Frames equal the index's) and RSDL; sets r's fields and *total, the bytes of Data. */
-static int rblk_header(ssk_archive *a, uint32_t block, const uint8_t *p, size_t n, int64_t off, uint64_t *total) {
-    struct ssk_residual *r = a->res;
-    const uint32_t first = a->first_frame[block], nf = a->block_frames[block];
+ * Block_Frames, `first` and `nf`, equal the index's; a PGRP's Positions: 0 and 1) and r's Max_Error; sets r's fields and
+ * *total, the bytes of Data. */
+static int rblk_header(ssk_archive *a, struct ssk_residual *r, const uint8_t *p, size_t n, int64_t off,
+                       uint32_t first, uint32_t nf, uint64_t *total) {
+    const char *what = r->what;
     if (n < SSK_RBLK_HEAD)
-        return ssk__fail(a, SSK_ERR_CORRUPT, off, "RBLK: expected at least %u bytes, found %zu (block %u)",
-                         SSK_RBLK_HEAD, n, block);
+        return ssk__fail(a, SSK_ERR_CORRUPT, off, "%s: expected at least %u bytes of RBLK payload, found %zu", what,
+                         SSK_RBLK_HEAD, n);
     /* "First_Frame | MUST equal that of the FBLK it follows"; "Block_Frames | n, MUST equal ..." */
     uint32_t rfirst = ssk__u32(p + SSK_RBLK_FIRST_FRAME_AT), rn = ssk__u32(p + SSK_RBLK_BLOCK_FRAMES_AT);
     if (rfirst != first)
-        return ssk__fail(a, SSK_ERR_CORRUPT, off + SSK_RBLK_FIRST_FRAME_AT,
-                         "RBLK: First_Frame %u differs from that of the FBLK it follows, %u (block %u)", rfirst, first,
-                         block);
+        return ssk__fail(a, SSK_ERR_CORRUPT, off + SSK_RBLK_FIRST_FRAME_AT, "%s: First_Frame is %u, expected %u", what,
+                         rfirst, first);
     if (rn != nf)
-        return ssk__fail(a, SSK_ERR_CORRUPT, off + SSK_RBLK_BLOCK_FRAMES_AT,
-                         "RBLK: Block_Frames %u differs from that of the FBLK it follows, %u (block %u)", rn, nf, block);
+        return ssk__fail(a, SSK_ERR_CORRUPT, off + SSK_RBLK_BLOCK_FRAMES_AT, "%s: Block_Frames is %u, expected %u", what,
+                         rn, nf);
     /* "Step | grid step in scene units: finite, > 0, and Step / 2 <= Max_Error" */
     double step = ssk__f64(p + SSK_RBLK_STEP_AT);
-    if (!(isfinite(step) && step > 0 && step / 2 <= a->max_error))
+    if (!(isfinite(step) && step > 0 && step / 2 <= r->max_error))
         return ssk__fail(a, SSK_ERR_CORRUPT, off + SSK_RBLK_STEP_AT,
-                         "RBLK: Step must be finite, > 0 and at most 2 Max_Error = %.17g, found %.17g (block %u)",
-                         2 * a->max_error, step, block);
+                         "%s: Step must be finite, > 0 and at most 2 Max_Error = %.17g, found %.17g", what,
+                         2 * r->max_error, step);
     /* "Predictor | 0, 1 or 2, along frames as in section 9; other values RESERVED" */
     unsigned predictor = p[SSK_RBLK_PREDICTOR_AT], spatial = p[SSK_RBLK_SPATIAL_AT];
     if (predictor >= SSK_PREDICTOR_COUNT)
-        return ssk__fail(a, SSK_ERR_RESERVED, off + SSK_RBLK_PREDICTOR_AT, "RBLK: Predictor %u is not assigned (block %u)",
-                         predictor, block);
+        return ssk__fail(a, SSK_ERR_RESERVED, off + SSK_RBLK_PREDICTOR_AT, "%s: Predictor %u is not assigned", what,
+                         predictor);
     /* "Spatial | 0 (none) or 1 (previous vertex in storage order); other values RESERVED" */
     if (spatial >= SSK_SPATIAL_COUNT)
-        return ssk__fail(a, SSK_ERR_RESERVED, off + SSK_RBLK_SPATIAL_AT, "RBLK: Spatial %u is not assigned (block %u)",
-                         spatial, block);
+        return ssk__fail(a, SSK_ERR_RESERVED, off + SSK_RBLK_SPATIAL_AT, "%s: Spatial %u is not assigned", what,
+                         spatial);
     /* "Width | bytes per value of each coordinate plane: 0, 1, 2 or 4" */
-    const uint64_t per_plane = (uint64_t)a->n * nf;     /* <= 2^24 * 2^16 */
+    const uint64_t per_plane = (uint64_t)r->n * nf;     /* <= 2^24 * 2^16 */
     uint64_t sum = 0;
     for (unsigned c = 0; c < SSK_RBLK_PLANES; c++) {
         unsigned w = p[SSK_RBLK_WIDTH_AT + c];
         if (!ssk__valid_width(w))
             return ssk__fail(a, SSK_ERR_CORRUPT, off + SSK_RBLK_WIDTH_AT + c,
-                             "RBLK: plane %u has Width %u, expected 0, 1, 2 or 4 (block %u)", c, w, block);
+                             "%s: plane %u has Width %u, expected 0, 1, 2 or 4", what, c, w);
         r->width[c] = w;
         r->plane_off[c] = sum;
         sum += w * per_plane;                           /* <= 3 * 4 * 2^40: no overflow */
@@ -160,8 +180,7 @@ static int rblk_header(ssk_archive *a, uint32_t block, const uint8_t *p, size_t 
     for (unsigned i = 0; i < SSK_RBLK_RESERVED_SIZE; i++)
         if (p[SSK_RBLK_RESERVED_AT + i])
             return ssk__fail(a, SSK_ERR_RESERVED, off + SSK_RBLK_RESERVED_AT + i,
-                             "RBLK: Reserved byte %u must be 0, found 0x%02x (block %u)", i, p[SSK_RBLK_RESERVED_AT + i],
-                             block);
+                             "%s: Reserved byte %u must be 0, found 0x%02x", what, i, p[SSK_RBLK_RESERVED_AT + i]);
     r->step = step;
     r->predictor = predictor;
     r->spatial = spatial;
@@ -202,8 +221,7 @@ typedef struct rblk_rows {
 } rblk_rows;
 
 /* Row e of plane c into x, for e = 0.. in order. */
-static int rblk_row(ssk_archive *a, rblk_rows *rows, unsigned c, uint32_t e, int64_t *x) {
-    const struct ssk_residual *r = a->res;
+static int rblk_row(const struct ssk_residual *r, rblk_rows *rows, unsigned c, uint32_t e, int64_t *x) {
     const uint32_t nf = r->bn;
     if (!rows) {
         plane_row(r->data + r->plane_off[c] + (size_t)e * nf, r->plane_elements, r->width[c], nf, x);
@@ -222,10 +240,10 @@ static void close_rows(rblk_rows *rows) {
 }
 
 /* Opens the streams of plane c, each at its byte plane's start. */
-static int open_rows(ssk_archive *a, rblk_rows *rows, unsigned c, uint64_t at, uint64_t size, const char *where) {
-    const struct ssk_residual *r = a->res;
+static int open_rows(ssk_archive *a, const struct ssk_residual *r, rblk_rows *rows, unsigned c, uint64_t at,
+                     uint64_t size) {
     for (unsigned k = 0; k < r->width[c]; k++) {
-        int rc = ssk__zstream_open(a, &rows->z[k], at, size, where);
+        int rc = ssk__zstream_open(a, &rows->z[k], at, size, r->what);
         if (rc) return rc;
         rows->open++;
         if ((rc = ssk__zstream_skip(&rows->z[k], r->plane_off[c] + (uint64_t)k * r->plane_elements)) != 0) return rc;
@@ -242,24 +260,24 @@ static int open_rows(ssk_archive *a, rblk_rows *rows, unsigned c, uint64_t at, u
  *   y of the plane is known to be within its bound.
  * The q of the window's frames go to r->keep (a streamed RBLK). y is scratch for one entry's n
  * values; rows is NULL for a whole RBLK. */
-static int rblk_plane(ssk_archive *a, uint32_t block, int64_t off, unsigned c, int64_t *sum, int64_t *y,
+static int rblk_plane(ssk_archive *a, struct ssk_residual *r, int64_t off, unsigned c, int64_t *sum, int64_t *y,
                       rblk_rows *rows) {
-    const struct ssk_residual *r = a->res;
-    const uint32_t nv = a->n, nf = r->bn;
+    const uint32_t nv = r->n, nf = r->bn;
+    const char *noun = r->sigma ? "vertex" : "point";
     const int spatial = r->spatial == SSK_SPATIAL_PREVIOUS;
     int64_t bad_q = 0;                                  /* the first |q| beyond 2^28, if any */
     uint32_t bad_e = 0, bad_f = 0;
     memset(sum, 0, (size_t)nf * sizeof *sum);
     for (uint32_t e = 0; e < nv; e++) {
-        int rc = rblk_row(a, rows, c, e, y);            /* 1. y = zigzag^-1(u), |y| <= 2^31 */
+        int rc = rblk_row(r, rows, c, e, y);            /* 1. y = zigzag^-1(u), |y| <= 2^31 */
         if (rc) return rc;
         for (uint32_t f = 0; f < nf; f++) {
             const int64_t s = spatial ? sum[f] + y[f] : y[f];   /* 2. y[e][f] + y[e-1][f] */
             if (s > SSK_RESIDUAL_SUM_MAX || s < -SSK_RESIDUAL_SUM_MAX)
                 return ssk__fail(a, SSK_ERR_CORRUPT, off,
-                                 "RBLK: plane %u: %s %lld at entry %u (vertex %u), frame %u, beyond 2^30 (block %u)",
-                                 c, spatial ? "the running sum over the vertices reaches" : "a value is", (long long)s,
-                                 e, a->sigma[e], r->first + f, block);
+                                 "%s: plane %u: %s %lld at entry %u (%s %u), frame %u, beyond 2^30", r->what, c,
+                                 spatial ? "the running sum over the points reaches" : "a value is", (long long)s, e,
+                                 noun, r->sigma ? r->sigma[e] : e, r->first + f);
             y[f] = sum[f] = s;
         }
         if (bad_q) continue;
@@ -278,34 +296,30 @@ static int rblk_plane(ssk_archive *a, uint32_t block, int64_t off, unsigned c, i
         }
     }
     if (bad_q)
-        return ssk__fail(a, SSK_ERR_CORRUPT, off,
-                         "RBLK: plane %u value %lld exceeds 2^28 in magnitude (vertex %u, frame %u, block %u)", c,
-                         (long long)bad_q, a->sigma[bad_e], r->first + bad_f, block);
+        return ssk__fail(a, SSK_ERR_CORRUPT, off, "%s: plane %u value %lld exceeds 2^28 in magnitude (%s %u, frame %u)",
+                         r->what, c, (long long)bad_q, noun, r->sigma ? r->sigma[bad_e] : bad_e, r->first + bad_f);
     return SSK_OK;
 }
 
 /* Steps 1-3 over every plane, plane by plane, from the whole Data, or (at != 0) from the zstd
  * frame of `size` bytes at file offset `at`, whose end is checked after the last plane. */
-static int rblk_values(ssk_archive *a, uint32_t block, int64_t off, uint64_t at, uint64_t size) {
-    const struct ssk_residual *r = a->res;
+static int rblk_values(ssk_archive *a, struct ssk_residual *r, int64_t off, uint64_t at, uint64_t size) {
     const uint32_t nf = r->bn;
     int64_t *scratch = (int64_t *)malloc(2 * (size_t)nf * sizeof *scratch);    /* Block_Frames <= 65536 */
     rblk_rows rows = {.open = 0, .bytes = at ? (uint8_t *)malloc((size_t)SSK_MAX_WIDTH * nf) : NULL};
     if (!scratch || (at && !rows.bytes)) {
         free(scratch);
         free(rows.bytes);
-        return ssk__fail(a, SSK_ERR_NO_MEMORY, -1, "cannot allocate the running sums of RBLK %u", block);
+        return ssk__fail(a, SSK_ERR_NO_MEMORY, -1, "cannot allocate the running sums of %s", r->what);
     }
-    char where[32];
-    snprintf(where, sizeof where, "RBLK %u", block);
     unsigned last = SSK_RBLK_PLANES;                    /* the last plane with values */
     for (unsigned c = 0; c < SSK_RBLK_PLANES; c++)
         if (r->width[c]) last = c;
     int rc = SSK_OK;
     for (unsigned c = 0; c < SSK_RBLK_PLANES && !rc; c++) {
         if (!r->width[c]) continue;                     /* "all its values are 0" */
-        if (at) rc = open_rows(a, &rows, c, at, size, where);
-        if (!rc) rc = rblk_plane(a, block, off, c, scratch, scratch + nf, at ? &rows : NULL);
+        if (at) rc = open_rows(a, r, &rows, c, at, size);
+        if (!rc) rc = rblk_plane(a, r, off, c, scratch, scratch + nf, at ? &rows : NULL);
         /* the last byte plane of the last plane ends where Data does */
         if (!rc && at && c == last) rc = ssk__zstream_finish(&rows.z[rows.open - 1]);
         close_rows(&rows);
@@ -316,65 +330,82 @@ static int rblk_values(ssk_archive *a, uint32_t block, int64_t off, uint64_t at,
 }
 
 /* A pass over a streamed RBLK keeping the window from frame `from` (-1: none). */
-static int stream_pass(ssk_archive *a, uint32_t block, int64_t off, uint64_t at, uint64_t size, int64_t from) {
-    struct ssk_residual *r = a->res;
-    const size_t per_frame = (size_t)SSK_RBLK_PLANES * a->n * sizeof(int32_t);
+static int stream_pass(ssk_archive *a, struct ssk_residual *r, int64_t off, uint64_t at, uint64_t size, int64_t from) {
+    const size_t per_frame = (size_t)SSK_RBLK_PLANES * r->n * sizeof(int32_t);
     free(r->keep);
     r->win_first = from < 0 ? 0 : (uint32_t)from;
     r->win_count = ssk__window(from, r->bn, per_frame);
     r->keep = (int32_t *)calloc(r->win_count ? (size_t)r->win_count * per_frame : 1, 1);
-    if (!r->keep) return ssk__fail(a, SSK_ERR_NO_MEMORY, -1, "cannot allocate the window of RBLK %u", block);
-    return rblk_values(a, block, off, at, size);
+    if (!r->keep) return ssk__fail(a, SSK_ERR_NO_MEMORY, -1, "cannot allocate the window of %s", r->what);
+    return rblk_values(a, r, off, at, size);
 }
 
-int ssk__load_residual(ssk_archive *a, uint32_t block, int64_t frame) {
-    struct ssk_residual *r = a->res;
-    const ssk_chunk *c = &a->rblocks[block];
-    const int64_t off = (int64_t)c->offset + SSK_CHUNK_HEAD;
-    const uint64_t data_at = (uint64_t)off + SSK_RBLK_HEAD, data_size = c->length - SSK_RBLK_HEAD;
+/* Decodes the RBLK payload whose header p[0..SSK_RBLK_HEAD) is at file offset off, `size` bytes
+ * (p holding them all unless the payload is big), for frames first..first+nf-1: whole, or
+ * streamed keeping the window from frame `frame`. */
+static int rblk_decode(ssk_archive *a, struct ssk_residual *r, const uint8_t *p, uint64_t size, int big, int64_t off,
+                       uint32_t first, uint32_t nf, int64_t frame) {
+    uint64_t total = 0;
+    int rc = rblk_header(a, r, p, size, off, first, nf, &total);
+    if (rc) return rc;
+    /* "Data | zstd frame | decompresses to exactly sum_c Width[c] N n bytes" */
+    const uint64_t data_at = (uint64_t)off + SSK_RBLK_HEAD, data_size = size - SSK_RBLK_HEAD;
+    if (!big && total <= SSK_STREAM_THRESHOLD) {
+        rc = ssk__zstd_exact(a, p + SSK_RBLK_HEAD, data_size, total, data_at, r->what, &r->data);
+        return rc ? rc : rblk_values(a, r, off, 0, 0);
+    }
+    r->streamed = 1;
+    rc = ssk__zstd_check(a, data_at, data_size, total, r->what);
+    return rc ? rc : stream_pass(a, r, off, data_at, data_size, frame);
+}
+
+/* "Group | the group index of that PGRP chunk (CORRUPT otherwise)" */
+static int pblk_group(ssk_archive *a, const uint8_t *p, size_t n, int64_t off, int64_t group, const char *what) {
+    if (n < SSK_PBLK_HEAD)
+        return ssk__fail(a, SSK_ERR_CORRUPT, off, "%s: expected at least %u bytes, found %zu", what, SSK_PBLK_HEAD, n);
+    const uint32_t g = ssk__u32(p);
+    if (g != group)
+        return ssk__fail(a, SSK_ERR_CORRUPT, off, "%s: Group is %u, expected %lld (the PGRP chunk it belongs to)",
+                         what, g, (long long)group);
+    return SSK_OK;
+}
+
+int ssk__load_residual(ssk_archive *a, struct ssk_residual *r, const ssk_chunk *c, int64_t group, uint32_t block,
+                       int64_t frame) {
+    const char *type = ssk__chunk_name(group < 0 ? SSK_C_RBLK : SSK_C_PBLK);
+    const uint32_t skip = group < 0 ? 0 : SSK_PBLK_HEAD;             /* PBLK: Group, then the RBLK payload */
+    const int64_t off = (int64_t)c->offset + SSK_CHUNK_HEAD + skip;  /* the RBLK payload */
     if (r->cached == (int64_t)block) {
         if (!r->streamed || frame < 0 || (uint64_t)frame - r->win_first < r->win_count) return SSK_OK;
-        int rc = ssk__chunk_crc(a, c, ssk__chunk_name(SSK_C_RBLK));
-        if (!rc) rc = stream_pass(a, block, off, data_at, data_size, frame);
-        if (rc) ssk__residual_drop(a);
+        int rc = ssk__chunk_crc(a, c, type);
+        if (!rc) rc = stream_pass(a, r, off, (uint64_t)off + SSK_RBLK_HEAD, c->length - skip - SSK_RBLK_HEAD, frame);
+        if (rc) ssk__residual_drop(r);
         return rc;
     }
-    ssk__residual_drop(a);
+    ssk__residual_drop(r);
+    if (group < 0) snprintf(r->what, sizeof r->what, "RBLK of block %u", block);
+    else snprintf(r->what, sizeof r->what, "PBLK of block %u (group %lld)", block, (long long)group);
     const uint8_t *p;
     uint8_t *own = NULL;
     /* "MUST make [the CRC check] before it uses any byte of that payload" (deferred by the scan as
      * for FBLK, layout.h ssk__crc_deferred); a payload that would be streamed is checked in
      * slices, then its header read */
     const int big = c->length > SSK_STREAM_THRESHOLD;
-    int rc = big ? ssk__chunk_crc(a, c, ssk__chunk_name(SSK_C_RBLK))
-                 : ssk__chunk_payload(a, c, ssk__chunk_name(SSK_C_RBLK), &p, &own);
-    if (!rc && big) rc = ssk__read(a, (uint64_t)off, SSK_RBLK_HEAD, &p, &own);
-    uint64_t total = 0;
-    if (!rc) rc = rblk_header(a, block, p, c->length, off, &total);
-    /* "Data | zstd frame | decompresses to exactly sum_c Width[c] N n bytes" */
-    char where[32];
-    snprintf(where, sizeof where, "RBLK %u", block);
-    if (!rc && !big && total <= SSK_STREAM_THRESHOLD) {
-        rc = ssk__zstd_exact(a, p + SSK_RBLK_HEAD, data_size, total, data_at, where, &r->data);
-        free(own);
-        if (!rc) rc = rblk_values(a, block, off, 0, 0);
-    } else {
-        free(own);
-        if (!rc) {
-            r->streamed = 1;
-            rc = ssk__zstd_check(a, data_at, data_size, total, where);
-        }
-        if (!rc) rc = stream_pass(a, block, off, data_at, data_size, frame);
-    }
+    int rc = big ? ssk__chunk_crc(a, c, type) : ssk__chunk_payload(a, c, type, &p, &own);
+    if (!rc && big) rc = ssk__read(a, c->offset + SSK_CHUNK_HEAD, skip + SSK_RBLK_HEAD, &p, &own);
+    if (!rc && group >= 0) rc = pblk_group(a, p, c->length, off - skip, group, r->what);
+    if (!rc) rc = rblk_decode(a, r, p + skip, c->length - skip, big, off, a->first_frame[block],
+                              a->block_frames[block], frame);
+    free(own);
     if (rc) {
-        ssk__residual_drop(a);
+        ssk__residual_drop(r);
         return rc;
     }
     /* a plane of width 0 keeps q = 0 for the whole block */
     for (unsigned k = 0; k < SSK_RBLK_PLANES; k++)
         if (!r->width[k]) {
-            memset(r->q[k], 0, (size_t)a->n * sizeof(int32_t));
-            memset(r->q1[k], 0, (size_t)a->n * sizeof(int32_t));
+            memset(r->q[k], 0, (size_t)r->n * sizeof(int32_t));
+            memset(r->q1[k], 0, (size_t)r->n * sizeof(int32_t));
         }
     r->cached = block;
     r->cursor = -1;
@@ -391,9 +422,8 @@ int ssk__load_residual(ssk_archive *a, uint32_t block, int64_t frame) {
 
 /* Moves the cursor to frame f of the loaded block (values validated by rblk_values). y is
  * scratch for N int64. */
-static void advance(ssk_archive *a, uint32_t f, int64_t *y) {
-    struct ssk_residual *r = a->res;
-    const uint32_t nv = a->n;
+static void advance(struct ssk_residual *r, uint32_t f, int64_t *y) {
+    const uint32_t nv = r->n;
     const int spatial = r->spatial == SSK_SPATIAL_PREVIOUS;
     if (r->streamed) {                                  /* the window holds f (ssk__load_residual) */
         const int32_t *k = r->keep + (size_t)(f - r->win_first) * SSK_RBLK_PLANES * nv;
@@ -428,14 +458,13 @@ static void advance(ssk_archive *a, uint32_t f, int64_t *y) {
 }
 #undef PLANE_YS
 
-void ssk__residual_frame(ssk_archive *a, uint32_t frame, const double *pred, float *out) {
-    struct ssk_residual *r = a->res;
-    advance(a, frame - r->first, r->y);
+void ssk__residual_frame(struct ssk_residual *r, uint32_t frame, const double *pred, float *out) {
+    advance(r, frame - r->first, r->y);
     const double step = r->step;
     const int32_t *qx = r->q[0], *qy = r->q[1], *qz = r->q[2];
     /* "Frame First_Frame + f of vertex sigma[e] then has coordinate c equal to P_c + Step q[c][e][f]" */
-    for (uint32_t e = 0; e < a->n; e++) {
-        const size_t v = a->sigma[e];
+    for (uint32_t e = 0; e < r->n; e++) {
+        const size_t v = r->sigma ? r->sigma[e] : e;
         const double dx = step * qx[e], dy = step * qy[e], dz = step * qz[e];
         if (pred) {
             out[3 * v] = (float)(pred[3 * v] + dx);
@@ -447,4 +476,29 @@ void ssk__residual_frame(ssk_archive *a, uint32_t frame, const double *pred, flo
             out[3 * v + 2] = (float)dz;
         }
     }
+}
+
+/* Section 16.1 Positions: "an RBLK payload (section 15.2) with First_Frame 0, Block_Frames 1 and G
+ * points in group order, read with this group's Max_Error and with a prediction of 0: point e
+ * has coordinate c equal to Step q[c][e][0] computed in float64, which MUST be at most 2^48 in
+ * magnitude (CORRUPT), then rounded to float32". */
+int ssk__residual_positions(ssk_archive *a, const uint8_t *p, size_t n, uint64_t offset, uint32_t points,
+                            double max_error, const char *what, float *out) {
+    struct ssk_residual *r = ssk__residual_new(a, points, NULL, max_error);
+    if (!r) return SSK_ERR_NO_MEMORY;
+    snprintf(r->what, sizeof r->what, "%s", what);
+    int rc = rblk_decode(a, r, p, n, 0, (int64_t)offset, 0, 1, 0);
+    if (!rc) {
+        advance(r, 0, r->y);
+        for (uint32_t e = 0; e < points && !rc; e++)
+            for (unsigned c = 0; c < SSK_RBLK_PLANES && !rc; c++) {
+                const double v = r->width[c] ? r->step * r->q[c][e] : 0.0;
+                if (!(fabs(v) <= SSK_COORD_BOUND))
+                    rc = ssk__fail(a, SSK_ERR_CORRUPT, (int64_t)offset,
+                                   "%s: coordinate %u of point %u is %g, beyond 2^48", what, c, e, v);
+                else out[3 * (size_t)e + c] = (float)v;
+            }
+    }
+    ssk__residual_free(r);
+    return rc;
 }

@@ -1,6 +1,6 @@
 /* skinning.c - linear blend skinning (spec section 10, step 6): float32 (ssk__skin), and
  * float64 (ssk__skin64, with the weights W / W_max in float64 that residual.c prepares) for the
- * prediction of a file with a residual layer.
+ * prediction of a file with a residual layer and of its particle groups (section 16.3).
  *
  * Takes the per-bone affine matrices M_j = [A_j | t_j - A_j p_j] (float32, the same ones
  * ssk_bone_matrices returns) and the rig; gives v'_i = sum_k (W_k / W_max) M_{J_k} [v_i; 1]
@@ -389,18 +389,19 @@ void ssk__skin(const ssk_archive *a, const float *mat, float *out) {
     }
 }
 
-/* Step 6 in float64, the prediction P of a file with a residual layer: "it MUST be computed in
- * float64 (or better), the products and sums in any order" (within tau_r of the exact P).
- * mat64 holds the float64 matrices [A_j | t_j - A_j p_j]; out is [N][3] in vertex order. */
-void ssk__skin64(const ssk_archive *a, const double *mat64, double *out) {
-    const uint32_t n = a->n, k = a->k;
+/* Step 6 in float64, the prediction P of a file with a residual layer (and of a particle group,
+ * section 16.3): "it MUST be computed in float64 (or better), the products and sums in any order"
+ * (within tau_r of the exact P). mat64 holds the float64 matrices [A_j | t_j - A_j p_j]; out is
+ * [n][3] in point order. */
+void ssk__skin64(const float *rest, uint32_t n, uint32_t k, const uint16_t *joints, const double *w64,
+                 const double *mat64, double *out) {
     for (uint32_t i = 0; i < n; i++) {
-        const double x = a->rest[3 * (size_t)i], y = a->rest[3 * (size_t)i + 1], z = a->rest[3 * (size_t)i + 2];
+        const double x = rest[3 * (size_t)i], y = rest[3 * (size_t)i + 1], z = rest[3 * (size_t)i + 2];
         double sx = 0, sy = 0, sz = 0;
         for (uint32_t e = 0; e < k; e++) {
-            const double w = a->w64[(size_t)i * k + e];     /* W_k / W_max */
+            const double w = w64[(size_t)i * k + e];        /* W_k / W_max */
             if (w == 0) continue;                           /* a zero weight adds exactly 0 */
-            const double *m = mat64 + 12 * (size_t)a->joints[(size_t)i * k + e];
+            const double *m = mat64 + 12 * (size_t)joints[(size_t)i * k + e];
             sx += w * (m[0] * x + m[1] * y + m[2] * z + m[3]);
             sy += w * (m[4] * x + m[5] * y + m[6] * z + m[7]);
             sz += w * (m[8] * x + m[9] * y + m[10] * z + m[11]);

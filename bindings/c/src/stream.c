@@ -1,6 +1,7 @@
 /* stream.c - STRM and FBLK chunks: stream parameters, block index, quantized values
  * (spec sections 8 and 9). A block of a file with a residual layer is loaded with its RBLK
- * (residual.c), so a block is either entirely valid or reported.
+ * (residual.c), so a block is either entirely valid or reported; a particle group's PBLK of the
+ * block is loaded with it when the group is asked for (groups.c).
  *
  * Takes the CRC-checked STRM payload and F from META; gives the steps and the block index.
  * For a block: reads its FBLK payload, checks its CRC before using any byte of it, checks the
@@ -301,7 +302,8 @@ static void drop_block(ssk_archive *a) {
     a->bdata = NULL;
     free(a->keep);
     a->keep = NULL;
-    ssk__residual_drop(a);
+    ssk__residual_drop(a->res);
+    ssk__groups_drop(a);
 }
 
 /* Reads, checks and decodes the FBLK of `block`: whole, or, above SSK_STREAM_THRESHOLD, one
@@ -352,7 +354,7 @@ int ssk__load_block(ssk_archive *a, uint32_t block, int64_t frame) {
             if (!rc) rc = stream_pass(a, block, (int64_t)(c->offset + SSK_CHUNK_HEAD), data_at,
                                       c->offset + SSK_CHUNK_HEAD + c->length - data_at, frame);
         }
-        if (!rc && a->has_residual) rc = ssk__load_residual(a, block, frame);
+        if (!rc && a->has_residual) rc = ssk__load_residual(a, a->res, &a->rblocks[block], -1, block, frame);
         if (rc) drop_block(a);
         return rc;
     }
@@ -361,10 +363,11 @@ int ssk__load_block(ssk_archive *a, uint32_t block, int64_t frame) {
      * 10) over all its frames, then its RBLK, which follows its FBLK in the file (section 15.2):
      * the order of the reference decoder, which checks the matrices of the frames it
      * reconstructs before it parses their RBLK (the spec orders neither). A streamed FBLK
-     * holds the motion of its window only: its matrices are checked as its frames are made. */
+     * holds the motion of its window only: its matrices are checked as its frames are made.
+     * A group's PBLK is loaded when a frame of that group is asked for (groups.c). */
     if ((rc = load_fblk(a, block, frame)) != 0 ||
         (a->has_residual && ((!a->streamed && (rc = ssk__block_motion(a, block)) != 0) ||
-                             (rc = ssk__load_residual(a, block, frame)) != 0))) {
+                             (rc = ssk__load_residual(a, a->res, &a->rblocks[block], -1, block, frame)) != 0))) {
         drop_block(a);
         return rc;
     }

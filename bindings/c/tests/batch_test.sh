@@ -13,18 +13,26 @@ trap 'rm -rf "$work"' EXIT
 fail() { echo "batch_test: $*"; exit 1; }
 
 cp "$vectors/valid/worm-scaled.ssk" "$vectors/valid/residual-split.ssk" "$vectors/invalid/crc-FBLK.ssk" \
-  "$vectors/invalid/fblk-qmax.ssk" "$work/"
+  "$vectors/invalid/fblk-qmax.ssk" "$vectors/valid/groups.ssk" "$vectors/invalid/pblk-step.ssk" "$work/"
 printf '%s\n' "$work/worm-scaled.ssk" "$work/crc-FBLK.ssk" "$work/missing.ssk" "$work/residual-split.ssk" \
-  "$work/fblk-qmax.ssk" > "$work/paths"
+  "$work/fblk-qmax.ssk" "$work/groups.ssk" "$work/pblk-step.ssk" > "$work/paths"
 "$batch" --tag t < "$work/paths" > "$work/out" || fail "ssk-batch exited $?"
 printf '%s\n' "0 $work/worm-scaled.ssk" "5 $work/crc-FBLK.ssk" "99 $work/missing.ssk" \
-  "0 $work/residual-split.ssk" "6 $work/fblk-qmax.ssk" > "$work/want"
+  "0 $work/residual-split.ssk" "6 $work/fblk-qmax.ssk" "0 $work/groups.ssk" "6 $work/pblk-step.ssk" > "$work/want"
 cmp -s "$work/out" "$work/want" || { diff "$work/want" "$work/out"; fail "unexpected lines"; }
 for v in worm-scaled residual-split; do
   "$decode" "$work/$v.ssk" "$work/$v.decode.f32"
   cmp -s "$work/$v.ssk.t.f32" "$work/$v.decode.f32" || fail "$v.ssk.t.f32 differs from what ssk-decode writes"
 done
+# with particle groups: the surface's frames, then each group's after it in list order
+"$decode" "$work/groups.ssk" "$work/groups.decode.f32"
+for g in interior liquid boundary; do
+  "$decode" "$work/groups.ssk" "$work/groups.$g.f32" --group "$g"
+done
+cat "$work/groups.decode.f32" "$work/groups.interior.f32" "$work/groups.liquid.f32" "$work/groups.boundary.f32" \
+  > "$work/groups.want.f32"
+cmp -s "$work/groups.ssk.t.f32" "$work/groups.want.f32" || fail "groups.ssk.t.f32 is not the surface's then each group's frames"
 got="$(cd "$work" && ls -A | grep -c '\.t\.f32' || true)"
-[ "$got" = 2 ] || fail "$got outputs written, expected 2 (none for a failed input, no .part left)"
+[ "$got" = 3 ] || fail "$got outputs written, expected 3 (none for a failed input, no .part left)"
 "$batch" --tag < /dev/null > /dev/null 2>&1 && fail "--tag without a value was accepted"
-echo "batch_test: 5 inputs, lines and outputs as the protocol says"
+echo "batch_test: 7 inputs, lines and outputs as the protocol says"

@@ -86,6 +86,18 @@ run 6 "$vectors/invalid/rblk-qmax.ssk" "$out/bad.f32"
 grep -q "RBLK" "$work/err" || fail "no RBLK in the message for rblk-qmax.ssk: $(cat "$work/err")"
 only "$out" minimal.f32
 
+# a particle group (spec section 16): --group NAME writes its frames [F][G][3]; the surface's name
+# gives the default output; an unknown name is a usage error that lists the groups
+run 0 "$vectors/valid/groups.ssk" "$out/liquid.f32" --group liquid
+[ "$(stat -c %s "$out/liquid.f32")" = $((3 * 30 * 12)) ] || fail "--group liquid wrote $(stat -c %s "$out/liquid.f32") bytes, expected 3 frames of 30 particles"
+run 0 "$vectors/valid/groups.ssk" "$out/cuticle.f32" --group cuticle
+cmp -s "$out/cuticle.f32" "$vectors/valid/groups.expected.f32" || fail "--group cuticle (the surface) differs from the expected frames"
+rm "$out/liquid.f32" "$out/cuticle.f32"
+run 64 "$vectors/valid/groups.ssk" "$out/x.f32" --group nope
+grep -q "'liquid'" "$work/err" || fail "unknown group: the message does not list the groups: $(cat "$work/err")"
+run 64 "$vectors/valid/groups.ssk" "$out/x.f32" --group liquid --skin-only
+only "$out" minimal.f32
+
 # usage errors
 run 64
 run 64 "$vectors/valid/minimal.ssk" "$out/x.f32" --frames 3:2

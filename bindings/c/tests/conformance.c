@@ -12,7 +12,14 @@
  * rounded to float32 once), and its float32 path (ssk_skin_frames + ssk_residual_frames, what a
  * GPU viewer adds) to tau_f + tau_r + one ulp. Every proper prefix gives TRUNCATED (each prefix
  * is copied into a buffer of exactly its size, so a sanitizer sees any read past it).
- * Invalid vectors: open + decode all frames gives exactly the manifest's code.
+ * A vector with particle groups (spec section 16) has sidecars: NAME.groups.json (every group in
+ * the decoder's list order, the surface first: name, kind, count, max_error, ids, attribute) and
+ * NAME.groups.f32 (for each listed frame, each group after the surface, [G][3] float32), which
+ * ssk_group_info and ssk_decode_group_frames must match (frames within the listed frame's tau;
+ * the file path and random access give the same bytes); a vector without them has the surface
+ * group alone.
+ * Invalid vectors: open + decode all frames (the surface's, then each group's) gives exactly the
+ * manifest's code, from memory and from the file, and so does ssk_verify.
  * Every vector's sha256 is checked against the manifest first. The valid vectors of released
  * versions (archive/MAJOR.MINOR/manifest.tsv) are decoded and compared too.
  * Ends with the line "N passed, M failed"; exit status 1 if any failed.
@@ -26,6 +33,7 @@
 #include <dirent.h>
 
 #include "stretchskin.h"
+#include "json.h"
 #include "read_file.h"
 
 static int passed, failed;
@@ -80,8 +88,22 @@ static void result(int ok, const char *fmt, const char *name, const char *detail
     printf("%s %s %s%s%s%s\n", ok ? "PASS" : "FAIL", fmt, label, name, detail && *detail ? ": " : "", detail ? detail : "");
 }
 
-/* Opens from memory and decodes all frames; returns the first failure code or 0. *frames
- * receives the malloc'ed positions [F][N][3] on success if non-NULL. */
+/* Every frame of every particle group after the surface, group by group (the order of
+ * ssk-batch); returns the first failure code or 0. */
+static int decode_groups(ssk_archive *a) {
+    int rc = 0;
+    for (uint32_t g = 1; rc == 0 && g < ssk_group_count(a); g++) {
+        ssk_group info;
+        ssk_group_info(a, g, &info);
+        float *out = malloc((size_t)info.count * 3 * sizeof(float));
+        for (uint32_t f = 0; f < ssk_frame_count(a) && rc == 0; f++) rc = ssk_decode_group_frames(a, g, f, 1, out);
+        free(out);
+    }
+    return rc;
+}
+
+/* Opens from memory and decodes all frames of every group; returns the first failure code or 0.
+ * *frames receives the malloc'ed surface positions [F][N][3] on success if non-NULL. */
 static int decode_all(const unsigned char *data, size_t size, const ssk_limits *lim, ssk_archive **keep,
                       float **frames) {
     ssk_archive *a;
@@ -91,6 +113,7 @@ static int decode_all(const unsigned char *data, size_t size, const ssk_limits *
     uint32_t nf = ssk_frame_count(a);
     float *out = malloc(per * sizeof(float) * (frames ? nf : 1));
     for (uint32_t f = 0; f < nf && rc == 0; f++) rc = ssk_decode_frames(a, f, 1, out + (frames ? per * f : 0));
+    if (rc == 0) rc = decode_groups(a);
     if (rc == 0 && frames) *frames = out;
     else free(out);
     if (keep && rc == 0) *keep = a;
@@ -107,6 +130,7 @@ static int file_code(const char *path) {
     uint32_t nf = ssk_frame_count(a);
     for (uint32_t f = 0; f < nf && rc == 0; f++) rc = ssk_decode_frames(a, f, 1, out);
     free(out);
+    if (rc == 0) rc = decode_groups(a);
     ssk_close(a);
     return rc;
 }
@@ -132,9 +156,153 @@ static unsigned char *load_vector(const char *dir, const char *rel, const char *
     return data;
 }
 
+/* path with its extension ".ssk" replaced by `ext`, into out. */
+static void sibling(const char *path, const char *ext, char *out, size_t size) {
+    const char *dot = strrchr(path, '.');
+    snprintf(out, size, "%.*s%s", (int)(dot ? dot - path : (long)strlen(path)), path, ext);
+}
+
+/* Group `g`'s info against its sidecar entry e; 0 with the reason in why when they differ. */
+static int group_matches(const ssk_group *info, uint32_t g, const json *e, char *why, size_t size) {
+    const json *name = json_get(e, "name"), *kind = json_get(e, "kind"), *count = json_get(e, "count"),
+               *bound = json_get(e, "max_error"), *ids = json_get(e, "ids"), *attr = json_get(e, "attribute");
+    if (!name || name->type != JSON_STRING || !kind || !count || !bound || !ids || ids->type != JSON_ARRAY || !attr)
+        return snprintf(why, size, "group %u: the sidecar entry lacks a field", g), 0;
+    if (strcmp(name->string, info->name) != 0)
+        return snprintf(why, size, "group %u is named '%s', the sidecar says '%s'", g, info->name, name->string), 0;
+    if (info->kind != (int)kind->number || info->count != (uint32_t)count->number || info->max_error != bound->number)
+        return snprintf(why, size, "group %u (%s): kind %d, count %u, max_error %.17g; the sidecar says %g, %g, %.17g", g,
+                        info->name, info->kind, info->count, info->max_error, kind->number, count->number,
+                        bound->number), 0;
+    if (ids->count != info->count) return snprintf(why, size, "group %u: the sidecar lists %zu ids", g, ids->count), 0;
+    for (uint32_t i = 0; i < info->count; i++)
+        if ((double)info->ids[i] != ids->items[i].number)
+            return snprintf(why, size, "group %u (%s): id %u is %u, the sidecar says %.0f", g, info->name, i,
+                            info->ids[i], ids->items[i].number), 0;
+    if ((attr->type == JSON_NULL) != (info->attribute == NULL) || (attr->type == JSON_ARRAY && attr->count != info->count))
+        return snprintf(why, size, "group %u (%s): the attribute is %s, the sidecar has %s", g, info->name,
+                        info->attribute ? "present" : "absent", attr->type == JSON_NULL ? "null" : "values"), 0;
+    for (uint32_t i = 0; info->attribute && i < info->count; i++)
+        if (info->attribute[i] != (float)attr->items[i].number)
+            return snprintf(why, size, "group %u (%s): attribute %u is %.9g, the sidecar says %.9g", g, info->name, i,
+                            info->attribute[i], attr->items[i].number), 0;
+    return 1;
+}
+
+/* The groups of valid vector `path` (open as a) against its sidecars; 1 when they agree. Appends
+ * what was checked to detail, or writes there why not. */
+static int check_groups(ssk_archive *a, const char *path, const char *frames_list, const char *tau_list,
+                        char *detail, size_t dsize) {
+    char jpath[1024], fpath[1024], why[400] = "";
+    sibling(path, ".groups.json", jpath, sizeof jpath);
+    sibling(path, ".groups.f32", fpath, sizeof fpath);
+    const uint32_t ng = ssk_group_count(a), nf = ssk_frame_count(a);
+    ssk_group info;
+    size_t jsize, fsize;
+    unsigned char *text = read_all(jpath, &jsize);
+    if (!text) {                                  /* no sidecar: the surface group alone */
+        int ok = ng == 1 && ssk_group_info(a, 0, &info) == SSK_OK && strcmp(info.name, "surface") == 0 &&
+                 info.kind == SSK_GROUP_SURFACE && info.count == ssk_vertex_count(a) && !info.attribute;
+        if (!ok) snprintf(detail, dsize, "a file without sidecars has %u groups, or its surface group is not as the spec says", ng);
+        return ok;
+    }
+    char *doc = malloc(jsize + 1);
+    memcpy(doc, text, jsize);
+    doc[jsize] = 0;
+    free(text);
+    json root;
+    const json *list = NULL;
+    int ok = json_parse(doc, &root);
+    free(doc);
+    if (!ok) {
+        snprintf(detail, dsize, "cannot parse %s", jpath);
+        return 0;
+    }
+    list = json_get(&root, "groups");
+    if (!list || list->type != JSON_ARRAY || list->count != ng) {
+        snprintf(why, sizeof why, "%u groups, the sidecar lists %zu", ng, list ? list->count : 0);
+        ok = 0;
+    }
+    size_t per_frame = 0;                         /* floats of one frame of all groups after the surface */
+    for (uint32_t g = 0; ok && g < ng; g++) {
+        ok = ssk_group_info(a, g, &info) == SSK_OK && group_matches(&info, g, &list->items[g], why, sizeof why);
+        if (g) per_frame += (size_t)info.count * 3;
+    }
+    json_free(&root);
+    float *expected = ok ? (float *)read_all(fpath, &fsize) : NULL;
+    if (ok && !expected) snprintf(why, sizeof why, "cannot read %s", fpath), ok = 0;
+    float *got = malloc((per_frame ? per_frame : 1) * sizeof(float)), *again = malloc((per_frame ? per_frame : 1) * sizeof(float));
+    /* each listed frame of each group after the surface within the frame's tau */
+    double worst = 0;
+    int frames = 0;
+    for (const char *s = frames_list; ok && *s; frames++) {
+        char *end;
+        const unsigned long f = strtoul(s, &end, 10);
+        s = *end == ',' ? end + 1 : end;
+        const double tau = tau_list ? strtod(tau_list, &end) : 0;
+        if (tau_list) tau_list = *end == ',' ? end + 1 : end;
+        if (f >= nf || !(tau > 0) || (size_t)(frames + 1) * per_frame * 4 > fsize) {
+            snprintf(why, sizeof why, "frame %lu: no tau, or %s is too short", f, fpath);
+            ok = 0;
+            break;
+        }
+        const float *e = expected + (size_t)frames * per_frame;
+        float *o = got;
+        for (uint32_t g = 1; ok && g < ng; g++) {
+            ssk_group_info(a, g, &info);
+            if (ssk_decode_group_frames(a, g, (uint32_t)f, 1, o) != SSK_OK) {
+                snprintf(why, sizeof why, "frame %lu group %u: %s", f, g, ssk_error_message());
+                ok = 0;
+                break;
+            }
+            for (size_t i = 0; i < (size_t)info.count * 3; i++) {
+                const double ratio = fabs((double)o[i] - e[i]) / tau;
+                if (!(ratio <= 1)) {
+                    snprintf(why, sizeof why, "frame %lu group %u (%s) particle %zu: error %.3g > tau %.3g", f, g,
+                             info.name, i / 3, fabs((double)o[i] - e[i]), tau);
+                    ok = 0;
+                    break;
+                }
+                if (ratio > worst) worst = ratio;
+            }
+            e += (size_t)info.count * 3;
+            o += (size_t)info.count * 3;
+        }
+    }
+    if (ok && (size_t)frames * per_frame * 4 != fsize)
+        snprintf(why, sizeof why, "%s holds %zu bytes, %d frames listed", fpath, fsize, frames), ok = 0;
+    /* every frame of every group decodes; the file path, read last frame first, gives the same bytes */
+    ssk_archive *b = NULL;
+    if (ok && ssk_open_file(path, NULL, &b) != SSK_OK) snprintf(why, sizeof why, "file mode: %s", ssk_error_message()), ok = 0;
+    for (uint32_t g = 1; ok && g < ng; g++) {
+        ssk_group_info(a, g, &info);
+        const size_t per = (size_t)info.count * 3;
+        for (uint32_t i = 0; ok && i < nf; i++) {
+            const uint32_t f = nf - 1 - i;
+            if (ssk_decode_group_frames(a, g, f, 1, got) || ssk_decode_group_frames(b, g, f, 1, again) ||
+                memcmp(got, again, per * sizeof(float)) != 0)
+                snprintf(why, sizeof why, "group %u frame %u: file mode differs from memory mode (%s)", g, f,
+                         ssk_error_message()), ok = 0;
+        }
+    }
+    ssk_close(b);
+    free(got);
+    free(again);
+    free(expected);
+    if (!ok) {
+        snprintf(detail, dsize, "groups: %s", why);
+        return 0;
+    }
+    char more[160];
+    snprintf(more, sizeof more, "%sgroups: %u after the surface, max err/tau %.2g", *detail ? "; " : "", ng - 1, worst);
+    if (strlen(detail) + strlen(more) < dsize) strcat(detail, more);
+    return 1;
+}
+
 static void check_valid(const char *dir, const char *rel, const char *frames_list, const char *tau_list,
                         const char *sha, int prefixes) {
     char path[1024], exp[1024], detail[512] = "";
+    const char *const taus = tau_list;  /* tau_list is consumed by the frames below */
     size_t size;
     unsigned char *data = load_vector(dir, rel, sha, "valid", path, sizeof path, &size);
     if (!data) return;
@@ -265,6 +433,8 @@ static void check_valid(const char *dir, const char *rel, const char *frames_lis
         ok = 0;
         snprintf(detail, sizeof detail, "expected file holds %zu bytes, %d frames listed", esize, count);
     }
+    /* particle groups: the sidecars, or the surface group alone */
+    if (ok) ok = check_groups(a, path, frames_list, taus, detail, sizeof detail);
     /* the file path gives the same frames */
     if (ok) {
         ssk_archive *b;
@@ -330,11 +500,15 @@ static void check_invalid(const char *dir, const char *rel, int code, const char
     char msgcopy[400];
     snprintf(msgcopy, sizeof msgcopy, "%s", msg);
     int got_file = file_code(path);
-    int ok = got == -code && got_file == -code;
+    ssk_archive *v = NULL;
+    int got_verify = ssk_open_memory(copy, size, NULL, &v);
+    if (got_verify == 0) got_verify = ssk_verify(v);
+    ssk_close(v);
+    int ok = got == -code && got_file == -code && got_verify == -code;
     if (ok) snprintf(detail, sizeof detail, "%s", msgcopy);
     else
-        snprintf(detail, sizeof detail, "expected %s, got %s (file: %s) %s", name, ssk_error_name(got),
-                 ssk_error_name(got_file), msgcopy);
+        snprintf(detail, sizeof detail, "expected %s, got %s (file: %s, ssk_verify: %s) %s", name, ssk_error_name(got),
+                 ssk_error_name(got_file), ssk_error_name(got_verify), msgcopy);
     result(ok, "invalid", rel, detail);
     free(copy);
     free(data);

@@ -6,8 +6,10 @@
  * the fuzz limits (tests/fuzz_limits.h: N <= 2^16, M <= 2^17, F <= 2^12, frames per block <=
  * 2^10, one zstd frame <= 2^24 bytes decompressed; the spec's hard limits otherwise), decodes
  * every frame in order (block by block in file order, with the residual when the file has one,
- * in the input's vertex order), and when all succeeded writes them as raw little-endian float32
- * [F][N][3] to PATH.TAG.f32 (TAG: "c" unless --tag says otherwise). It then prints one line,
+ * in the input's vertex order), then every frame of each particle group after the surface (spec
+ * section 16, in the decoder's list order, each in group order), and when all succeeded writes
+ * them as raw little-endian float32 to PATH.TAG.f32 (TAG: "c" unless --tag says otherwise): the
+ * surface's [F][N][3], then [F][G][3] for each group after it. It then prints one line,
  * "CODE PATH", and flushes: CODE is the spec's positive code of section 13, 0 on success, 99
  * for any failure that is not a decoding error (a file that cannot be read or written, memory).
  * The frames go to PATH.TAG.f32.part first, renamed when complete, so no partial output is left
@@ -29,18 +31,23 @@
 /* The batch code of a library return value: the spec code, or OTHER_FAILURE for API errors. */
 static int batch_code(int rc) { return rc <= SSK_ERR_NOT_ARCHIVE && rc >= SSK_ERR_BIND_POSE ? -rc : rc ? OTHER_FAILURE : 0; }
 
-/* Decodes every frame of the open archive a into `out`; returns the batch code. */
+/* Decodes every frame of every group of the open archive a (group 0, the surface, first) into
+ * `out`; returns the batch code. */
 static int decode_to(ssk_archive *a, FILE *out) {
-    const size_t per = (size_t)ssk_vertex_count(a) * 3;
-    float *buf = (float *)malloc(per * sizeof(float));
-    if (!buf) return OTHER_FAILURE;
     int code = 0;
-    for (uint32_t f = 0, nf = ssk_frame_count(a); code == 0 && f < nf; f++) {
-        int rc = ssk_decode_frames(a, f, 1, buf);
-        if (rc) code = batch_code(rc);
-        else if (!ssk_write_f32le(out, buf, per)) code = OTHER_FAILURE;
+    for (uint32_t g = 0, ng = ssk_group_count(a); code == 0 && g < ng; g++) {
+        ssk_group info;
+        if (ssk_group_info(a, g, &info)) return OTHER_FAILURE;
+        const size_t per = (size_t)info.count * 3;
+        float *buf = (float *)malloc(per * sizeof(float));
+        if (!buf) return OTHER_FAILURE;
+        for (uint32_t f = 0, nf = ssk_frame_count(a); code == 0 && f < nf; f++) {
+            int rc = ssk_decode_group_frames(a, g, f, 1, buf);
+            if (rc) code = batch_code(rc);
+            else if (!ssk_write_f32le(out, buf, per)) code = OTHER_FAILURE;
+        }
+        free(buf);
     }
-    free(buf);
     return code;
 }
 

@@ -1,11 +1,14 @@
 /* ssk-decode - decode a stretchskin archive to raw little-endian float32 frames.
  *
- *   ssk-decode IN.ssk OUT.f32 [--frames A:B] [--skin-only]
+ *   ssk-decode IN.ssk OUT.f32 [--frames A:B] [--skin-only | --group NAME]
  *
  * Writes frames A..B-1 (default: all) frame-major as [B - A][N][3] float32 little-endian: the
  * decoded positions (with a residual layer, spec section 15, every coordinate within the file's
  * Max_Error of the original), or with --skin-only the skinned prediction without the residual
- * (ssk_skin_frames; the same as without it for a file without a residual layer).
+ * (ssk_skin_frames; the same as without it for a file without a residual layer). With --group
+ * NAME, the frames of the particle group of that name instead (spec section 16, as [B - A][G][3]
+ * in group order; the surface group is the default output); an unknown NAME is a usage error,
+ * whose message lists the file's groups.
  * A:B is a half-open range; either end may be left out (":10", "5:"). Exit status: 0 on
  * success, the spec's positive error code (1..10) when the archive fails to decode (the
  * message on stderr), 64 for a usage error, 74 when the input cannot be read or the output
@@ -31,7 +34,7 @@
 
 static int usage(const char *why) {
     if (why) fprintf(stderr, "ssk-decode: %s\n", why);
-    fprintf(stderr, "usage: ssk-decode IN.ssk OUT.f32 [--frames A:B] [--skin-only]\n");
+    fprintf(stderr, "usage: ssk-decode IN.ssk OUT.f32 [--frames A:B] [--skin-only | --group NAME]\n");
     return 64;
 }
 
@@ -88,11 +91,13 @@ static FILE *open_temporary(const char *path) {
     return f;
 }
 
-/* Writes frames first..stop-1 to out (the skinned prediction alone with skin_only); returns the
- * exit status. */
+/* Writes frames first..stop-1 of group `group` to out (the skinned prediction alone with
+ * skin_only); returns the exit status. */
 static int write_frames(ssk_archive *a, const char *in, const char *outp, FILE *out, uint32_t first,
-                        uint32_t stop, int skin_only) {
-    size_t per = (size_t)ssk_vertex_count(a) * 3;
+                        uint32_t stop, int skin_only, uint32_t group) {
+    ssk_group info;
+    ssk_group_info(a, group, &info);
+    size_t per = (size_t)info.count * 3;
     float *buf = (float *)malloc(per * sizeof(float));
     if (!buf) {
         fprintf(stderr, "ssk-decode: out of memory\n");
@@ -100,7 +105,7 @@ static int write_frames(ssk_archive *a, const char *in, const char *outp, FILE *
     }
     int status = 0;
     for (uint32_t f = first; status == 0 && f < stop; f++) {
-        int rc = skin_only ? ssk_skin_frames(a, f, 1, buf) : ssk_decode_frames(a, f, 1, buf);
+        int rc = skin_only ? ssk_skin_frames(a, f, 1, buf) : ssk_decode_group_frames(a, group, f, 1, buf);
         if (rc) {
             fprintf(stderr, "ssk-decode: %s: %s\n", in, ssk_archive_error_message(a));
             status = rc >= -10 ? -rc : 74;
@@ -115,19 +120,36 @@ static int write_frames(ssk_archive *a, const char *in, const char *outp, FILE *
     return status;
 }
 
+/* The list index of the group named `name`, or -1 (the file's group names on stderr). */
+static int64_t find_group(ssk_archive *a, const char *name) {
+    ssk_group info;
+    for (uint32_t g = 0; g < ssk_group_count(a); g++)
+        if (ssk_group_info(a, g, &info) == SSK_OK && strcmp(info.name, name) == 0) return g;
+    fprintf(stderr, "ssk-decode: no group named '%s'; the file's groups:", name);
+    for (uint32_t g = 0; g < ssk_group_count(a); g++)
+        if (ssk_group_info(a, g, &info) == SSK_OK) fprintf(stderr, "%s '%s'", g ? "," : "", info.name);
+    fprintf(stderr, "\n");
+    return -1;
+}
+
 int main(int argc, char **argv) {
-    const char *in = NULL, *outp = NULL, *range = NULL;
+    const char *in = NULL, *outp = NULL, *range = NULL, *group_name = NULL;
     int skin_only = 0;
     for (int i = 1; i < argc; i++) {
         if (strcmp(argv[i], "--skin-only") == 0) {
             skin_only = 1;
+        } else if (strcmp(argv[i], "--group") == 0) {
+            if (++i >= argc) return usage("--group needs a NAME");
+            group_name = argv[i];
+        } else if (strncmp(argv[i], "--group=", 8) == 0) {
+            group_name = argv[i] + 8;
         } else if (strcmp(argv[i], "--frames") == 0) {
             if (++i >= argc) return usage("--frames needs A:B");
             range = argv[i];
         } else if (strncmp(argv[i], "--frames=", 9) == 0) {
             range = argv[i] + 9;
         } else if (strcmp(argv[i], "-h") == 0 || strcmp(argv[i], "--help") == 0) {
-            printf("usage: ssk-decode IN.ssk OUT.f32 [--frames A:B] [--skin-only]\n");
+            printf("usage: ssk-decode IN.ssk OUT.f32 [--frames A:B] [--skin-only | --group NAME]\n");
             return 0;
         } else if (!in) {
             in = argv[i];
@@ -138,6 +160,7 @@ int main(int argc, char **argv) {
         }
     }
     if (!in || !outp) return usage("expected IN.ssk and OUT.f32");
+    if (skin_only && group_name) return usage("--skin-only and --group exclude each other");
     const int to_stdout = strcmp(outp, "-") == 0;
     struct stat st;
     if (!to_stdout && stat(outp, &st) == 0 && S_ISDIR(st.st_mode)) {
@@ -167,6 +190,11 @@ int main(int argc, char **argv) {
             return 64;
         }
     }
+    int64_t group = group_name ? find_group(a, group_name) : 0;
+    if (group < 0) {
+        ssk_close(a);
+        return 64;
+    }
     if (!to_stdout) {
         signal(SIGINT, on_signal);
         signal(SIGTERM, on_signal);
@@ -179,7 +207,7 @@ int main(int argc, char **argv) {
         free(tmp_path);
         return 74;
     }
-    int status = write_frames(a, in, outp, out, first, stop, skin_only);
+    int status = write_frames(a, in, outp, out, first, stop, skin_only, (uint32_t)group);
     ssk_close(a);
     if (to_stdout) {
         if (fflush(out) != 0 && status == 0) {
