@@ -4,6 +4,8 @@ from __future__ import annotations
 import msgpack
 import pytest
 
+import stretchskin
+from conftest import VECTORS
 from stretchskin.container import layout
 from stretchskin.decode.meta import KEYS, parse_meta
 from stretchskin.errors import CorruptError, LimitError
@@ -165,3 +167,15 @@ def test_frame_times_are_lazy():
     np.testing.assert_array_equal(a.times[last - 2:], (1 / 30) * np.arange(last - 2, last + 1, dtype=np.float64))
     assert a.motion(last - 2).times.tolist() == a.times[last - 2:].tolist()
     np.testing.assert_array_equal(a.frame(last), a.rig.vertices)
+
+
+def test_source_ids_beyond_int64_are_kept_exactly():
+    """msgpack integers reach 2^64 - 1 (and -2^63): such source ids are valid META (spec 4) and
+    come back as Python integers, not an overflow."""
+    import make_vectors as mv
+    base = (VECTORS / "valid" / "minimal.ssk").read_bytes()
+    for ids in ([0, (1 << 64) - 1, 5], [-(1 << 63), 1, 2]):
+        a = stretchskin.open(mv.edit_meta(base, source_ids=ids))
+        assert [int(x) for x in a.source_ids] == ids and a.groups[0].ids.tolist() == ids
+    runs = stretchskin.open(mv.edit_meta(base, source_id_runs=[(1 << 64) - 3, 3]))
+    assert [int(x) for x in runs.source_ids] == [(1 << 64) - 3, (1 << 64) - 2, (1 << 64) - 1]

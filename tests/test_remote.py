@@ -180,3 +180,18 @@ def test_without_fsspec_a_url_says_which_extra_in_one_line(served, monkeypatch, 
     assert main(["decode", server.url("big.ssk"), "/nonexistent/x.npz"]) == 69
     err = capsys.readouterr().err.strip().splitlines()
     assert "stretchskin[scale]" in err[-1]
+
+
+def test_a_fault_before_block_0_is_reported_as_the_whole_file_reports_it(tmp_path):
+    """Spec section 3, random-access rule 3: the interior group's Kind set to 3 with its Weights
+    left in is CORRUPT at open (step 7 of PGRP), but the blocks then hold a PBLK too many, which
+    steps 1-6 over the whole file find first (CHUNK_ORDER); a URL gives that code too."""
+    import make_vectors as mv
+    base = (VECTORS / "valid" / "groups.ssk").read_bytes()
+    data = mv.pgrp_edit(base, 1, lambda p: p.__setitem__(0, 3))
+    (tmp_path / "two-faults.ssk").write_bytes(data)
+    with pytest.raises(StretchSkinError) as local:
+        stretchskin.open(data)
+    with RangeServer(tmp_path) as server, pytest.raises(StretchSkinError) as remote:
+        stretchskin.open(server.url("two-faults.ssk"))
+    assert local.value.code == remote.value.code == 9

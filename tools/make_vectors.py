@@ -827,6 +827,8 @@ def groups_invalid(base: bytes, implied: bytes):
         ("crc-PGRP", "CHECKSUM", "one bit of the interior group's PGRP CRC flipped", flip_crc_nth(base, layout.PGRP, 1)),
         ("crc-PBLK", "CHECKSUM", "one bit of block 1's last PBLK CRC flipped", flip_crc_nth(base, layout.PBLK, 3)),
         ("pgrp-256", "LIMIT", "256 PGRP chunks (253 one-particle static groups added)", many_groups(base, 253)),
+        ("pgrp-surface-id-range", "CORRUPT", "META's source id of the surface's last vertex 2^32 (a file with "
+         "particle groups has u32 ids)", edit_meta(base, source_ids=meta_ids(base)[:-1] + [1 << 32])),
     ]
     return out
 
@@ -840,6 +842,10 @@ def surface_record(data: bytes, name: str) -> bytes:
 def insert_after(data: bytes, ctype: bytes, nth: int, raw: bytes) -> bytes:
     _, off, n = find(data, ctype, nth)
     return reindex(data[:off + 12 + n] + raw + data[off + 12 + n:])
+
+
+def meta_ids(data: bytes) -> list:
+    return msgpack.unpackb(payload_of(data, layout.META), raw=False)["source_ids"]
 
 
 def pgrp_fields_data(data: bytes, nth: int, field_no: int) -> bytes:

@@ -456,7 +456,7 @@ class _BlockIndex:
     def _disagree(self):
         """The chunks and the index disagree: the whole file is scanned, as a local file is,
         so that the error is the one :func:`scan` and the index check give."""
-        table = _scan_in_full(self.src, self.limits)
+        table = scan_in_full(self.src, self.limits)
         found = table.block_offsets
         if len(found) != len(self.offsets):
             raise CorruptError(f"STRM lists {len(self.offsets)} blocks, the file has {len(found)} FBLK chunks")
@@ -482,7 +482,8 @@ class _IndexedRefs:
         return self.index.locate(b)[self.which]
 
 
-def _scan_in_full(src: RangeSource, limits: layout.Limits) -> ChunkTable:
+def scan_in_full(src: RangeSource, limits: layout.Limits) -> ChunkTable:
+    """:func:`scan` of a remote file, read in large requests."""
     src.readahead = FALLBACK_READ_BYTES
     try:
         return scan(src, limits)
@@ -534,20 +535,20 @@ def scan_indexed(src: RangeSource, limits: layout.Limits) -> ChunkTable:
             break
     offsets = _block_offsets(payload, offset, src.size)
     if offsets is None:
-        return _scan_in_full(src, limits)
+        return scan_in_full(src, limits)
     src.fetch(offset, offsets[0] - offset)
     while offset < offsets[0]:
         ref = read_chunk_head(src, offset, limits)
         if ref.type in layout.LAZY_TYPES or ref.type == layout.SEND or ref.end > offsets[0]:
-            return _scan_in_full(src, limits)
+            return scan_in_full(src, limits)
         order.accept(ref, _scanned_payload(src, ref))
         offset = ref.end
     if offset != offsets[0]:
-        return _scan_in_full(src, limits)
+        return scan_in_full(src, limits)
     send = src.size - layout.CHUNK_OVERHEAD
     src.fetch(send, layout.CHUNK_OVERHEAD)
     if bytes(src.read(send, layout.CHUNK_OVERHEAD)) != SEND_CHUNK:
-        return _scan_in_full(src, limits)
+        return scan_in_full(src, limits)
     index = _BlockIndex(src, limits, offsets, layout.RSDL in order.critical, order.moving)
     send_ref = ChunkRef(layout.SEND, send, 0)
     order.critical[layout.SEND] = send_ref

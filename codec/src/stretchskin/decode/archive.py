@@ -13,8 +13,8 @@ import numpy as np
 
 from ..container import layout
 from ..container.reader import (DEFAULT_CACHE_BYTES, ChunkRef, ChunkTable, RangeSource, Source, check_crc, is_url,
-                                open_url, read_payload, scan, scan_indexed)
-from ..errors import CorruptError
+                                open_url, read_payload, scan, scan_in_full, scan_indexed)
+from ..errors import CorruptError, StretchSkinError
 from ..geometry import quat_to_matrix
 from ..model import Motion, Rig
 from .bindpose import decode_bind_pose
@@ -65,7 +65,18 @@ class Archive:
     def __init__(self, src: Source, limits: layout.Limits, verify: bool):
         self._src = src
         self.limits = limits
-        table: ChunkTable = scan_indexed(src, limits) if isinstance(src, RangeSource) else scan(src, limits)
+        if not isinstance(src, RangeSource):
+            self._open(scan(src, limits), limits, verify)
+            return
+        try:
+            self._open(scan_indexed(src, limits), limits, verify)
+        except StretchSkinError:
+            # spec section 3, random-access rule 3: a check before block 0 failed, so the error
+            # is the one a decoder of the whole file reports (its steps 1-6 come first)
+            self._open(scan_in_full(src, limits), limits, verify)
+
+    def _open(self, table: ChunkTable, limits: layout.Limits, verify: bool):
+        src = self._src
         self.version = (layout.VERSION_MAJOR, table.minor)
         self.chunks = table.chunks
         self._table = table
@@ -106,7 +117,7 @@ class Archive:
         else:
             self._skinner = Skinner(bp.vertices, idx, wq.astype(np.float64) / wmax, b)
         surface_ids = source_ids(self.metadata)
-        surface_ids = np.arange(n) if surface_ids is None else surface_ids
+        surface_ids = np.arange(n, dtype=np.int64) if surface_ids is None else surface_ids
         self.groups: list[Group] = parse_groups(table.groups, n, b, surface_ids, self.max_error, limits, table.minor)
         self._moving = {g.index: j for j, g in enumerate(g for g in self.groups if g.moving)}
         self._group_predictions: dict = {}

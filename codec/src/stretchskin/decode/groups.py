@@ -149,31 +149,38 @@ def parse_pgrp(payload, offset: int, index: int, vertex_count: int, bone_count: 
 
 def parse_groups(pgrps: list, vertex_count: int, bone_count: int, surface_ids, surface_error: float,
                  limits: layout.Limits, minor: int) -> list[Group]:
-    """Every group of a file, the surface first (spec 16.1), from its PGRP (ref, payload) list."""
-    groups = []
-    surface = Group(layout.SURFACE_NAME, layout.KIND_SURFACE, vertex_count, surface_error,
-                    np.asarray(surface_ids, dtype=np.uint32), None)
-    names = set()
+    """Every group of a file, the surface first (spec 16.1), from its PGRP (ref, payload) list;
+    ``surface_ids`` the surface's ids from META (int64 or, beyond int64, an object array)."""
+    groups, names, surface = [], set(), None
     for i, (ref, payload) in enumerate(pgrps):
         g = parse_pgrp(payload, ref.payload_offset, i, vertex_count, bone_count, surface_error, limits, minor)
         if g.kind == layout.KIND_SURFACE:
             if i:
                 raise CorruptError(f"PGRP {i}: a surface group must be the first PGRP chunk", offset=ref.payload_offset)
-            surface = Group(g.name, g.kind, g.count, g.max_error, surface.ids, g.attribute, index=0)
-        elif g.name in names or (g.name == layout.SURFACE_NAME and surface.index is None):
+            surface = g
+        elif g.name in names or (g.name == layout.SURFACE_NAME and surface is None):
             raise CorruptError(f"PGRP {i}: a second group named {g.name!r}", offset=ref.payload_offset + 16)
-        names.add(g.name)
-        if g.kind != layout.KIND_SURFACE:
+        else:
             groups.append(g)
-    groups.insert(0, surface)
-    if pgrps:
-        ids = np.concatenate([g.ids.astype(np.int64) for g in groups])
-        ids.sort()
-        same = np.flatnonzero(ids[1:] == ids[:-1])
+        names.add(g.name)
+    ids = surface_ids
+    if pgrps:                                  # after the last PGRP: every id a distinct u32 (spec 16.1)
+        at = pgrps[-1][0].payload_offset
+        if ids.dtype == object or ids.min() < 0 or ids.max() >= 1 << 32:
+            bad = next(int(x) for x in ids if not 0 <= int(x) < 1 << 32)
+            raise CorruptError(f"META: the surface's source id {bad} is not in 0 .. 2^32 - 1, as a file with "
+                               "particle groups needs", offset=at)
+        ids = ids.astype(np.uint32)
+        every = np.sort(np.concatenate([ids] + [g.ids for g in groups]))
+        same = np.flatnonzero(every[1:] == every[:-1])
         if len(same):
-            raise CorruptError(f"particle id {int(ids[same[0]])} belongs to more than one particle of the groups",
-                               offset=pgrps[-1][0].payload_offset)
-    return groups
+            raise CorruptError(f"particle id {int(every[same[0]])} belongs to more than one particle of the groups",
+                               offset=at)
+    if surface is None:
+        surface = Group(layout.SURFACE_NAME, layout.KIND_SURFACE, vertex_count, surface_error, ids, None)
+    else:
+        surface = Group(surface.name, surface.kind, surface.count, surface.max_error, ids, surface.attribute, index=0)
+    return [surface] + groups
 
 
 def _pblk_group(head, offset: int, expected: int, first: int) -> None:

@@ -195,12 +195,17 @@ def parse_meta(payload, offset: int, limits: layout.Limits) -> dict:
 
 
 def source_ids(meta: dict):
-    """Per-vertex source indices (int64 [N]) from ``source_ids`` or ``source_id_runs``, or None."""
+    """Per-vertex source indices from ``source_ids`` or ``source_id_runs`` (int64 [N]; an object
+    array of Python ints where one is beyond int64: msgpack integers reach 2^64 - 1), or None."""
     if "source_ids" in meta:
-        return np.asarray(meta["source_ids"], dtype=np.int64)
+        ids = meta["source_ids"]
+        fits = -(1 << 63) <= min(ids) and max(ids) < 1 << 63
+        return np.asarray(ids, dtype=np.int64 if fits else object)
     if "source_id_runs" in meta:
-        runs = meta["source_id_runs"]
-        return np.concatenate([np.arange(s, s + c, dtype=np.int64) for s, c in zip(runs[::2], runs[1::2])])
+        runs = list(zip(meta["source_id_runs"][::2], meta["source_id_runs"][1::2]))
+        if -(1 << 63) <= min(s for s, _ in runs) and max(s + c for s, c in runs) <= 1 << 63:
+            return np.concatenate([np.arange(s, s + c, dtype=np.int64) for s, c in runs])
+        return np.array([x for s, c in runs for x in range(s, s + c)], dtype=object)
     return None
 
 
