@@ -272,7 +272,8 @@ typedef struct ssk_group {
     const uint32_t *ids;    /* [G] particle ids in group order (e.g. Sibernetic indices), distinct
                                across all groups of a file with PGRP chunks; the surface's, in
                                vertex order, are META's source_ids or source_id_runs, or 0..N-1
-                               (an id outside 0..2^32-1 is given as its low 32 bits) */
+                               (in a file without PGRP chunks an id outside 0..2^32-1, which
+                               META allows there, is given as its low 32 bits) */
     const float *attribute; /* [G] one finite float32 per particle (vertex order for the
                                surface), NULL when the group has none */
 } ssk_group;

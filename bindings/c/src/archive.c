@@ -54,8 +54,6 @@ void ssk_close(ssk_archive *a) {
     free(a->unit);
     free(a->producer);
     free(a->surface_ids);
-    free(a->wide_id);
-    free(a->wide);
     ssk__groups_free(a);
     free(a->rest);
     free(a->faces);

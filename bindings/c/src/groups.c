@@ -105,12 +105,13 @@ static int pgrp_head(ssk_archive *a, const uint8_t *p, size_t n, uint64_t off, c
         if (p[SSK_PGRP_RESERVED_AT + i])
             return ssk__fail(a, SSK_ERR_RESERVED, o + SSK_PGRP_RESERVED_AT + i,
                              "%s: Reserved byte %u must be 0, found 0x%02x", what, i, p[SSK_PGRP_RESERVED_AT + i]);
-    /* "Count | G, the group's particles: 1 <= G <= 2^24 (else LIMIT); Kind 0: MUST equal N" */
+    /* "Count | G, the group's particles: at least 1 (CORRUPT), at most 2^24 and the caller's limit
+     * on N (LIMIT); Kind 0: MUST equal N" */
     const uint32_t count = ssk__u32(p + SSK_PGRP_COUNT_AT);
+    const uint32_t most = a->limits.max_vertices < SSK_HARD_GROUP_COUNT ? a->limits.max_vertices : SSK_HARD_GROUP_COUNT;
     if (count == 0) return ssk__fail(a, SSK_ERR_CORRUPT, o + SSK_PGRP_COUNT_AT, "%s: Count is 0", what);
-    if (count > SSK_HARD_GROUP_COUNT)
-        return ssk__fail(a, SSK_ERR_LIMIT, o + SSK_PGRP_COUNT_AT, "%s: Count %u exceeds the limit %u", what, count,
-                         SSK_HARD_GROUP_COUNT);
+    if (count > most)
+        return ssk__fail(a, SSK_ERR_LIMIT, o + SSK_PGRP_COUNT_AT, "%s: Count %u exceeds the limit %u", what, count, most);
     if (kind == SSK_KIND_SURFACE && count != a->n)
         return ssk__fail(a, SSK_ERR_CORRUPT, o + SSK_PGRP_COUNT_AT, "%s: Count %u of a Kind 0 group differs from N = %u",
                          what, count, a->n);
@@ -230,24 +231,20 @@ static int cmp_u32(const void *x, const void *y) {
     return u < v ? -1 : u > v;
 }
 
-static int cmp_wide(const void *x, const void *y) {      /* (hi, lo) pairs of 128-bit values */
-    const int64_t *u = (const int64_t *)x, *v = (const int64_t *)y;
-    if (u[0] != v[0]) return u[0] < v[0] ? -1 : 1;
-    return (uint64_t)u[1] < (uint64_t)v[1] ? -1 : (uint64_t)u[1] > (uint64_t)v[1];
-}
-
-/* "the ids of all groups, the surface's included (whether or not a Kind 0 PGRP names it), MUST be
- * distinct (CORRUPT)", checked after the last PGRP chunk. The surface's ids beyond 32 bits can
- * only meet each other. */
+/* After the last PGRP chunk: "every surface id (META's, which may be any msgpack integer) MUST be
+ * in 0 .. 2^32 - 1", then "the ids of all groups, the surface's included (whether or not a Kind 0
+ * PGRP names it), MUST be distinct" (CORRUPT). */
 static int distinct_ids(ssk_archive *a) {
     const int64_t off = (int64_t)a->pgrp[a->npgrp - 1].offset + SSK_CHUNK_HEAD;    /* the last PGRP's payload */
-    uint64_t total = a->n - a->nwide;
+    if (a->nwide)
+        return ssk__fail(a, SSK_ERR_CORRUPT, off, "META: the surface's source id of vertex %u is not in 0 .. 2^32 - 1, "
+                         "as a file with particle groups needs", a->wide_vertex);
+    uint64_t total = a->n;
     for (uint32_t i = 1; i < a->ngroups; i++) total += a->groups[i].count;   /* <= 256 * 2^24 */
     uint32_t *all = total <= SIZE_MAX / sizeof(uint32_t) ? (uint32_t *)malloc((size_t)(total ? total : 1) * 4) : NULL;
     if (!all) return ssk__fail(a, SSK_ERR_NO_MEMORY, -1, "cannot allocate the ids of the groups");
-    size_t at = 0;
-    for (uint32_t v = 0; v < a->n; v++)
-        if (!a->wide_id || !a->wide_id[v]) all[at++] = a->surface_ids[v];
+    memcpy(all, a->surface_ids, (size_t)a->n * sizeof(uint32_t));
+    size_t at = a->n;
     for (uint32_t i = 1; i < a->ngroups; i++) {
         memcpy(all + at, a->groups[i].ids, (size_t)a->groups[i].count * sizeof(uint32_t));
         at += a->groups[i].count;
@@ -260,10 +257,6 @@ static int distinct_ids(ssk_archive *a) {
             return ssk__fail(a, SSK_ERR_CORRUPT, off, "particle id %u belongs to two particles of the groups", id);
         }
     free(all);
-    if (a->nwide) qsort(a->wide, a->nwide, 2 * sizeof(int64_t), cmp_wide);
-    for (uint32_t i = 1; i < a->nwide; i++)
-        if (cmp_wide(a->wide + 2 * (size_t)i, a->wide + 2 * (size_t)(i - 1)) == 0)
-            return ssk__fail(a, SSK_ERR_CORRUPT, off, "a surface id beyond 32 bits belongs to two vertices");
     return SSK_OK;
 }
 

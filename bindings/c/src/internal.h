@@ -46,12 +46,10 @@ struct ssk_archive {
     double *times;                     /* [F] when has_times */
     char *unit, *producer;
     /* the surface's ids (section 16.1 Ids, Kind 0): source_ids, source_id_runs or 0..N-1, each
-     * as its low 32 bits; ids outside 0..2^32-1 are marked in wide_id [N] (NULL when none) and
-     * listed exactly in wide (hi, lo pairs of the 128-bit value), for the distinctness rule */
+     * as its low 32 bits; nwide counts those outside 0..2^32-1 (CORRUPT in a file with PGRP
+     * chunks), the first of them at vertex wide_vertex */
     uint32_t *surface_ids;             /* [N] */
-    uint8_t *wide_id;
-    int64_t *wide;                     /* [nwide][2]: hi, then lo as int64 bits */
-    uint32_t nwide;
+    uint32_t nwide, wide_vertex;
 
     /* BIND (section 5) */
     float *rest;                       /* [N][3] */

@@ -461,13 +461,7 @@ static int keep_ids(ssk_archive *a, const msgpack_object *ids, const msgpack_obj
         }
         a->surface_ids[i] = (uint32_t)lo;
         if (hi == 0 && lo <= 0xffffffffu) continue;
-        if (!a->wide_id && !(a->wide_id = (uint8_t *)calloc(n, 1)))
-            return ssk__fail(a, SSK_ERR_NO_MEMORY, -1, "cannot allocate the surface ids");
-        if (!a->wide && !(a->wide = (int64_t *)malloc((size_t)n * 2 * sizeof(int64_t))))
-            return ssk__fail(a, SSK_ERR_NO_MEMORY, -1, "cannot allocate the surface ids");
-        a->wide_id[i] = 1;
-        a->wide[2 * (size_t)a->nwide] = hi;
-        a->wide[2 * (size_t)a->nwide++ + 1] = (int64_t)lo;
+        if (!a->nwide++) a->wide_vertex = i;
     }
     return SSK_OK;
 }

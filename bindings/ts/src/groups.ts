@@ -98,8 +98,17 @@ export function parseGroups(payloads: Uint8Array[], offsets: number[], ctx: Grou
     };
     groups = [{ group: surface, pgrp: -1, positions: null, skin: null }, ...parsed];
   }
-  // "the ids of all groups, the surface's included ..., MUST be distinct (CORRUPT)"
-  if (payloads.length) checkDistinctIds(groups.map((d) => d.group), offsets[offsets.length - 1]);
+  if (payloads.length) {
+    // after the last PGRP: "every surface id ... MUST be in 0 .. 2^32 - 1", then "the ids of all
+    // groups, the surface's included ..., MUST be distinct (CORRUPT)"
+    const last = offsets[offsets.length - 1];
+    if (!fitsU32) {
+      const bad = surfaceIds.find((v) => !(v >= 0 && v <= 0xffffffff));
+      throw new CorruptError(`META: the surface's source id ${bad} is not in 0 .. 2^32 - 1, as a file with particle ` +
+        "groups needs", { offset: last });
+    }
+    checkDistinctIds(groups.map((d) => d.group), last);
+  }
   return groups;
 }
 
@@ -153,10 +162,11 @@ function parsePgrp(payload: Uint8Array, offset: number, g: number, ctx: GroupCon
   if (payload.subarray(F.reserved, F.reserved + PGRP_RESERVED_SIZE).some((b) => b !== 0)) {
     throw new ReservedValueError(`${what}: Reserved bytes must be 0`, at(F.reserved));
   }
-  // "Count: G, the group's particles: 1 <= G <= 2^24 (else LIMIT); Kind 0: MUST equal N"
-  const count = dv.getUint32(F.count, true);
+  // "Count: G, the group's particles: at least 1 (CORRUPT), at most 2^24 and the caller's limit
+  // on N (LIMIT); Kind 0: MUST equal N"
+  const count = dv.getUint32(F.count, true), most = Math.min(MAX_GROUP_COUNT, ctx.limits.maxVertices);
   if (count === 0) throw new CorruptError(`${what}: Count must be at least 1, found 0`, at(F.count));
-  if (count > MAX_GROUP_COUNT) throw new LimitError(`${what}: Count ${count} exceeds the limit ${MAX_GROUP_COUNT}`, at(F.count));
+  if (count > most) throw new LimitError(`${what}: Count ${count} exceeds the limit ${most}`, at(F.count));
   if (surface && count !== ctx.vertexCount) {
     throw new CorruptError(`${what}: Count must equal N = ${ctx.vertexCount}, found ${count}`, at(F.count));
   }
