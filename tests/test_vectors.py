@@ -57,7 +57,7 @@ def test_valid_vector_decodes(row):
     for i, f in enumerate(frames):          # random access gives the same frames
         np.testing.assert_array_equal(a.frame(f), got[i])
     sidecar = VECTORS / row["path"].replace(".ssk", ".groups.json")
-    assert sidecar.exists() == (a.version[1] >= 3)          # a file with particle groups (spec 16)
+    assert sidecar.exists() == bool(a._table.groups)        # a file with particle groups (spec 16)
     if sidecar.exists():
         check_group_sidecars(a, sidecar, frames, tau)
 

@@ -945,7 +945,7 @@ def build():
         files[f"valid/{name}.ssk"] = data
         exact, tau = exact_frames(data, flist)
         files[f"valid/{name}.expected.f32"] = exact.astype("<f4").tobytes()
-        if a.version[1] >= layout.VERSION_MINOR_GROUPS:
+        if a._table.groups:                # a file with PGRP chunks (spec 16)
             files[f"valid/{name}.groups.json"], files[f"valid/{name}.groups.f32"] = group_sidecars(data, flist)
         rows.append((f"valid/{name}.ssk", "ok", 0, "-", ",".join(map(str, flist)), ",".join(map(repr, tau.tolist())),
                      hashlib.sha256(data).hexdigest(), desc))
