@@ -125,3 +125,24 @@ def test_all_decoders_agree_on_every_particle_group(row, tmp_path):
         others = {batch.name: got}
         why, _ = difffuzz.compare(path, code, frames, tau, others, {"ts-stream"} & {batch.name})
         assert why is None, f"{batch.name}: {why}"
+
+
+@pytest.mark.parametrize("row", GROUP_VECTORS, ids=[r["path"] for r in GROUP_VECTORS])
+def test_ssk_decode_gives_each_group(row, tmp_path):
+    """``ssk-decode IN OUT --group NAME`` of every binding: the group's frames as Python decodes
+    them; an unknown name is a usage error (64)."""
+    path = VECTORS / row["path"]
+    a = stretchskin.open(path)
+    tau = tolerance(a, list(range(a.frame_count)), a.frames())[:, None, None]
+    for name, cmd in decoders().items():
+        for g in a.groups:
+            out = tmp_path / f"{name}-{g.name}.f32"
+            proc = subprocess.run(cmd + [str(path), str(out), "--group", g.name], capture_output=True, text=True,
+                                  timeout=120)
+            assert proc.returncode == 0, f"{name} {g.name}: {proc.stderr}"
+            py = a.frames(group=g.name)
+            got = np.fromfile(out, dtype="<f4").reshape(py.shape)
+            assert (np.abs(got.astype(np.float64) - py) <= tau).all(), f"{name} {g.name}"
+        proc = subprocess.run(cmd + [str(path), str(tmp_path / "x.f32"), "--group", "vapour"], capture_output=True,
+                              text=True, timeout=60)
+        assert proc.returncode == 64 and "vapour" in proc.stderr, name

@@ -1,6 +1,6 @@
 #!/usr/bin/env node
 /**
- * ssk-decode IN.ssk OUT.f32 [--frames A:B]: the command-line decoder, with the arguments and
+ * ssk-decode IN.ssk OUT.f32 [--frames A:B] [--group NAME]: the command-line decoder, with the arguments and
  * exit status of the C `ssk-decode` (bindings/c/tools/ssk-decode.c); see {@link HELP}.
  *
  * Takes an archive file; gives the decoded vertex positions of frames A..B-1 as raw
@@ -13,7 +13,7 @@ import { openArchiveStream } from "../streaming.js";
 import { StretchSkinError } from "../errors.js";
 import { EXIT_IO, EXIT_SOFTWARE, EXIT_USAGE, Failure, ioFailure, writeAtomically, writeFrames } from "./output.js";
 
-const USAGE = "usage: ssk-decode IN.ssk OUT.f32 [--frames A:B]";
+const USAGE = "usage: ssk-decode IN.ssk OUT.f32 [--frames A:B] [--group NAME]";
 const HELP = `${USAGE}
 
 Decodes a stretchskin archive (.ssk) to raw little-endian float32 vertex positions,
@@ -23,6 +23,9 @@ positions (skinned prediction + residual), each coordinate within its Max_Error.
 
   --frames A:B   frames A..B-1, a half-open range; either end may be left out
                  ("5:", ":10"); default: all frames
+  --group NAME   the frames of the particle group NAME (format 1.3) instead of the
+                 surface: [frames][G][3] in the group's order; an unknown NAME is a
+                 usage error that lists the file's groups
   -h, --help     this text
 
 OUT is written to a temporary file beside it and renamed at the end: when decoding
@@ -35,11 +38,11 @@ cannot be written; ${EXIT_SOFTWARE} for an internal error.`;
 
 const usage = (why: string) => new Failure(EXIT_USAGE, `${why}\n${USAGE}`);
 
-interface Args { input: string; output: string; frames?: string; help?: boolean }
+interface Args { input: string; output: string; frames?: string; group?: string; help?: boolean }
 
 function parseArgs(argv: string[]): Args {
   const pos: string[] = [];
-  let frames: string | undefined;
+  let frames: string | undefined, group: string | undefined;
   for (let i = 0; i < argv.length; i++) {
     const arg = argv[i];
     if (arg === "-h" || arg === "--help") return { input: "", output: "", help: true };
@@ -48,6 +51,11 @@ function parseArgs(argv: string[]): Args {
       frames = argv[++i];
     } else if (arg.startsWith("--frames=")) {
       frames = arg.slice("--frames=".length);
+    } else if (arg === "--group") {
+      if (i + 1 >= argv.length) throw usage("--group needs NAME");
+      group = argv[++i];
+    } else if (arg.startsWith("--group=")) {
+      group = arg.slice("--group=".length);
     } else if (arg.startsWith("-") && arg !== "-") {
       throw usage(`unknown option ${arg}`);
     } else {
@@ -56,7 +64,7 @@ function parseArgs(argv: string[]): Args {
   }
   if (pos.length > 2) throw usage("too many arguments");
   if (pos.length < 2) throw usage("expected IN.ssk and OUT.f32");
-  return { input: pos[0], output: pos[1], frames };
+  return { input: pos[0], output: pos[1], frames, group };
 }
 
 /** A:B (either end optional) within 0:count. */
@@ -101,8 +109,12 @@ async function run(args: Args): Promise<void> {
   }
   const a = await readArchive(args.input);
   const range = args.frames !== undefined ? parseRange(args.frames, a.frameCount) : [0, a.frameCount] as [number, number];
-  if (args.output === "-") writeFrames(a, range, process.stdout.fd, "standard output");
-  else writeAtomically(args.output, (fd) => writeFrames(a, range, fd, args.output));
+  const group = args.group === undefined ? 0 : a.groups.findIndex((g) => g.name === args.group);
+  if (group < 0) {
+    throw usage(`no group named '${args.group}'; the file's groups: ${a.groups.map((g) => `'${g.name}'`).join(", ")}`);
+  }
+  if (args.output === "-") writeFrames(a, range, process.stdout.fd, "standard output", group);
+  else writeAtomically(args.output, (fd) => writeFrames(a, range, fd, args.output, group));
 }
 
 /** Run the command; resolves to its exit status. */
