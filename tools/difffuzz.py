@@ -91,13 +91,15 @@ _UNPACK = zstandard.ZstdDecompressor()
 
 
 def _zstd_at(ctype: bytes, payload: bytes) -> int | None:
-    """Offset of the zstd frame inside a SKIN, FBLK or RBLK payload (spec 7, 9, 15.2)."""
+    """Offset of the zstd frame inside a SKIN, FBLK, RBLK or PBLK payload (spec 7, 9, 15.2, 16.2)."""
     if ctype == layout.SKIN:
         return 4
     if ctype == layout.FBLK and len(payload) >= layout.FBLK_HEAD.size:
         return layout.FBLK_HEAD.size + payload[9]
     if ctype == layout.RBLK:
         return layout.RBLK_HEAD.size
+    if ctype == layout.PBLK:
+        return layout.PBLK_HEAD.size + layout.RBLK_HEAD.size
     return None
 
 
@@ -235,26 +237,48 @@ def mutate_meta(data: bytes, rng) -> bytes:
     return _replace(data, off, n, payload)
 
 
+def _pgrp_frames(p: bytes) -> list[tuple[int, int, int]]:
+    """(start, end, offset of the field's Size) of each zstd frame of a PGRP payload (spec 16.1):
+    Ids, Attribute, the Positions' (after its RBLK head) and the Weights' (after its SKIN head)."""
+    at, out = layout.PGRP_HEAD.size + (p[1] if len(p) > 1 else 0), []
+    for skip in (0, 0, layout.RBLK_HEAD.size, layout.SKIN_HEAD.size):
+        if at + 4 > len(p):
+            break
+        size = struct.unpack_from("<I", p, at)[0]
+        start, end = at + 4 + skip, min(len(p), at + 4 + size)
+        if size > skip and start < end:
+            out.append((start, end, at))
+        at += 4 + size
+    return out
+
+
 def _framed(data: bytes, rng):
-    """(type, offset, length, payload, where its zstd frame starts) of a random SKIN, FBLK or
-    RBLK chunk, or None when there is none or its payload is too short to say where."""
-    c = _pick(data, rng, {layout.SKIN, layout.FBLK, layout.RBLK})
+    """(type, offset, length, payload, where its zstd frame starts, where it ends, the offset of
+    a Size field that counts it or None) of a random SKIN, FBLK, RBLK, PBLK or PGRP chunk's zstd
+    frame, or None when there is none or its payload is too short to say where."""
+    c = _pick(data, rng, {layout.SKIN, layout.FBLK, layout.RBLK, layout.PBLK, layout.PGRP})
     if c is None:
         return None
     t, off, n = c
     p = data[off + 8:off + 8 + n]
+    if t == layout.PGRP:
+        frames = _pgrp_frames(p)
+        if not frames:
+            return None
+        start, end, size_at = frames[int(rng.integers(len(frames)))]
+        return t, off, n, p, start, end, size_at
     at = _zstd_at(t, p)
-    return None if at is None else (t, off, n, p, at)
+    return None if at is None else (t, off, n, p, at, len(p), None)
 
 
 def mutate_zstd(data: bytes, rng) -> bytes:
     c = _framed(data, rng)
-    if c is None or c[4] >= len(c[3]):
+    if c is None or c[4] >= c[5]:
         return data
-    t, off, n, p, at = c
+    t, off, n, p, at, end, _ = c
     p = bytearray(p)
     for _ in range(int(rng.integers(1, 4))):
-        i = at + int(rng.integers(len(p) - at))
+        i = at + int(rng.integers(end - at))
         if rng.integers(2):
             p[i] ^= 1 << int(rng.integers(8))
         else:
@@ -263,14 +287,14 @@ def mutate_zstd(data: bytes, rng) -> bytes:
 
 
 def _recompressed(data: bytes, rng, change, count: int) -> bytes:
-    """A SKIN, FBLK or RBLK frame decompressed, ``change(byte, rng)`` applied to 1 to ``count``
+    """A SKIN, FBLK, RBLK, PBLK or PGRP frame decompressed, ``change(byte, rng)`` applied to 1 to ``count``
     of its bytes, recompressed with a checksum; chunk, CRC and block index rewritten."""
     c = _framed(data, rng)
     if c is None:
         return data
-    t, off, n, p, at = c
+    t, off, n, p, at, end, size_at = c
     try:
-        raw = bytearray(_UNPACK.decompressobj().decompress(p[at:]))
+        raw = bytearray(_UNPACK.decompressobj().decompress(p[at:end]))
     except zstandard.ZstdError:
         return data
     if not raw:
@@ -278,7 +302,11 @@ def _recompressed(data: bytes, rng, change, count: int) -> bytes:
     for _ in range(int(rng.integers(1, count))):
         i = int(rng.integers(len(raw)))
         raw[i] = change(raw[i], rng)
-    return _replace(data, off, n, p[:at] + _PACK.compress(bytes(raw)))
+    frame = _PACK.compress(bytes(raw))
+    out = bytearray(p[:at] + frame + p[end:])
+    if size_at is not None:                           # a PGRP field: its Size counts the new frame
+        struct.pack_into("<I", out, size_at, struct.unpack_from("<I", out, size_at)[0] + len(frame) - (end - at))
+    return _replace(data, off, n, bytes(out))
 
 
 def mutate_content(data: bytes, rng) -> bytes:
@@ -296,7 +324,7 @@ def mutate_header(data: bytes, rng) -> bytes:
     c = _framed(data, rng)
     if c is None or not c[3]:
         return data
-    t, off, n, p, at = c
+    t, off, n, p, at, _, _ = c
     p = bytearray(p)
     at = min(at, len(p))                              # a cut-off header: its bytes that are there
     i = int(rng.integers(at))

@@ -77,14 +77,14 @@ async function open(path: string, args: Args, dracoModule: DracoDecoderModule): 
   return a;
 }
 
-/** Decode one archive; its line's code. Frames come in frame order, so block by block; with
- * particle groups every block (FBLK, RBLK, PBLK chunks) is checked first, in file order. A
- * failure leaves no output (an earlier run's is removed). */
+/** Decode one archive; its line's code. Frames come group by group (the surface first), each in
+ * frame order, so block by block: the order in which the reference's batch decodes and the
+ * first fault it meets (tools/difffuzz.py), among faults in different blocks that a decoder may
+ * report in any order (spec section 3). A failure leaves no output (an earlier run's is removed). */
 async function decodeOne(path: string, args: Args, draco: DracoDecoderModule): Promise<number> {
   const out = `${path}.${args.tag}.f32`;
   try {
     const a = await open(path, args, draco);
-    if (a.groups.length > 1) a.verifyBlocks();
     writeAtomically(out, (fd) => {
       for (let g = 0; g < a.groups.length; g++) writeFrames(a, [0, a.frameCount], fd, out, g);
     });
