@@ -146,3 +146,20 @@ def test_ssk_decode_gives_each_group(row, tmp_path):
         proc = subprocess.run(cmd + [str(path), str(tmp_path / "x.f32"), "--group", "vapour"], capture_output=True,
                               text=True, timeout=60)
         assert proc.returncode == 64 and "vapour" in proc.stderr, name
+
+
+def test_batch_decoders_meet_faults_in_the_same_order():
+    """The differential fuzz's two-block reproducer: block 0's liquid PBLK names the wrong group
+    (CORRUPT), block 1's RBLK has a Reserved byte set (RESERVED). Either code conforms (spec
+    section 3); every batch decoder decodes group by group, the surface first, so each meets the
+    RBLK first."""
+    import difffuzz
+    path = DIFFERENTIAL / "groups-two-block-faults.ssk"
+    assert difffuzz.decode_python(path.read_bytes(), 60.0)[0] == 3
+    args = type("Args", (), {"c": difffuzz.C_BATCH, "ts": difffuzz.TS_BATCH, "ts_stream": True, "extra": [],
+                             "timeout": 60.0})()
+    for batch in difffuzz.batch_decoders(args):
+        try:
+            assert batch.decode(path) == 3, batch.name
+        finally:
+            batch.stop()
