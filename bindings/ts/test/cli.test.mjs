@@ -72,10 +72,12 @@ test("ssk-decode: bad usage exits 64 with the usage line", () => {
   for (const args of [["only-one-arg"], ["a", "b", "c"], ["--bogus", "a", "b"],
     [vector("valid/minimal.ssk"), join(dir, "x.f32"), "--frames"],
     [vector("valid/minimal.ssk"), join(dir, "x.f32"), "--frames", "0:9"],
-    [vector("valid/minimal.ssk"), join(dir, "x.f32"), "--frames=1-2"]]) {
+    [vector("valid/minimal.ssk"), join(dir, "x.f32"), "--frames=1-2"],
+    [vector("valid/minimal.ssk"), join(dir, "x.f32"), "--group"],
+    [vector("valid/groups.ssk"), join(dir, "x.f32"), "--group", "vapour"]]) {
     const r = run(...args);
     assert.equal(r.status, 64, `${args.join(" ")}: ${r.stderr}`);
-    assert.match(r.stderr, /^ssk-decode: [^\n]+\nusage: ssk-decode IN\.ssk OUT\.f32 \[--frames A:B\]\n$/);
+    assert.match(r.stderr, /^ssk-decode: [^\n]+\nusage: ssk-decode IN\.ssk OUT\.f32 \[--frames A:B\] \[--group NAME\]\n$/);
   }
   assert.ok(!existsSync(join(dir, "x.f32")));
   const help = run("--help");
