@@ -121,6 +121,7 @@ class Archive:
         self.groups: list[Group] = parse_groups(table.groups, n, b, surface_ids, self.max_error, limits, table.minor)
         self._moving = {g.index: j for j, g in enumerate(g for g in self.groups if g.moving)}
         self._group_predictions: dict = {}
+        self._group_cache: dict = {}                 # group index -> (block, its PBLK's Step and q)
         self.frame_count = f
         self.times = frame_times(self.metadata)
         self._cache = (None, None)
@@ -187,8 +188,12 @@ class Archive:
         if self._streamed(ref, n * 3 * g.count * 8):
             return stream_pblk(self._src, ref.payload_offset, ref.length, g, first, n, self.limits, self.version[1],
                                lo, hi)
-        step, q = parse_pblk(read_payload(self._src, ref), ref.payload_offset, g, first, n, self.limits,
-                             self.version[1])
+        cached = self._group_cache.get(g.index)
+        if cached is None or cached[0] != i:          # one block kept per group, as for the surface
+            cached = (i, parse_pblk(read_payload(self._src, ref), ref.payload_offset, g, first, n, self.limits,
+                                    self.version[1]))
+            self._group_cache[g.index] = cached
+        step, q = cached[1]
         return step, q[lo:hi]
 
     def group(self, group) -> Group:
