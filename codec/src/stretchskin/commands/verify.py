@@ -118,6 +118,7 @@ def run(args) -> int:
               f"RMSE {g['rmse']:.6g}; bound {g['bound']:.6g}: {'kept' if g['bound_kept'] else 'BROKEN'}")
     if broken:
         worst = max([r] + r["groups"], key=lambda x: x["max_abs_error"] - x["bound"])
-        print(f"stretchskin verify: a coordinate is {worst['max_abs_error']:.6g} from the original, beyond the "
-              f"bound {worst['bound']:.6g}", file=sys.stderr)
+        whose = f"group {worst['name']}'s" if "name" in worst else "the archive's"
+        print(f"stretchskin verify: a coordinate is {worst['max_abs_error']:.6g} from the original, beyond "
+              f"{whose} bound {worst['bound']:.6g}", file=sys.stderr)
     return 1 if broken else 0
