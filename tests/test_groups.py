@@ -177,3 +177,21 @@ def test_a_callers_vertex_limit_bounds_every_group():
     assert [g.count for g in parse_groups(*args, layout.Limits(max_vertices=30), 3)] == [1422, 30]
     with pytest.raises(stretchskin.errors.LimitError, match="PGRP 0: Count 30 is above the limit 29"):
         parse_groups(*args, layout.Limits(max_vertices=29), 3)
+
+
+def test_verify_finds_a_group_beyond_its_bound(run, tmp_path, capsys):
+    src, z = run
+    ssk = tmp_path / "run.ssk"
+    ssk.write_bytes(encode_source(src, None, EncodeOptions(max_error_rel=1e-3), measure=False).data)
+    arrays = dict(positions=z["positions"], all_positions=z["all_positions"], particle_ids=z["particle_ids"],
+                  all_particle_types=z["all_particle_types"], liquid_positions=z["liquid_positions"].copy(),
+                  faces=np.load(src.name)["faces"])
+    np.savez(tmp_path / "same.npz", **arrays)
+    assert main(["verify", str(ssk), str(tmp_path / "same.npz")]) == 0
+    arrays["liquid_positions"][5, 17, 1] += 1.0                     # one liquid particle moved in one frame
+    np.savez(tmp_path / "moved.npz", **arrays)
+    capsys.readouterr()
+    assert main(["verify", str(ssk), str(tmp_path / "moved.npz")]) == 1
+    out = capsys.readouterr()
+    assert "group liquid   carried, 388 particles" in out.out and "BROKEN" in out.out
+    assert "beyond group liquid's bound" in out.err
