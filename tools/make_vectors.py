@@ -758,8 +758,7 @@ def groups_invalid(base: bytes, implied: bytes):
     """Faults of the particle groups, one each, on the groups vector (PGRP 0 cuticle, 1 interior,
     2 liquid, 3 boundary; 2 blocks, each FBLK RBLK PBLK PBLK) and on groups-implied-surface."""
     z = zstd_compressor()
-    ids1 = np.frombuffer(zstandard.ZstdDecompressor().decompress(
-        pgrp_fields_data(base, 1, 0)), dtype="<u4").copy()
+    ids1 = stretchskin.open(base).groups[1].ids.copy()
     out = [
         ("pgrp-without-rsdl", "CHUNK_ORDER", "the RSDL chunk removed: a PGRP in a file without a residual layer",
          remove_chunk(base, layout.RSDL)),
@@ -799,9 +798,9 @@ def groups_invalid(base: bytes, implied: bytes):
         ("pgrp-trailing", "CORRUPT", "one byte after the boundary group's Weights field",
          replace_payload(base, layout.PGRP, payload_of(base, layout.PGRP, 3) + b"\0", 3)),
         ("pgrp-ids-duplicate", "CORRUPT", "an interior particle with the id of a surface particle",
-         pgrp_with_field(base, 1, 0, z.compress(np.concatenate([[0], ids1[1:]]).astype("<u4").tobytes()))),
+         pgrp_with_field(base, 1, 0, z.compress(id_differences(np.concatenate([[0], ids1[1:]]))))),
         ("pgrp-ids-size", "CORRUPT", "the interior group's Ids decompress to 4 bytes fewer than 4 Count",
-         pgrp_with_field(base, 1, 0, z.compress(ids1[:-1].astype("<u4").tobytes()))),
+         pgrp_with_field(base, 1, 0, z.compress(id_differences(ids1[:-1])))),
         ("pgrp-attribute-nan", "CORRUPT", "a NaN in the boundary group's Attribute",
          pgrp_with_field(base, 3, 1, z.compress(np.concatenate([[np.nan], np.ones(49)]).astype("<f4").tobytes()))),
         ("pgrp-surface-ids", "CORRUPT", "a surface group with an Ids field",
@@ -831,6 +830,11 @@ def groups_invalid(base: bytes, implied: bytes):
          "particle groups has u32 ids)", edit_meta(base, source_ids=meta_ids(base)[:-1] + [1 << 32])),
     ]
     return out
+
+
+def id_differences(ids) -> bytes:
+    from stretchskin.encoder.groups import id_differences as diff
+    return diff(ids)
 
 
 def surface_record(data: bytes, name: str) -> bytes:

@@ -162,13 +162,15 @@ static int parse_pgrp(ssk_archive *a, uint32_t index, const uint8_t *p, size_t n
         if (empty[i] && f[i].size)
             return ssk__fail(a, SSK_ERR_CORRUPT, (int64_t)(f[i].offset - SSK_PGRP_FIELD_SIZE),
                              "%s: %s must be empty for Kind %u, it has %u bytes", what, FIELD_NAMES[i], kind, f[i].size);
-    /* 1. Ids: "a zstd frame that decompresses to exactly 4 G bytes, G u32 particle ids in group order" */
+    /* 1. Ids: "a zstd frame that decompresses to exactly 4 G bytes: G u32 differences d[e], from
+     * which the particle ids in group order are id[0] = d[0] and id[e] = (id[e-1] + d[e]) mod 2^32" */
     void *values = NULL;
     if (kind != SSK_KIND_SURFACE) {
         snprintf(name, sizeof name, "%s Ids", what);
         rc = values_field(a, &f[F_IDS], count, name, 0, &values);
         g->ids = (uint32_t *)values;
         if (rc) return rc;
+        for (uint32_t e = 1; e < count; e++) g->ids[e] += g->ids[e - 1];      /* unsigned: modulo 2^32 */
     }
     /* 2. Attribute: "Size 0 (no attribute), or a zstd frame that decompresses to exactly 4 G bytes:
      * one f32 per particle in group order (vertex order for Kind 0), each finite" */

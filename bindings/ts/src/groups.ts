@@ -213,13 +213,14 @@ function readName(bytes: Uint8Array, size: number, what: string, offset: number)
   return name;
 }
 
-/** "Other kinds: a zstd frame that decompresses to exactly 4 G bytes, G u32 particle ids in group
- * order." (The surface's come from META: parseGroups.) */
+/** "Other kinds: a zstd frame that decompresses to exactly 4 G bytes: G u32 differences d[e], from
+ * which the particle ids in group order are id[0] = d[0] and id[e] = (id[e-1] + d[e]) mod 2^32".
+ * (The surface's come from META: parseGroups.) */
 function readIds(f: Field, count: number, what: string, ctx: GroupContext): Uint32Array {
   const size = Uint32Array.BYTES_PER_ELEMENT;
   const data = decompressExact(f.bytes, { expected: size * count, offset: f.offset, where: `${what} Ids`, limits: ctx.limits, minor: ctx.minor });
-  const dv = view(data), ids = new Uint32Array(count);
-  for (let e = 0; e < count; e++) ids[e] = dv.getUint32(size * e, true);
+  const dv = view(data), ids = new Uint32Array(count);     // a Uint32Array stores sums modulo 2^32
+  for (let e = 0; e < count; e++) ids[e] = (e ? ids[e - 1] : 0) + dv.getUint32(size * e, true);
   return ids;
 }
 

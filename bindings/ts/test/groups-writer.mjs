@@ -34,7 +34,8 @@ export function pgrp(g) {
   dv.setFloat64(8, g.maxError, true);
   const moving = g.kind === 1 || g.kind === 2, surface = g.kind === 0;
   const raw = g.raw ?? {};
-  const ids = raw.ids ?? (surface ? new Uint8Array(0) : rawZstd(u32s(g.ids), true));
+  // the Ids field holds differences (spec 16.1): id[e] - id[e - 1] modulo 2^32
+  const ids = raw.ids ?? (surface ? new Uint8Array(0) : rawZstd(u32s(g.ids.map((v, e) => (v - (e ? g.ids[e - 1] : 0)) >>> 0)), true));
   const attribute = raw.attribute ?? (g.attribute ? rawZstd(f32s(g.attribute), true) : new Uint8Array(0));
   const positions = raw.positions ?? (surface ? new Uint8Array(0)
     : rblk({ first: 0, n: 1, vertexCount: g.count, step: g.step, q: (c, e) => g.rest(c, e), checksum: true }));

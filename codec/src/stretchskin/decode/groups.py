@@ -130,7 +130,8 @@ def parse_pgrp(payload, offset: int, index: int, vertex_count: int, bone_count: 
                                offset=at - 4)
     group_ids = None
     if kind != layout.KIND_SURFACE:
-        group_ids = _u32_or_f32(ids, count, "<u4", f"{where} Ids", limits, minor)
+        # "id[0] = d[0] and id[e] = (id[e-1] + d[e]) mod 2^32": uint32 sums wrap modulo 2^32
+        group_ids = np.cumsum(_u32_or_f32(ids, count, "<u4", f"{where} Ids", limits, minor), dtype=np.uint32)
     attr = None
     if len(attribute[1]):
         attr = _u32_or_f32(attribute, count, "<f4", f"{where} Attribute", limits, minor)

@@ -102,6 +102,12 @@ def harmonic_weights(points: np.ndarray, rig: Rig) -> np.ndarray:
     return np.clip(lu.solve(-(lap[n:, :n] @ fixed)), 0.0, None)
 
 
+def id_differences(ids) -> bytes:
+    """The Ids field's content (spec 16.1): each id minus the one before, modulo 2^32, as u32."""
+    ids = np.asarray(ids, dtype=np.uint32)
+    return np.diff(ids, prepend=np.uint32(0)).astype("<u4").tobytes()     # uint32 differences wrap
+
+
 def _sized(data: bytes) -> bytes:
     return layout.FIELD_SIZE.pack(len(data)) + data
 
@@ -157,7 +163,7 @@ def encode_group(group: GroupSource, index: int, rig: Rig, max_error: float, *, 
     first = group.frames(0, 1)[0].astype(np.float64)
     raw = group.name.encode("utf-8")
     z = zstd_compressor()
-    ids = z.compress(np.asarray(group.ids, "<u4").tobytes())
+    ids = z.compress(id_differences(group.ids))
     attr = b"" if group.attribute is None else z.compress(np.asarray(group.attribute, "<f4").tobytes())
     positions = _points_payload(first, max_error)
     weights = b""
