@@ -11,9 +11,9 @@ of the cuticle's first-frame bounding-box diagonal) stretchskin encodes all thre
 checks every particle of every frame within the bound, in Sibernetic's particle order. Each
 baseline compresses the same 2,678 particles, as one array [F, 2678, 3] and group by group, and
 its decode is checked within the same bound. The table gives bytes, the ratio of stretchskin to
-the best baseline (goal: at most 0.5), and bits per particle per frame of each group. It also
-measures the two weightings of interior and liquid particles (``group_weighting``: surface,
-bone), bytes of each group's PGRP and PBLK chunks. Written to OUT/whole_simulation.md.
+the best baseline (goal: at most 0.5), and bits per particle per frame of each group (the
+weightings of the interior and liquid particles are measured by tools/measure_group_weights.py).
+Written to OUT/whole_simulation.md.
 """
 from __future__ import annotations
 
@@ -52,9 +52,9 @@ def load(frames: int):
     return src, parts
 
 
-def stretchskin_run(src, parts, bound: float, weighting: str = "surface"):
+def stretchskin_run(src, parts, bound: float):
     t = time.perf_counter()
-    res = encode_source(src, None, EncodeOptions(max_error=bound, group_weighting=weighting), measure=False)
+    res = encode_source(src, None, EncodeOptions(max_error=bound), measure=False)
     seconds = time.perf_counter() - t
     a = stretchskin.open(res.data, verify=True)
     worst = 0.0
@@ -95,8 +95,6 @@ def main(argv=None) -> int:
     per_group = ["", "Bits per particle per frame, group by group (each baseline on that group alone):", "",
                  "| bound / diag | group | stretchskin | " + " | ".join(m.name for m in BASELINES) + " |",
                  "|---|---|---|" + "---|" * len(BASELINES)]
-    weight_rows = ["", "Weighting of the interior and liquid particles (`group_weighting`), bytes of each group:", "",
-                   "| bound / diag | weighting | interior | liquid | archive |", "|---|---|---|---|---|"]
     failures = []
     for rel in args.bounds:
         bound = rel * diag
@@ -127,13 +125,9 @@ def main(argv=None) -> int:
                 row.append("-" if missing_requirement(m) else
                            f"{8 * baseline_run(m, x, bound) / (x.shape[0] * x.shape[1]):.3f}")
             per_group.append(f"| {rel:g} | {name} | " + " | ".join(row) + " |")
-        for weighting in ("surface", "bone"):
-            t, s, _, _ = (total, sizes, 0, 0) if weighting == "surface" else stretchskin_run(src, parts, bound,
-                                                                                              weighting)
-            weight_rows.append(f"| {rel:g} | {weighting} | {s['interior']:,} | {s['liquid']:,} | {t:,} |")
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "whole_simulation.md").write_text("\n".join(lines + per_group + weight_rows) + "\n")
-    print("\n".join(lines + per_group + weight_rows))
+    (args.out / "whole_simulation.md").write_text("\n".join(lines + per_group) + "\n")
+    print("\n".join(lines + per_group))
     print(f"peak RSS of this process: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB")
     if failures:
         print(f"ratio above 0.5 at: {', '.join(failures)}")
