@@ -71,8 +71,9 @@ def _u32_or_f32(field, count: int, dtype: str, where: str, limits, minor):
     return np.frombuffer(decompress_exact(data, 4 * count, offset, where, limits, minor), dtype=dtype).copy()
 
 
-def _positions(field, count: int, max_error: float, where: str, limits, minor) -> np.ndarray:
-    """Spec 16.1 field 3: an RBLK payload of one frame with a prediction of 0."""
+def read_positions(field, count: int, max_error: float, where: str, limits, minor) -> np.ndarray:
+    """Spec 16.1 field 3, (file offset, bytes): an RBLK payload of one frame with a prediction of
+    0; float32 [G, 3]."""
     offset, data = field
     step, q = parse_rblk(data, offset, 0, 1, count, max_error, limits, minor)
     p = step * q[0].astype(np.float64)                                       # 3, G
@@ -140,7 +141,7 @@ def parse_pgrp(payload, offset: int, index: int, vertex_count: int, bone_count: 
             raise CorruptError(f"{where}: the Attribute of particle {e} is not finite", offset=attribute[0])
     pos = w = None
     if kind != layout.KIND_SURFACE:
-        pos = _positions(positions, count, max_error, f"{where} Positions", limits, minor)
+        pos = read_positions(positions, count, max_error, f"{where} Positions", limits, minor)
     if kind in layout.MOVING_KINDS:
         at, data = weights
         idx, wq, wmax = parse_skin(data, at, count, bone_count, np.arange(count), limits, minor)

@@ -16,12 +16,12 @@ from scipy.spatial import cKDTree
 
 from ..container import layout
 from ..container.chunks import zstd_compressor
-from ..decode.groups import parse_pgrp
+from ..decode.groups import parse_pgrp, read_positions
 from ..decode.skinning import ResidualPrediction
 from ..errors import InputError
 from ..ingest import GroupSource
 from ..model import Rig
-from .quantize import quantize_weights
+from .payloads import weights_payload
 from .residual import ResidualCoder
 
 KIND_CODES = {"interior": layout.KIND_INTERIOR, "carried": layout.KIND_CARRIED, "static": layout.KIND_STATIC}
@@ -148,47 +148,38 @@ class EncodedGroup:
         return ResidualPrediction(self.rest, self.weights[0], self.weights[1], bone_count, np.arange(self.count))
 
 
-def surface_payload(name: str, vertex_count: int, max_error: float, attribute) -> bytes:
-    """The Kind 0 PGRP (spec 16.1) that names the surface and carries its attribute."""
+def _pgrp(kind: int, name: str, count: int, max_error: float, ids=b"", attribute=None, positions=b"",
+          weights=b"") -> bytes:
+    """A PGRP payload (spec 16.1): the fixed fields, the Name, then the four sized fields."""
     raw = name.encode("utf-8")
     attr = b"" if attribute is None else zstd_compressor().compress(np.asarray(attribute, "<f4").tobytes())
-    return (layout.PGRP_HEAD.pack(layout.KIND_SURFACE, len(raw), b"\0\0", vertex_count, float(max_error)) + raw
-            + _sized(b"") + _sized(attr) + _sized(b"") + _sized(b""))
+    return (layout.PGRP_HEAD.pack(kind, len(raw), b"\0\0", count, float(max_error)) + raw
+            + b"".join(_sized(f) for f in (ids, attr, positions, weights)))
+
+
+def surface_payload(name: str, vertex_count: int, max_error: float, attribute) -> bytes:
+    """The Kind 0 PGRP (spec 16.1) that names the surface and carries its attribute."""
+    return _pgrp(layout.KIND_SURFACE, name, vertex_count, max_error, attribute=attribute)
 
 
 def encode_group(group: GroupSource, index: int, rig: Rig, max_error: float, *, weighting: str = "surface",
                  weight_size: int = 1) -> EncodedGroup:
-    """The PGRP payload of ``group`` (group index ``index``), its first frame as the rest pose."""
+    """The PGRP payload of ``group`` (group index ``index``), its first frame as the rest pose,
+    and what a decoder makes of it (parsed back)."""
     kind = KIND_CODES[group.kind]
-    first = group.frames(0, 1)[0].astype(np.float64)
-    raw = group.name.encode("utf-8")
-    z = zstd_compressor()
-    ids = z.compress(id_differences(group.ids))
-    attr = b"" if group.attribute is None else z.compress(np.asarray(group.attribute, "<f4").tobytes())
-    positions = _points_payload(first, max_error)
+    positions = _points_payload(group.frames(0, 1)[0].astype(np.float64), max_error)
     weights = b""
-    if kind in layout.MOVING_KINDS:
-        # the weights of the rest positions as a decoder has them
-        decoded = _decoded_points(positions, group.count, max_error)
-        idx, w = group_weights(decoded.astype(np.float64), rig, weighting)
-        qi, qw = quantize_weights(idx, w, weight_size)
-        isz = 1 if rig.bone_count <= layout.MAX_U8_BONES else 2
-        planes = (np.ascontiguousarray(qi.T).astype(f"<u{isz}").tobytes()
-                  + np.ascontiguousarray(qw.T).astype(f"<u{weight_size}").tobytes())
-        weights = layout.SKIN_HEAD.pack(idx.shape[1], isz, weight_size, 0) + z.compress(planes)
-    payload = (layout.PGRP_HEAD.pack(kind, len(raw), b"\0\0", group.count, float(max_error)) + raw
-               + _sized(ids) + _sized(attr) + _sized(positions) + _sized(weights))
+    if kind in layout.MOVING_KINDS:       # weighted at the rest positions a decoder has
+        rest = read_positions((0, memoryview(positions)), group.count, max_error, "Positions", layout.HARD_LIMITS,
+                              layout.VERSION_MINOR_GROUPS)
+        idx, w = group_weights(rest.astype(np.float64), rig, weighting)
+        weights = weights_payload(idx, w, rig.bone_count, weight_size)
+    payload = _pgrp(kind, group.name, group.count, max_error, zstd_compressor().compress(id_differences(group.ids)),
+                    group.attribute, positions, weights)
     g = parse_pgrp(memoryview(payload), 0, index, rig.vertex_count, rig.bone_count, max_error, layout.HARD_LIMITS,
                    layout.VERSION_MINOR_GROUPS)
     return EncodedGroup(group.name, kind, index, group.count, float(max_error), payload,
                         g.positions if g.moving else None, g.weights)
-
-
-def _decoded_points(positions: bytes, count: int, max_error: float) -> np.ndarray:
-    from ..decode.residual import parse_rblk
-    step, q = parse_rblk(memoryview(positions), 0, 0, 1, count, max_error, layout.HARD_LIMITS,
-                         layout.VERSION_MINOR_GROUPS)
-    return (step * q[0].astype(np.float64)).T.astype(np.float32)
 
 
 def pblk_coder(group: EncodedGroup, bone_count: int) -> ResidualCoder:

@@ -70,12 +70,18 @@ def bone_payload(rig: Rig) -> bytes:
 
 def skin_payload(rig: Rig, storage_order: np.ndarray, weight_size: int) -> bytes:
     """SKIN (spec 7): K index planes then K weight planes, in storage order, zstd-coded."""
-    idx, q = quantize_weights(rig.weight_indices, rig.weight_values, weight_size)
-    isz = 1 if rig.bone_count <= layout.MAX_U8_BONES else 2
-    k = rig.influences
-    head = layout.SKIN_HEAD.pack(k, isz, weight_size, 0)
-    planes = (np.ascontiguousarray(idx[storage_order].T).astype(f"<u{isz}").tobytes()
-              + np.ascontiguousarray(q[storage_order].T).astype(f"<u{weight_size}").tobytes())
+    return weights_payload(rig.weight_indices, rig.weight_values, rig.bone_count, weight_size, storage_order)
+
+
+def weights_payload(indices, values, bone_count: int, weight_size: int, storage_order=None) -> bytes:
+    """A SKIN payload (spec 7) of the weights [P, K] of P points, in ``storage_order`` (default:
+    their own order, as a particle group's Weights field holds them, spec 16.1)."""
+    idx, q = quantize_weights(indices, values, weight_size)
+    order = np.arange(len(idx)) if storage_order is None else storage_order
+    isz = 1 if bone_count <= layout.MAX_U8_BONES else 2
+    head = layout.SKIN_HEAD.pack(idx.shape[1], isz, weight_size, 0)
+    planes = (np.ascontiguousarray(idx[order].T).astype(f"<u{isz}").tobytes()
+              + np.ascontiguousarray(q[order].T).astype(f"<u{weight_size}").tobytes())
     return head + zstd_compressor().compress(planes)
 
 
