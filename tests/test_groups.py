@@ -195,3 +195,30 @@ def test_verify_finds_a_group_beyond_its_bound(run, tmp_path, capsys):
     out = capsys.readouterr()
     assert "group liquid   carried, 388 particles" in out.out and "BROKEN" in out.out
     assert "beyond group liquid's bound" in out.err
+
+
+def test_groups_from_arrays_and_what_the_encoder_refuses(run):
+    """stretchskin.encode(..., groups=[...]): in-memory groups with default ids (after the
+    surface's), a static group given once; duplicate ids, a wrong shape and an unknown kind are
+    InputErrors before anything is written."""
+    src, z = run
+    interior = np.setdiff1d(np.arange(2290), z["particle_ids"])
+    box = np.array([[0.0, 0.0, 0.0], [100.0, 0.0, 0.0], [0.0, 50.0, 0.0]], dtype=np.float32)
+    groups = [{"name": "liquid", "kind": "carried", "positions": z["liquid_positions"]},
+              {"name": "box", "kind": "static", "positions": box, "attribute": [3.0, 3.0, 3.0]}]
+    data = stretchskin.encode(z["positions"], src.faces, max_error_rel=1e-3, groups=groups,
+                              attribute=z["particle_types"], surface_name="cuticle")
+    a = stretchskin.open(data)
+    assert [(g.name, g.kind_name, g.count) for g in a.groups] == [("cuticle", "surface", 1421), ("liquid", "carried", 388),
+                                                                  ("box", "static", 3)]
+    np.testing.assert_array_equal(a.group("liquid").ids, 1421 + np.arange(388))     # after the surface's 0..N-1
+    np.testing.assert_array_equal(a.groups[0].attribute, z["particle_types"])
+    assert np.abs(a.frames(group="liquid").astype(np.float64) - z["liquid_positions"]).max() <= a.max_error
+    assert np.abs(a.frames(3, 5, group="box") - box).max() <= a.max_error
+    bad = [({"name": "in", "kind": "interior", "positions": z["all_positions"][:, interior], "ids": interior},
+            "belongs to two particles"),                      # Sibernetic indices against the default 0..N-1
+           ({"name": "in", "kind": "interior", "positions": z["all_positions"][:5]}, "expected positions"),
+           ({"name": "in", "kind": "vapour", "positions": z["liquid_positions"]}, "kind 'vapour'")]
+    for group, message in bad:
+        with pytest.raises(stretchskin.InputError, match=message):
+            stretchskin.encode(z["positions"], src.faces, groups=[group])

@@ -34,7 +34,7 @@ from ..container import layout
 from ..container.atomic import atomic_output
 from ..errors import InputError
 from ..geometry import quat_to_matrix
-from ..ingest import Source, from_arrays
+from ..ingest import Source, check_group, from_arrays
 from ..model import Motion, Rig
 from . import groups as grp
 from . import quantize as qz
@@ -709,6 +709,16 @@ def prepare_groups(source: Source, rb: RigBuild, rest: RestPose, opts: EncodeOpt
         raise InputError(f"{source.name}: group names must differ, found {names}")
     if len(names) > layout.MAX_GROUPS:
         raise InputError(f"{source.name}: {len(names)} groups, at most {layout.MAX_GROUPS}")
+    groups = [check_group(g, source.name) for g in source.groups]
+    surface_ids = np.arange(source.vertex_count) if source.source_ids is None else np.asarray(source.source_ids)
+    if surface_ids.min() < 0 or surface_ids.max() >= 1 << 32:
+        raise InputError(f"{source.name}: with particle groups every id is in 0 .. 2^32 - 1; the surface's source "
+                         f"ids reach {int(surface_ids.min())} .. {int(surface_ids.max())}")
+    every = np.sort(np.concatenate([surface_ids.astype(np.int64)] + [g.ids.astype(np.int64) for g in groups]))
+    same = np.flatnonzero(every[1:] == every[:-1])
+    if len(same):
+        raise InputError(f"{source.name}: particle id {int(every[same[0]])} belongs to two particles (the surface's "
+                         "and the groups' ids must all differ)")
     surface_bound = group_bound(source.surface_name, rest, opts)
     if surface_bound != rest.max_error:
         raise InputError(f"{source.name}: the surface's bound is the archive's (max_error), not a group bound")
@@ -716,7 +726,7 @@ def prepare_groups(source: Source, rb: RigBuild, rest: RestPose, opts: EncodeOpt
                                 grp.surface_payload(source.surface_name, rb.rig.vertex_count, rest.max_error,
                                                     source.attribute), None, None)]
     moving = []
-    for i, gs in enumerate(source.groups, start=1):
+    for i, gs in enumerate(groups, start=1):
         encoded.append(grp.encode_group(gs, i, rb.rig, group_bound(gs.name, rest, opts),
                                         weighting=opts.group_weighting, weight_size=opts.weight_bits // 8))
         if encoded[-1].moving:
@@ -831,12 +841,16 @@ def encode_source(source: Source, path=None, options: EncodeOptions | None = Non
 
 
 def encode(positions, faces, path=None, *, times=None, metadata=None, progress: bool = False,
-           source_ids=None, client=None, **options):
+           source_ids=None, client=None, groups=None, attribute=None, surface_name: str = "surface", **options):
     """Encode frames ``positions`` [F, N, 3] with triangles ``faces`` [M, 3] into an archive.
 
     Returns the archive's bytes, or the :class:`~pathlib.Path` written when ``path`` is given.
     With ``client`` (a ``dask.distributed.Client``) ranges of blocks are coded on its workers,
-    to the same bytes (:func:`encode_source`). Options are the fields of :class:`EncodeOptions` (``bones=30, skeleton="auto",
+    to the same bytes (:func:`encode_source`). ``groups``: the simulation's other particles as
+    particle groups (spec section 16), dicts ``{"name": "liquid", "kind": "carried", "positions":
+    [F, G, 3], "ids": [G], "attribute": [G]}`` (kind ``interior``, ``carried`` or ``static``, whose
+    positions are [G, 3]; ids by default the integers after the surface's); ``attribute`` [N] and
+    ``surface_name`` name the surface's. Options are the fields of :class:`EncodeOptions` (``bones=30, skeleton="auto",
     stretch="physical", refine_weights=None, influences=4, max_error=None, max_error_rel=None,
     block_frames=None, scene_unit=None, up=None, ...``).
 
@@ -858,6 +872,7 @@ def encode(positions, faces, path=None, *, times=None, metadata=None, progress: 
     unknown = set(options) - set(EncodeOptions.__dataclass_fields__)
     if unknown:
         raise InputError(f"unknown encode option(s): {', '.join(sorted(unknown))}")
-    source = from_arrays(positions, faces, times=times, metadata=metadata, source_ids=source_ids)
+    source = from_arrays(positions, faces, times=times, metadata=metadata, source_ids=source_ids, groups=groups,
+                         attribute=attribute, surface_name=surface_name)
     result = encode_source(source, path, EncodeOptions(**options), progress=progress, measure=False, client=client)
     return result.path if path is not None else result.data

@@ -268,8 +268,42 @@ def check_frame_count(frame_count: int, name: str) -> None:
         raise InputError(f"{name}: expected at least {MIN_FRAMES} frames, found {frame_count}")
 
 
-def from_arrays(positions, faces, *, times=None, metadata=None, source_ids=None, name: str = "<array>") -> Source:
-    """A :class:`Source` over in-memory (or memory-mapped) positions [F, N, 3] and faces [M, 3]."""
+def groups_from_arrays(groups, frame_count: int, first_id: int, name: str) -> tuple:
+    """:class:`GroupSource` objects from dicts ``{"name", "kind", "positions", "ids", "attribute"}``
+    (``positions`` [F, G, 3], or [G, 3] for a static group; ``ids`` by default the next ``G``
+    integers from ``first_id``, group after group)."""
+    out = []
+    for spec in groups or ():
+        if isinstance(spec, GroupSource):
+            out.append(check_group(spec, name))
+            continue
+        if not isinstance(spec, dict) or not {"name", "kind", "positions"} <= set(spec):
+            raise InputError(f"{name}: a group is a GroupSource or a dict with name, kind and positions "
+                             "(and optionally ids, attribute)")
+        pos = np.asarray(spec["positions"])
+        static = spec["kind"] == "static"
+        if static and pos.ndim == 2:
+            pos = pos[None]
+        want = "[G, 3]" if static else f"[{frame_count}, G, 3]"
+        if pos.ndim != 3 or pos.shape[2] != 3 or (not static and pos.shape[0] != frame_count) or not pos.shape[1]:
+            raise InputError(f"{name}: group {spec['name']!r}: expected positions {want}, found {list(pos.shape)}")
+        count = pos.shape[1]
+        ids = spec.get("ids")
+        ids = np.arange(first_id, first_id + count) if ids is None else np.asarray(ids).reshape(-1)
+        if len(ids) != count:
+            raise InputError(f"{name}: group {spec['name']!r}: expected {count} ids, found {len(ids)}")
+        first_id = max(first_id, int(ids.max()) + 1)
+        reader = (lambda a, b, p=pos: np.repeat(p[:1], b - a, axis=0)) if static else (lambda a, b, p=pos: p[a:b])
+        out.append(check_group(GroupSource(str(spec["name"]), str(spec["kind"]), ids, reader, spec.get("attribute")),
+                               name))
+    return tuple(out)
+
+
+def from_arrays(positions, faces, *, times=None, metadata=None, source_ids=None, name: str = "<array>",
+                groups=None, attribute=None, surface_name: str = "surface") -> Source:
+    """A :class:`Source` over in-memory (or memory-mapped) positions [F, N, 3] and faces [M, 3];
+    ``groups`` the other particles (:func:`groups_from_arrays`), ``attribute`` [N] a per-vertex
+    value of the surface (e.g. a type code)."""
     pos = np.asarray(positions)
     if pos.ndim != 3 or pos.shape[2] != 3:
         raise InputError(f"{name}: expected positions of shape [F, N, 3], found {list(pos.shape)}")
@@ -284,8 +318,14 @@ def from_arrays(positions, faces, *, times=None, metadata=None, source_ids=None,
     ids = None if source_ids is None else np.asarray(source_ids).reshape(-1)
     if ids is not None and len(ids) != n:
         raise InputError(f"{name}: expected {n} source ids, found {len(ids)}")
+    if attribute is not None and (np.shape(attribute) != (n,) or not np.isfinite(attribute).all()):
+        raise InputError(f"{name}: expected {n} finite attribute values for the surface")
+    first_id = n if ids is None else int(np.max(ids)) + 1
     return Source(name=name, faces=f, vertex_count=n, frame_count=frame_count,
-                  reader=lambda a, b: pos[a:b], times=t, metadata=dict(metadata or {}), source_ids=ids)
+                  reader=lambda a, b: pos[a:b], times=t, metadata=dict(metadata or {}), source_ids=ids,
+                  groups=groups_from_arrays(groups, frame_count, first_id, name),
+                  attribute=None if attribute is None else np.asarray(attribute, dtype=np.float32),
+                  surface_name=surface_name)
 
 
 def open_input(path, **options) -> Source:
