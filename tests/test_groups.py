@@ -222,3 +222,10 @@ def test_groups_from_arrays_and_what_the_encoder_refuses(run):
     for group, message in bad:
         with pytest.raises(stretchskin.InputError, match=message):
             stretchskin.encode(z["positions"], src.faces, groups=[group])
+
+
+def test_export_gltf_says_the_groups_are_left_out(tmp_path, capsys):
+    from conftest import VECTORS
+    assert main(["export-gltf", str(VECTORS / "valid" / "groups.ssk"), str(tmp_path / "g.glb")]) == 0
+    out = capsys.readouterr().out
+    assert "3 other particle group(s) (interior: 40, liquid: 30, boundary: 50 particles) are left out" in out

@@ -52,6 +52,10 @@ def run(args) -> int:
     if r.dropped_residual is not None:
         print(f"note: glTF plays the skin alone; the archive's residual layer (bound {archive.max_error:.4g}) is "
               f"left out, which moves a coordinate by up to {r.dropped_residual:.4g}")
+    others = archive.groups[1:]
+    if others:
+        print(f"note: glTF holds the surface mesh alone; the archive's {len(others)} other particle group(s) "
+              f"({', '.join(f'{g.name}: {g.count}' for g in others)} particles) are left out")
     frames = r.frames[1] - r.frames[0]
     if args.fps is None and frames > 1:
         step = r.duration / (frames - 1)
