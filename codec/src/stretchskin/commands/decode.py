@@ -166,8 +166,9 @@ def run(args) -> int:
             if kind == ".npz":
                 times = archive.times[start:stop]
                 from ..decode.sibernetic import npz_arrays
-                extra = npz_arrays(archive, start, stop) if len(archive.groups) > 1 else {}
-                np.savez(fh, positions=archive.frames(start, stop), faces=faces, times=times, **extra)
+                arrays = (npz_arrays(archive, start, stop) if len(archive.groups) > 1
+                          else {"positions": archive.frames(start, stop)})
+                np.savez(fh, faces=faces, times=times, **arrays)
             else:
                 for s in range(start, stop, BATCH):
                     fh.write(np.ascontiguousarray(frames_of(s, min(s + BATCH, stop)), dtype="<f4").tobytes())

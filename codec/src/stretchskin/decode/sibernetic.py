@@ -91,14 +91,16 @@ def write_sibernetic(archive, folder, *, start: int = 0, stop: int | None = None
     return folder
 
 
-def _frame(archive, where, start: int, stop: int) -> np.ndarray:
-    """Every particle of frames ``start:stop`` in Sibernetic's order, float32 [n, P, 3]."""
+def _frame(archive, where, start: int, stop: int, decoded: list | None = None) -> np.ndarray:
+    """Every particle of frames ``start:stop`` in Sibernetic's order, float32 [n, P, 3], from
+    each group's frames ``decoded`` (decoded here when not given)."""
     out = np.empty((stop - start, len(where), 3), dtype=np.float32)
     for gi in range(len(archive.groups)):
         rows = where[:, 0] == gi
         if not rows.any():
             continue
-        out[:, rows] = archive.frames(start, stop, group=gi)[:, where[rows, 1]]
+        frames = archive.frames(start, stop, group=gi) if decoded is None else decoded[gi]
+        out[:, rows] = frames[:, where[rows, 1]]
     return out
 
 
@@ -107,12 +109,12 @@ def npz_arrays(archive, start: int, stop: int) -> dict:
     ``positions``, ``particle_ids`` and ``particle_types`` (the surface), ``all_positions``,
     ``all_particle_ids``, ``all_particle_types`` (every elastic particle: surface and interior),
     ``liquid_positions`` (the carried groups); and for every group ``<name>_positions``,
-    ``<name>_ids``, ``<name>_attribute`` (static groups: one frame)."""
-    out = {}
-    for g in archive.groups[1:]:
+    ``<name>_ids``, ``<name>_attribute`` (static groups: one frame). Each group is decoded once."""
+    decoded = [archive.frames(start, stop, group=g) for g in range(len(archive.groups))]
+    out = {"positions": decoded[0]}
+    for g, frames in zip(archive.groups[1:], decoded[1:]):
         key = g.name.replace(" ", "_")
-        out[f"{key}_positions"] = archive.frames(start, start + 1 if g.kind == layout.KIND_STATIC else stop,
-                                                 group=g.name)
+        out[f"{key}_positions"] = frames[:1] if g.kind == layout.KIND_STATIC else frames
         out[f"{key}_ids"] = g.ids
         if g.attribute is not None:
             out[f"{key}_attribute"] = g.attribute
@@ -124,7 +126,7 @@ def npz_arrays(archive, start: int, stop: int) -> dict:
     out["particle_ids"] = surface.ids.astype(np.int32)
     if surface.attribute is not None:
         out["particle_types"] = surface.attribute
-    frames = _frame(archive, where[:elastic + liquid], start, stop)
+    frames = _frame(archive, where[:elastic + liquid], start, stop, decoded)
     out["all_positions"] = frames[:, :elastic]
     out["all_particle_ids"] = np.arange(elastic, dtype=np.int32)
     out["all_particle_types"] = types[:elastic]
