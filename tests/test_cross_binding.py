@@ -3,6 +3,7 @@ vector to the same positions within the spec's tolerance. Both other decoders ar
 ./setup.sh (bindings/c/build/ssk-decode, bindings/ts/dist); a missing build fails, never skips."""
 from __future__ import annotations
 
+import argparse
 import shutil
 import subprocess
 
@@ -100,6 +101,13 @@ def test_a_wide_block_is_decoded_by_every_binding(tmp_path):
         np.testing.assert_array_equal(np.fromfile(out, dtype="<f4").reshape(py.shape), py)
 
 
+def batch_decoders():
+    """The C, TypeScript and streamed TypeScript batch decoders of tools/difffuzz.py."""
+    import difffuzz
+    args = argparse.Namespace(c=difffuzz.C_BATCH, ts=difffuzz.TS_BATCH, ts_stream=True, extra=[], timeout=60.0)
+    return difffuzz.batch_decoders(args)
+
+
 GROUP_VECTORS = [r for r in VALID if (VECTORS / r["path"].replace(".ssk", ".groups.json")).exists()]
 
 
@@ -114,9 +122,7 @@ def test_all_decoders_agree_on_every_particle_group(row, tmp_path):
     path.write_bytes((VECTORS / row["path"]).read_bytes())
     code, frames, tau = difffuzz.decode_python(path.read_bytes(), 60.0)
     assert code == 0 and isinstance(frames, list) and len(frames) == len(stretchskin.open(path).groups)
-    args = type("Args", (), {"c": difffuzz.C_BATCH, "ts": difffuzz.TS_BATCH, "ts_stream": True, "extra": [],
-                             "timeout": 60.0})()
-    for batch in difffuzz.batch_decoders(args):
+    for batch in batch_decoders():
         try:
             got = batch.decode(path)
         finally:
@@ -156,9 +162,7 @@ def test_batch_decoders_meet_faults_in_the_same_order():
     import difffuzz
     path = DIFFERENTIAL / "groups-two-block-faults.ssk"
     assert difffuzz.decode_python(path.read_bytes(), 60.0)[0] == 3
-    args = type("Args", (), {"c": difffuzz.C_BATCH, "ts": difffuzz.TS_BATCH, "ts_stream": True, "extra": [],
-                             "timeout": 60.0})()
-    for batch in difffuzz.batch_decoders(args):
+    for batch in batch_decoders():
         try:
             assert batch.decode(path) == 3, batch.name
         finally:
