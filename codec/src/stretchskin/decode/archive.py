@@ -110,7 +110,7 @@ class Archive:
         self._orient = quat_to_matrix(ori)
         self.max_error = None
         self._prediction = None
-        self._residual_cache = (None, None)
+        self._residual_cache: dict = {}              # None (RBLK) or a group index -> (block, Step and q)
         if table.has_residual:
             self.max_error = parse_rsdl(payload(layout.RSDL), c[layout.RSDL].payload_offset)
             self._prediction = ResidualPrediction(bp.vertices, idx, wq.astype(np.float64) / wmax, b, bp.storage_order)
@@ -121,7 +121,6 @@ class Archive:
         self.groups: list[Group] = parse_groups(table.groups, n, b, surface_ids, self.max_error, limits, table.minor)
         self._moving = {g.index: j for j, g in enumerate(g for g in self.groups if g.moving)}
         self._group_predictions: dict = {}
-        self._group_cache: dict = {}                 # group index -> (block, its PBLK's Step and q)
         self.frame_count = f
         self.times = frame_times(self.metadata)
         self._cache = (None, None)
@@ -170,30 +169,35 @@ class Archive:
         """(Step, q int32 or int64 [hi - lo, 3, N]) of frames ``lo:hi`` of block ``i`` (storage order)."""
         ref, h = self._table.residuals[i], self.header
         first, n, nv = int(h.first_frames[i]), int(h.block_frames[i]), self.rig.vertex_count
-        hi = n if hi is None else hi
-        if self._streamed(ref, n * 3 * nv * 8):
-            return stream_rblk(self._src, ref.payload_offset, ref.length, first, n, nv, self.max_error, self.limits,
-                               self.version[1], lo, hi)
-        if self._residual_cache[0] != i:
-            self._residual_cache = (i, parse_rblk(read_payload(self._src, ref), ref.payload_offset, first, n, nv,
-                                                  self.max_error, self.limits, self.version[1]))
-        step, q = self._residual_cache[1]
-        return step, q[lo:hi]
+        return self._kept_residual(
+            None, i, ref, nv, lo, hi,
+            lambda p: parse_rblk(p, ref.payload_offset, first, n, nv, self.max_error, self.limits, self.version[1]),
+            lambda a, b: stream_rblk(self._src, ref.payload_offset, ref.length, first, n, nv, self.max_error,
+                                     self.limits, self.version[1], a, b))
 
     def _group_residual(self, i: int, g: Group, lo: int = 0, hi: int | None = None) -> tuple[float, np.ndarray]:
         """(Step, q [hi - lo, 3, G]) of moving group ``g`` in block ``i`` (its PBLK, spec 16.2)."""
         ref, h = self._table.group_blocks[i][self._moving[g.index]], self.header
         first, n = int(h.first_frames[i]), int(h.block_frames[i])
+        return self._kept_residual(
+            g.index, i, ref, g.count, lo, hi,
+            lambda p: parse_pblk(p, ref.payload_offset, g, first, n, self.limits, self.version[1]),
+            lambda a, b: stream_pblk(self._src, ref.payload_offset, ref.length, g, first, n, self.limits,
+                                     self.version[1], a, b))
+
+    def _kept_residual(self, key, i: int, ref: ChunkRef, count: int, lo: int, hi: int | None, whole, sliced):
+        """Frames ``lo:hi`` of the residual integers of block ``i`` for ``count`` points (RBLK: key
+        None; a group's PBLK: its group index): ``sliced(lo, hi)`` for a block streamed in slices,
+        else ``whole(payload)``, the last block kept per key."""
+        n = int(self.header.block_frames[i])
         hi = n if hi is None else hi
-        if self._streamed(ref, n * 3 * g.count * 8):
-            return stream_pblk(self._src, ref.payload_offset, ref.length, g, first, n, self.limits, self.version[1],
-                               lo, hi)
-        cached = self._group_cache.get(g.index)
-        if cached is None or cached[0] != i:          # one block kept per group, as for the surface
-            cached = (i, parse_pblk(read_payload(self._src, ref), ref.payload_offset, g, first, n, self.limits,
-                                    self.version[1]))
-            self._group_cache[g.index] = cached
-        step, q = cached[1]
+        if self._streamed(ref, n * 3 * count * 8):
+            return sliced(lo, hi)
+        kept = self._residual_cache.get(key)
+        if kept is None or kept[0] != i:
+            kept = (i, whole(read_payload(self._src, ref)))
+            self._residual_cache[key] = kept
+        step, q = kept[1]
         return step, q[lo:hi]
 
     def group(self, group) -> Group:
