@@ -173,16 +173,21 @@ def parse_groups(pgrps: list, vertex_count: int, bone_count: int, surface_ids, s
             raise CorruptError(f"META: the surface's source id {bad} is not in 0 .. 2^32 - 1, as a file with "
                                "particle groups needs", offset=at)
         ids = ids.astype(np.uint32)
-        every = np.sort(np.concatenate([ids] + [g.ids for g in groups]))
-        same = np.flatnonzero(every[1:] == every[:-1])
-        if len(same):
-            raise CorruptError(f"particle id {int(every[same[0]])} belongs to more than one particle of the groups",
-                               offset=at)
+        same = repeated_id([ids] + [g.ids for g in groups])
+        if same is not None:
+            raise CorruptError(f"particle id {same} belongs to more than one particle of the groups", offset=at)
     if surface is None:
         surface = Group(layout.SURFACE_NAME, layout.KIND_SURFACE, vertex_count, surface_error, ids, None)
     else:
         surface = Group(surface.name, surface.kind, surface.count, surface.max_error, ids, surface.attribute, index=0)
     return [surface] + groups
+
+
+def repeated_id(ids: list) -> int | None:
+    """The smallest id that occurs more than once in the arrays ``ids``, or None."""
+    every = np.sort(np.concatenate([np.asarray(x, dtype=np.int64) for x in ids]))
+    same = np.flatnonzero(every[1:] == every[:-1])
+    return int(every[same[0]]) if len(same) else None
 
 
 def _pblk_group(head, offset: int, expected: int, first: int) -> None:

@@ -32,6 +32,7 @@ import numpy as np
 from .. import metrics
 from ..container import layout
 from ..container.atomic import atomic_output
+from ..decode.groups import repeated_id
 from ..errors import InputError
 from ..geometry import quat_to_matrix
 from ..ingest import Source, check_group, from_arrays
@@ -714,10 +715,9 @@ def prepare_groups(source: Source, rb: RigBuild, rest: RestPose, opts: EncodeOpt
     if surface_ids.min() < 0 or surface_ids.max() >= 1 << 32:
         raise InputError(f"{source.name}: with particle groups every id is in 0 .. 2^32 - 1; the surface's source "
                          f"ids reach {int(surface_ids.min())} .. {int(surface_ids.max())}")
-    every = np.sort(np.concatenate([surface_ids.astype(np.int64)] + [g.ids.astype(np.int64) for g in groups]))
-    same = np.flatnonzero(every[1:] == every[:-1])
-    if len(same):
-        raise InputError(f"{source.name}: particle id {int(every[same[0]])} belongs to two particles (the surface's "
+    same = repeated_id([surface_ids] + [g.ids for g in groups])
+    if same is not None:
+        raise InputError(f"{source.name}: particle id {same} belongs to two particles (the surface's "
                          "and the groups' ids must all differ)")
     surface_bound = group_bound(source.surface_name, rest, opts)
     if surface_bound != rest.max_error:
