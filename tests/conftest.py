@@ -36,3 +36,29 @@ def example():
     """Every array of the bundled example (``positions`` [48, 1421, 3], ``faces``, ``times``, ...)."""
     with np.load(EXAMPLE) as d:
         return {k: d[k] for k in d.files}
+
+
+def written_minor(data: bytes) -> int:
+    """The Version_Minor a writer writes for ``data`` (spec section 2), found from its chunks
+    independently of the writer: 4 when an RBLK, PBLK or PGRP Positions has a nonzero Packing,
+    else 3 with PGRP chunks, else 2."""
+    import struct
+
+    from stretchskin.container import layout
+    at, packed, groups = layout.HEADER_SIZE, False, False
+    while at < len(data):
+        ctype, n = layout.CHUNK_HEAD.unpack_from(data, at)
+        p = data[at + 8:at + 8 + n]
+        if ctype == layout.RBLK:
+            packed |= any(p[21:24])
+        elif ctype == layout.PBLK:
+            packed |= any(p[4 + 21:4 + 24])
+        elif ctype == layout.PGRP:
+            groups = True
+            f = 16 + p[1]
+            for _ in range(2):                       # Ids, Attribute
+                f += 4 + struct.unpack_from("<I", p, f)[0]
+            if struct.unpack_from("<I", p, f)[0]:    # Positions: an RBLK payload
+                packed |= any(p[f + 4 + 21:f + 4 + 24])
+        at += layout.CHUNK_OVERHEAD + n
+    return 4 if packed else 3 if groups else 2

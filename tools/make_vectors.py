@@ -335,6 +335,102 @@ def rblk_with(data: bytes, values: np.ndarray, *, predictor=0, spatial=0, width=
     return replace_payload(data, layout.RBLK, head + zstd(planes.tobytes()), nth)
 
 
+def rblk_values(p: bytes, vertex_count: int) -> tuple[int, list[np.ndarray]]:
+    """(Block_Frames, the zigzagged values u of each plane, element order) of an RBLK payload."""
+    from stretchskin.common.packing import field_bytes, from_byte_planes, unpack_fields
+    _, n, _, _, _, widths, packing = layout.RBLK_HEAD.unpack_from(p)
+    escapes, at = (0, 0, 0), layout.RBLK_HEAD.size
+    if any(packing):
+        escapes, at = layout.RBLK_ESCAPES.unpack_from(p, at), at + layout.RBLK_ESCAPES.size
+    data = np.frombuffer(zstandard.ZstdDecompressor().decompress(p[at:]), np.uint8)
+    count, pos, out = vertex_count * n, 0, []
+    for w, b, m in zip(widths, packing, escapes):
+        if not b:
+            out.append(from_byte_planes(data[pos:], w, count))
+            pos += w * count
+            continue
+        nf = field_bytes(b, count)
+        u = unpack_fields(data[pos:pos + nf], b, count).astype(np.int64)
+        esc = u == (1 << b) - 1
+        u[esc] += from_byte_planes(data[pos + nf:], w, m)
+        out.append(u)
+        pos += nf + w * m
+    return n, out
+
+
+def packed_rblk(p: bytes, vertex_count: int, packing, *, values=None, escapes_delta=(0, 0, 0), extra=b"",
+                padding_bit=False) -> bytes:
+    """The RBLK payload ``p`` with its planes (or ``values``) recoded under ``packing`` (spec 15.2);
+    for faults: Escapes off by ``escapes_delta`` with ``extra`` bytes after the planes, and a padding
+    bit set in plane 0."""
+    from stretchskin.encoder.residual import _plane_bytes
+    first, n, step, predictor, spatial, *_ = layout.RBLK_HEAD.unpack_from(p)
+    planes = values if values is not None else rblk_values(p, vertex_count)[1]
+    widths, escapes, data = [], [], []
+    for c, (u, b) in enumerate(zip(planes, packing)):
+        w, m, d = _plane_bytes(np.asarray(u, dtype=np.uint64), b)
+        if padding_bit and c == 0:
+            d = bytearray(d)
+            used = (b * len(u)) % 8
+            assert b and used, "no padding bits in plane 0"
+            d[(b * len(u)) // 8] |= 0x80
+            d = bytes(d)
+        widths.append(w)
+        escapes.append(m + escapes_delta[c])
+        data.append(d)
+    head = layout.RBLK_HEAD.pack(first, n, step, predictor, spatial, bytes(widths), bytes(packing))
+    if any(packing):
+        head += layout.RBLK_ESCAPES.pack(*escapes)
+    return head + zstd(b"".join(data) + extra)
+
+
+def repacked(data: bytes, packings, minor: int) -> bytes:
+    """``data`` with its n-th RBLK recoded under ``packings[n]`` and Version_Minor ``minor``."""
+    nv = stretchskin.open(data).rig.vertex_count
+    for nth, packing in enumerate(packings):
+        data = replace_payload(data, layout.RBLK, packed_rblk(payload_of(data, layout.RBLK, nth), nv, packing), nth)
+    return set_bytes(data, 9, bytes([minor]))
+
+
+def packed_vector(scaled: bytes) -> bytes:
+    """residual-scaled with its three RBLKs recoded under chosen packings, and in the last block
+    plane 2 clipped to 0..3 under Packing 2, so that its escapes hold no bytes (Width 0)."""
+    data = repacked(scaled, [(1, 2, 4), (4, 0, 2), (2, 1, 2)], layout.VERSION_MINOR_PACKED)
+    nv = stretchskin.open(data).rig.vertex_count
+    p2 = payload_of(data, layout.RBLK, 2)
+    _, u = rblk_values(p2, nv)
+    u[2] = np.minimum(u[2], 3)
+    return replace_payload(data, layout.RBLK, packed_rblk(p2, nv, (2, 1, 2), values=u), 2)
+
+
+def packed_invalid(packed: bytes):
+    """Faults of packed planes (spec 15.2, 1.4), on the residual-packed vector."""
+    nv = stretchskin.open(packed).rig.vertex_count
+    p0 = payload_of(packed, layout.RBLK, 0)
+    n, u = rblk_values(p0, nv)
+    packing = tuple(layout.RBLK_HEAD.unpack_from(p0)[6])
+    width_of = lambda c: layout.RBLK_HEAD.unpack_from(p0)[5][c]  # noqa: E731
+    over = [v.copy() for v in u]
+    over[0][np.flatnonzero(over[0] >= 1)[:1]] = 0xFFFFFFFF + (1 << packing[0]) - 1      # escape x = 2^32 - 1
+    rblk = lambda **kw: replace_payload(packed, layout.RBLK, packed_rblk(p0, nv, packing, **kw))  # noqa: E731
+    edit = lambda fn: edit_rblk(packed, fn)  # noqa: E731
+    return [
+        ("rblk-packing", "RESERVED", "RBLK plane 0 Packing = 3", edit(lambda p: p.__setitem__(21, 3))),
+        ("rblk-escapes-short", "CORRUPT", "packed RBLK payload of 30 bytes (Escapes cut)",
+         replace_payload(packed, layout.RBLK, p0[:30])),
+        ("rblk-escapes-unpacked", "CORRUPT", "RBLK Escapes of a plane with Packing 0 is 1",
+         replace_payload(packed, layout.RBLK, packed_rblk(p0, nv, (packing[0], packing[1], 0), escapes_delta=(0, 0, 1),
+                                                          extra=b""))),
+        ("rblk-escapes-too-many", "CORRUPT", "RBLK Escapes of plane 0 is N n + 1",
+         edit(lambda p: p.__setitem__(slice(24, 28), struct.pack("<I", nv * n + 1)))),
+        ("rblk-escape-count", "CORRUPT", "RBLK Escapes of plane 0 is one more than its escape fields (sizes agree)",
+         rblk(escapes_delta=(1, 0, 0), extra=bytes(width_of(0)))),
+        ("rblk-padding", "CORRUPT", "RBLK plane 0: a bit after the last field is 1", rblk(padding_bit=True)),
+        ("rblk-escape-overflow", "CORRUPT", "RBLK plane 0: an escape gives a value of 2^32 or more",
+         rblk(values=over)),
+    ]
+
+
 def residual_invalid(res: bytes):
     """Faults of the residual layer, on the residual-split vector (2 blocks)."""
     rsdl = payload_of(res, layout.RSDL)
@@ -377,7 +473,6 @@ def residual_invalid(res: bytes):
         ("rblk-predictor", "RESERVED", "RBLK Predictor = 3", edit_rblk(res, lambda p: p.__setitem__(16, 3))),
         ("rblk-spatial", "RESERVED", "RBLK Spatial = 2", edit_rblk(res, lambda p: p.__setitem__(17, 2))),
         ("rblk-width", "CORRUPT", "RBLK plane 0 Width = 3", edit_rblk(res, lambda p: p.__setitem__(18, 3))),
-        ("rblk-reserved", "RESERVED", "RBLK Reserved byte = 1", edit_rblk(res, lambda p: p.__setitem__(21, 1))),
         ("rblk-zstd-size", "CORRUPT", "RBLK zstd frame declares one byte more than its planes",
          replace_payload(res, layout.RBLK, rblk[:layout.RBLK_HEAD.size]
                          + zstd(zstandard.ZstdDecompressor().decompress(rblk[layout.RBLK_HEAD.size:]) + b"\0"))),
@@ -930,6 +1025,12 @@ def build():
          "diagonal): OpenWorm rig with scale, 10 frames in 3 blocks, a bulge the skin cannot follow"),
         ("residual-outlier", residual_vector("residual-outlier", res_in), "0,2,3,5,6,8", "1.1 residual layer, bound 0.003 (about 1e-5 of "
          "the diagonal): OpenWorm rig, no scale, 9 frames in 3 blocks, one particle 40 units off the skin"),
+        ("residual-packed", packed_vector(residual_vector("residual-scaled", res_in)), "0,3,4,7,8,9",
+         "1.4 packed residual planes: residual-scaled with Packing (1, 2, 4), (4, 0, 2) and (2, 1, 2) in its 3 "
+         "blocks, escapes of 1 to 4 bytes, and in the last block a plane whose escapes hold no bytes (Width 0)"),
+        ("residual-unpacked", repacked(residual_vector("residual-outlier", res_in), [(0, 0, 0)] * 3,
+                                       layout.VERSION_MINOR), "0,2,3,5,6,8",
+         "1.2 byte planes only: residual-outlier with every plane as byte planes (4-byte values)"),
         ("bind-sequential", bind_with(minimal_b, np.arange(3), sequential=True), "all", "minimal with its bind pose "
          "coded by Draco's sequential mesh coder (one attributes decoder for both attributes)"),
         ("large-translation", large_translation(), "all", "the tolerance reproducer: 4 vertices about 4e3 from the "
@@ -955,7 +1056,10 @@ def build():
                      hashlib.sha256(data).hexdigest(), desc))
     multi = dict((n, d) for n, d, _, _ in valid)["sibernetic-split"]
     residual = dict((n, d) for n, d, _, _ in valid)["residual-split"]
-    invalid = (invalid_vectors(minimal_b, multi) + residual_invalid(residual) + zstd_invalid(minimal_b)
+    residual = repacked(residual, [(0, 0, 0)] * stretchskin.open(residual).header.block_count, layout.VERSION_MINOR)
+    packed = dict((n, d) for n, d, _, _ in valid)["residual-packed"]
+    invalid = (invalid_vectors(minimal_b, multi) + residual_invalid(residual) + packed_invalid(packed)
+               + zstd_invalid(minimal_b)
                + draco_versions(minimal_b) + groups_invalid(groups_b, implied_b))
     for name, code, desc, data in invalid + meta_invalid(minimal_b):
         files[f"invalid/{name}.ssk"] = data

@@ -56,16 +56,16 @@ def _same_frames(a, b) -> None:
 
 
 def upgrade(data: bytes) -> bytes:
-    """The bytes of ``data`` (a valid archive of version 1.0 to 1.3) as a current archive: 1.0 and
-    1.1 rewritten as 1.2, 1.2 and 1.3 as they are."""
+    """The bytes of ``data`` (a valid archive of version 1.0 to 1.4) as a current archive: 1.0 and
+    1.1 rewritten as 1.2, 1.2 to 1.4 as they are."""
     import stretchskin
     before = stretchskin.open(data, verify=True)
-    newest = layout.VERSION_MINOR_GROUPS
+    newest = layout.VERSION_MINOR_PACKED
     if before.version[1] > newest:
         raise InputError(f"upgrade: the archive is version 1.{before.version[1]}, newer than 1.{newest}: "
                          "it may hold what this version does not know, so it is not rewritten")
     if before.version[1] >= layout.VERSION_MINOR_CHECKSUM:
-        return bytes(data)              # 1.2 and 1.3 (particle groups) are current: nothing to rewrite
+        return bytes(data)              # 1.2 to 1.4 are current: nothing to rewrite
     dctx, cctx = zstandard.ZstdDecompressor(), zstd_compressor()
     parts = []
     for ref in before.chunks:

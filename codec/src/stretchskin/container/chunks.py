@@ -20,9 +20,13 @@ def zstd_compressor() -> zstandard.ZstdCompressor:
 
 
 def header(minor: int = layout.VERSION_MINOR) -> bytes:
-    """Signature, version and flags (spec section 2): Version_Minor 3 for a file with particle
-    groups, 2 for every other."""
+    """Signature, version and flags (spec section 2)."""
     return layout.SIGNATURE + layout.HEADER.pack(layout.VERSION_MAJOR, minor, 0)
+
+
+def is_packed(rblk_payload, at: int = 0) -> bool:
+    """Whether the RBLK payload starting at byte ``at`` has a packed plane (spec 15.2, 1.4)."""
+    return any(rblk_payload[at + 21:at + 24])
 
 
 def chunk(ctype: bytes, payload: bytes) -> bytes:
@@ -32,15 +36,20 @@ def chunk(ctype: bytes, payload: bytes) -> bytes:
 
 def assemble(fixed: list[tuple[bytes, bytes]], strm_head: bytes, blocks: list[tuple[int, int, bytes]],
              residual: tuple[bytes, list[bytes]] | None = None,
-             groups: tuple[list[bytes], list[list[bytes]]] | None = None) -> bytes:
+             groups: tuple[list[bytes], list[list[bytes]]] | None = None, packed_groups: bool = False) -> bytes:
     """The whole archive from the payloads before STRM (``[(type, payload)]`` in order), the STRM
     payload's fixed part and the blocks ``[(first_frame, frame_count, FBLK payload)]``: the
     block index gets each FBLK chunk's file offset (spec section 8). With ``residual`` =
     (RSDL payload, [RBLK payload per block]) the file has a residual layer: RSDL after STRM and
     each RBLK right after its FBLK (spec sections 3 and 15). With ``groups`` = ([PGRP payload],
     [[PBLK payload] per block]) it has particle groups: the PGRP chunks after RSDL, each block's
-    PBLK chunks right after its RBLK (spec section 16)."""
-    head = header(layout.VERSION_MINOR_GROUPS if groups else layout.VERSION_MINOR)
+    PBLK chunks right after its RBLK (spec section 16). Version_Minor (spec section 2): 4 when an
+    RBLK or PBLK payload, or a PGRP's Positions (``packed_groups``), has a packed plane, else 3
+    with particle groups, else 2."""
+    packed = residual is not None and (any(is_packed(p) for p in residual[1]) or (
+        bool(groups) and any(is_packed(p, layout.PBLK_HEAD.size) for per in groups[1] for p in per)))
+    head = header(layout.VERSION_MINOR_PACKED if packed or packed_groups else
+                  layout.VERSION_MINOR_GROUPS if groups else layout.VERSION_MINOR)
     before = b"".join(chunk(t, p) for t, p in fixed)
     rsdl = b"" if residual is None else chunk(layout.RSDL, residual[0])
     if groups and residual is None:

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..common.packing import field_bytes, from_byte_planes, padding_bits, unpack_fields
 from ..common.predict import unpredict, unpredict_frames, unspatial_frames, unzigzag
 from ..container import layout
 from ..errors import CorruptError, ReservedValueError
@@ -44,21 +45,36 @@ class ResidualHead:
     predictor: int
     spatial: int
     widths: tuple[int, int, int]
+    packing: tuple[int, int, int] = (0, 0, 0)
+    escapes: tuple[int, int, int] = (0, 0, 0)
 
     @property
     def dtype(self):
         """int32 holds every partial sum that the checks of steps 2 and 3 can meet when values
-        have at most 2 bytes (see common.predict); 4-byte values take int64."""
+        have at most 2 bytes, or 2 bytes plus a field's escape (see common.predict); 4-byte
+        values take int64."""
         return np.int32 if max(self.widths) <= 2 else np.int64
 
+    @property
+    def data_at(self) -> int:
+        """Where the zstd frame starts: after Escapes when some plane is packed."""
+        return layout.RBLK_HEAD.size + (layout.RBLK_ESCAPES.size if any(self.packing) else 0)
 
-def _rblk_head(head, length: int, offset: int, first_frame: int, frame_count: int, max_error: float) -> ResidualHead:
-    """Check the fields before the zstd frame (``head``: at least the payload's first 24 bytes,
+    def plane_sizes(self, vertex_count: int) -> list[int]:
+        """``S[c]``: the decompressed bytes of each plane."""
+        per_plane = vertex_count * self.frames
+        return [w * per_plane if not b else field_bytes(b, per_plane) + w * m
+                for w, b, m in zip(self.widths, self.packing, self.escapes)]
+
+
+def _rblk_head(head, length: int, offset: int, first_frame: int, frame_count: int, max_error: float,
+               vertex_count: int) -> ResidualHead:
+    """Check the fields before the zstd frame (``head``: at least the payload's first 36 bytes,
     or all of it; ``length``: the payload's length)."""
     h = layout.RBLK_HEAD
     if length < h.size:
         raise CorruptError(f"RBLK: expected at least {h.size} bytes, found {length}", offset=offset)
-    first, n, step, predictor, spatial, widths, reserved = h.unpack(head[:h.size])
+    first, n, step, predictor, spatial, widths, packing = h.unpack(head[:h.size])
     # "First_Frame MUST equal that of the FBLK it follows", "Block_Frames ... MUST equal"
     if first != first_frame or n != frame_count:
         raise CorruptError(f"RBLK: declares frames {first}+{n}, its FBLK {first_frame}+{frame_count}",
@@ -75,27 +91,79 @@ def _rblk_head(head, length: int, offset: int, first_frame: int, frame_count: in
         if w not in layout.PLANE_WIDTHS:
             raise CorruptError(f"RBLK: plane {c} has Width {w}, expected 0, 1, 2 or 4", offset=offset + 18 + c,
                                frame=first)
-    if reserved != bytes(len(reserved)):
-        raise ReservedValueError(f"RBLK: Reserved bytes must be 0, found {reserved.hex()}", offset=offset + 21,
-                                 frame=first)
-    return ResidualHead(first, n, step, predictor, spatial, tuple(widths))
+    for c, b in enumerate(packing):
+        if b not in layout.PACKINGS:
+            raise ReservedValueError(f"RBLK: plane {c} has Packing {b}, expected 0, 1, 2 or 4", offset=offset + 21 + c,
+                                     frame=first)
+    escapes = (0, 0, 0)
+    if any(packing):
+        e = layout.RBLK_ESCAPES
+        if length < h.size + e.size:
+            raise CorruptError(f"RBLK: a packed plane needs Escapes: expected at least {h.size + e.size} bytes, "
+                               f"found {length}", offset=offset, frame=first)
+        escapes = e.unpack(head[h.size:h.size + e.size])
+        for c, (b, m) in enumerate(zip(packing, escapes)):
+            # "M[c] ... MUST be 0 when Packing[c] is 0, and at most N n"
+            if (m and not b) or m > vertex_count * n:
+                raise CorruptError(f"RBLK: plane {c} (Packing {b}) declares {m} escapes, expected "
+                                   f"{'0' if not b else f'at most N n = {vertex_count * n}'}",
+                                   offset=offset + h.size + 4 * c, frame=first)
+    return ResidualHead(first, n, step, predictor, spatial, tuple(widths), tuple(packing), tuple(escapes))
+
+
+def _unescape(s: np.ndarray, x: np.ndarray | None, bits: int, expected: int, offset: int, first: int,
+              c: int) -> np.ndarray:
+    """u (int64) from the fields ``s`` and their escapes' values ``x`` (``None``: Width 0, all 0):
+    "a field s[k] = cap is an escape and gives u = cap + x" (spec 15.2). ``expected``: the
+    escapes ``s`` must hold (CORRUPT otherwise)."""
+    cap = (1 << bits) - 1
+    esc = s == cap
+    m = int(np.count_nonzero(esc))
+    if m != expected:
+        raise CorruptError(f"RBLK: plane {c} holds {m} escape fields, Escapes says {expected}", offset=offset,
+                           frame=first)
+    u = s.astype(np.int64)
+    if m and x is not None:
+        # "every cap + x MUST be below 2^32"
+        if int(x.max()) > 0xFFFFFFFF - cap:
+            raise CorruptError(f"RBLK: plane {c}: an escape gives {cap + int(x.max())}, not below 2^32",
+                               offset=offset, frame=first)
+        u[esc] += x
+    return u
+
+
+def _packed_plane(data, at: int, bits: int, width: int, escapes: int, count: int, offset: int, first: int,
+                  c: int) -> np.ndarray:
+    """u (int64, ``count`` elements) of a packed plane whose bytes start at ``at`` of ``data``."""
+    nf = field_bytes(bits, count)
+    fields = np.frombuffer(data, dtype=np.uint8, count=nf, offset=at)
+    # "the bits after the last field, up to the end of its byte, MUST be 0"
+    if padding_bits(fields, bits, count):
+        raise CorruptError(f"RBLK: plane {c}: the bits after the last field are not 0", offset=offset, frame=first)
+    x = None
+    if width:
+        x = from_byte_planes(np.frombuffer(data, dtype=np.uint8, count=width * escapes, offset=at + nf), width, escapes)
+    return _unescape(unpack_fields(fields, bits, count), x, bits, escapes, offset, first, c)
 
 
 def parse_rblk(payload, offset: int, first_frame: int, frame_count: int, vertex_count: int, max_error: float,
                limits: layout.Limits, minor: int) -> tuple[float, np.ndarray]:
     """(Step, q int32 or int64 [n, 3, N]) of one RBLK payload (spec 15.2) of a file of
     Version_Minor ``minor``, every constraint checked."""
-    head = _rblk_head(payload, len(payload), offset, first_frame, frame_count, max_error)
+    head = _rblk_head(payload, len(payload), offset, first_frame, frame_count, max_error, vertex_count)
     n, widths, first = head.frames, head.widths, head.first
     per_plane = vertex_count * n
-    at = layout.RBLK_HEAD.size
-    data = decompress_exact(payload[at:], sum(widths) * per_plane, offset + at, f"RBLK at frame {first}",
-                            limits, minor)
+    at = head.data_at
+    sizes = head.plane_sizes(vertex_count)
+    data = decompress_exact(payload[at:], sum(sizes), offset + at, f"RBLK at frame {first}", limits, minor)
     dtype = head.dtype
-    y = (np.empty if all(widths) else np.zeros)((n, 3, vertex_count), dtype=dtype)   # frame-major, storage order
-    at = 0
-    for c, w in enumerate(widths):
-        if w:
+    y = (np.empty if all(widths) and not any(head.packing) else np.zeros)((n, 3, vertex_count), dtype=dtype)
+    at = 0                                     # frame-major, storage order
+    for c, (w, b) in enumerate(zip(widths, head.packing)):
+        if b:
+            u = _packed_plane(data, at, b, w, head.escapes[c], per_plane, offset, first, c)
+            y[:, c, :] = unzigzag(u, dtype).reshape(vertex_count, n).T
+        elif w:
             # "Width[c] byte planes of N n bytes each: byte plane k holds byte k of every element",
             # element e n + f; a plane is decoded vertex-major and written frame-major into y
             planes = np.frombuffer(data, dtype=np.uint8, count=w * per_plane, offset=at).reshape(w, vertex_count, n)
@@ -109,7 +177,7 @@ def parse_rblk(payload, offset: int, first_frame: int, frame_count: int, vertex_
                 for k in range(1, w):
                     u |= planes[k].T.astype(dtype) << (8 * k)
                 y[:, c, :] = unzigzag(u, dtype)
-            at += w * per_plane
+        at += sizes[c]
     predictor = head.predictor
     return head.step, unpredict_frames(unspatial_frames(y, head.spatial, offset, first, predictor), predictor, offset,
                                        first)
@@ -122,13 +190,17 @@ def stream_rblk(src, offset: int, length: int, first_frame: int, frame_count: in
     slices of whole vertices, about :data:`stream.SLICE_VALUES` values each: every value is checked as
     :func:`parse_rblk` checks it, only frames ``lo:hi`` are kept. The byte planes of a plane lie
     ``N n`` bytes apart in the frame, so each has its own decompressor, advanced to its start
-    and read in lockstep with the others; Spatial 1 carries the previous vertex's row of ``n``
-    values from one slice to the next."""
-    at = layout.RBLK_HEAD.size
-    head = _rblk_head(bytes(src.read(offset, min(length, at))), length, offset, first_frame, frame_count, max_error)
+    and read in lockstep with the others (a packed plane: one for its fields, one per byte plane
+    of its escape list, read as far as the slice's escapes go); Spatial 1 carries the previous
+    vertex's row of ``n`` values from one slice to the next."""
+    e_size = layout.RBLK_HEAD.size + layout.RBLK_ESCAPES.size
+    head = _rblk_head(bytes(src.read(offset, min(length, e_size))), length, offset, first_frame, frame_count,
+                      max_error, vertex_count)
+    at = head.data_at
     n, first = head.frames, head.first
     per_plane = vertex_count * n
-    expected, where = sum(head.widths) * per_plane, f"RBLK at frame {first}"
+    sizes = head.plane_sizes(vertex_count)
+    expected, where = sum(sizes), f"RBLK at frame {first}"
     check_frame(src, offset + at, length - at, expected, where, limits, minor)
 
     def reader(skip):
@@ -137,18 +209,43 @@ def stream_rblk(src, offset: int, length: int, first_frame: int, frame_count: in
         return r
 
     out = np.zeros((hi - lo, 3, vertex_count), dtype=head.dtype)
-    rows = max(1, stream.SLICE_VALUES // n)
-    done, last = 0, None                       # byte planes before plane c; the reader at the frame's end
-    for c, w in enumerate(head.widths):
-        if not w:
+    rows = max(8, (stream.SLICE_VALUES // n) // 8 * 8)     # a multiple of 8: packed slices end on a byte
+    start, last = 0, None                      # the plane's first byte in the frame; the reader at its end
+    for c, (w, bits) in enumerate(zip(head.widths, head.packing)):
+        if not sizes[c]:
+            start += sizes[c]
             continue
-        readers = [reader((done + k) * per_plane) for k in range(w)]
+        if bits:
+            fields = reader(start)
+            escapes = [reader(start + field_bytes(bits, per_plane) + k * head.escapes[c]) for k in range(w)]
+            cap, seen = (1 << bits) - 1, 0
+        else:
+            readers = [reader(start + k * per_plane) for k in range(w)]
         carry = np.zeros(n, dtype=np.int64)        # y of the previous vertex (spatial running sum)
         for e in range(0, vertex_count, rows):
             k = min(rows, vertex_count - e)
-            u = np.zeros((k, n), dtype=np.int64)
-            for b, r in enumerate(readers):
-                u |= np.frombuffer(r.read(k * n), dtype=np.uint8).reshape(k, n).astype(np.int64) << (8 * b)
+            if bits:
+                count = k * n
+                raw = np.frombuffer(fields.read(field_bytes(bits, count)), dtype=np.uint8)
+                if e + k == vertex_count and padding_bits(raw, bits, count):
+                    raise CorruptError(f"RBLK: plane {c}: the bits after the last field are not 0", offset=offset,
+                                       frame=first)
+                s = unpack_fields(raw, bits, count)
+                m = int(np.count_nonzero(s == cap))
+                if seen + m > head.escapes[c]:
+                    raise CorruptError(f"RBLK: plane {c} holds more than {head.escapes[c]} escape fields, "
+                                       "the number Escapes says", offset=offset, frame=first)
+                x = None
+                if w:
+                    x = np.zeros(m, dtype=np.int64)
+                    for b, r in enumerate(escapes):
+                        x |= np.frombuffer(r.read(m), dtype=np.uint8).astype(np.int64) << (8 * b)
+                u = _unescape(s, x, bits, m, offset, first, c).reshape(k, n)
+                seen += m
+            else:
+                u = np.zeros((k, n), dtype=np.int64)
+                for b, r in enumerate(readers):
+                    u |= np.frombuffer(r.read(k * n), dtype=np.uint8).reshape(k, n).astype(np.int64) << (8 * b)
             y = unzigzag(u)
             if head.spatial == layout.SPATIAL_PREVIOUS:
                 y[0] += carry
@@ -161,8 +258,11 @@ def stream_rblk(src, offset: int, length: int, first_frame: int, frame_count: in
                                        "beyond 2^30", offset=offset, frame=first + int(f))
             q = unpredict(y[None], head.predictor, offset, first, "RBLK", plane=c, element=e)[0]
             out[:, c, e:e + k] = q[:, lo:hi].T
-        done += w
-        last = readers[-1]
+        if bits and seen != head.escapes[c]:
+            raise CorruptError(f"RBLK: plane {c} holds {seen} escape fields, Escapes says {head.escapes[c]}",
+                               offset=offset, frame=first)
+        last = (escapes[-1] if bits and w else fields) if bits else readers[-1]
+        start += sizes[c]
     if last is None:                           # no plane has bytes: the frame is read for its checksum
         last = reader(0)
     last.finish()

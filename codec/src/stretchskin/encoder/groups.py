@@ -15,7 +15,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..container import layout
-from ..container.chunks import zstd_compressor
+from ..container.chunks import is_packed, zstd_compressor
 from ..decode.groups import parse_pgrp, read_positions
 from ..decode.skinning import ResidualPrediction
 from ..errors import InputError
@@ -139,6 +139,7 @@ class EncodedGroup:
     payload: bytes
     rest: np.ndarray | None            # float32 [G, 3] (moving groups)
     weights: tuple | None              # (indices [G, K], weights float64 [G, K])
+    packed: bool = False               # its Positions have a packed plane (spec 15.2, version 1.4)
 
     @property
     def moving(self) -> bool:
@@ -179,7 +180,7 @@ def encode_group(group: GroupSource, index: int, rig: Rig, max_error: float, *, 
     g = parse_pgrp(memoryview(payload), 0, index, rig.vertex_count, rig.bone_count, max_error, layout.HARD_LIMITS,
                    layout.VERSION_MINOR_GROUPS)
     return EncodedGroup(group.name, kind, index, group.count, float(max_error), payload,
-                        g.positions if g.moving else None, g.weights)
+                        g.positions if g.moving else None, g.weights, is_packed(positions))
 
 
 def pblk_coder(group: EncodedGroup, bone_count: int) -> ResidualCoder:

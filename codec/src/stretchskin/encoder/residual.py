@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..common.packing import byte_planes, pack_fields
 from ..common.predict import residuals, spatial_residuals, zigzag
 from ..container import layout
 from ..container.chunks import zstd_compressor
@@ -45,18 +46,33 @@ def step_for(max_error: float, rest_magnitude: float, positions_magnitude: float
     return step
 
 
-def _planes(q3: np.ndarray, predictor: int, spatial: int) -> tuple[list[int], bytes]:
-    """Widths and the concatenated planes of the integers [3, N, n] under one mode, each plane
-    split into its byte planes (spec 15.2; measured in tools/measure_residual.py)."""
-    u = zigzag(spatial_residuals(residuals(q3, predictor), spatial))
-    widths, data = [], []
-    for plane in u:
-        w = plane_width(int(plane.max(initial=0)))
+def _plane_bytes(plane: np.ndarray, bits: int) -> tuple[int, int, bytes]:
+    """(Width, escapes, bytes) of one plane of zigzagged values under Packing ``bits`` (spec 15.2)."""
+    values = plane.reshape(-1)
+    if not bits:
+        w = plane_width(int(values.max(initial=0)))
+        return w, 0, byte_planes(values, w)
+    cap = (1 << bits) - 1
+    esc = values >= cap
+    x = values[esc] - cap
+    w = plane_width(int(x.max(initial=0)))
+    return w, int(np.count_nonzero(esc)), pack_fields(np.minimum(values, cap), bits) + byte_planes(x, w)
+
+
+def _zigzagged(q3: np.ndarray, predictor: int, spatial: int) -> np.ndarray:
+    return zigzag(spatial_residuals(residuals(q3, predictor), spatial))
+
+
+def _planes(q3: np.ndarray, predictor: int, spatial: int, packing=(0, 0, 0)) -> tuple[list[int], list[int], bytes]:
+    """Widths, escape counts and the concatenated planes of the integers [3, N, n] under one mode
+    and ``packing`` (spec 15.2; measured in tools/measure_residual.py)."""
+    widths, escapes, data = [], [], []
+    for plane, bits in zip(_zigzagged(q3, predictor, spatial), packing):
+        w, m, b = _plane_bytes(plane, bits)
         widths.append(w)
-        if w:
-            values = np.ascontiguousarray(plane).astype(f"<u{w}").reshape(-1)
-            data.append(np.ascontiguousarray(values.view(np.uint8).reshape(-1, w).T).tobytes())
-    return widths, b"".join(data)
+        escapes.append(m)
+        data.append(b)
+    return widths, escapes, b"".join(data)
 
 
 @dataclass
@@ -66,11 +82,16 @@ class ResidualStats:
     max_abs_residual: float = 0.0          # the largest |x - P| (the skin's error, per coordinate)
     bytes: int = 0
     modes: dict = field(default_factory=dict)
+    packed: bool = False                   # some plane is packed (the file is then of version 1.4)
+    packings: dict = field(default_factory=dict)
 
     def merge(self, other: "ResidualStats") -> None:
         """Add the statistics of other blocks of the same archive."""
         self.bytes += other.bytes
         self.max_abs_residual = max(self.max_abs_residual, other.max_abs_residual)
+        self.packed = self.packed or other.packed
+        for p, n in other.packings.items():
+            self.packings[p] = self.packings.get(p, 0) + n
         for mode, n in other.modes.items():
             self.modes[mode] = self.modes.get(mode, 0) + n
 
@@ -115,15 +136,20 @@ class ResidualCoder:
             raise AssertionError(f"residual layer: frame {first + f} vertex {i} decodes {abs(decoded[f, i, c] - x_in[f, i, c])!r} "
                                  f"from the input, beyond {e!r}")
         q3 = np.ascontiguousarray(q.transpose(1, 2, 0))                      # 3, N (storage order), n
-        predictor, spatial = self._choose(q3)
-        widths, data = _planes(q3, predictor, spatial)
+        predictor, spatial, packing = self._choose(q3)
+        widths, escapes, data = _planes(q3, predictor, spatial, packing)
         n = x.shape[0]
-        head = self.prefix + layout.RBLK_HEAD.pack(first, n, step, predictor, spatial, bytes(widths), b"\0\0\0")
+        head = self.prefix + layout.RBLK_HEAD.pack(first, n, step, predictor, spatial, bytes(widths), bytes(packing))
+        if any(packing):
+            head += layout.RBLK_ESCAPES.pack(*escapes)
+            self.stats.packed = True
         st = self.stats
         st.max_abs_residual = max(st.max_abs_residual, float(np.abs(r).max(initial=0)))
         if self.measure is not None:
             self.measure.add(x_in, decoded)
         st.modes[(predictor, spatial)] = st.modes.get((predictor, spatial), 0) + 1
+        for bits in packing:
+            st.packings[bits] = st.packings.get(bits, 0) + 1
         return self._compress(head, data), decoded
 
     def _compress(self, head: bytes, data: bytes) -> Future:
@@ -155,18 +181,24 @@ class ResidualCoder:
             self._pool = None
 
     @staticmethod
-    def _choose(q3: np.ndarray) -> tuple[int, int]:
-        """The (Predictor, Spatial) whose planes compress smallest at :data:`TRIAL_LEVEL`, tried
-        on :data:`TRIAL_SLABS` runs of consecutive vertices (storage order) when the block is
-        large: a quarter of the work for the same choice (measured in tools/measure_residual.py)."""
+    def _choose(q3: np.ndarray) -> tuple[int, int, tuple[int, int, int]]:
+        """The (Predictor, Spatial) whose planes compress smallest at :data:`TRIAL_LEVEL`, then
+        for each plane the Packing that compresses it smallest, tried on :data:`TRIAL_SLABS`
+        runs of consecutive vertices (storage order) when the block is large: a quarter of the
+        work for the same choice (measured in tools/measure_residual.py)."""
         import zstandard
         if not q3.any():
-            return layout.PREDICTOR_NONE, layout.SPATIAL_NONE
+            return layout.PREDICTOR_NONE, layout.SPATIAL_NONE, (0, 0, 0)
         n_vertices = q3.shape[1]
         if q3.size > TRIAL_FULL_VALUES and n_vertices >= 4 * TRIAL_SLABS:
             width = n_vertices // (4 * TRIAL_SLABS)
             starts = np.linspace(0, n_vertices - width, TRIAL_SLABS).astype(int)
             q3 = np.concatenate([q3[:, a:a + width] for a in starts], axis=1)
         trial = zstandard.ZstdCompressor(level=TRIAL_LEVEL)
-        sizes = {mode: len(trial.compress(_planes(q3, *mode)[1])) for mode in MODES}
-        return min(MODES, key=lambda mode: (sizes[mode], mode))
+        sizes = {mode: len(trial.compress(_planes(q3, *mode)[2])) for mode in MODES}
+        mode = min(MODES, key=lambda m: (sizes[m], m))
+        packing = []
+        for plane in _zigzagged(q3, *mode):
+            cost = {bits: len(trial.compress(_plane_bytes(plane, bits)[2])) for bits in layout.PACKINGS}
+            packing.append(min(layout.PACKINGS, key=lambda b: (cost[b], b)))
+        return mode[0], mode[1], tuple(packing)

@@ -226,7 +226,8 @@ class ArchiveWriter:
             return assemble(fixed, head, self._blocks)
         groups = ([g.payload for g in self.groups], self._group_residuals) if self.groups else None
         return assemble(fixed, head, self._blocks, residual=(payloads.rsdl_payload(self.residual.max_error),
-                                                             self._residuals), groups=groups)
+                                                             self._residuals), groups=groups,
+                        packed_groups=any(g.packed for g in self.groups))
 
 
 @dataclass
