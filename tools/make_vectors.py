@@ -343,18 +343,18 @@ def rblk_values(p: bytes, vertex_count: int) -> tuple[int, list[np.ndarray]]:
     if any(packing):
         escapes, at = layout.RBLK_ESCAPES.unpack_from(p, at), at + layout.RBLK_ESCAPES.size
     data = np.frombuffer(zstandard.ZstdDecompressor().decompress(p[at:]), np.uint8)
-    count, pos, out = vertex_count * n, 0, []
-    for w, b, m in zip(widths, packing, escapes):
+    count = vertex_count * n
+    main = [w * count if not b else field_bytes(b, count) for w, b in zip(widths, packing)]
+    pos, lists, out = 0, sum(main), []          # the main parts, then the escape lists (spec 15.2)
+    for w, b, m, size in zip(widths, packing, escapes, main):
         if not b:
             out.append(from_byte_planes(data[pos:], w, count))
-            pos += w * count
-            continue
-        nf = field_bytes(b, count)
-        u = unpack_fields(data[pos:pos + nf], b, count).astype(np.int64)
-        esc = u == (1 << b) - 1
-        u[esc] += from_byte_planes(data[pos + nf:], w, m)
-        out.append(u)
-        pos += nf + w * m
+        else:
+            u = unpack_fields(data[pos:pos + size], b, count).astype(np.int64)
+            u[u == (1 << b) - 1] += from_byte_planes(data[lists:], w, m)
+            out.append(u)
+            lists += w * m
+        pos += size
     return n, out
 
 
@@ -363,25 +363,24 @@ def packed_rblk(p: bytes, vertex_count: int, packing, *, values=None, escapes_de
     """The RBLK payload ``p`` with its planes (or ``values``) recoded under ``packing`` (spec 15.2);
     for faults: Escapes off by ``escapes_delta`` with ``extra`` bytes after the planes, and a padding
     bit set in plane 0."""
-    from stretchskin.encoder.residual import _plane_bytes
+    from stretchskin.encoder.residual import _plane_bytes, planes_data
     first, n, step, predictor, spatial, *_ = layout.RBLK_HEAD.unpack_from(p)
     planes = values if values is not None else rblk_values(p, vertex_count)[1]
-    widths, escapes, data = [], [], []
+    parts = []
     for c, (u, b) in enumerate(zip(planes, packing)):
-        w, m, d = _plane_bytes(np.asarray(u, dtype=np.uint64), b)
+        w, m, main, lst = _plane_bytes(np.asarray(u, dtype=np.uint64), b)
         if padding_bit and c == 0:
-            d = bytearray(d)
             used = (b * len(u)) % 8
             assert b and used, "no padding bits in plane 0"
-            d[(b * len(u)) // 8] |= 0x80
-            d = bytes(d)
-        widths.append(w)
-        escapes.append(m + escapes_delta[c])
-        data.append(d)
+            main = bytearray(main)
+            main[(b * len(u)) // 8] |= 0x80
+            main = bytes(main)
+        parts.append((w, m + escapes_delta[c], main, lst))
+    widths, escapes, data = planes_data(parts)
     head = layout.RBLK_HEAD.pack(first, n, step, predictor, spatial, bytes(widths), bytes(packing))
     if any(packing):
         head += layout.RBLK_ESCAPES.pack(*escapes)
-    return head + zstd(b"".join(data) + extra)
+    return head + zstd(data + extra)
 
 
 def repacked(data: bytes, packings, minor: int) -> bytes:

@@ -60,11 +60,15 @@ class ResidualHead:
         """Where the zstd frame starts: after Escapes when some plane is packed."""
         return layout.RBLK_HEAD.size + (layout.RBLK_ESCAPES.size if any(self.packing) else 0)
 
-    def plane_sizes(self, vertex_count: int) -> list[int]:
-        """``S[c]``: the decompressed bytes of each plane."""
+    def parts(self, vertex_count: int) -> tuple[list[int], list[int], int]:
+        """(where each plane's main part starts in Data, where its escape list starts, Data's
+        size): the main parts in plane order, then the escape lists (spec 15.2)."""
         per_plane = vertex_count * self.frames
-        return [w * per_plane if not b else field_bytes(b, per_plane) + w * m
-                for w, b, m in zip(self.widths, self.packing, self.escapes)]
+        main = [w * per_plane if not b else field_bytes(b, per_plane) for w, b in zip(self.widths, self.packing)]
+        lists = [w * m if b else 0 for w, b, m in zip(self.widths, self.packing, self.escapes)]
+        main_at = [sum(main[:c]) for c in range(3)]
+        list_at = [sum(main) + sum(lists[:c]) for c in range(3)]
+        return main_at, list_at, sum(main) + sum(lists)
 
 
 def _rblk_head(head, length: int, offset: int, first_frame: int, frame_count: int, max_error: float,
@@ -132,9 +136,10 @@ def _unescape(s: np.ndarray, x: np.ndarray | None, bits: int, expected: int, off
     return u
 
 
-def _packed_plane(data, at: int, bits: int, width: int, escapes: int, count: int, offset: int, first: int,
-                  c: int) -> np.ndarray:
-    """u (int64, ``count`` elements) of a packed plane whose bytes start at ``at`` of ``data``."""
+def _packed_plane(data, at: int, list_at: int, bits: int, width: int, escapes: int, count: int, offset: int,
+                  first: int, c: int) -> np.ndarray:
+    """u (int64, ``count`` elements) of a packed plane whose fields start at ``at`` of ``data``
+    and its escape list at ``list_at``."""
     nf = field_bytes(bits, count)
     fields = np.frombuffer(data, dtype=np.uint8, count=nf, offset=at)
     # "the bits after the last field, up to the end of its byte, MUST be 0"
@@ -142,7 +147,7 @@ def _packed_plane(data, at: int, bits: int, width: int, escapes: int, count: int
         raise CorruptError(f"RBLK: plane {c}: the bits after the last field are not 0", offset=offset, frame=first)
     x = None
     if width:
-        x = from_byte_planes(np.frombuffer(data, dtype=np.uint8, count=width * escapes, offset=at + nf), width, escapes)
+        x = from_byte_planes(np.frombuffer(data, dtype=np.uint8, count=width * escapes, offset=list_at), width, escapes)
     return _unescape(unpack_fields(fields, bits, count), x, bits, escapes, offset, first, c)
 
 
@@ -154,14 +159,14 @@ def parse_rblk(payload, offset: int, first_frame: int, frame_count: int, vertex_
     n, widths, first = head.frames, head.widths, head.first
     per_plane = vertex_count * n
     at = head.data_at
-    sizes = head.plane_sizes(vertex_count)
-    data = decompress_exact(payload[at:], sum(sizes), offset + at, f"RBLK at frame {first}", limits, minor)
+    main_at, list_at, size = head.parts(vertex_count)
+    data = decompress_exact(payload[at:], size, offset + at, f"RBLK at frame {first}", limits, minor)
     dtype = head.dtype
     y = (np.empty if all(widths) and not any(head.packing) else np.zeros)((n, 3, vertex_count), dtype=dtype)
-    at = 0                                     # frame-major, storage order
-    for c, (w, b) in enumerate(zip(widths, head.packing)):
+    for c, (w, b) in enumerate(zip(widths, head.packing)):    # y: frame-major, storage order
+        at = main_at[c]
         if b:
-            u = _packed_plane(data, at, b, w, head.escapes[c], per_plane, offset, first, c)
+            u = _packed_plane(data, at, list_at[c], b, w, head.escapes[c], per_plane, offset, first, c)
             y[:, c, :] = unzigzag(u, dtype).reshape(vertex_count, n).T
         elif w:
             # "Width[c] byte planes of N n bytes each: byte plane k holds byte k of every element",
@@ -177,7 +182,6 @@ def parse_rblk(payload, offset: int, first_frame: int, frame_count: int, vertex_
                 for k in range(1, w):
                     u |= planes[k].T.astype(dtype) << (8 * k)
                 y[:, c, :] = unzigzag(u, dtype)
-        at += sizes[c]
     predictor = head.predictor
     return head.step, unpredict_frames(unspatial_frames(y, head.spatial, offset, first, predictor), predictor, offset,
                                        first)
@@ -199,8 +203,8 @@ def stream_rblk(src, offset: int, length: int, first_frame: int, frame_count: in
     at = head.data_at
     n, first = head.frames, head.first
     per_plane = vertex_count * n
-    sizes = head.plane_sizes(vertex_count)
-    expected, where = sum(sizes), f"RBLK at frame {first}"
+    main_at, list_at, expected = head.parts(vertex_count)
+    where = f"RBLK at frame {first}"
     check_frame(src, offset + at, length - at, expected, where, limits, minor)
 
     def reader(skip):
@@ -210,17 +214,16 @@ def stream_rblk(src, offset: int, length: int, first_frame: int, frame_count: in
 
     out = np.zeros((hi - lo, 3, vertex_count), dtype=head.dtype)
     rows = max(8, (stream.SLICE_VALUES // n) // 8 * 8)     # a multiple of 8: packed slices end on a byte
-    start, last = 0, None                      # the plane's first byte in the frame; the reader at its end
+    ends = []                                  # readers that end a part, for the frame's end
     for c, (w, bits) in enumerate(zip(head.widths, head.packing)):
-        if not sizes[c]:
-            start += sizes[c]
+        if not (w or bits):
             continue
         if bits:
-            fields = reader(start)
-            escapes = [reader(start + field_bytes(bits, per_plane) + k * head.escapes[c]) for k in range(w)]
+            fields = reader(main_at[c])
+            escapes = [reader(list_at[c] + k * head.escapes[c]) for k in range(w)]
             cap, seen = (1 << bits) - 1, 0
         else:
-            readers = [reader(start + k * per_plane) for k in range(w)]
+            readers = [reader(main_at[c] + k * per_plane) for k in range(w)]
         carry = np.zeros(n, dtype=np.int64)        # y of the previous vertex (spatial running sum)
         for e in range(0, vertex_count, rows):
             k = min(rows, vertex_count - e)
@@ -261,9 +264,8 @@ def stream_rblk(src, offset: int, length: int, first_frame: int, frame_count: in
         if bits and seen != head.escapes[c]:
             raise CorruptError(f"RBLK: plane {c} holds {seen} escape fields, Escapes says {head.escapes[c]}",
                                offset=offset, frame=first)
-        last = (escapes[-1] if bits and w else fields) if bits else readers[-1]
-        start += sizes[c]
-    if last is None:                           # no plane has bytes: the frame is read for its checksum
-        last = reader(0)
+        ends += [fields] + escapes[-1:] if bits else readers[-1:]
+    # the reader that ended at the frame's end (the last escape list's, else the last main part's)
+    last = next((r for r in ends if r.left == 0), None) or reader(0)
     last.finish()
     return head.step, out

@@ -46,33 +46,34 @@ def step_for(max_error: float, rest_magnitude: float, positions_magnitude: float
     return step
 
 
-def _plane_bytes(plane: np.ndarray, bits: int) -> tuple[int, int, bytes]:
-    """(Width, escapes, bytes) of one plane of zigzagged values under Packing ``bits`` (spec 15.2)."""
+def _plane_bytes(plane: np.ndarray, bits: int) -> tuple[int, int, bytes, bytes]:
+    """(Width, escapes, main part, escape list) of one plane of zigzagged values under Packing
+    ``bits`` (spec 15.2)."""
     values = plane.reshape(-1)
     if not bits:
         w = plane_width(int(values.max(initial=0)))
-        return w, 0, byte_planes(values, w)
+        return w, 0, byte_planes(values, w), b""
     cap = (1 << bits) - 1
     esc = values >= cap
     x = values[esc] - cap
     w = plane_width(int(x.max(initial=0)))
-    return w, int(np.count_nonzero(esc)), pack_fields(np.minimum(values, cap), bits) + byte_planes(x, w)
+    return w, int(np.count_nonzero(esc)), pack_fields(np.minimum(values, cap), bits), byte_planes(x, w)
 
 
 def _zigzagged(q3: np.ndarray, predictor: int, spatial: int) -> np.ndarray:
     return zigzag(spatial_residuals(residuals(q3, predictor), spatial))
 
 
+def planes_data(planes) -> tuple[list[int], list[int], bytes]:
+    """Widths, escape counts and Data (the main parts, then the escape lists: spec 15.2) of the
+    :func:`_plane_bytes` of each plane."""
+    return [p[0] for p in planes], [p[1] for p in planes], b"".join(p[2] for p in planes) + b"".join(p[3] for p in planes)
+
+
 def _planes(q3: np.ndarray, predictor: int, spatial: int, packing=(0, 0, 0)) -> tuple[list[int], list[int], bytes]:
-    """Widths, escape counts and the concatenated planes of the integers [3, N, n] under one mode
-    and ``packing`` (spec 15.2; measured in tools/measure_residual.py)."""
-    widths, escapes, data = [], [], []
-    for plane, bits in zip(_zigzagged(q3, predictor, spatial), packing):
-        w, m, b = _plane_bytes(plane, bits)
-        widths.append(w)
-        escapes.append(m)
-        data.append(b)
-    return widths, escapes, b"".join(data)
+    """Widths, escape counts and Data of the integers [3, N, n] under one mode and ``packing``
+    (spec 15.2; measured in tools/measure_residual.py)."""
+    return planes_data([_plane_bytes(plane, bits) for plane, bits in zip(_zigzagged(q3, predictor, spatial), packing)])
 
 
 @dataclass
@@ -195,10 +196,15 @@ class ResidualCoder:
             starts = np.linspace(0, n_vertices - width, TRIAL_SLABS).astype(int)
             q3 = np.concatenate([q3[:, a:a + width] for a in starts], axis=1)
         trial = zstandard.ZstdCompressor(level=TRIAL_LEVEL)
-        sizes = {mode: len(trial.compress(_planes(q3, *mode)[2])) for mode in MODES}
-        mode = min(MODES, key=lambda m: (sizes[m], m))
-        packing = []
-        for plane in _zigzagged(q3, *mode):
-            cost = {bits: len(trial.compress(_plane_bytes(plane, bits)[2])) for bits in layout.PACKINGS}
-            packing.append(min(layout.PACKINGS, key=lambda b: (cost[b], b)))
-        return mode[0], mode[1], tuple(packing)
+        best = None
+        for mode in MODES:
+            size, packing = 0, []
+            for plane in _zigzagged(q3, *mode):
+                cost = {bits: len(trial.compress(b"".join(_plane_bytes(plane, bits)[2:]))) for bits in layout.PACKINGS}
+                bits = min(layout.PACKINGS, key=lambda b: (cost[b], b))
+                size += cost[bits]
+                packing.append(bits)
+            if best is None or size < best[0]:
+                best = (size, mode, tuple(packing))
+        _, mode, packing = best
+        return mode[0], mode[1], packing
