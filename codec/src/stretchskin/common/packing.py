@@ -39,15 +39,23 @@ def pack_fields(s: np.ndarray, bits: int) -> bytes:
     return out.tobytes()
 
 
+def _table(bits: int) -> np.ndarray:
+    """[256] little-endian integers of ``8 / bits`` bytes: byte ``k`` of entry ``v`` is field ``k`` of
+    the byte value ``v``, so that ``table[data].view(np.uint8)`` unpacks ``data``."""
+    v = np.arange(256, dtype=np.uint64)
+    per = 8 // bits
+    entry = sum(((v >> np.uint64(bits * k)) & np.uint64((1 << bits) - 1)) << np.uint64(8 * k) for k in range(per))
+    return entry.astype(f"<u{per}")
+
+
+_TABLES = {bits: _table(bits) for bits in (2, 4)}
+
+
 def unpack_fields(data: np.ndarray, bits: int, count: int) -> np.ndarray:
     """The first ``count`` ``bits``-bit fields of the bytes ``data`` (uint8), as uint8."""
-    if bits == 8:
-        return data[:count]
     if bits == 1:
         return np.unpackbits(data, bitorder="little", count=count)
-    per = 8 // bits
-    shifts = np.arange(0, 8, bits, dtype=np.uint8)
-    return ((data[:, None] >> shifts[None]) & np.uint8((1 << bits) - 1)).reshape(-1)[:count]
+    return _TABLES[bits][data].view(np.uint8)[:count]
 
 
 def padding_bits(data: np.ndarray, bits: int, count: int) -> int:

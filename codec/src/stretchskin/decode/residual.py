@@ -126,7 +126,7 @@ def _unescape(s: np.ndarray, x: np.ndarray | None, bits: int, expected: int, off
     if m != expected:
         raise CorruptError(f"RBLK: plane {c} holds {m} escape fields, Escapes says {expected}", offset=offset,
                            frame=first)
-    u = s.astype(np.int64)
+    u = s.astype(np.int64 if x is not None and x.size and int(x.max()) > 0xFFFF else np.int32)
     if m and x is not None:
         # "every cap + x MUST be below 2^32"
         if int(x.max()) > 0xFFFFFFFF - cap:
