@@ -118,3 +118,38 @@ def test_a_bound_below_float32_resolution_is_refused(example):
     x = example["positions"][:4].astype(np.float32) + 1e6          # coordinates near 1e6: ulp 0.06
     with pytest.raises(InputError, match="float32"):
         encode(x, example["faces"], max_error=1e-3)
+
+
+@pytest.mark.parametrize("bits", [1, 2, 4])
+@pytest.mark.parametrize("count", [1, 7, 8, 9, 1000])
+def test_packed_fields_round_trip(bits, count):
+    from stretchskin.common.packing import field_bytes, pack_fields, padding_bits, unpack_fields
+    rng = np.random.default_rng(bits * 1000 + count)
+    s = rng.integers(0, 1 << bits, count).astype(np.uint8)
+    packed = np.frombuffer(pack_fields(s, bits), np.uint8)
+    assert len(packed) == field_bytes(bits, count) == -(-bits * count // 8)
+    np.testing.assert_array_equal(unpack_fields(packed, bits, count), s)
+    assert padding_bits(packed, bits, count) == 0
+    # the element with the lower index is in the lower bits (spec 15.2), bit by bit
+    bit_stream = np.unpackbits(packed, bitorder="little")
+    fields = (bit_stream[:bits * count].reshape(count, bits) << np.arange(bits)).sum(axis=1)
+    np.testing.assert_array_equal(fields, s)
+
+
+@pytest.mark.parametrize("name", ["pcow", "chickenCrossing"])
+def test_packed_planes_make_a_smaller_archive_within_the_bound(shared, name, monkeypatch):
+    """At 1e-3 of the diagonal most residual integers are a few steps: packed planes (1.4) make
+    the residual (and the archive) smaller than byte planes alone (1.2), and every coordinate
+    stays within the bound."""
+    x, faces = load(shared, name)
+    packed = encode(x, faces, max_error_rel=1e-3)
+    monkeypatch.setattr(layout, "PACKINGS", (0,))          # the encoder may only write byte planes
+    plain = encode(x, faces, max_error_rel=1e-3)
+    monkeypatch.undo()
+    assert written_minor(plain.data) == 2 and written_minor(packed.data) == 4
+    assert packed.report["residual_bytes"] < 0.95 * plain.report["residual_bytes"]
+    assert len(packed.data) < len(plain.data)
+    assert packed.report["residual_packings"].keys() - {"0"}
+    for result in (packed, plain):
+        a = stretchskin.open(result.data)
+        assert np.abs(a.frames().astype(np.float64) - x.astype(np.float64)).max() <= a.max_error

@@ -4,10 +4,19 @@ predictor, the plane layout and a float prediction in time, on the shared data.
     python tools/measure_residual.py                 # print the table
     python tools/measure_residual.py --update-spec   # and write it into format-spec/spec.md
     python tools/measure_residual.py --rate          # the encoder's choices (docs/encoder.md)
+    python tools/measure_residual.py --packing [--update-spec]   # packed planes (spec 15.2, 1.4)
 
 ``--rate`` measures the whole archive (bits per frame and vertex) for the encoder's rate-control
 choices with a residual layer: the bones' and the bind pose's quantization at the bound or no
 finer than 2e-3 of the diagonal, and blocks of 32, 64 or 128 frames.
+
+``--packing`` measures the packed planes of format 1.4 on the residual integers the encoder
+codes (default options, blocks of 128 frames, the four shared data sets at five bounds): the
+bytes of all RBLK Data frames at zstd level 19 with byte planes only (1.3), with the encoder's
+choice of Packing per plane, and with two layouts the format does not take: each plane's escape
+list right after its fields, and a split of each value into its low ``b`` bits (packed) and the
+rest (byte planes) with no escapes; each row as the fraction of the archive that the choice
+saves.
 
 For each data set the prediction is the default skin (``stretchskin.encode`` with ``residual=False``
 skips nothing: the residual is taken against the float64 prediction a decoder computes); the
@@ -153,13 +162,81 @@ def rate() -> None:
                 print(f"{name:13} {rel:7g}  {bpfv:6.2f}  {label}", flush=True)
 
 
+PACKING_DATA = {"worm": SHARED / "sibernetic" / "worm-alone-halfres.npz",
+                "horse-gallop": SHARED / "mesh-animations" / "horse-gallop.npz",
+                "pcow": SHARED / "mesh-animations" / "pcow.npz",
+                "chickenCrossing": SHARED / "mesh-animations" / "chickenCrossing.npz"}
+PACKING_BOUNDS = (1e-2, 3e-3, 1e-3, 1e-4, 1e-5)
+
+
+def packing() -> str:
+    """The table of ``--packing`` (markdown)."""
+    from stretchskin.common.packing import byte_planes, pack_fields
+    from stretchskin.encoder import residual as res
+    from stretchskin.encoder.api import encode
+    cctx = zstandard.ZstdCompressor(level=19)
+
+    def size(parts) -> int:
+        return len(cctx.compress(b"".join(parts)))
+
+    blocks = []
+    choose = res.ResidualCoder._choose
+
+    def spy(q3):                                # the integers of every block the encoder codes
+        mode = choose(q3)
+        blocks.append((q3.copy(), mode))
+        return mode
+
+    res.ResidualCoder._choose = staticmethod(spy)
+    lines = ["| data | bound / diag | archive | byte planes (1.3) | packed (1.4) | escapes after each plane | "
+             "low bits + rest | saved of the archive |", "|---|---|---|---|---|---|---|---|"]
+    try:
+        for name, path in PACKING_DATA.items():
+            d = np.load(path)
+            for rel in PACKING_BOUNDS:
+                blocks.clear()
+                total = len(encode(d["positions"], d["faces"], max_error_rel=rel))
+                n_blocks = -(-len(d["positions"]) // 128)
+                kept = blocks[len(blocks) - n_blocks:]               # the archive's blocks, not the trials
+                plain = packed = interleaved = split = 0
+                for q3, (p, sp, pk) in kept:
+                    z = res._zigzagged(q3, p, sp)
+                    plain += min(size([res._planes(q3, *m)[2]]) for m in res.MODES)   # the best mode, 1.3
+                    parts = [res._plane_bytes(plane, b) for plane, b in zip(z, pk)]
+                    packed += size([res.planes_data(parts)[2]])
+                    interleaved += size([x[2] + x[3] for x in parts])
+                    low, high = [], []
+                    for plane, b in zip(z, pk):
+                        v = plane.reshape(-1)
+                        if b:
+                            low.append(pack_fields(v & ((1 << b) - 1), b))
+                            high.append(byte_planes(v >> b, _width(v >> b)))
+                        else:
+                            low.append(byte_planes(v, _width(v)))
+                    split += size(low + high)
+                lines.append(f"| {name} | {rel:g} | {total:,} | {plain:,} | {packed:,} | {interleaved:,} | {split:,} | "
+                             f"{(plain - packed) / total:.1%} |")
+                print(lines[-1], flush=True)
+    finally:
+        res.ResidualCoder._choose = staticmethod(choose)
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--update-spec", action="store_true", help="write the table into format-spec/spec.md")
     ap.add_argument("--rate", action="store_true", help="measure the encoder's rate-control choices instead")
+    ap.add_argument("--packing", action="store_true", help="measure the packed planes of 1.4 instead")
     args = ap.parse_args(argv)
     if args.rate:
         rate()
+        return 0
+    if args.packing:
+        text = packing()
+        if args.update_spec:
+            spec = ROOT / "format-spec" / "spec.md"
+            spec.write_text(re.sub(r"(<!-- packing-table:begin -->\n).*?(\n<!-- packing-table:end -->)",
+                                   lambda m: m.group(1) + text + m.group(2), spec.read_text(), flags=re.S))
         return 0
     rows = [r for name in DATA for r in measure(name)]
     text = table(rows)

@@ -503,7 +503,8 @@ def _residual_report(coder, rest: RestPose, measured: bool, outliers: list[int])
     out = {"residual": True, "bound": coder.max_error, "bound_rel": coder.max_error / rest.bbox_diagonal,
            "skin_error_setting": rest.skin_error, "residual_bytes": st.bytes,
            "skin_max_abs_error": st.max_abs_residual, "outlier_vertices": outliers,
-           "residual_modes": {f"{p}/{s}": n for (p, s), n in sorted(st.modes.items())}}
+           "residual_modes": {f"{p}/{s}": n for (p, s), n in sorted(st.modes.items())},
+           "residual_packings": {str(b): n for b, n in sorted(st.packings.items())}}
     if measured:
         acc = coder.measure
         out.update(rmse=acc.rmse, max_error=acc.max_error, max_abs_error=acc.max_abs, kg=acc.kg,
