@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # bindings/c/ci.sh - build libstretchskin under AddressSanitizer + UBSan, run the conformance
-# vectors (1.3 and the archived releases, residual layer and particle groups included), the META, residual, CLI and
+# vectors (1.4 and the archived releases, residual layer, packed residual planes and particle groups included), the META, residual, CLI and
 # batch tests, again with every block streamed, and a short fixed-seed libFuzzer pass. Exits
 # non-zero on any failure.
 # Installs its Debian packages itself (apt-get, as root or through sudo) when some are missing.

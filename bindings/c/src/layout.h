@@ -117,16 +117,20 @@ static inline int ssk__valid_width(unsigned w) { return w == 0 || w == 1 || w ==
 #define SSK_RSDL_MAX_ERROR_AT 0u
 #define SSK_RSDL_RESERVED_AT 8u
 #define SSK_RSDL_RESERVED_SIZE 8u
-#define SSK_RBLK_HEAD 24u                /* First_Frame, Block_Frames, Step, Predictor, Spatial, Width[3], Reserved[3] */
+#define SSK_RBLK_HEAD 24u                /* First_Frame, Block_Frames, Step, Predictor, Spatial, Width[3], Packing[3] */
 #define SSK_RBLK_FIRST_FRAME_AT 0u
 #define SSK_RBLK_BLOCK_FRAMES_AT 4u
 #define SSK_RBLK_STEP_AT 8u
 #define SSK_RBLK_PREDICTOR_AT 16u        /* the Predictor values of section 9 (SSK_PREDICTOR_*) */
 #define SSK_RBLK_SPATIAL_AT 17u
 #define SSK_RBLK_WIDTH_AT 18u
-#define SSK_RBLK_RESERVED_AT 21u
-#define SSK_RBLK_RESERVED_SIZE 3u
+#define SSK_RBLK_PACKING_AT 21u          /* Packing[3] (version 1.4; before it, Reserved bytes that were 0) */
+#define SSK_RBLK_ESCAPES_AT 24u          /* Escapes: u32[3], present only when some Packing is not 0 (1.4) */
+#define SSK_RBLK_HEAD_ESCAPES 36u        /* the bytes before Data when Escapes is present */
 #define SSK_RBLK_PLANES 3u               /* x, y, z of the scene axes */
+#define SSK_PACKING_BYTES 0u             /* Packing 0: byte planes; 1, 2 or 4: bits per field; others are RESERVED */
+#define SSK_PACKING_MAX 4u
+static inline int ssk__valid_packing(unsigned b) { return b == 0 || b == 1 || b == 2 || b == 4; }
 #define SSK_SPATIAL_NONE 0u              /* Spatial values; others are RESERVED */
 #define SSK_SPATIAL_PREVIOUS 1u          /* previous vertex in storage order */
 #define SSK_SPATIAL_COUNT 2u

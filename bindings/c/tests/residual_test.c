@@ -8,7 +8,9 @@
  * q[c][e][f] the test chooses (smooth values, noise, an outlier vertex, a plane of width 0, a
  * block of zeros), coded with every Predictor and Spatial value (the encoder side of section 15.2
  * is written here: predictor residuals along frames, differences across vertices, zigzag,
- * the narrowest width, zstd), with the STRM Block_Offsets and every CRC recomputed. Then:
+ * the narrowest width, zstd), with the STRM Block_Offsets and every CRC recomputed. Each is
+ * made twice: with byte planes, and with packed planes (version 1.4: Packing 0, 1, 2 and 4
+ * over the planes and blocks, escape lists of every width), both Version_Minor 1. Then:
  *  - the decoded frames equal (float)(P + Step q) within one float32 ulp, where P is skinned here
  *    in float64 from the 1.0 archive's ssk_bone_matrices_f64, rest positions and weights;
  *  - ssk_skin_frames equals (float)P within one ulp (and the 1.0 archive's float32 frames are
@@ -18,8 +20,10 @@
  *  - every proper prefix is TRUNCATED (all of them for the small archive, a sample and every
  *    length near a chunk boundary for the others);
  *  - variants with one fault each give their code (chunk order, CRC, RSDL and RBLK fields, sizes,
- *    the 2^30 and 2^28 bounds, the caller's decompressed-size limit), and variants that stay
- *    valid (ancillary chunks where allowed, |q| = 2^28, Version_Minor 0) decode.
+ *    the 2^30 and 2^28 bounds, the caller's decompressed-size limit; Packing, Escapes, the
+ *    padding bits, the count of escape fields, cap + x beyond 2^32 - 1), and variants that stay
+ *    valid (ancillary chunks where allowed, |q| = 2^28, Version_Minor 0, a packed plane of
+ *    width 0 with escapes) decode.
  * OUT_DIR, when given, receives the valid residual archives (for the fuzz corpus).
  * Ends with "N passed, M failed"; exit status 1 if any failed.
  */
@@ -181,7 +185,21 @@ typedef struct block_plan {
     uint32_t first, n;      /* from the FBLK */
     double step;
     unsigned predictor, spatial;
+    unsigned packing[3];    /* 0: byte planes, else bits per field */
 } block_plan;
+
+/* Where rblk_payload put plane c in the decompressed Data: its main part at `at`, `w` byte
+ * planes of N n values or (packed) `fields` bytes of fields, and a packed plane's escape list,
+ * `w` byte planes of `m` values, at `list_at` (after every main part). */
+typedef struct plane_info {
+    size_t at, fields, list_at;
+    unsigned b, w;
+    uint32_t m;
+} plane_info;
+/* When set, rblk_payload lets it edit the decompressed Data before compressing it; with
+ * g_bytes_only, every plane is coded as byte planes whatever the plan says. */
+static void (*g_tamper)(uint8_t *data, size_t n, const plane_info *pi, uint32_t per);
+static int g_bytes_only;
 
 static uint32_t zigzag(int64_t x) { return (uint32_t)(((uint64_t)x << 1) ^ (uint64_t)(x >> 63)); }
 
@@ -211,20 +229,53 @@ static int64_t *residual_ints(const int64_t *q, uint32_t nv, uint32_t nframes, c
     return d;
 }
 
-/* An RBLK payload from d[c][e][f]: the narrowest width per plane, each plane as byte planes,
- * zstd level 3. */
+static unsigned narrowest(uint32_t mx) { return mx == 0 ? 0 : mx < 256 ? 1 : mx < 65536 ? 2 : 4; }
+
+/* An RBLK payload from d[c][e][f]: per plane, the narrowest width as byte planes, or (Packing b)
+ * b-bit fields, LSB-first, with the escapes u - cap (u >= cap = 2^b - 1) in a list of the
+ * narrowest width after every plane's main part; zstd level 3. */
 static bytes rblk_payload(const block_plan *bp, const int64_t *d, uint32_t nv) {
     const size_t per = (size_t)nv * bp->n;
-    unsigned width[3];
-    bytes planes = {0};
+    unsigned width[3], packing[3], any_packed = 0;
+    uint32_t escapes[3] = {0, 0, 0};
+    plane_info pi[3];
+    bytes planes = {0}, lists = {0};
     for (int c = 0; c < 3; c++) {
+        const unsigned b = packing[c] = g_bytes_only ? 0 : bp->packing[c];
+        const uint32_t cap = b ? (1u << b) - 1 : 0;
         uint32_t mx = 0;
-        for (size_t i = 0; i < per; i++)
-            if (zigzag(d[c * per + i]) > mx) mx = zigzag(d[c * per + i]);
-        width[c] = mx == 0 ? 0 : mx < 256 ? 1 : mx < 65536 ? 2 : 4;
-        for (unsigned k = 0; k < width[c]; k++)          /* byte plane k: byte k of every value */
-            for (size_t i = 0; i < per; i++) put_u8(&planes, (zigzag(d[c * per + i]) >> (8 * k)) & 0xff);
+        for (size_t i = 0; i < per; i++) {
+            const uint32_t u = zigzag(d[c * per + i]);
+            if (!b && u > mx) mx = u;
+            if (b && u >= cap && u - cap > mx) mx = u - cap;
+        }
+        width[c] = narrowest(mx);
+        pi[c] = (plane_info){planes.n, 0, lists.n, b, width[c], 0};
+        if (!b) {
+            for (unsigned k = 0; k < width[c]; k++)      /* byte plane k: byte k of every value */
+                for (size_t i = 0; i < per; i++) put_u8(&planes, (zigzag(d[c * per + i]) >> (8 * k)) & 0xff);
+            continue;
+        }
+        any_packed = 1;
+        const size_t fields = (b * per + 7) / 8, at = planes.n;
+        uint32_t *list = malloc(sizeof(uint32_t) * (per ? per : 1)), m = 0;
+        for (size_t i = 0; i < fields; i++) put_u8(&planes, 0);
+        for (size_t i = 0; i < per; i++) {
+            const uint32_t u = zigzag(d[c * per + i]), s = u < cap ? u : cap;
+            planes.p[at + (b * i) / 8] |= (uint8_t)(s << ((b * i) % 8));
+            if (s == cap) list[m++] = u - cap;
+        }
+        for (unsigned k = 0; k < width[c]; k++)          /* the escape list's byte planes */
+            for (uint32_t j = 0; j < m; j++) put_u8(&lists, (list[j] >> (8 * k)) & 0xff);
+        free(list);
+        escapes[c] = m;
+        pi[c].fields = fields;
+        pi[c].m = m;
     }
+    for (int c = 0; c < 3; c++) pi[c].list_at += planes.n;
+    put(&planes, lists.p, lists.n);
+    free(lists.p);
+    if (g_tamper) g_tamper(planes.p, planes.n, pi, (uint32_t)per);
     bytes out = {0};
     put_u32(&out, bp->first);
     put_u32(&out, bp->n);
@@ -232,7 +283,9 @@ static bytes rblk_payload(const block_plan *bp, const int64_t *d, uint32_t nv) {
     put_u8(&out, bp->predictor);
     put_u8(&out, bp->spatial);
     for (int c = 0; c < 3; c++) put_u8(&out, width[c]);
-    for (int c = 0; c < 3; c++) put_u8(&out, 0);
+    for (int c = 0; c < 3; c++) put_u8(&out, packing[c]);
+    if (any_packed)
+        for (int c = 0; c < 3; c++) put_u32(&out, escapes[c]);
     size_t bound = ZSTD_compressBound(planes.n);
     uint8_t *z = malloc(bound);
     size_t zn = ZSTD_compress(z, bound, planes.p ? planes.p : (const void *)"", planes.n, 3);
@@ -245,6 +298,8 @@ static bytes rblk_payload(const block_plan *bp, const int64_t *d, uint32_t nv) {
 /* ---- a residual archive from a 1.0 vector ------------------------------------------------ */
 typedef struct residual_case {
     const char *name;
+    char label[64];         /* name, or name-packed */
+    int packed;
     uint8_t *base;          /* the 1.0 vector */
     size_t base_size;
     ssk_archive *a10;       /* it, opened */
@@ -277,10 +332,13 @@ static uint32_t block_of(const residual_case *rc, uint32_t frame) {
 
 /* variant shifts the Spatial values, so that the three cases together use all six
  * Predictor x Spatial pairs. */
-static int build_case(residual_case *rc, const char *dir, const char *name, uint32_t variant) {
+static int build_case(residual_case *rc, const char *dir, const char *name, uint32_t variant, int packed) {
     char path[1024];
+    static const unsigned PACKINGS[4] = {0, 1, 2, 4};
     memset(rc, 0, sizeof *rc);
     rc->name = name;
+    rc->packed = packed;
+    snprintf(rc->label, sizeof rc->label, "%s%s", name, packed ? "-packed" : "");
     snprintf(path, sizeof path, "%s/valid/%s.ssk", dir, name);
     if (!(rc->base = read_all(path, &rc->base_size))) return -1;
     if (ssk_open_memory(rc->base, rc->base_size, NULL, &rc->a10) != SSK_OK) return -1;
@@ -307,6 +365,7 @@ static int build_case(residual_case *rc, const char *dir, const char *name, uint
         bp->predictor = b % 3;
         bp->spatial = (b + variant) % 2;
         bp->step = 2 * rc->max_error * (b == 1 ? 1.0 : 0.5 + 0.1 * b);   /* block 1: Step = 2 Max_Error */
+        for (int c = 0; c < 3; c++) bp->packing[c] = packed ? PACKINGS[(b + (uint32_t)c + variant) % 4] : 0;
     }
     rc->q = malloc(sizeof(int64_t) * 3 * rc->nv * rc->nframes);
     for (int c = 0; c < 3; c++)
@@ -326,6 +385,8 @@ static int build_case(residual_case *rc, const char *dir, const char *name, uint
         free(p.p);
         free(d);
     }
+    /* Version_Minor 1 for both: the 1.0 vectors' other zstd frames have no content checksum,
+     * which Version_Minor 4 would require, and a decoder reads Packing whatever the minor */
     rc->f.header[9] = 1;
     return 0;
 }
@@ -369,7 +430,7 @@ static int decode_count(const uint8_t *d, size_t n, const ssk_limits *lim, size_
 /* The decoded frames against (float)(P + Step q), and the API around them. */
 static void check_values(residual_case *rc, const bytes *data, const char *out_dir) {
     char what[128], detail[512] = "";
-    snprintf(what, sizeof what, "valid %s+residual", rc->name);
+    snprintf(what, sizeof what, "valid %s+residual", rc->label);
     ssk_archive *a;
     int code = ssk_open_memory(data->p, data->n, NULL, &a);
     if (code != SSK_OK) {
@@ -385,7 +446,8 @@ static void check_values(residual_case *rc, const bytes *data, const char *out_d
     float *got = malloc(sizeof(float) * per * nf), *skin = malloc(sizeof(float) * per), *skin10 = malloc(sizeof(float) * per),
           *res = malloc(sizeof(float) * per);
     double *mat = malloc(sizeof(double) * 12 * nb), *pred = malloc(sizeof(double) * per);
-    int ok = ssk_has_residual(a) == 1 && ssk_max_error(a) == rc->max_error && ssk_version_minor(a) == 1 &&
+    int ok = ssk_has_residual(a) == 1 && ssk_max_error(a) == rc->max_error &&
+             ssk_version_minor(a) == rc->f.header[9] &&
              ssk_has_residual(rc->a10) == 0 && ssk_max_error(rc->a10) == 0.0;
     if (!ok) snprintf(detail, sizeof detail, "has_residual / max_error / version_minor");
     size_t exact = 0, total = 0;
@@ -451,7 +513,7 @@ static void check_values(residual_case *rc, const bytes *data, const char *out_d
 
     /* random access: backwards across and within blocks, from memory and from a file */
     char path[1200];
-    snprintf(path, sizeof path, "%s/residual-%s.ssk", out_dir, rc->name);
+    snprintf(path, sizeof path, "%s/residual-%s.ssk", out_dir, rc->label);
     FILE *fp = fopen(path, "wb");
     int wrote = fp && fwrite(data->p, 1, data->n, fp) == data->n;
     if (fp) fclose(fp);
@@ -468,7 +530,7 @@ static void check_values(residual_case *rc, const bytes *data, const char *out_d
     rok = rok && ssk_decode_frames(b, 0, nf, many) == SSK_OK && memcmp(many, got, per * nf * sizeof(float)) == 0;
     rok = rok && ssk_verify(b) == SSK_OK;
     free(many);
-    snprintf(what, sizeof what, "random access %s+residual", rc->name);
+    snprintf(what, sizeof what, "random access %s+residual", rc->label);
     result(rok, what, wrote ? "memory and file, backwards within and across blocks" : "cannot write the archive");
     if (b) ssk_close(b);
     /* the archives without a residual: ssk_residual_frames gives zeros */
@@ -510,7 +572,7 @@ static void check_prefixes(residual_case *rc, const bytes *data, int sample) {
         }
     }
     char what[128], detail[256];
-    snprintf(what, sizeof what, "prefixes %s+residual", rc->name);
+    snprintf(what, sizeof what, "prefixes %s+residual", rc->label);
     if (bad)
         snprintf(detail, sizeof detail, "%zu of %zu prefixes not TRUNCATED, first of length %zu gave %s", bad, tried,
                  first_bad, ssk_error_name(bad_code));
@@ -639,6 +701,121 @@ static void e_q_edge(residual_case *rc, file *f) { recode_rblk0(rc, f, 1, poke_q
 static void e_q_then_sum(residual_case *rc, file *f) { recode_rblk0(rc, f, 1, poke_q_then_sum); }
 static void e_y_bound(residual_case *rc, file *f) { recode_rblk0(rc, f, 0, poke_y); }
 static void e_minor_0(residual_case *rc, file *f) { f->header[9] = 0; }
+
+/* ---- packed planes (version 1.4) ---- */
+static void e_packing_3(residual_case *rc, file *f) { rblk(f, 0)->data.p[21] = 3; }
+static void e_packing_8(residual_case *rc, file *f) { rblk(f, 1)->data.p[23] = 8; }
+static void e_packing_before_escapes(residual_case *rc, file *f) {
+    rblk(f, 0)->data.p[22] = 3;
+    set_u32(rblk(f, 0)->data.p + 24, 0xffffffffu);
+}
+static void e_width_before_packing(residual_case *rc, file *f) {
+    rblk(f, 0)->data.p[18] = 3;
+    rblk(f, 0)->data.p[21] = 3;
+}
+static void e_packed_short(residual_case *rc, file *f) { rblk(f, 0)->data.n = 35; }
+/* a plane of Packing 0 in a block with Escapes: M of it 1 */
+static void e_escapes_unpacked(residual_case *rc, file *f) {
+    for (uint32_t b = 0; b < rc->nblocks; b++)
+        for (int c = 0; c < 3; c++)
+            if (rc->plan[b].packing[c] == 0 && (rc->plan[b].packing[0] || rc->plan[b].packing[1] || rc->plan[b].packing[2])) {
+                set_u32(rblk(f, (int)b)->data.p + 24 + 4 * c, 1);
+                return;
+            }
+}
+static void e_escapes_beyond(residual_case *rc, file *f) {
+    set_u32(rblk(f, 0)->data.p + 24, rc->nv * rc->plan[0].n + 1);
+}
+static void e_escapes_plus_one(residual_case *rc, file *f) {
+    uint8_t *p = rblk(f, 0)->data.p + 24;
+    set_u32(p, get_u32(p) + 1);
+}
+/* a 1.3 payload (byte planes) whose Packing[0] is set: its zstd frame's magic is read as Escapes */
+static void e_packing_in_bytes(residual_case *rc, file *f) { rblk(f, 0)->data.p[21] = 1; }
+
+/* Replaces block b's RBLK by one of Predictor 0, the given Spatial and Packing, whose
+ * decompressed Data `tamper` edits (and whose d `poke` edits, when not NULL; block 0 only). */
+static void recode_block(residual_case *rc, file *f, int b, unsigned spatial, unsigned p0, unsigned p1, unsigned p2,
+                         void (*tamper)(uint8_t *, size_t, const plane_info *, uint32_t),
+                         void (*poke)(int64_t *d, const residual_case *rc)) {
+    block_plan bp = rc->plan[b];
+    bp.predictor = 0;
+    bp.spatial = spatial;
+    bp.packing[0] = p0, bp.packing[1] = p1, bp.packing[2] = p2;
+    int64_t *d = residual_ints(rc->q, rc->nv, rc->nframes, &bp);
+    if (poke) poke(d, rc);
+    g_tamper = tamper;
+    bytes p = rblk_payload(&bp, d, rc->nv);
+    g_tamper = NULL;
+    chunk *r = rblk(f, b);
+    free(r->data.p);
+    r->data = p;
+    free(d);
+}
+static uint32_t field_of(const uint8_t *data, const plane_info *pi, size_t i) {
+    return (data[pi->at + pi->b * i / 8] >> (pi->b * i % 8)) & ((1u << pi->b) - 1);
+}
+static void set_field(uint8_t *data, const plane_info *pi, size_t i, uint32_t s) {
+    uint8_t *byte = data + pi->at + pi->b * i / 8;
+    const unsigned sh = pi->b * i % 8, cap = (1u << pi->b) - 1;
+    *byte = (uint8_t)((*byte & ~(cap << sh)) | (s << sh));
+}
+/* the first bit after the last field of the first plane that has one (b N n not a multiple of 8:
+ * the last block of worm-100, 5695 vertices x 4 frames) */
+static void t_padding(uint8_t *data, size_t n, const plane_info *pi, uint32_t per) {
+    for (int c = 0; c < 3; c++)
+        if (pi[c].b && (pi[c].b * (size_t)per) % 8) {
+            data[pi[c].at + pi[c].b * (size_t)per / 8] |= (uint8_t)(1u << (pi[c].b * (size_t)per % 8));
+            return;
+        }
+    fprintf(stderr, "residual_test: no padding bits to set (N n = %u)\n", per);
+}
+/* plane 0: its first field below cap becomes an escape (one more than Escapes says) */
+static void t_extra_escape(uint8_t *data, size_t n, const plane_info *pi, uint32_t per) {
+    for (size_t i = 0; i < per; i++)
+        if (field_of(data, &pi[0], i) != (1u << pi[0].b) - 1) {
+            set_field(data, &pi[0], i, (1u << pi[0].b) - 1);
+            return;
+        }
+}
+/* plane 0: its last escape becomes 0 (one fewer than Escapes says) */
+static void t_missing_escape(uint8_t *data, size_t n, const plane_info *pi, uint32_t per) {
+    for (size_t i = per; i-- > 0;)
+        if (field_of(data, &pi[0], i) == (1u << pi[0].b) - 1) {
+            set_field(data, &pi[0], i, 0);
+            return;
+        }
+}
+/* plane 0's first escape value x := 2^32 - cap (needs Width 4), or 2^32 - 1 - cap */
+static void set_escape0(uint8_t *data, const plane_info *pi, uint32_t x) {
+    if (pi[0].w != 4 || pi[0].m == 0) {
+        fprintf(stderr, "residual_test: plane 0 has Width %u and %u escapes, not 4 and some\n", pi[0].w, pi[0].m);
+        return;
+    }
+    for (unsigned k = 0; k < 4; k++) data[pi[0].list_at + (size_t)k * pi[0].m] = (uint8_t)(x >> (8 * k));
+}
+static void t_escape_wraps(uint8_t *data, size_t n, const plane_info *pi, uint32_t per) {
+    set_escape0(data, pi, 0xffffffffu - ((1u << pi[0].b) - 1) + 1);
+}
+static void t_escape_top(uint8_t *data, size_t n, const plane_info *pi, uint32_t per) {
+    set_escape0(data, pi, 0xffffffffu - ((1u << pi[0].b) - 1));
+}
+/* plane 1: every zigzag value in 0..15, 15 included, so that Packing 4 gives escapes of width 0 */
+static void poke_nibbles(int64_t *d, const residual_case *rc) {
+    const uint32_t n = rc->plan[0].n;
+    for (uint32_t e = 0; e < rc->nv; e++)
+        for (uint32_t f = 0; f < n; f++) {
+            const uint32_t u = (e * 7 + f) % 16;
+            d[((size_t)rc->nv + e) * n + f] = (int64_t)(u >> 1) ^ -(int64_t)(u & 1);
+        }
+}
+static void e_padding(residual_case *rc, file *f) { recode_block(rc, f, (int)rc->nblocks - 1, 1, 1, 1, 1, t_padding, NULL); }
+static void e_extra_escape(residual_case *rc, file *f) { recode_block(rc, f, 0, 1, 2, 4, 1, t_extra_escape, NULL); }
+static void e_missing_escape(residual_case *rc, file *f) { recode_block(rc, f, 0, 0, 4, 2, 0, t_missing_escape, NULL); }
+static void e_escape_wraps(residual_case *rc, file *f) { recode_block(rc, f, 0, 0, 4, 4, 4, t_escape_wraps, NULL); }
+static void e_escape_top(residual_case *rc, file *f) { recode_block(rc, f, 0, 0, 1, 0, 2, t_escape_top, NULL); }
+static void e_escapes_width_0(residual_case *rc, file *f) { recode_block(rc, f, 0, 1, 2, 4, 0, NULL, poke_nibbles); }
+static void e_packed_1_2_4(residual_case *rc, file *f) { recode_block(rc, f, 0, 1, 1, 2, 4, NULL, NULL); }
 static void e_max_error_2_48(residual_case *rc, file *f) {
     set_f64(f->c[find(f, "RSDL", 0)].data.p, 0x1p48);
     set_f64(rblk(f, 0)->data.p + 8, 0x1p49);
@@ -653,7 +830,10 @@ typedef struct fault {
     int code;
     const char *message;    /* a part of the message that names the check, or NULL */
     int finite;             /* valid, and every decoded coordinate must be finite */
+    int only;               /* 0: both cases; BYTES: the byte-plane case only; PACKED: the packed one */
+    int same;               /* valid, and every frame equals that of the edit with byte planes only */
 } fault;
+enum { BOTH, BYTES, PACKED };
 
 static const fault FAULTS[] = {
     {"RBLK in a file without RSDL", e_no_rsdl, SSK_ERR_CHUNK_ORDER, "without RSDL"},
@@ -682,7 +862,7 @@ static const fault FAULTS[] = {
     {"RBLK Predictor 3", e_rblk_predictor, SSK_ERR_RESERVED},
     {"RBLK Spatial 2", e_rblk_spatial, SSK_ERR_RESERVED},
     {"RBLK Width 3", e_rblk_width, SSK_ERR_CORRUPT},
-    {"RBLK Width lies (zstd content size)", e_rblk_width_lies, SSK_ERR_CORRUPT, "declares"},
+    {"RBLK Width lies (zstd content size)", e_rblk_width_lies, SSK_ERR_CORRUPT, "declares", 0, BYTES},
     {"RBLK Reserved", e_rblk_reserved, SSK_ERR_RESERVED},
     {"RBLK byte after the zstd frame", e_rblk_trailing, SSK_ERR_CORRUPT},
     {"RBLK zstd garbage", e_rblk_garbage, SSK_ERR_CORRUPT},
@@ -697,20 +877,72 @@ static const fault FAULTS[] = {
     {"Max_Error 2^48, Step 2^49 (valid, every coordinate finite)", e_max_error_2_48, SSK_OK, NULL, 1},
     {"Max_Error beyond 2^48 by one ulp", e_max_error_beyond, SSK_ERR_CORRUPT, "2^48"},
     {"Spatial 0, |y| = 2^30 + 1", e_y_bound, SSK_ERR_CORRUPT, "beyond 2^30"},
+    {"Packing 1 in a payload without Escapes (its zstd frame read as Escapes)", e_packing_in_bytes, SSK_ERR_CORRUPT,
+     "Escapes", 0, BYTES},
+    {"RBLK Packing 3", e_packing_3, SSK_ERR_RESERVED, "Packing", 0, PACKED},
+    {"RBLK Packing 8", e_packing_8, SSK_ERR_RESERVED, "Packing", 0, PACKED},
+    {"RBLK Packing 3 before Escapes beyond N n (Packing first)", e_packing_before_escapes, SSK_ERR_RESERVED, "Packing", 0,
+     PACKED},
+    {"RBLK Width 3 before Packing 3 (Width first)", e_width_before_packing, SSK_ERR_CORRUPT, "Width", 0, PACKED},
+    {"packed RBLK of 35 bytes", e_packed_short, SSK_ERR_CORRUPT, "with Escapes", 0, PACKED},
+    {"Escapes 1 for a plane of Packing 0", e_escapes_unpacked, SSK_ERR_CORRUPT, "Packing 0 and Escapes", 0, PACKED},
+    {"Escapes N n + 1", e_escapes_beyond, SSK_ERR_CORRUPT, "more than its N n", 0, PACKED},
+    {"Escapes one more (the zstd content size)", e_escapes_plus_one, SSK_ERR_CORRUPT, NULL, 0, PACKED},
+    {"a padding bit after the last field set", e_padding, SSK_ERR_CORRUPT, "after the last field", 0, PACKED},
+    {"one escape field more than Escapes", e_extra_escape, SSK_ERR_CORRUPT, "more escape fields", 0, PACKED},
+    {"one escape field fewer than Escapes", e_missing_escape, SSK_ERR_CORRUPT, "its Escapes says", 0, PACKED},
+    {"cap + x = 2^32", e_escape_wraps, SSK_ERR_CORRUPT, "beyond 2^32 - 1", 0, PACKED},
+    {"cap + x = 2^32 - 1 (then |y| = 2^31, beyond 2^30)", e_escape_top, SSK_ERR_CORRUPT, "beyond 2^30", 0, PACKED},
+    {"a packed plane of Width 0 with escapes (valid, equal to byte planes)", e_escapes_width_0, SSK_OK, NULL, 0, PACKED,
+     1},
+    {"Packing 1, 2, 4 with Spatial 1 (valid, equal to byte planes)", e_packed_1_2_4, SSK_OK, NULL, 0, PACKED, 1},
 };
+
+/* Every frame of d (memory) into *out, malloc'ed; the code. */
+static int decode_all(const bytes *d, float **out, size_t *floats) {
+    ssk_archive *a;
+    *out = NULL;
+    int rc = ssk_open_memory(d->p, d->n, NULL, &a);
+    if (rc) return rc;
+    *floats = (size_t)3 * ssk_vertex_count(a) * ssk_frame_count(a);
+    *out = malloc(sizeof(float) * (*floats ? *floats : 1));
+    rc = ssk_decode_frames(a, 0, ssk_frame_count(a), *out);
+    ssk_close(a);
+    return rc;
+}
 
 static void check_faults(residual_case *rc) {
     for (size_t i = 0; i < sizeof FAULTS / sizeof FAULTS[0]; i++) {
+        if (FAULTS[i].only == (rc->packed ? BYTES : PACKED)) continue;
         file f;
         copy_file(&rc->f, &f);
         FAULTS[i].edit(rc, &f);
         bytes d = serialize(&f);
         size_t nonfinite = 0;
         int code = decode_count(d.p, d.n, NULL, &nonfinite);
-        const int ok = code == FAULTS[i].code && (!FAULTS[i].message || strstr(ssk_error_message(), FAULTS[i].message)) &&
-                       (!FAULTS[i].finite || nonfinite == 0);
+        int ok = code == FAULTS[i].code && (!FAULTS[i].message || strstr(ssk_error_message(), FAULTS[i].message)) &&
+                 (!FAULTS[i].finite || nonfinite == 0);
+        int same = 1;
+        if (ok && FAULTS[i].same) {
+            /* the same edit with byte planes: the same frames, bit for bit */
+            file g;
+            copy_file(&rc->f, &g);
+            g_bytes_only = 1;
+            FAULTS[i].edit(rc, &g);
+            g_bytes_only = 0;
+            bytes e = serialize(&g);
+            float *x = NULL, *y = NULL;
+            size_t nx = 0, ny = 0;
+            same = decode_all(&d, &x, &nx) == SSK_OK && decode_all(&e, &y, &ny) == SSK_OK && nx == ny &&
+                   memcmp(x, y, nx * sizeof(float)) == 0 && e.n != d.n;
+            free(x);
+            free(y);
+            free(e.p);
+            free_file(&g);
+            ok = same;
+        }
         char what[160], detail[512];
-        snprintf(what, sizeof what, "%s %s: %s", FAULTS[i].code ? "invalid" : "valid", rc->name, FAULTS[i].what);
+        snprintf(what, sizeof what, "%s %s: %s", FAULTS[i].code ? "invalid" : "valid", rc->label, FAULTS[i].what);
         snprintf(detail, sizeof detail, "%s%s%s", code == FAULTS[i].code ? "" : "expected ",
                  code == FAULTS[i].code ? "" : ssk_error_name(FAULTS[i].code), code == FAULTS[i].code ? "" : ", got ");
         size_t len = strlen(detail);
@@ -718,6 +950,11 @@ static void check_faults(residual_case *rc) {
         if (FAULTS[i].finite) {
             len = strlen(detail);
             snprintf(detail + len, sizeof detail - len, ", %zu coordinates not finite", nonfinite);
+        }
+        if (FAULTS[i].same) {
+            len = strlen(detail);
+            snprintf(detail + len, sizeof detail - len, ", %s", same ? "frames equal to byte planes'" :
+                     "frames differ from byte planes' (or the payloads do not)");
         }
         result(ok, what, detail);
         free(d.p);
@@ -730,7 +967,7 @@ static void check_faults(residual_case *rc) {
     lim.max_decompressed = 100000;
     int code = decode_count(d.p, d.n, &lim, NULL);
     char what[160];
-    snprintf(what, sizeof what, "invalid %s: RBLK beyond the caller's max_decompressed", rc->name);
+    snprintf(what, sizeof what, "invalid %s: RBLK beyond the caller's max_decompressed", rc->label);
     result(code == SSK_ERR_LIMIT && strstr(ssk_error_message(), "RBLK"), what, ssk_error_message());
     free(d.p);
 }
@@ -742,9 +979,10 @@ int main(int argc, char **argv) {
     }
     const char *out_dir = argc == 3 ? argv[2] : "/tmp";
     static const char *const NAMES[] = {"sibernetic-split", "worm-100", "worm-scaled"};
-    for (size_t i = 0; i < sizeof NAMES / sizeof NAMES[0]; i++) {
+    for (size_t j = 0; j < 2 * sizeof NAMES / sizeof NAMES[0]; j++) {
+        const size_t i = j % (sizeof NAMES / sizeof NAMES[0]);
         residual_case rc;
-        if (build_case(&rc, argv[1], NAMES[i], (uint32_t)i) != 0) {
+        if (build_case(&rc, argv[1], NAMES[i], (uint32_t)i, j >= sizeof NAMES / sizeof NAMES[0]) != 0) {
             result(0, NAMES[i], "cannot read or open the 1.0 vector");
             free_case(&rc);
             continue;
