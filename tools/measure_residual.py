@@ -235,8 +235,8 @@ def main(argv=None) -> int:
         text = packing()
         if args.update_spec:
             spec = ROOT / "format-spec" / "spec.md"
-            spec.write_text(re.sub(r"(<!-- packing-table:begin -->\n).*?(\n<!-- packing-table:end -->)",
-                                   lambda m: m.group(1) + text + m.group(2), spec.read_text(), flags=re.S))
+            spec.write_text(re.sub(r"(<!-- packing-table:begin -->\n).*?(<!-- packing-table:end -->)",
+                                   lambda m: m.group(1) + text + "\n" + m.group(2), spec.read_text(), flags=re.S))
         return 0
     rows = [r for name in DATA for r in measure(name)]
     text = table(rows)
