@@ -1,6 +1,6 @@
 /**
- * stretchskin: decoder for `.ssk` archives (format-spec/spec.md, specification 1.3: files of every
- * 1.x version, with or without a residual layer and particle groups).
+ * stretchskin: decoder for `.ssk` archives (format-spec/spec.md, specification 1.4: files of every
+ * 1.x version, with or without a residual layer, packed residual planes and particle groups).
  *
  * ```ts
  * import { openArchive } from "stretchskin";

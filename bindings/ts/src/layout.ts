@@ -14,6 +14,8 @@ export const VERSION_MAJOR = 1;
 export const VERSION_MINOR = 2;
 /** What a writer writes for a file with particle groups (PGRP, PBLK: spec section 16). */
 export const VERSION_MINOR_GROUPS = 3;
+/** What a writer writes for a file with a packed residual plane (RBLK Packing: spec section 15.2). */
+export const VERSION_MINOR_PACKED = 4;
 /** From this Version_Minor on, every zstd frame MUST have its content checksum (spec section 1). */
 export const VERSION_MINOR_CHECKSUM = 2;
 /** Offsets in the file of the header's fields (u8 Version_Major, u8 Version_Minor, u16 Flags). */
@@ -137,12 +139,27 @@ export const RSDL_FIELD = { maxError: 0, reserved: 8 } as const;
 export const RSDL_RESERVED_SIZE = 8;
 export const RSDL_SIZE = 16;
 /** RBLK: u32 First_Frame, u32 Block_Frames, f64 Step, u8 Predictor, u8 Spatial, u8[3] Width,
- * u8[3] Reserved, then the zstd frame. */
+ * u8[3] Packing, then (when some Packing is not 0, version 1.4) u32[3] Escapes, then the zstd
+ * frame: at `data` without Escapes, at `packedData` with them. */
 export const RBLK_FIELD = {
-  firstFrame: 0, blockFrames: 4, step: 8, predictor: 16, spatial: 17, widths: 18, reserved: 21, data: 24,
+  firstFrame: 0, blockFrames: 4, step: 8, predictor: 16, spatial: 17, widths: 18, packing: 21, data: 24,
+  escapes: 24, packedData: 36,
 } as const;
 export const RBLK_HEAD_SIZE = 24;
-export const RBLK_RESERVED_SIZE = 3;
+/** Escapes: u32 M[c] per plane, after the head when some Packing[c] is not 0. */
+export const RBLK_ESCAPES_SIZE = 12;
+export const RBLK_ESCAPE_SIZE = 4;
+/** The head with Escapes: the zstd frame starts here. */
+export const RBLK_PACKED_HEAD_SIZE = RBLK_HEAD_SIZE + RBLK_ESCAPES_SIZE;
+/** Packing 0: Width[c] byte planes; 1, 2 or 4: fields of that many bits with escapes (1.4). */
+export const PACKING_BYTES = 0;
+export const PACKINGS: readonly number[] = [PACKING_BYTES, 1, 2, 4];
+/** Bits per byte of the packed fields (bit i is bit i mod 8 of byte floor(i / 8)), and the value
+ * of a byte plane's unit (byte k of a value counts 256^k). */
+export const BYTE_BITS = 8;
+export const BYTE_VALUES = 0x100;
+/** "every cap + x MUST be below 2^32". */
+export const U32_END = 2 ** 32;
 /** Coordinate planes x, y, z of the scene axes. */
 export const RBLK_PLANES = 3;
 /** Spatial 0: none; 1: previous vertex in storage order (a running sum over the vertices). */

@@ -19,8 +19,9 @@ export interface WindowPolicy {
 
 /**
  * The defaults: with them one frame of a streamed block takes under 64 MB beyond the rest state
- * (spec 1.2's bound): up to 4 zstd contexts of an 8 MiB window (RBLK's byte planes, about 35 MB
- * in the wasm heap), and the FBLK's and RBLK's kept frames, 4 MiB each.
+ * (spec 1.2's bound): up to 5 zstd contexts of an 8 MiB window (RBLK's byte planes, or a packed
+ * plane's fields and the 4 byte planes of its escape list: about 44 MB in the wasm heap), and
+ * the FBLK's and RBLK's kept frames, 4 MiB each.
  */
 export const DEFAULT_WINDOW_POLICY: Readonly<WindowPolicy> = Object.freeze({ streamAbove: 16 << 20, windowBytes: 4 << 20 });
 

@@ -9,7 +9,8 @@
 import { test } from "node:test";
 import assert from "node:assert/strict";
 import { openArchive, StretchSkinError, loadDraco } from "../dist/src/index.js";
-import { VERSION_MINOR, VERSION_MINOR_CHECKSUM } from "../dist/src/layout.js";
+import { RBLK_FIELD, RBLK_PLANES, VERSION_MINOR, VERSION_MINOR_CHECKSUM, VERSION_MINOR_PACKED } from "../dist/src/layout.js";
+import { chunksOf } from "./residual-writer.mjs";
 import {
   archivedManifests, bboxDiagonal, frameError, largestTranslation, manifest, readExpected, readGroups, readVector,
   ulpDistance,
@@ -113,12 +114,22 @@ for (const { version, rows: archived } of archivedManifests()) {
   });
 }
 
+/** Whether some RBLK or PBLK of the file has a packed plane (a Packing byte not 0: spec 15.2, 1.4). */
+function hasPackedPlane(bytes) {
+  return chunksOf(bytes).chunks.some(({ type, payload }) => {
+    const at = type === "RBLK" ? 0 : type === "PBLK" ? 4 : -1;
+    if (at < 0) return false;
+    return payload.subarray(at + RBLK_FIELD.packing, at + RBLK_FIELD.packing + RBLK_PLANES).some((b) => b !== 0);
+  });
+}
+
 test("the manifest has residual vectors (format 1.1 and later), each decoding to more than its skin", async () => {
   const residual = rows.filter((r) => r.expect === "ok" && r.path.startsWith("valid/residual-"));
   assert.ok(residual.length >= 3, `${residual.length} residual vectors`);
   for (const row of residual) {
-    const a = await openArchive(readVector(row), { dracoModule: draco });
-    assert.equal(a.version[1], VERSION_MINOR, `${row.path}: Version_Minor`);
+    const bytes = readVector(row), a = await openArchive(bytes, { dracoModule: draco });
+    // "a writer writes 4 for a file with a packed residual plane (section 15.2), else ... 2"
+    assert.equal(a.version[1], hasPackedPlane(bytes) ? VERSION_MINOR_PACKED : VERSION_MINOR, `${row.path}: Version_Minor`);
     assert.ok(a.maxError > 0, `${row.path}: maxError ${a.maxError}`);
     let moved = 0;
     for (let f = 0; f < a.frameCount; f++) {

@@ -19,7 +19,8 @@ export function skin1(count, bone) {
 
 /**
  * PGRP payload. `g` = { kind, name, count, maxError, ids: number[], attribute: number[] | null,
- * step, rest(c, e) (the integers of Positions), bone(e) (the weights), head: overrides of the fixed
+ * step, rest(c, e) (the integers of Positions), packing (Positions' Packing, rblk()'s option),
+ * bone(e) (the weights), head: overrides of the fixed
  * fields { nameSize, reserved }, raw: overrides of whole fields { ids, attribute, positions,
  * weights } (bytes), tail: bytes after the fourth field }.
  */
@@ -38,7 +39,7 @@ export function pgrp(g) {
   const ids = raw.ids ?? (surface ? new Uint8Array(0) : rawZstd(u32s(g.ids.map((v, e) => (v - (e ? g.ids[e - 1] : 0)) >>> 0)), true));
   const attribute = raw.attribute ?? (g.attribute ? rawZstd(f32s(g.attribute), true) : new Uint8Array(0));
   const positions = raw.positions ?? (surface ? new Uint8Array(0)
-    : rblk({ first: 0, n: 1, vertexCount: g.count, step: g.step, q: (c, e) => g.rest(c, e), checksum: true }));
+    : rblk({ first: 0, n: 1, vertexCount: g.count, step: g.step, q: (c, e) => g.rest(c, e), packing: g.packing, checksum: true }));
   const weights = raw.weights ?? (moving ? skin1(g.count, g.bone) : new Uint8Array(0));
   return concat([head, name, field(ids), field(attribute), field(positions), field(weights), g.tail ?? new Uint8Array(0)]);
 }
@@ -51,10 +52,10 @@ export function pblk(group, opts) {
 /**
  * An archive with groups from a residual archive (1.2: its zstd frames with their checksums): the PGRP payloads of `groups` (pgrp()'s
  * options, in file order) after RSDL, and after each RBLK a PBLK per group of Kind 1 or 2 with the
- * integers `motion(g, c, e, f)` (g: its group index) and Step `step(g)`; Version_Minor 3. `edit`
- * may change the list of chunks before it is assembled.
+ * integers `motion(g, c, e, f)` (g: its group index), Step `step(g)` and rblk()'s `packing(g)`;
+ * Version_Minor 3 (`minor` to change it). `edit` may change the list of chunks before it is assembled.
  */
-export function withGroups(residualBytes, { groups, motion, step = () => 1e-4, edit }) {
+export function withGroups(residualBytes, { groups, motion, step = () => 1e-4, packing = () => undefined, minor = 3, edit }) {
   const { header, chunks } = chunksOf(residualBytes);
   const out = [];
   for (const ch of chunks) {
@@ -64,11 +65,12 @@ export function withGroups(residualBytes, { groups, motion, step = () => 1e-4, e
       const { first, n } = blockFrames(ch.payload);
       groups.forEach((g, i) => {
         if (g.kind !== 1 && g.kind !== 2) return;
-        out.push({ type: "PBLK", payload: pblk(i, { first, n, vertexCount: g.count, step: step(i), q: (c, e, f) => motion(i, c, e, f) }) });
+        out.push({ type: "PBLK", payload: pblk(i, { first, n, vertexCount: g.count, step: step(i), packing: packing(i),
+          q: (c, e, f) => motion(i, c, e, f) }) });
       });
     }
   }
-  header[9] = 3;
+  header[9] = minor;
   return assemble(header, edit ? edit(out) : out);
 }
 

@@ -92,9 +92,17 @@ test("layout.ts agrees with the Python package's container/layout.py", () => {
   assert.deepEqual(L.SPATIALS, [L.SPATIAL_NONE, L.SPATIAL_PREVIOUS]);
   same("RESIDUAL_SUM_MAX", L.RESIDUAL_SUM_MAX);
   assert.equal(L.RSDL_FIELD.reserved + L.RSDL_RESERVED_SIZE, L.RSDL_SIZE);
-  assert.equal(L.RBLK_FIELD.widths + L.RBLK_PLANES, L.RBLK_FIELD.reserved);
-  assert.equal(L.RBLK_FIELD.reserved + L.RBLK_RESERVED_SIZE, L.RBLK_HEAD_SIZE);
+  assert.equal(L.RBLK_FIELD.widths + L.RBLK_PLANES, L.RBLK_FIELD.packing);
+  assert.equal(L.RBLK_FIELD.packing + L.RBLK_PLANES, L.RBLK_HEAD_SIZE);
   assert.equal(L.RBLK_FIELD.data, L.RBLK_HEAD_SIZE);
+  // packed residual planes (spec sections 2 and 15.2, version 1.4)
+  same("VERSION_MINOR_PACKED", L.VERSION_MINOR_PACKED);
+  same("PACKINGS", [...L.PACKINGS]);
+  same("RBLK_ESCAPES", L.RBLK_ESCAPES_SIZE);
+  assert.equal(L.PACKINGS[0], L.PACKING_BYTES);
+  assert.deepEqual([L.RBLK_FIELD.escapes, L.RBLK_ESCAPES_SIZE], [L.RBLK_HEAD_SIZE, L.RBLK_PLANES * L.RBLK_ESCAPE_SIZE]);
+  assert.deepEqual([L.RBLK_FIELD.packedData, L.RBLK_PACKED_HEAD_SIZE], [36, 36]);
+  assert.deepEqual([L.BYTE_BITS, L.BYTE_VALUES, L.U32_END], [8, 256, 2 ** 32]);
   assert.deepEqual([...L.FIXED_ORDER], ["META", "BIND", "BONE", "SKIN", "STRM"]);
   assert.deepEqual([...L.CRITICAL_TYPES], [...L.FIXED_ORDER, "RSDL", "PGRP", "FBLK", "RBLK", "PBLK", "SEND"]);
   assert.deepEqual([...L.LAZY_TYPES], ["FBLK", "RBLK", "PBLK"]);

@@ -96,12 +96,46 @@ function temporal(q, predictor) {
     : v - 2 * q[f - 1] + q[f - 2]));
 }
 
+/** Bytes per value for the largest of `us` (0 when all are 0). */
+const widthOf = (us) => {
+  const m = us.reduce((a, v) => (v > a ? v : a), 0);
+  return m === 0 ? 0 : m < 256 ? 1 : m < 65536 ? 2 : 4;
+};
+
+/** spec 15.2's byte planes of `us`, `w` bytes a value: byte plane k holding byte k of every element. */
+export function bytePlanes(us, w) {
+  const out = new Uint8Array(us.length * w);
+  for (let k = 0; k < w; k++) us.forEach((v, e) => { out[k * us.length + e] = Math.floor(v / 256 ** k) % 256; });
+  return out;
+}
+
+/** spec 15.2's b-bit fields of `s` (each below 2^b), LSB-first: ceil(b len / 8) bytes, padding 0. */
+export function packFields(s, b) {
+  const out = new Uint8Array(Math.ceil((b * s.length) / 8));
+  s.forEach((v, k) => { out[(b * k) >> 3] |= v << ((b * k) & 7); });
+  return out;
+}
+
+/**
+ * A packed plane of `us` (spec 15.2, version 1.4): b-bit fields, u >= cap escaped to the list of
+ * x = u - cap; `w` the escape list's width (from its largest x when not given). Gives { main (the
+ * fields), list (the escape list's byte planes), m, w }.
+ */
+export function packedPlane(us, b, w) {
+  const cap = 2 ** b - 1, xs = us.filter((v) => v >= cap).map((v) => v - cap);
+  const width = w ?? widthOf(xs);
+  return { main: packFields(us.map((v) => Math.min(v, cap)), b), list: bytePlanes(xs, width), m: xs.length, w: width };
+}
+
 /**
  * RBLK payload of a block: `q(c, e, f)` gives the integer of coordinate c, storage position e,
  * frame f; `head` overrides header fields ({ first, n, step, predictor, spatial, widths,
- * reserved }); `u` overrides one stored value: { c, e, f, value } (after the coding).
+ * packing }); `packing` [b0, b1, b2] stores plane c in b_c-bit fields with escapes (b_c 0: byte
+ * planes), Escapes then written after the head (`escapes` overrides its values); `u` overrides
+ * one stored value: { c, e, f, value } (after the coding); `data` replaces the decompressed bytes.
  */
-export function rblk({ first, n, vertexCount, step, predictor = 0, spatial = 0, q, widths, reserved = [0, 0, 0], u, checksum = false }) {
+export function rblk({ first, n, vertexCount, step, predictor = 0, spatial = 0, q, widths, packing = [0, 0, 0], escapes,
+  u, data, checksum = false }) {
   const planes = [];
   for (let c = 0; c < 3; c++) {
     const t = [];
@@ -111,30 +145,25 @@ export function rblk({ first, n, vertexCount, step, predictor = 0, spatial = 0, 
     if (u && u.c === c) us[u.e * n + u.f] = u.value;
     planes.push(us);
   }
-  const w = widths ?? planes.map((us) => {
-    const m = us.reduce((a, v) => (v > a ? v : a), 0);
-    return m === 0 ? 0 : m < 256 ? 1 : m < 65536 ? 2 : 4;
-  });
-  const data = new Uint8Array(planes.reduce((a, us, c) => a + us.length * w[c], 0));
-  let at = 0;
-  planes.forEach((us, c) => {
-    if (w[c] === 0) return;
-    // spec 15.2: Width[c] byte planes, byte plane k holding byte k of every element
-    for (let k = 0; k < w[c]; k++) {
-      us.forEach((v, e) => { data[at + k * us.length + e] = Math.floor(v / 256 ** k) % 256; });
-    }
-    at += us.length * w[c];
-  });
-  const head = new Uint8Array(24);
+  // a valid packing (1, 2 or 4) packs; any other value is written as given, with byte planes
+  const packs = (c) => [1, 2, 4].includes(packing[c]);
+  const coded = planes.map((us, c) => (packs(c) ? packedPlane(us, packing[c], widths?.[c])
+    : { w: widths?.[c] ?? widthOf(us), m: 0 }));
+  coded.forEach((p, c) => { if (!packs(c)) Object.assign(p, { main: bytePlanes(planes[c], p.w), list: new Uint8Array(0) }); });
+  // spec 15.2: Data holds the planes' main parts in order c = 0, 1, 2, then the packed planes' escape lists
+  const bytes = data ?? concat([...coded.map((p) => p.main), ...coded.map((p) => p.list)]);
+  const packed = packing.some((b) => b !== 0);
+  const head = new Uint8Array(packed ? 36 : 24);
   const hv = new DataView(head.buffer);
   hv.setUint32(0, first, true);
   hv.setUint32(4, n, true);
   hv.setFloat64(8, step, true);
   head[16] = predictor;
   head[17] = spatial;
-  head.set(w, 18);
-  head.set(reserved, 21);
-  return concat([head, rawZstd(data, checksum)]);
+  head.set(coded.map((p) => p.w), 18);
+  head.set(packing, 21);
+  if (packed) (escapes ?? coded.map((p) => p.m)).forEach((m, c) => hv.setUint32(24 + 4 * c, m, true));
+  return concat([head, rawZstd(bytes, checksum)]);
 }
 
 /** The FBLK header's First_Frame and Block_Frames. */
@@ -146,9 +175,9 @@ export function blockFrames(fblk) {
 /**
  * A residual archive from a 1.0 archive: RSDL after STRM, an RBLK after each FBLK, made by
  * `block(b, first, n)` (returning rblk()'s options), Version_Minor 1 (with `checksum`, zstd
- * frames with their checksum and Version_Minor 2, for a 1.2 archive).
+ * frames with their checksum and Version_Minor 2, for a 1.2 archive; `minor` to set it).
  */
-export function withResidual(bytes, { maxError, vertexCount, block, checksum = false }) {
+export function withResidual(bytes, { maxError, vertexCount, block, checksum = false, minor }) {
   const { header, chunks } = chunksOf(bytes);
   const out = [];
   let b = 0;
@@ -160,7 +189,7 @@ export function withResidual(bytes, { maxError, vertexCount, block, checksum = f
       out.push({ type: "RBLK", payload: rblk({ first, n, vertexCount, checksum, ...block(b++, first, n) }) });
     }
   }
-  header[9] = checksum ? 2 : 1;
+  header[9] = minor ?? (checksum ? 2 : 1);
   return assemble(header, out);
 }
 

@@ -155,10 +155,12 @@ test("RBLK header: each field's constraint and code, in the spec's order", async
     [{ predictor: 3 }, "RESERVED", /Predictor 3/],
     [{ spatial: 2 }, "RESERVED", /Spatial 2/],
     [{ widths: [1, 3, 1] }, "CORRUPT", /plane 1 has Width 3/],
-    [{ reserved: [0, 0, 1] }, "RESERVED", /RBLK: Reserved/],
+    [{ packing: [0, 0, 3] }, "RESERVED", /RBLK: plane 2 has Packing 3/],
+    [{ packing: [8, 0, 0] }, "RESERVED", /RBLK: plane 0 has Packing 8/],
     // two faults: the earlier field of the table is reported
     [{ step: -1, predictor: 9 }, "CORRUPT", /Step/],
     [{ spatial: 5, widths: [7, 0, 0] }, "RESERVED", /Spatial 5/],
+    [{ widths: [3, 0, 0], packing: [3, 0, 0] }, "CORRUPT", /plane 0 has Width 3/],
   ];
   for (const [block, code, re] of cases) await rejects(minimalResidual({ block }), code, re);
 });

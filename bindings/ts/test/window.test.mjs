@@ -1,8 +1,8 @@
 // Streamed blocks (window.ts): with the threshold lowered so that every block is streamed, a
 // window of frames kept at a time, every valid vector decodes bit for bit as the whole-block path
 // does (frames in order, backwards and in strides, motion and particle groups too), and every invalid vector gives the
-// same code. The residual archives of residual-writer.mjs add 1-, 2- and 4-byte planes, Spatial 1
-// and all three predictors.
+// same code. The residual archives of residual-writer.mjs add 1-, 2- and 4-byte planes, packed
+// planes (1.4), Spatial 1 and all three predictors.
 import { test } from "node:test";
 import assert from "node:assert/strict";
 import { openArchive, loadDraco, StretchSkinError } from "../dist/src/index.js";
@@ -32,8 +32,12 @@ const worm = readVector(rows.find((r) => r.path === "valid/worm-100.ssk"));
 const wormN = (await openArchive(worm, { dracoModule: draco })).rig.vertexCount;
 const field = (scale) => (c, e, f) => Math.round(scale * Math.sin(0.013 * e + c) * Math.cos(0.07 * f)) + ((e * 7 + c) % 5) - 2;
 const SCALES = [40, 300, 70000, 0];
+const PACKS = [[1, 2, 4], [4, 0, 1], [2, 4, 4], [0, 0, 0]];
 const built = [["worm-100 with 1-, 2- and 4-byte residual planes", withResidual(worm, {
   maxError: 1e-3, vertexCount: wormN, block: (b) => ({ step: 1e-4 * (b + 1), predictor: b % 3, spatial: (b + 1) % 2, q: field(SCALES[b]) }),
+})], ["worm-100 with packed residual planes (1-, 2- and 4-bit fields, escape lists of 1, 2 and 4 bytes)", withResidual(worm, {
+  maxError: 1e-3, vertexCount: wormN, checksum: true, minor: 4,
+  block: (b) => ({ step: 1e-4 * (b + 1), predictor: b % 3, spatial: b % 2, q: field(SCALES[b]), packing: PACKS[b] }),
 })]];
 
 const valid = [...rows.filter((r) => r.expect === "ok").map((r) => [r.path, readVector(r)]), ...built];
