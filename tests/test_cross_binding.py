@@ -156,7 +156,7 @@ def test_ssk_decode_gives_each_group(row, tmp_path):
 
 def test_batch_decoders_meet_faults_in_the_same_order():
     """The differential fuzz's two-block reproducer: block 0's liquid PBLK names the wrong group
-    (CORRUPT), block 1's RBLK has a Reserved byte set (RESERVED). Either code conforms (spec
+    (CORRUPT), block 1's RBLK has Packing 3 (RESERVED; a Reserved byte before 1.4). Either code conforms (spec
     section 3); every batch decoder decodes group by group, the surface first, so each meets the
     RBLK first."""
     import difffuzz
