@@ -363,12 +363,12 @@ def packed_rblk(p: bytes, vertex_count: int, packing, *, values=None, escapes_de
     """The RBLK payload ``p`` with its planes (or ``values``) recoded under ``packing`` (spec 15.2);
     for faults: Escapes off by ``escapes_delta`` with ``extra`` bytes after the planes, and a padding
     bit set in plane 0."""
-    from stretchskin.encoder.residual import _plane_bytes, planes_data
+    from stretchskin.encoder.residual import plane_bytes, planes_data
     first, n, step, predictor, spatial, *_ = layout.RBLK_HEAD.unpack_from(p)
     planes = values if values is not None else rblk_values(p, vertex_count)[1]
     parts = []
     for c, (u, b) in enumerate(zip(planes, packing)):
-        w, m, main, lst = _plane_bytes(np.asarray(u, dtype=np.uint64), b)
+        w, m, main, lst = plane_bytes(np.asarray(u, dtype=np.uint64), b)
         if padding_bit and c == 0:
             used = (b * len(u)) % 8
             assert b and used, "no padding bits in plane 0"

@@ -200,9 +200,9 @@ def packing() -> str:
                 kept = blocks[len(blocks) - n_blocks:]               # the archive's blocks, not the trials
                 plain = packed = interleaved = split = 0
                 for q3, (p, sp, pk) in kept:
-                    z = res._zigzagged(q3, p, sp)
+                    z = res.zigzagged(q3, p, sp)
                     plain += min(size([res._planes(q3, *m)[2]]) for m in res.MODES)   # the best mode, 1.3
-                    parts = [res._plane_bytes(plane, b) for plane, b in zip(z, pk)]
+                    parts = [res.plane_bytes(plane, b) for plane, b in zip(z, pk)]
                     packed += size([res.planes_data(parts)[2]])
                     interleaved += size([x[2] + x[3] for x in parts])
                     low, high = [], []

@@ -46,7 +46,7 @@ def step_for(max_error: float, rest_magnitude: float, positions_magnitude: float
     return step
 
 
-def _plane_bytes(plane: np.ndarray, bits: int) -> tuple[int, int, bytes, bytes]:
+def plane_bytes(plane: np.ndarray, bits: int) -> tuple[int, int, bytes, bytes]:
     """(Width, escapes, main part, escape list) of one plane of zigzagged values under Packing
     ``bits`` (spec 15.2)."""
     values = plane.reshape(-1)
@@ -60,20 +60,21 @@ def _plane_bytes(plane: np.ndarray, bits: int) -> tuple[int, int, bytes, bytes]:
     return w, int(np.count_nonzero(esc)), pack_fields(np.minimum(values, cap), bits), byte_planes(x, w)
 
 
-def _zigzagged(q3: np.ndarray, predictor: int, spatial: int) -> np.ndarray:
+def zigzagged(q3: np.ndarray, predictor: int, spatial: int) -> np.ndarray:
+    """The unsigned values u [3, N, n] of the integers under one mode (spec 15.2 steps 1-3, inverted)."""
     return zigzag(spatial_residuals(residuals(q3, predictor), spatial))
 
 
 def planes_data(planes) -> tuple[list[int], list[int], bytes]:
     """Widths, escape counts and Data (the main parts, then the escape lists: spec 15.2) of the
-    :func:`_plane_bytes` of each plane."""
+    :func:`plane_bytes` of each plane."""
     return [p[0] for p in planes], [p[1] for p in planes], b"".join(p[2] for p in planes) + b"".join(p[3] for p in planes)
 
 
 def _planes(q3: np.ndarray, predictor: int, spatial: int, packing=(0, 0, 0)) -> tuple[list[int], list[int], bytes]:
     """Widths, escape counts and Data of the integers [3, N, n] under one mode and ``packing``
     (spec 15.2; measured in tools/measure_residual.py)."""
-    return planes_data([_plane_bytes(plane, bits) for plane, bits in zip(_zigzagged(q3, predictor, spatial), packing)])
+    return planes_data([plane_bytes(plane, bits) for plane, bits in zip(zigzagged(q3, predictor, spatial), packing)])
 
 
 @dataclass
@@ -83,14 +84,12 @@ class ResidualStats:
     max_abs_residual: float = 0.0          # the largest |x - P| (the skin's error, per coordinate)
     bytes: int = 0
     modes: dict = field(default_factory=dict)
-    packed: bool = False                   # some plane is packed (the file is then of version 1.4)
-    packings: dict = field(default_factory=dict)
+    packings: dict = field(default_factory=dict)     # Packing -> planes coded with it
 
     def merge(self, other: "ResidualStats") -> None:
         """Add the statistics of other blocks of the same archive."""
         self.bytes += other.bytes
         self.max_abs_residual = max(self.max_abs_residual, other.max_abs_residual)
-        self.packed = self.packed or other.packed
         for p, n in other.packings.items():
             self.packings[p] = self.packings.get(p, 0) + n
         for mode, n in other.modes.items():
@@ -143,7 +142,6 @@ class ResidualCoder:
         head = self.prefix + layout.RBLK_HEAD.pack(first, n, step, predictor, spatial, bytes(widths), bytes(packing))
         if any(packing):
             head += layout.RBLK_ESCAPES.pack(*escapes)
-            self.stats.packed = True
         st = self.stats
         st.max_abs_residual = max(st.max_abs_residual, float(np.abs(r).max(initial=0)))
         if self.measure is not None:
@@ -183,10 +181,11 @@ class ResidualCoder:
 
     @staticmethod
     def _choose(q3: np.ndarray) -> tuple[int, int, tuple[int, int, int]]:
-        """The (Predictor, Spatial) whose planes compress smallest at :data:`TRIAL_LEVEL`, then
-        for each plane the Packing that compresses it smallest, tried on :data:`TRIAL_SLABS`
-        runs of consecutive vertices (storage order) when the block is large: a quarter of the
-        work for the same choice (measured in tools/measure_residual.py)."""
+        """(Predictor, Spatial, Packing per plane): for each of the six modes, each plane's
+        Packing that compresses it smallest at :data:`TRIAL_LEVEL`; then the mode whose planes
+        sum smallest. Tried on :data:`TRIAL_SLABS` runs of consecutive vertices (storage order)
+        when the block is large: a quarter of the work for the same choice (measured in
+        tools/measure_residual.py)."""
         import zstandard
         if not q3.any():
             return layout.PREDICTOR_NONE, layout.SPATIAL_NONE, (0, 0, 0)
@@ -199,8 +198,8 @@ class ResidualCoder:
         best = None
         for mode in MODES:
             size, packing = 0, []
-            for plane in _zigzagged(q3, *mode):
-                cost = {bits: len(trial.compress(b"".join(_plane_bytes(plane, bits)[2:]))) for bits in layout.PACKINGS}
+            for plane in zigzagged(q3, *mode):
+                cost = {bits: len(trial.compress(b"".join(plane_bytes(plane, bits)[2:]))) for bits in layout.PACKINGS}
                 bits = min(layout.PACKINGS, key=lambda b: (cost[b], b))
                 size += cost[bits]
                 packing.append(bits)
