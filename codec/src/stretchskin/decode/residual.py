@@ -117,7 +117,8 @@ def _rblk_head(head, length: int, offset: int, first_frame: int, frame_count: in
 
 def _unescape(s: np.ndarray, x: np.ndarray | None, bits: int, expected: int, offset: int, first: int,
               c: int) -> np.ndarray:
-    """u (int64) from the fields ``s`` and their escapes' values ``x`` (``None``: Width 0, all 0):
+    """u (uint16, uint32 or uint64, the narrowest that holds them) from the fields ``s`` and their
+    escapes' values ``x`` (``None``: Width 0, all 0):
     "a field s[k] = cap is an escape and gives u = cap + x" (spec 15.2). ``expected``: the
     escapes ``s`` must hold (CORRUPT otherwise)."""
     cap = (1 << bits) - 1
@@ -126,20 +127,22 @@ def _unescape(s: np.ndarray, x: np.ndarray | None, bits: int, expected: int, off
     if m != expected:
         raise CorruptError(f"RBLK: plane {c} holds {m} escape fields, Escapes says {expected}", offset=offset,
                            frame=first)
-    u = s.astype(np.int64 if x is not None and x.size and int(x.max()) > 0xFFFF else np.int32)
+    top = int(x.max()) if x is not None and x.size else 0
+    # the narrowest unsigned type that holds cap + x (zigzag^-1 then works in it, as for byte planes)
+    u = s.astype(np.uint16 if top <= 0xFFFF - cap else np.uint32 if top <= 0xFFFFFFFF - cap else np.uint64)
     if m and x is not None:
         # "every cap + x MUST be below 2^32"
         if int(x.max()) > 0xFFFFFFFF - cap:
             raise CorruptError(f"RBLK: plane {c}: an escape gives {cap + int(x.max())}, not below 2^32",
                                offset=offset, frame=first)
-        u[esc] += x
+        u[esc] += x.astype(u.dtype)
     return u
 
 
 def _packed_plane(data, at: int, list_at: int, bits: int, width: int, escapes: int, count: int, offset: int,
                   first: int, c: int) -> np.ndarray:
-    """u (int64, ``count`` elements) of a packed plane whose fields start at ``at`` of ``data``
-    and its escape list at ``list_at``."""
+    """u (``count`` elements, see :func:`_unescape`) of a packed plane whose fields start at ``at``
+    of ``data`` and its escape list at ``list_at``."""
     nf = field_bytes(bits, count)
     fields = np.frombuffer(data, dtype=np.uint8, count=nf, offset=at)
     # "the bits after the last field, up to the end of its byte, MUST be 0"
@@ -167,7 +170,10 @@ def parse_rblk(payload, offset: int, first_frame: int, frame_count: int, vertex_
         at = main_at[c]
         if b:
             u = _packed_plane(data, at, list_at[c], b, w, head.escapes[c], per_plane, offset, first, c)
-            y[:, c, :] = unzigzag(u, dtype).reshape(vertex_count, n).T
+            if u.dtype == np.uint64:
+                y[:, c, :] = unzigzag(u, dtype).reshape(vertex_count, n).T
+            else:                              # zigzag^-1 in u's own width, as for byte planes
+                y[:, c, :] = ((u >> 1) ^ (0 - (u & 1)).astype(u.dtype)).view(f"i{u.itemsize}").reshape(vertex_count, n).T
         elif w:
             # "Width[c] byte planes of N n bytes each: byte plane k holds byte k of every element",
             # element e n + f; a plane is decoded vertex-major and written frame-major into y
