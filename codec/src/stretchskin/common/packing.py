@@ -39,23 +39,27 @@ def pack_fields(s: np.ndarray, bits: int) -> bytes:
     return out.tobytes()
 
 
-def _table(bits: int) -> np.ndarray:
-    """[256] little-endian integers of ``8 / bits`` bytes: byte ``k`` of entry ``v`` is field ``k`` of
-    the byte value ``v``, so that ``table[data].view(np.uint8)`` unpacks ``data``."""
+def _table(bits: int, size: int) -> np.ndarray:
+    """[256] little-endian integers of ``8 / bits`` fields of ``size`` bytes each: field ``k`` of
+    entry ``v`` is field ``k`` of the byte value ``v``, so that ``table[data].view(uint)`` unpacks
+    ``data``."""
     v = np.arange(256, dtype=np.uint64)
     per = 8 // bits
-    entry = sum(((v >> np.uint64(bits * k)) & np.uint64((1 << bits) - 1)) << np.uint64(8 * k) for k in range(per))
-    return entry.astype(f"<u{per}")
+    entry = sum(((v >> np.uint64(bits * k)) & np.uint64((1 << bits) - 1)) << np.uint64(8 * size * k) for k in range(per))
+    return entry.astype(f"<u{per * size}")
 
 
-_TABLES = {bits: _table(bits) for bits in (2, 4)}
+_TABLES = {(bits, size): _table(bits, size) for bits in (2, 4) for size in (1, 2)}
 
 
-def unpack_fields(data: np.ndarray, bits: int, count: int) -> np.ndarray:
-    """The first ``count`` ``bits``-bit fields of the bytes ``data`` (uint8), as uint8."""
+def unpack_fields(data: np.ndarray, bits: int, count: int, dtype=np.uint8) -> np.ndarray:
+    """The first ``count`` ``bits``-bit fields of the bytes ``data`` (uint8), as ``dtype`` (uint8 or
+    uint16)."""
+    size = np.dtype(dtype).itemsize
     if bits == 1:
-        return np.unpackbits(data, bitorder="little", count=count)
-    return _TABLES[bits][data].view(np.uint8)[:count]
+        out = np.unpackbits(data, bitorder="little", count=count)
+        return out if size == 1 else out.astype(dtype)
+    return _TABLES[bits, size][data].view(f"<u{size}")[:count]
 
 
 def padding_bits(data: np.ndarray, bits: int, count: int) -> int:

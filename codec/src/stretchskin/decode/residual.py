@@ -129,7 +129,8 @@ def _unescape(s: np.ndarray, x: np.ndarray | None, bits: int, expected: int, off
                            frame=first)
     top = int(x.max()) if x is not None and x.size else 0
     # the narrowest unsigned type that holds cap + x (zigzag^-1 then works in it, as for byte planes)
-    u = s.astype(np.uint16 if top <= 0xFFFF - cap else np.uint32 if top <= 0xFFFFFFFF - cap else np.uint64)
+    utype = np.uint16 if top <= 0xFFFF - cap else np.uint32 if top <= 0xFFFFFFFF - cap else np.uint64
+    u = s if s.dtype == utype else s.astype(utype)
     if m and x is not None:
         # "every cap + x MUST be below 2^32"
         if int(x.max()) > 0xFFFFFFFF - cap:
@@ -151,7 +152,7 @@ def _packed_plane(data, at: int, list_at: int, bits: int, width: int, escapes: i
     x = None
     if width:
         x = from_byte_planes(np.frombuffer(data, dtype=np.uint8, count=width * escapes, offset=list_at), width, escapes)
-    return _unescape(unpack_fields(fields, bits, count), x, bits, escapes, offset, first, c)
+    return _unescape(unpack_fields(fields, bits, count, np.uint16), x, bits, escapes, offset, first, c)
 
 
 def parse_rblk(payload, offset: int, first_frame: int, frame_count: int, vertex_count: int, max_error: float,
