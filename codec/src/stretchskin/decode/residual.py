@@ -2,7 +2,8 @@
 
 ``parse_rsdl`` gives the bound the file promises; ``parse_rblk`` gives one block's step and its
 integers ``q`` [n, 3, N] (frame, coordinate, vertex in storage order: the layout the decoder adds
-to its prediction), after undoing the spatial and the temporal prediction with
+to its prediction) from its planes (byte planes, or packed fields with escapes: version 1.4),
+after undoing the spatial and the temporal prediction with
 :mod:`stretchskin.common.predict`; ``stream_rblk`` gives the same integers for a range of frames
 of a block too large to decompress whole, reading its zstd frame in slices.
 """
@@ -117,7 +118,7 @@ def _rblk_head(head, length: int, offset: int, first_frame: int, frame_count: in
 
 def _unescape(s: np.ndarray, x: np.ndarray | None, bits: int, expected: int, offset: int, first: int,
               c: int) -> np.ndarray:
-    """u (uint16, uint32 or uint64, the narrowest that holds them) from the fields ``s`` and their
+    """u (uint16 or uint32, the narrower that holds them) from the fields ``s`` and their
     escapes' values ``x`` (``None``: Width 0, all 0):
     "a field s[k] = cap is an escape and gives u = cap + x" (spec 15.2). ``expected``: the
     escapes ``s`` must hold (CORRUPT otherwise)."""
@@ -127,15 +128,15 @@ def _unescape(s: np.ndarray, x: np.ndarray | None, bits: int, expected: int, off
     if m != expected:
         raise CorruptError(f"RBLK: plane {c} holds {m} escape fields, Escapes says {expected}", offset=offset,
                            frame=first)
-    top = int(x.max()) if x is not None and x.size else 0
+    top = int(x.max()) if m and x is not None else 0
+    # "every cap + x MUST be below 2^32"
+    if top > 0xFFFFFFFF - cap:
+        raise CorruptError(f"RBLK: plane {c}: an escape gives {cap + top}, not below 2^32", offset=offset,
+                           frame=first)
     # the narrowest unsigned type that holds cap + x (zigzag^-1 then works in it, as for byte planes)
-    utype = np.uint16 if top <= 0xFFFF - cap else np.uint32 if top <= 0xFFFFFFFF - cap else np.uint64
+    utype = np.uint16 if top <= 0xFFFF - cap else np.uint32
     u = s if s.dtype == utype else s.astype(utype)
-    if m and x is not None:
-        # "every cap + x MUST be below 2^32"
-        if int(x.max()) > 0xFFFFFFFF - cap:
-            raise CorruptError(f"RBLK: plane {c}: an escape gives {cap + int(x.max())}, not below 2^32",
-                               offset=offset, frame=first)
+    if top:
         u[esc] += x.astype(u.dtype)
     return u
 
@@ -166,15 +167,14 @@ def parse_rblk(payload, offset: int, first_frame: int, frame_count: int, vertex_
     main_at, list_at, size = head.parts(vertex_count)
     data = decompress_exact(payload[at:], size, offset + at, f"RBLK at frame {first}", limits, minor)
     dtype = head.dtype
-    y = (np.empty if all(widths) and not any(head.packing) else np.zeros)((n, 3, vertex_count), dtype=dtype)
+    stored = [bool(w or b) for w, b in zip(widths, head.packing)]       # a plane of Width 0 is all 0
+    y = (np.empty if all(stored) else np.zeros)((n, 3, vertex_count), dtype=dtype)
     for c, (w, b) in enumerate(zip(widths, head.packing)):    # y: frame-major, storage order
         at = main_at[c]
         if b:
             u = _packed_plane(data, at, list_at[c], b, w, head.escapes[c], per_plane, offset, first, c)
-            if u.dtype == np.uint64:
-                y[:, c, :] = unzigzag(u, dtype).reshape(vertex_count, n).T
-            else:                              # zigzag^-1 in u's own width, as for byte planes
-                y[:, c, :] = ((u >> 1) ^ (0 - (u & 1)).astype(u.dtype)).view(f"i{u.itemsize}").reshape(vertex_count, n).T
+            # zigzag^-1 in u's own width, as for byte planes
+            y[:, c, :] = ((u >> 1) ^ (0 - (u & 1)).astype(u.dtype)).view(f"i{u.itemsize}").reshape(vertex_count, n).T
         elif w:
             # "Width[c] byte planes of N n bytes each: byte plane k holds byte k of every element",
             # element e n + f; a plane is decoded vertex-major and written frame-major into y
