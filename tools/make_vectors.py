@@ -328,11 +328,11 @@ def rblk_with(data: bytes, values: np.ndarray, *, predictor=0, spatial=0, width=
     """An RBLK whose plane 0 holds ``values`` (zigzag-coded, the given width); planes 1-2 zero."""
     p = payload_of(data, layout.RBLK, nth)
     first, n, old_step, *_ = layout.RBLK_HEAD.unpack_from(p)
-    u = ((values.astype(np.int64) << 1) ^ (values.astype(np.int64) >> 63)).astype(f"<u{width}")
+    from stretchskin.common.packing import byte_planes
+    u = (values.astype(np.int64) << 1) ^ (values.astype(np.int64) >> 63)
     head = layout.RBLK_HEAD.pack(first, n, old_step if step is None else step, predictor, spatial,
                                  bytes([width, 0, 0]), b"\0\0\0")
-    planes = np.ascontiguousarray(u.view(np.uint8).reshape(-1, width).T)      # byte planes (spec 15.2)
-    return replace_payload(data, layout.RBLK, head + zstd(planes.tobytes()), nth)
+    return replace_payload(data, layout.RBLK, head + zstd(byte_planes(u, width)), nth)
 
 
 def rblk_values(p: bytes, vertex_count: int) -> tuple[int, list[np.ndarray]]:
